@@ -1,0 +1,5 @@
+format: jb-book
+root: book/intro
+chapters:
+  - file: book/plant
+  - file: book/bibliography

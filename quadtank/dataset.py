@@ -1,0 +1,175 @@
+"""The identification dataset (Section V-B).
+
+A random step sequence drives both pumps for 5000 s; the plant is sampled
+every 0.05 s. White Gaussian noise corrupts the inputs the pumps really
+apply and the levels the sensors report. The dataset keeps all four signals
+so that every later chapter can choose what it trains on and what it is
+scored against.
+
+The random draws come from one ``Generator(MT19937(seed))`` in a fixed
+order: the step levels, then the input noise, then the sensor noise.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import plant, signals
+from ._checks import as_finite_array, positive
+
+__all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS"]
+
+#: CSV columns, in order.
+COLUMNS = ("t", "v1_cmd", "v2_cmd", "v1", "v2", "h1_true", "h2_true", "h3_true", "h4_true", "h1", "h2", "h3", "h4")
+
+
+@dataclass(frozen=True)
+class ExcitationConfig:
+    """Settings of the identification experiment (Section V-B)."""
+
+    duration: float = 5000.0  # length of the record [s]
+    dt: float = 0.05  # sampling period [s]
+    hold: float = 50.0  # switching period of the steps [s]
+    v_low: float = 0.0  # lowest pump voltage [V]
+    v_high: float = 6.0  # highest pump voltage [V]
+    h0: tuple = plant.P_MINUS.h  # initial levels [cm]
+    sigma_u: float = 0.1  # input noise standard deviation [V]
+    sigma_y: float = 0.1  # sensor noise standard deviation [cm]
+    split: float = 2500.0  # end of the training window [s]
+    seed: int = 100  # seed of the MT19937 generator [-]
+
+    def __post_init__(self):
+        for name in ("duration", "dt", "hold"):
+            positive(getattr(self, name), name)
+        for name in ("sigma_u", "sigma_y"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
+        if not self.v_high > self.v_low >= 0:
+            raise ValueError(f"v_low/v_high must satisfy 0 <= v_low < v_high, got {self.v_low}, {self.v_high}")
+        if not 0 < self.split < self.duration:
+            raise ValueError(f"split must lie inside (0, duration), got {self.split}")
+        h0 = as_finite_array(self.h0, "h0", last=4)
+        if h0.shape != (4,) or np.any(h0 < 0):
+            raise ValueError("h0 must hold four non-negative levels")
+        object.__setattr__(self, "h0", tuple(float(x) for x in h0))
+        signals.make_rng(self.seed)  # validates the seed
+        n = self.duration / self.dt
+        if abs(n - round(n)) > 1e-9:
+            raise ValueError(f"duration must be a whole number of samples of dt, got {self.duration}/{self.dt}")
+
+    @property
+    def n_samples(self) -> int:
+        """Samples in the record, both ends included (100001 at paper scale)."""
+        return int(round(self.duration / self.dt)) + 1
+
+    @classmethod
+    def fast(cls, **overrides) -> "ExcitationConfig":
+        """A 600 s record for the notebook tests; never used for a quoted number."""
+        return cls(**{"duration": 600.0, "split": 300.0, **overrides})
+
+
+@dataclass(frozen=True)
+class IdentificationData:
+    """One identification record. Arrays share the time axis ``t``.
+
+    ``v_cmd`` is what the excitation commands, ``v`` what the pumps apply
+    (noisy, clipped to the voltage range), ``h_true`` the plant's levels and
+    ``h`` what the sensors report (noisy, clipped at zero).
+    """
+
+    t: np.ndarray  # time [s], shape (n,)
+    v_cmd: np.ndarray  # commanded voltages [V], shape (n, 2)
+    v: np.ndarray  # applied voltages [V], shape (n, 2)
+    h_true: np.ndarray  # true levels [cm], shape (n, 4)
+    h: np.ndarray  # measured levels [cm], shape (n, 4)
+    split: float  # end of the training window [s]
+
+    def __post_init__(self):
+        n = np.asarray(self.t).shape[0]
+        for name, cols in (("v_cmd", 2), ("v", 2), ("h_true", 4), ("h", 4)):
+            arr = as_finite_array(getattr(self, name), name, last=cols)
+            if arr.shape != (n, cols):
+                raise ValueError(f"{name} must have shape ({n}, {cols}), got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "t", as_finite_array(self.t, "t"))
+
+    @property
+    def dt(self) -> float:
+        """Sampling period [s]."""
+        return float(self.t[1] - self.t[0])
+
+    def window(self, start: float, stop: float) -> "IdentificationData":
+        """The samples with ``start <= t <= stop`` (both ends included)."""
+        eps = 1e-9 * max(1.0, abs(stop))
+        mask = (self.t >= start - eps) & (self.t <= stop + eps)
+        if mask.sum() < 2:
+            raise ValueError(f"start/stop: window [{start}, {stop}] holds fewer than two samples")
+        return IdentificationData(self.t[mask], self.v_cmd[mask], self.v[mask], self.h_true[mask], self.h[mask], self.split)
+
+    @property
+    def train(self) -> "IdentificationData":
+        """Training window, ``0 <= t <= split`` (0–2500 s)."""
+        return self.window(self.t[0], self.split)
+
+    @property
+    def validation(self) -> "IdentificationData":
+        """Validation window, ``split <= t <= end`` (2500–5000 s)."""
+        return self.window(self.split, self.t[-1])
+
+    def to_array(self) -> np.ndarray:
+        """All signals as one ``(n, 13)`` array in :data:`COLUMNS` order."""
+        return np.column_stack([self.t, self.v_cmd, self.v, self.h_true, self.h])
+
+    def to_csv(self, path) -> None:
+        """Write the record as CSV with a header; the file appears atomically."""
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".csv")
+        try:
+            with os.fdopen(fd, "w", newline="") as fh:
+                writer = csv.writer(fh)
+                writer.writerow(COLUMNS)
+                writer.writerows(np.char.mod("%.10g", self.to_array()).tolist())
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def from_csv(cls, path, split: float = ExcitationConfig.split) -> "IdentificationData":
+        """Read a record written by :meth:`to_csv`."""
+        with open(path, newline="") as fh:
+            header = tuple(next(csv.reader(fh)))
+        if header != COLUMNS:
+            raise ValueError(f"path: expected columns {COLUMNS}, got {header}")
+        a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        return cls(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:9], a[:, 9:13], split)
+
+
+def generate(config: ExcitationConfig = ExcitationConfig(), params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> IdentificationData:
+    """Run the identification experiment of Section V-B.
+
+    Examples
+    --------
+    >>> data = generate(ExcitationConfig(duration=100.0, split=50.0))
+    >>> data.h.shape, float(data.train.t[-1]), float(data.validation.t[0])
+    ((2001, 4), 50.0, 50.0)
+    """
+    rng = signals.make_rng(config.seed)
+    n = config.n_samples
+    t = np.arange(n) * config.dt
+    v_cmd = signals.random_steps(rng, n, config.dt, config.hold, config.v_low, config.v_high)
+    v = signals.add_noise(rng, v_cmd, config.sigma_u, config.v_low, config.v_high)
+    h_true = plant.simulate(config.h0, v[:-1], config.dt, params)
+    h = signals.add_noise(rng, h_true, config.sigma_y, low=0.0)
+    return IdentificationData(t, v_cmd, v, h_true, h, config.split)

@@ -1,0 +1,179 @@
+r"""Kalman filtering of the level measurements (Section V-C).
+
+Two filters, both built on filterpy and both with the paper's covariances
+:math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:
+
+- :func:`random_walk_filter` is what the paper's code does: each level is
+  its own scalar random walk, :math:`x_{k+1} = x_k + w_k`. It knows nothing
+  about the pumps, so it lags every step of the excitation.
+- :class:`PlantEKF` is an extended Kalman filter on the plant model itself,
+  :math:`x_{k+1} = F(x_k, v_k) + w_k`, driven by the *commanded* voltages
+  (the actuator noise is unknown to it, and is what ``Q`` stands for). It is
+  usable step by step, as the closed loop needs.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+from . import plant
+from ._checks import as_finite_array, positive
+
+__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "PlantEKF", "ekf_filter"]
+
+PAPER_Q = 1e-5  # process noise variance of Section V-C [cm^2]
+PAPER_R = 1e-2  # measurement noise variance of Section V-C [cm^2]
+
+#: Level below which the EKF linearises at the floor instead [cm]: the
+#: square root has an infinite slope at an empty tank.
+JACOBIAN_FLOOR = 1e-3
+
+
+def random_walk_filter(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
+    """The paper's per-channel random-walk Kalman filter, run over a record.
+
+    The channels are independent (``F = H = I`` with diagonal ``Q``, ``R``
+    and ``P``), so one filterpy filter over all channels equals one scalar
+    filter per channel. It starts at the first measurement with variance
+    ``r``.
+
+    Parameters
+    ----------
+    z : array_like, shape (n, m)
+        Measurements, one column per channel.
+    q, r : float
+        Process and measurement noise variances.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, m)
+        Filtered estimates, ``x[k]`` using ``z[:k+1]``.
+
+    Examples
+    --------
+    >>> z = np.full((200, 1), 5.0)
+    >>> float(random_walk_filter(z)[-1, 0])
+    5.0
+    """
+    z = as_finite_array(z, "z")
+    if z.ndim != 2 or z.shape[0] < 1:
+        raise ValueError(f"z must have shape (n, m), got {z.shape}")
+    positive(q, "q")
+    positive(r, "r")
+    m = z.shape[1]
+    kf = KalmanFilter(dim_x=m, dim_z=m)
+    kf.x = z[0].reshape(m, 1).copy()
+    kf.F = np.eye(m)
+    kf.H = np.eye(m)
+    kf.P = np.eye(m) * r
+    kf.Q = np.eye(m) * q
+    kf.R = np.eye(m) * r
+    # filterpy predicts before it updates; the first update then uses z[0].
+    means, _, _, _ = kf.batch_filter(z.reshape(-1, m, 1))
+    return means[:, :, 0]
+
+
+@functools.lru_cache(maxsize=16)
+def _prediction(params: plant.QuadTankParams, dt: float) -> ca.Function:
+    """CasADi ``(h, v) -> (F(h, v), dF/dh)``: the EKF's model and its Jacobian."""
+    h = ca.SX.sym("h", 4)
+    v = ca.SX.sym("v", 2)
+    x = plant.step_function(params, dt)(h, v)
+    return ca.Function("ekf_prediction", [h, v], [x, ca.jacobian(x, h)])
+
+
+class PlantEKF(ExtendedKalmanFilter):
+    """Extended Kalman filter on the quadruple-tank model (filterpy).
+
+    Parameters
+    ----------
+    x0 : array_like, shape (4,)
+        Initial level estimate [cm], e.g. the first measurement.
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+        Model of the plant.
+    q, r : float
+        Process and measurement noise variances (Section V-C by default).
+    p0 : float
+        Initial estimate variance; ``r`` by default.
+
+    Examples
+    --------
+    >>> ekf = PlantEKF(plant.P_MINUS.h, dt=0.05)
+    >>> x = ekf.step(plant.P_MINUS.h, plant.P_MINUS.v)
+    >>> bool(np.allclose(x, plant.P_MINUS.h, atol=1e-3))
+    True
+    """
+
+    def __init__(self, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None):
+        super().__init__(dim_x=4, dim_z=4, dim_u=2)
+        x0 = as_finite_array(x0, "x0", last=4).reshape(4)
+        positive(q, "q")
+        positive(r, "r")
+        self.dt = positive(dt, "dt")
+        self._predict_fn = _prediction(params, self.dt)
+        self.x = x0.reshape(4, 1).copy()
+        self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))
+        self.Q = np.eye(4) * q
+        self.R = np.eye(4) * r
+
+    def predict_x(self, u=0):
+        """Propagate the mean through the plant model and set ``F`` to its Jacobian."""
+        x = self.x[:, 0]
+        x_next, jac = self._predict_fn(x, u)
+        lin = self._predict_fn(np.maximum(x, JACOBIAN_FLOOR), u)[1] if np.any(x < JACOBIAN_FLOOR) else jac
+        self.F = np.array(lin)
+        self.x = np.array(x_next).reshape(4, 1)
+
+    def step(self, z, u) -> np.ndarray:
+        """Predict with the inputs ``u`` applied over the last period, then update with ``z``.
+
+        Returns the posterior level estimate, shape (4,).
+        """
+        z = as_finite_array(z, "z", last=4).reshape(4, 1)
+        u = as_finite_array(u, "u", last=2).reshape(2)
+        self.predict(u)
+        self.update(z, HJacobian=_identity_jacobian, Hx=_identity)
+        return self.x[:, 0].copy()
+
+
+def _identity(x):
+    return x
+
+
+def _identity_jacobian(x):
+    return np.eye(4)
+
+
+def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+               q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
+    """Run :class:`PlantEKF` over a record.
+
+    ``v[k]`` is the input held over ``[t_k, t_{k+1})``; the filter starts at
+    the first measurement and returns ``x[k]`` using ``z[:k+1]``.
+
+    Parameters
+    ----------
+    z : array_like, shape (n, 4)
+        Measured levels [cm].
+    v : array_like, shape (n, 2)
+        Inputs the filter believes were applied [V] (the commanded ones).
+    """
+    z = as_finite_array(z, "z", last=4)
+    v = as_finite_array(v, "v", last=2)
+    if z.ndim != 2 or v.shape[0] != z.shape[0]:
+        raise ValueError(f"z and v must have shapes (n, 4) and (n, 2), got {z.shape} and {v.shape}")
+    ekf = PlantEKF(z[0], dt, params, q, r)
+    out = np.empty_like(z)
+    out[0] = z[0]
+    ekf.update(z[0].reshape(4, 1), HJacobian=_identity_jacobian, Hx=_identity)
+    out[0] = ekf.x[:, 0]
+    for k in range(1, z.shape[0]):
+        out[k] = ekf.step(z[k], v[k - 1])
+    return out

@@ -1,0 +1,586 @@
+r"""The quadruple-tank process (Section III-A, Table I).
+
+The four mass balances are written **once**, in :func:`_balances`, with the
+arithmetic left to the caller's backend. :func:`derivatives` evaluates them
+on numpy arrays, CasADi symbols or torch tensors:
+
+.. math::
+
+    \dot h_1 &= -\tfrac{a_1}{A_1}\sqrt{2 g h_1} + \tfrac{a_3}{A_1}\sqrt{2 g h_3}
+               + \tfrac{\gamma_1 k_1}{A_1} v_1, \\
+    \dot h_2 &= -\tfrac{a_2}{A_2}\sqrt{2 g h_2} + \tfrac{a_4}{A_2}\sqrt{2 g h_4}
+               + \tfrac{\gamma_2 k_2}{A_2} v_2, \\
+    \dot h_3 &= -\tfrac{a_3}{A_3}\sqrt{2 g h_3} + \tfrac{(1-\gamma_2) k_2}{A_3} v_2, \\
+    \dot h_4 &= -\tfrac{a_4}{A_4}\sqrt{2 g h_4} + \tfrac{(1-\gamma_1) k_1}{A_4} v_1.
+
+Everything else in this module (steady states, linearisation, zeros and the
+simulator) is derived from that one definition.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ._checks import as_finite_array, positive
+
+__all__ = [
+    "QuadTankParams",
+    "MINIMUM_PHASE",
+    "NON_MINIMUM_PHASE",
+    "OperatingPoint",
+    "P_MINUS",
+    "P_PLUS",
+    "derivatives",
+    "steady_state",
+    "voltages_for_levels",
+    "Linearization",
+    "linearize",
+    "transmission_zeros",
+    "zeros_closed_form",
+    "is_minimum_phase",
+    "dc_gain",
+    "relative_gain",
+    "MAX_SUBSTEP",
+    "step_function",
+    "simulate",
+]
+
+
+@dataclass(frozen=True)
+class QuadTankParams:
+    """Physical parameters of the quadruple-tank process (Table I).
+
+    The defaults are Table I of the paper, which are Johansson's
+    minimum-phase setting :math:`P_-`.
+
+    Raises
+    ------
+    ValueError
+        If an area, flow constant or ``g`` is not positive and finite, or a
+        valve ratio lies outside [0, 1]. The message names the field.
+
+    Examples
+    --------
+    >>> p = QuadTankParams()
+    >>> p.A1, p.a2, p.gamma1, p.gamma2
+    (28.0, 0.057, 0.7, 0.6)
+    >>> QuadTankParams(gamma1=1.2)
+    Traceback (most recent call last):
+    ...
+    ValueError: gamma1 must lie in [0, 1], got 1.2
+    """
+
+    A1: float = 28.0  # cross-section of tank 1 [cm^2]
+    A2: float = 32.0  # cross-section of tank 2 [cm^2]
+    A3: float = 28.0  # cross-section of tank 3 [cm^2]
+    A4: float = 32.0  # cross-section of tank 4 [cm^2]
+    a1: float = 0.071  # outlet area of tank 1 [cm^2]
+    a2: float = 0.057  # outlet area of tank 2 [cm^2]
+    a3: float = 0.071  # outlet area of tank 3 [cm^2]
+    a4: float = 0.057  # outlet area of tank 4 [cm^2]
+    k1: float = 3.33  # flow constant of pump 1 [cm^3/(V s)]
+    k2: float = 3.35  # flow constant of pump 2 [cm^3/(V s)]
+    gamma1: float = 0.70  # share of pump 1 sent to tank 1 [-]
+    gamma2: float = 0.60  # share of pump 2 sent to tank 2 [-]
+    g: float = 981.0  # gravitational acceleration [cm/s^2]
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f"{f.name} must be a real number, got {value!r}")
+            if f.name.startswith("gamma"):
+                if not np.isfinite(value) or not 0.0 <= value <= 1.0:
+                    raise ValueError(f"{f.name} must lie in [0, 1], got {value!r}")
+            else:
+                positive(value, f.name)
+            object.__setattr__(self, f.name, float(value))
+
+    @property
+    def A(self) -> np.ndarray:
+        """Tank cross-sections ``[A1, A2, A3, A4]`` [cm^2]."""
+        return np.array([self.A1, self.A2, self.A3, self.A4])
+
+    @property
+    def a(self) -> np.ndarray:
+        """Outlet areas ``[a1, a2, a3, a4]`` [cm^2]."""
+        return np.array([self.a1, self.a2, self.a3, self.a4])
+
+    def input_matrix(self) -> np.ndarray:
+        r"""Map from pump voltages to level rates, :math:`\partial\dot h/\partial v` [cm/(V s)].
+
+        The model is affine in ``v``; this matrix is its constant input gain.
+
+        Examples
+        --------
+        >>> QuadTankParams().input_matrix().round(4)
+        array([[0.0832, 0.    ],
+               [0.    , 0.0628],
+               [0.    , 0.0479],
+               [0.0312, 0.    ]])
+        """
+        return _jacobians(self)(np.ones(4), np.zeros(2))[1]
+
+
+#: Table I of the paper: Johansson's minimum-phase setting P-.
+MINIMUM_PHASE = QuadTankParams()
+
+#: Johansson's non-minimum-phase setting P+ (Johansson 2000, Table II).
+NON_MINIMUM_PHASE = QuadTankParams(k1=3.14, k2=3.29, gamma1=0.43, gamma2=0.34)
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A steady operating point: levels ``h`` [cm] held by voltages ``v`` [V]."""
+
+    h: tuple  # levels h1..h4 [cm]
+    v: tuple  # pump voltages v1, v2 [V]
+
+
+#: Johansson's operating point for P-; its levels are the paper's h0.
+P_MINUS = OperatingPoint(h=(12.4, 12.7, 1.8, 1.4), v=(3.00, 3.00))
+#: Johansson's operating point for P+.
+P_PLUS = OperatingPoint(h=(12.6, 13.0, 4.8, 4.9), v=(3.15, 3.15))
+
+
+def _balances(h, v, p: QuadTankParams, sqrt, pos):
+    """The four mass balances, backend-agnostic. The only place the ODE is typed.
+
+    ``h`` and ``v`` are sequences of four and two components; ``sqrt`` and
+    ``pos`` (``max(x, 0)``) come from the backend. Levels below zero count as
+    empty tanks through ``pos``.
+    """
+    h1, h2, h3, h4 = h
+    v1, v2 = v
+    q1 = p.a1 * sqrt(2.0 * p.g * pos(h1))  # outflows [cm^3/s]
+    q2 = p.a2 * sqrt(2.0 * p.g * pos(h2))
+    q3 = p.a3 * sqrt(2.0 * p.g * pos(h3))
+    q4 = p.a4 * sqrt(2.0 * p.g * pos(h4))
+    return (
+        (-q1 + q3 + p.gamma1 * p.k1 * v1) / p.A1,
+        (-q2 + q4 + p.gamma2 * p.k2 * v2) / p.A2,
+        (-q3 + (1.0 - p.gamma2) * p.k2 * v2) / p.A3,
+        (-q4 + (1.0 - p.gamma1) * p.k1 * v1) / p.A4,
+    )
+
+
+def _is_casadi(x) -> bool:
+    return isinstance(x, (ca.SX, ca.MX, ca.DM))
+
+
+def _is_torch(x) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
+    r"""Level rates :math:`\dot h = f(h, v)` of Section III-A [cm/s].
+
+    One definition serves three backends, chosen from the type of ``h``:
+
+    - numpy (default): ``h`` is ``(..., 4)`` and ``v`` is ``(..., 2)``; the
+      leading axes broadcast. NaN or inf input raises ``ValueError``.
+    - CasADi: ``h`` is a 4x1 ``SX``/``MX``/``DM`` and ``v`` 2x1; returns a
+      4x1 expression, for NMPC and automatic differentiation.
+    - torch: ``h`` is a tensor ``(..., 4)`` and ``v`` ``(..., 2)``; returns a
+      differentiable tensor, for the PINN physics loss.
+
+    Levels below 0 count as empty tanks (no outflow).
+
+    Parameters
+    ----------
+    h : array_like, casadi.SX/MX/DM or torch.Tensor
+        Levels h1..h4 [cm].
+    v : array_like, casadi.SX/MX/DM or torch.Tensor
+        Pump voltages v1, v2 [V].
+    params : QuadTankParams
+        Plant parameters; Table I by default.
+
+    Returns
+    -------
+    same type as ``h``
+        The four level rates [cm/s].
+
+    Examples
+    --------
+    Johansson's (rounded) operating point is nearly, not exactly, at rest:
+
+    >>> derivatives(P_MINUS.h, P_MINUS.v).round(4)
+    array([ 0.0049,  0.0006, -0.0071,  0.0003])
+    >>> derivatives(np.zeros((5, 3, 4)), np.ones(2)).shape
+    (5, 3, 4)
+    >>> derivatives([1.0, 1.0, 1.0], [1.0, 1.0])
+    Traceback (most recent call last):
+    ...
+    ValueError: h must have shape (..., 4), got (3,)
+    """
+    if _is_casadi(h) or _is_casadi(v):
+        if h.shape != (4, 1) or v.shape != (2, 1):
+            raise ValueError(f"h must be 4x1 and v 2x1, got {h.shape} and {v.shape}")
+        rates = _balances(
+            [h[i] for i in range(4)], [v[i] for i in range(2)], params,
+            ca.sqrt, lambda x: ca.fmax(x, 0),
+        )
+        return ca.vertcat(*rates)
+    if _is_torch(h):
+        import torch
+
+        if h.shape[-1] != 4 or v.shape[-1] != 2:
+            raise ValueError(f"h must be (..., 4) and v (..., 2), got {tuple(h.shape)} and {tuple(v.shape)}")
+        rates = _balances(h.unbind(-1), v.unbind(-1), params, torch.sqrt, lambda x: torch.clamp(x, min=0.0))
+        return torch.stack(torch.broadcast_tensors(*rates), dim=-1)
+    h = as_finite_array(h, "h", last=4)
+    v = as_finite_array(v, "v", last=2)
+    rates = _balances(np.moveaxis(h, -1, 0), np.moveaxis(v, -1, 0), params, np.sqrt, lambda x: np.maximum(x, 0.0))
+    return np.stack(np.broadcast_arrays(*rates), axis=-1)
+
+
+@functools.lru_cache(maxsize=32)
+def _jacobians(params: QuadTankParams) -> ca.Function:
+    """CasADi function ``(h, v) -> (df/dh, df/dv)`` from the single ODE."""
+    h = ca.SX.sym("h", 4)
+    v = ca.SX.sym("v", 2)
+    f = derivatives(h, v, params)
+    return _NumpyFunction(ca.Function("plant_jacobians", [h, v], [ca.jacobian(f, h), ca.jacobian(f, v)]))
+
+
+class _NumpyFunction:
+    """Wrap a CasADi function so that it returns numpy arrays."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+
+    def __call__(self, *args):
+        out = self.fun(*args)
+        if isinstance(out, (list, tuple)):
+            return tuple(np.array(o) for o in out)
+        return np.array(out)
+
+
+def steady_state(v, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
+    r"""Levels at which constant voltages ``v`` hold the plant at rest [cm].
+
+    Setting :math:`\dot h = 0` gives, tank by tank from the top,
+    :math:`a_3\sqrt{2gh_3} = (1-\gamma_2)k_2v_2`,
+    :math:`a_4\sqrt{2gh_4} = (1-\gamma_1)k_1v_1`, and for the lower tanks
+    :math:`a_1\sqrt{2gh_1} = \gamma_1k_1v_1 + (1-\gamma_2)k_2v_2` and
+    :math:`a_2\sqrt{2gh_2} = \gamma_2k_2v_2 + (1-\gamma_1)k_1v_1`.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., 2)
+        Non-negative pump voltages [V].
+    params : QuadTankParams
+
+    Examples
+    --------
+    >>> steady_state([3.0, 3.0]).round(2)
+    array([12.26, 12.78,  1.63,  1.41])
+    """
+    v = as_finite_array(v, "v", last=2)
+    if np.any(v < 0):
+        raise ValueError("v must be non-negative: a pump cannot run backwards")
+    p = params
+    v1, v2 = v[..., 0], v[..., 1]
+    flows = np.stack(
+        [
+            p.gamma1 * p.k1 * v1 + (1 - p.gamma2) * p.k2 * v2,
+            p.gamma2 * p.k2 * v2 + (1 - p.gamma1) * p.k1 * v1,
+            (1 - p.gamma2) * p.k2 * v2,
+            (1 - p.gamma1) * p.k1 * v1,
+        ],
+        axis=-1,
+    )
+    return (flows / p.a) ** 2 / (2 * p.g)
+
+
+def voltages_for_levels(h1: float, h2: float, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
+    r"""Voltages that hold the lower tanks at ``(h1, h2)`` in steady state [V].
+
+    The steady outflows of the lower tanks are linear in ``v``:
+
+    .. math::
+
+        \begin{bmatrix}\gamma_1k_1 & (1-\gamma_2)k_2\\ (1-\gamma_1)k_1 & \gamma_2k_2\end{bmatrix} v
+        = \begin{bmatrix}a_1\sqrt{2gh_1}\\ a_2\sqrt{2gh_2}\end{bmatrix},
+
+    singular when :math:`\gamma_1 + \gamma_2 = 1`.
+
+    Raises
+    ------
+    ValueError
+        If a level is negative or not finite, the valves make the system
+        singular, or the levels need a negative voltage.
+
+    Examples
+    --------
+    >>> v = voltages_for_levels(12.0, 14.0)
+    >>> np.allclose(steady_state(v)[:2], [12.0, 14.0])
+    True
+    """
+    for name, value in (("h1", h1), ("h2", h2)):
+        if not np.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be a finite non-negative level, got {value!r}")
+    p = params
+    M = np.array([[p.gamma1 * p.k1, (1 - p.gamma2) * p.k2], [(1 - p.gamma1) * p.k1, p.gamma2 * p.k2]])
+    if abs(np.linalg.det(M)) < 1e-12:
+        raise ValueError("gamma1 + gamma2 = 1 makes the steady-state map singular")
+    rhs = np.array([p.a1 * np.sqrt(2 * p.g * h1), p.a2 * np.sqrt(2 * p.g * h2)])
+    v = np.linalg.solve(M, rhs)
+    if np.any(v < -1e-12):
+        raise ValueError(f"levels (h1, h2) = ({h1}, {h2}) need a negative voltage {v.round(4)}")
+    return np.maximum(v, 0.0)
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Jacobian linearisation ``dx' = A dx + B du``, ``dy = C dx`` about ``(h0, v0)``.
+
+    ``C`` selects the controlled levels h1 and h2. When ``dt`` is set, ``A``
+    and ``B`` are the zero-order-hold discretisation over ``dt`` seconds.
+    """
+
+    A: np.ndarray  # state matrix [1/s], or discrete [-]
+    B: np.ndarray  # input matrix [cm/(V s)], or discrete [cm/V]
+    C: np.ndarray  # output selection [-]
+    h0: np.ndarray  # operating levels [cm]
+    v0: np.ndarray  # operating voltages [V]
+    dt: float | None = None  # sampling period [s]; None means continuous time
+
+    def step(self, h, v) -> np.ndarray:
+        """Discrete-time prediction of the next levels from ``h`` and ``v``.
+
+        Only defined for a discretised linearisation.
+        """
+        if self.dt is None:
+            raise ValueError("dt: step() needs a discretised linearisation; pass dt to linearize()")
+        h = as_finite_array(h, "h", last=4)
+        v = as_finite_array(v, "v", last=2)
+        return self.h0 + (h - self.h0) @ self.A.T + (v - self.v0) @ self.B.T
+
+
+def linearize(h0=P_MINUS.h, v0=None, params: QuadTankParams = MINIMUM_PHASE, dt: float | None = None) -> Linearization:
+    r"""Jacobian linearisation of :func:`derivatives` at an operating point.
+
+    The Jacobians come from CasADi's automatic differentiation of the one
+    ODE definition. With ``dt`` the pair ``(A, B)`` is discretised exactly
+    under zero-order hold, :math:`A_d = e^{A\,dt}`,
+    :math:`B_d = \int_0^{dt} e^{A s}\,ds\,B`.
+
+    Parameters
+    ----------
+    h0 : array_like, shape (4,)
+        Operating levels [cm]; all must be positive (the square root is not
+        differentiable at an empty tank).
+    v0 : array_like, shape (2,), optional
+        Operating voltages [V]; by default the ones holding ``h0[:2]``.
+    params : QuadTankParams
+    dt : float, optional
+        Sampling period [s] for the discretisation.
+
+    Examples
+    --------
+    Johansson's time constants :math:`T_i = (A_i/a_i)\sqrt{2h_i/g}`:
+
+    >>> lin = linearize(P_MINUS.h, P_MINUS.v)
+    >>> (-1 / np.diag(lin.A)).round(1)
+    array([62.7, 90.3, 23.9, 30. ])
+    """
+    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
+    if np.any(h0 <= 0):
+        raise ValueError("h0 must be positive in every tank to linearise")
+    v0 = voltages_for_levels(h0[0], h0[1], params) if v0 is None else as_finite_array(v0, "v0", last=2).reshape(2)
+    A, B = _jacobians(params)(h0, v0)
+    C = np.hstack([np.eye(2), np.zeros((2, 2))])
+    if dt is None:
+        return Linearization(A, B, C, h0, v0)
+    positive(dt, "dt")
+    n, m = B.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = A, B
+    E = scipy.linalg.expm(block * dt)
+    return Linearization(E[:n, :n], E[:n, n:], C, h0, v0, float(dt))
+
+
+def transmission_zeros(lin: Linearization) -> np.ndarray:
+    r"""Transmission zeros of ``(A, B, C)`` from v to (h1, h2), continuous time.
+
+    They are the finite generalised eigenvalues of the Rosenbrock pencil
+    :math:`\left(\begin{smallmatrix}A & B\\ C & 0\end{smallmatrix}\right) - s
+    \left(\begin{smallmatrix}I & 0\\ 0 & 0\end{smallmatrix}\right)`.
+
+    Examples
+    --------
+    >>> z = transmission_zeros(linearize(P_MINUS.h, P_MINUS.v))
+    >>> bool(np.all(z.real < 0))
+    True
+    """
+    if lin.dt is not None:
+        raise ValueError("lin: transmission_zeros expects a continuous-time linearisation (dt=None)")
+    n, m = lin.B.shape
+    p = lin.C.shape[0]
+    M = np.block([[lin.A, lin.B], [lin.C, np.zeros((p, m))]])
+    N = np.block([[np.eye(n), np.zeros((n, m))], [np.zeros((p, n + m))]])
+    w = scipy.linalg.eigvals(M, N)
+    z = w[np.isfinite(w)]
+    return z[np.argsort(z.real)]
+
+
+def zeros_closed_form(h0, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
+    r"""Johansson's zeros, the roots of :math:`(1+T_3s)(1+T_4s) = \frac{(1-\gamma_1)(1-\gamma_2)}{\gamma_1\gamma_2}`.
+
+    An independent check on :func:`transmission_zeros` (Johansson 2000, Eq. 4).
+    """
+    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
+    p = params
+    T = p.A / p.a * np.sqrt(2 * h0 / p.g)
+    eta = (1 - p.gamma1) * (1 - p.gamma2) / (p.gamma1 * p.gamma2)
+    z = np.roots([T[2] * T[3], T[2] + T[3], 1 - eta])
+    return z[np.argsort(z.real)]
+
+
+def dc_gain(lin: Linearization) -> np.ndarray:
+    r"""Steady-state gain :math:`G(0) = -C A^{-1} B` from v to (h1, h2) [cm/V].
+
+    Examples
+    --------
+    >>> op = steady_state(P_MINUS.v)
+    >>> dc_gain(linearize(op, P_MINUS.v)).round(2)
+    array([[5.19, 2.98],
+           [2.83, 5.69]])
+    """
+    if lin.dt is not None:
+        raise ValueError("lin: dc_gain expects a continuous-time linearisation (dt=None)")
+    return -lin.C @ np.linalg.solve(lin.A, lin.B)
+
+
+def relative_gain(params: QuadTankParams = MINIMUM_PHASE) -> float:
+    r"""Bristol's relative gain :math:`\lambda = \gamma_1\gamma_2/(\gamma_1+\gamma_2-1)` for the v1-h1 pairing.
+
+    It is the (1, 1) entry of :math:`G(0) \circ G(0)^{-	op}` and depends on
+    the valves only (Johansson 2000). Negative means the diagonal pairing
+    reverses sign when the other loop closes.
+
+    Examples
+    --------
+    >>> round(relative_gain(MINIMUM_PHASE), 3), round(relative_gain(NON_MINIMUM_PHASE), 3)
+    (1.4, -0.636)
+    """
+    s = params.gamma1 + params.gamma2 - 1.0
+    if s == 0:
+        raise ValueError("gamma1 + gamma2 = 1: the relative gain is infinite")
+    return params.gamma1 * params.gamma2 / s
+
+
+def is_minimum_phase(params: QuadTankParams = MINIMUM_PHASE) -> bool:
+    """Johansson's test: the plant is minimum phase iff ``gamma1 + gamma2 > 1``.
+
+    At ``gamma1 + gamma2 = 1`` a zero sits at the origin, which is not
+    minimum phase either.
+
+    Examples
+    --------
+    >>> is_minimum_phase(MINIMUM_PHASE), is_minimum_phase(NON_MINIMUM_PHASE)
+    (True, False)
+    """
+    return params.gamma1 + params.gamma2 > 1.0
+
+
+#: Largest RK4 substep the simulator takes by default [s].
+MAX_SUBSTEP = 0.01
+
+
+def _substeps(dt: float, substeps: int | None) -> int:
+    if substeps is None:
+        return max(1, int(np.ceil(dt / MAX_SUBSTEP - 1e-9)))
+    if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    return int(substeps)
+
+
+def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, substeps: int | None = None) -> ca.Function:
+    """CasADi function ``(h, v) -> h_next`` over ``dt`` seconds with ``v`` held (ZOH).
+
+    Classical Runge-Kutta 4 with ``substeps`` equal steps (by default enough
+    to keep each at most :data:`MAX_SUBSTEP` = 0.01 s); after each
+    substep the levels are clipped at zero, so a draining tank never goes
+    negative. The result is an exact CasADi graph of :func:`derivatives`, so
+    it can be differentiated, mapped (``.mapaccum``) or used inside an NMPC.
+
+    Examples
+    --------
+    >>> F = step_function(dt=0.2)
+    >>> float(F(P_MINUS.h, P_MINUS.v)[0]) - 12.4 < 1e-3
+    True
+    """
+    positive(dt, "dt")
+    return _step_function(params, float(dt), _substeps(dt, substeps))
+
+
+@functools.lru_cache(maxsize=32)
+def _step_function(params: QuadTankParams, dt: float, substeps: int) -> ca.Function:
+    h = ca.SX.sym("h", 4)
+    v = ca.SX.sym("v", 2)
+    s = dt / substeps
+    x = h
+    for _ in range(substeps):
+        k1 = derivatives(x, v, params)
+        k2 = derivatives(x + s / 2 * k1, v, params)
+        k3 = derivatives(x + s / 2 * k2, v, params)
+        k4 = derivatives(x + s * k3, v, params)
+        x = ca.fmax(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4), 0)
+    return ca.Function("plant_step", [h, v], [x], ["h", "v"], ["h_next"])
+
+
+@functools.lru_cache(maxsize=8)
+def _trajectory_function(params: QuadTankParams, dt: float, substeps: int, n: int) -> ca.Function:
+    return _step_function(params, dt, substeps).mapaccum("plant_traj", n)
+
+
+def simulate(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, substeps: int | None = None) -> np.ndarray:
+    """Simulate the plant under zero-order-hold inputs.
+
+    Parameters
+    ----------
+    h0 : array_like, shape (4,)
+        Initial levels [cm], non-negative.
+    v : array_like, shape (N, 2)
+        Voltages [V]; ``v[k]`` is held over ``[k dt, (k+1) dt)``.
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+    substeps : int, optional
+        RK4 substeps per sample (see :func:`step_function`). The default
+        (0.01 s substeps) keeps the 5000 s excitation within 1e-7 cm of an
+        adaptive reference with ``rtol=1e-10``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N + 1, 4)
+        Levels at ``t = 0, dt, ..., N dt`` [cm]; never negative.
+
+    Examples
+    --------
+    >>> h = simulate(P_MINUS.h, np.tile(P_MINUS.v, (2000, 1)), dt=1.0)
+    >>> h.shape, bool(np.allclose(h[-1], steady_state(P_MINUS.v), atol=1e-3))
+    ((2001, 4), True)
+    """
+    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
+    if np.any(h0 < 0):
+        raise ValueError("h0 must be non-negative")
+    v = as_finite_array(v, "v", last=2)
+    if v.ndim != 2:
+        raise ValueError(f"v must have shape (N, 2), got {v.shape}")
+    positive(dt, "dt")
+    n = v.shape[0]
+    out = np.empty((n + 1, 4))
+    out[0] = h0
+    if n:
+        traj = _trajectory_function(params, float(dt), _substeps(dt, substeps), n)
+        out[1:] = np.array(traj(h0, v.T)).T
+    return out

@@ -1,0 +1,130 @@
+"""Figures of the book. Each function returns a matplotlib ``Figure``."""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import FancyArrowPatch, Rectangle
+
+from . import plant
+
+__all__ = ["schematic", "excitation", "filtering", "step_responses"]
+
+_WATER = "#6baed6"
+
+
+def schematic(params: plant.QuadTankParams = plant.MINIMUM_PHASE, levels=plant.P_MINUS.h):
+    """Fig. 1: the quadruple-tank process, drawn to the levels ``levels`` [cm].
+
+    Tanks 3 and 4 sit above tanks 1 and 2 and drain into them. Pump 1 sends
+    the share ``gamma1`` of its flow to tank 1 and the rest to tank 4; pump 2
+    sends ``gamma2`` to tank 2 and the rest to tank 3.
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    height = 20.0  # drawn tank height [cm]
+    width = 2.0
+    pos = {1: (1.0, 1.5), 2: (5.0, 1.5), 3: (1.0, 6.0), 4: (5.0, 6.0)}
+    scale = 3.0 / height
+    for i, (x, y) in pos.items():
+        level = min(max(levels[i - 1], 0.0), height)
+        ax.add_patch(Rectangle((x, y), width, level * scale, color=_WATER, zorder=1))
+        ax.add_patch(Rectangle((x, y), width, 3.0, fill=False, lw=1.6, zorder=2))
+        ax.text(x + width / 2, y + 3.25, f"Tank {i}", ha="center", fontsize=10)
+        ax.text(x + width / 2, y + max(level * scale / 2, 0.4), f"$h_{i}$", ha="center", va="center", fontsize=11)
+    # outlets: 3 -> 1, 4 -> 2, 1 and 2 -> basin
+    for src, dst in ((3, 1), (4, 2)):
+        x, y = pos[src]
+        ax.add_patch(FancyArrowPatch((x + width / 2, y), (x + width / 2, pos[dst][1] + 3.0),
+                                     arrowstyle="-|>", mutation_scale=12, color="C0"))
+        ax.text(x + width / 2 + 0.1, y - 0.35, f"$a_{src}$", fontsize=9)
+    for i in (1, 2):
+        x, y = pos[i]
+        ax.add_patch(FancyArrowPatch((x + width / 2, y), (x + width / 2, 0.4), arrowstyle="-|>",
+                                     mutation_scale=12, color="C0"))
+        ax.text(x + width / 2 + 0.1, y - 0.35, f"$a_{i}$", fontsize=9)
+    ax.add_patch(Rectangle((0.5, 0.0), 7.0, 0.4, color=_WATER, alpha=0.5))
+    ax.text(4.0, 0.12, "basin", ha="center", fontsize=9)
+    # pumps and valves
+    pumps = {1: (3.4, 3.6), 2: (4.6, 3.6)}
+    for j, (px, py) in pumps.items():
+        ax.add_patch(plt.Circle((px, py), 0.3, fill=False, lw=1.5))
+        ax.text(px, py, f"P{j}", ha="center", va="center", fontsize=8)
+        ax.add_patch(FancyArrowPatch((px, 0.4), (px, py - 0.3), arrowstyle="-|>", mutation_scale=10, color="0.4"))
+    g1, g2 = params.gamma1, params.gamma2
+    routes = (
+        ((3.4, 3.9), (pos[1][0] + 1.5, pos[1][1] + 3.0), f"$\\gamma_1 = {g1:.2f}$", "C3"),
+        ((3.4, 3.9), (pos[4][0] + 0.5, pos[4][1] + 3.0), f"$1-\\gamma_1 = {1 - g1:.2f}$", "C3"),
+        ((4.6, 3.9), (pos[2][0] + 0.5, pos[2][1] + 3.0), f"$\\gamma_2 = {g2:.2f}$", "C2"),
+        ((4.6, 3.9), (pos[3][0] + 1.5, pos[3][1] + 3.0), f"$1-\\gamma_2 = {1 - g2:.2f}$", "C2"),
+    )
+    for start, end, label, colour in routes:
+        ax.add_patch(FancyArrowPatch(start, end, arrowstyle="-|>", mutation_scale=11, color=colour,
+                                     connectionstyle="arc3,rad=-0.15", lw=1.3))
+        at = (start[0] + 0.7 * (end[0] - start[0]), start[1] + 0.7 * (end[1] - start[1]))
+        ax.text(*at, label, ha="center", fontsize=8, color=colour,
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=0.5))
+    ax.text(3.0, 2.6, "$v_1$", ha="center", fontsize=10)
+    ax.text(4.95, 2.6, "$v_2$", ha="center", fontsize=10)
+    ax.set_xlim(0.3, 7.7)
+    ax.set_ylim(-0.1, 9.6)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def excitation(data, t_max: float | None = None):
+    """The identification record: commanded and applied inputs, true and measured levels."""
+    mask = slice(None) if t_max is None else data.t <= t_max
+    t = data.t[mask]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for j in range(2):
+        axes[0].plot(t, data.v[mask, j], lw=0.4, alpha=0.5, color=f"C{j}")
+        axes[0].plot(t, data.v_cmd[mask, j], lw=1.2, color=f"C{j}", label=f"$v_{j + 1}$ commanded")
+    axes[0].set_ylabel("voltage [V]")
+    axes[0].legend(loc="upper right", ncol=2, fontsize=8)
+    for ax, tanks in ((axes[1], (0, 1)), (axes[2], (2, 3))):
+        for i in tanks:
+            ax.plot(t, data.h[mask, i], lw=0.3, alpha=0.4, color=f"C{i}")
+            ax.plot(t, data.h_true[mask, i], lw=1.0, color=f"C{i}", label=f"$h_{i + 1}$")
+        ax.set_ylabel("level [cm]")
+        ax.legend(loc="upper right", ncol=2, fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("thin: applied inputs and measured levels (noisy); thick: commanded and true", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def filtering(t, h_true, h_meas, estimates: dict, tank: int = 0, window=None):
+    """Measured, true and filtered levels of one tank, with the estimation error below."""
+    mask = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
+    fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ax.plot(t[mask], h_meas[mask, tank], ".", ms=1.5, color="0.65", label="measured")
+    ax.plot(t[mask], h_true[mask, tank], color="k", lw=1.2, label="true")
+    for k, (name, est) in enumerate(estimates.items()):
+        ax.plot(t[mask], est[mask, tank], lw=1.1, color=f"C{k + 1}", label=name)
+        ax_err.plot(t[mask], est[mask, tank] - h_true[mask, tank], lw=0.8, color=f"C{k + 1}", label=name)
+    ax_err.plot(t[mask], h_meas[mask, tank] - h_true[mask, tank], ".", ms=1.0, color="0.65", zorder=0)
+    ax.set_ylabel(f"$h_{tank + 1}$ [cm]")
+    ax.legend(fontsize=8, loc="best")
+    ax_err.axhline(0, color="k", lw=0.6)
+    ax_err.set_ylabel("error [cm]")
+    ax_err.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def step_responses(t, responses: dict, tank_labels=("$h_1$", "$h_2$", "$h_3$", "$h_4$")):
+    """Level deviations after an input step, one panel per tank, one line per configuration."""
+    fig, axes = plt.subplots(1, 4, figsize=(11, 2.9), sharex=True)
+    for name, dh in responses.items():
+        for i, ax in enumerate(axes):
+            ax.plot(t, dh[:, i], label=name)
+    for i, ax in enumerate(axes):
+        ax.set_title(tank_labels[i])
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("time [s]")
+    axes[0].set_ylabel("level change [cm]")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Build the quadtank book into _build/html, executing every chapter at paper scale.
+set -euo pipefail
+source "$(dirname "$0")/setup.sh"
+unset QUADTANK_FAST
+start=$(date +%s)
+rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute"
+jupyter-book build --all --warningiserror --nitpick --keep-going "$ROOT"
+echo "== book built in $(( $(date +%s) - start )) s: open $ROOT/_build/html/index.html"

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The whole test suite: unit tests and doctests, every chapter under nbval (fast mode),
+# the paper-scale HTML build with warnings as errors, and the built pages in headless Chromium.
+set -euo pipefail
+source "$(dirname "$0")/setup.sh"
+export TQDM_DISABLE=1
+t0=$(date +%s)
+
+echo "== 1/4 unit tests and doctests"
+python -m pytest -q -n 2 tests --ignore=tests/browser --doctest-modules quadtank -p no:cacheprovider
+
+echo "== 2/4 every chapter under nbval (QUADTANK_FAST=1)"
+nbdir="$ROOT/_build/nbval"
+rm -rf "$nbdir" && mkdir -p "$nbdir"
+for md in book/*.md; do
+  if head -n 5 "$md" | grep -q '^jupytext:'; then
+    jupytext --quiet --to notebook --output "$nbdir/$(basename "${md%.md}").ipynb" "$md"
+  fi
+done
+(cd "$nbdir" && QUADTANK_FAST=1 python -m pytest -q --nbval-lax --nbval-current-env -n 2 --dist loadfile \
+   -p no:cacheprovider --nbval-cell-timeout=900 .)
+
+echo "== 3/4 book build at paper scale (warnings are errors)"
+bash "$ROOT/scripts/book.sh"
+
+echo "== 4/4 built pages in headless Chromium"
+if ! command -v chromium >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+  else
+    echo "chromium is missing: install Debian's chromium package (sudo apt-get install chromium)" >&2
+    exit 1
+  fi
+fi
+QUADTANK_HTML="$ROOT/_build/html" python -m pytest -q tests/browser -p no:cacheprovider
+echo "== test suite finished in $(( $(date +%s) - t0 )) s"

@@ -1,0 +1,66 @@
+"""Tests of the Kalman filters of Section V-C."""
+
+import numpy as np
+import pytest
+
+from quadtank import dataset, estimation, plant
+
+
+@pytest.fixture(scope="module")
+def record():
+    return dataset.generate(dataset.ExcitationConfig(duration=1000.0, split=500.0))
+
+
+def scalar_kalman(z, q, r):
+    """Textbook scalar random-walk Kalman filter, written out as the oracle."""
+    x, p = z[0], r
+    out = []
+    for zk in z:
+        p = p + q
+        k = p / (p + r)
+        x = x + k * (zk - x)
+        p = (1 - k) * p
+        out.append(x)
+    return np.array(out)
+
+
+def test_random_walk_filter_is_per_channel_scalar_filter(record):
+    est = estimation.random_walk_filter(record.h[:3000])
+    for i in range(4):
+        np.testing.assert_allclose(est[:, i], scalar_kalman(record.h[:3000, i], 1e-5, 1e-2), rtol=1e-12)
+
+
+def test_random_walk_filter_lags_but_smooths(record):
+    est = estimation.random_walk_filter(record.h)
+    rms = np.sqrt(np.mean((est - record.h_true) ** 2, axis=0))
+    raw = np.sqrt(np.mean((record.h - record.h_true) ** 2, axis=0))
+    assert np.all(rms[2:] < raw[2:])  # slow upper tanks: smoothing wins
+    assert rms[0] > raw[0]  # fast h1: the lag costs more than the noise it removes
+
+
+def test_ekf_beats_raw_and_random_walk(record):
+    ekf = estimation.ekf_filter(record.h, record.v_cmd, record.dt)
+    rw = estimation.random_walk_filter(record.h)
+    e_ekf = np.sqrt(np.mean((ekf - record.h_true) ** 2, axis=0))
+    e_rw = np.sqrt(np.mean((rw - record.h_true) ** 2, axis=0))
+    assert np.all(e_ekf < 0.03)  # under a third of the 0.1 cm sensor noise
+    assert np.all(e_ekf < 0.5 * e_rw)
+
+
+def test_ekf_survives_an_empty_tank():
+    ekf = estimation.PlantEKF([0.0, 0.0, 0.0, 0.0], dt=0.2)
+    for _ in range(20):
+        x = ekf.step([0.0, 0.0, 0.0, 0.0], [0.0, 0.0])
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(ekf.P))
+
+
+def test_ekf_rejects_bad_input():
+    ekf = estimation.PlantEKF(plant.P_MINUS.h, dt=0.2)
+    with pytest.raises(ValueError, match="^z "):
+        ekf.step([np.nan, 1, 1, 1], [1, 1])
+    with pytest.raises(ValueError, match="^u "):
+        ekf.step([1, 1, 1, 1], [1, 1, 1])
+    with pytest.raises(ValueError, match="dt"):
+        estimation.PlantEKF(plant.P_MINUS.h, dt=-1.0)
+    with pytest.raises(ValueError, match="^z "):
+        estimation.random_walk_filter(np.array([[np.inf]]))

@@ -1,0 +1,265 @@
+"""Tests of quadtank.plant: the ODE of Section III-A and Table I."""
+
+import casadi as ca
+import numpy as np
+import pytest
+import torch
+from scipy.integrate import solve_ivp
+
+from quadtank import dataset, plant
+from quadtank.plant import MINIMUM_PHASE, NON_MINIMUM_PHASE, P_MINUS, P_PLUS, QuadTankParams
+
+P = MINIMUM_PHASE
+
+
+def hand_rates(h, v, p=P):
+    """Section III-A typed out independently, scalar by scalar, as the test oracle."""
+    g = p.g
+    s = lambda x: np.sqrt(2 * g * max(x, 0.0))  # noqa: E731
+    return np.array([
+        -p.a1 / p.A1 * s(h[0]) + p.a3 / p.A1 * s(h[2]) + p.gamma1 * p.k1 / p.A1 * v[0],
+        -p.a2 / p.A2 * s(h[1]) + p.a4 / p.A2 * s(h[3]) + p.gamma2 * p.k2 / p.A2 * v[1],
+        -p.a3 / p.A3 * s(h[2]) + (1 - p.gamma2) * p.k2 / p.A3 * v[1],
+        -p.a4 / p.A4 * s(h[3]) + (1 - p.gamma1) * p.k1 / p.A4 * v[0],
+    ])
+
+
+def test_table_one_values():
+    assert (P.A1, P.A2, P.A3, P.A4) == (28.0, 32.0, 28.0, 32.0)
+    assert (P.a1, P.a2, P.a3, P.a4) == (0.071, 0.057, 0.071, 0.057)
+    assert (P.k1, P.k2, P.gamma1, P.gamma2, P.g) == (3.33, 3.35, 0.70, 0.60, 981.0)
+
+
+def test_johansson_non_minimum_phase_setting():
+    assert (NON_MINIMUM_PHASE.k1, NON_MINIMUM_PHASE.k2) == (3.14, 3.29)
+    assert (NON_MINIMUM_PHASE.gamma1, NON_MINIMUM_PHASE.gamma2) == (0.43, 0.34)
+    assert NON_MINIMUM_PHASE.A1 == P.A1
+
+
+@pytest.mark.parametrize("field,value", [
+    ("A1", 0.0), ("A4", -1.0), ("a2", 0.0), ("k1", -3.0), ("g", -9.81), ("g", 0.0),
+    ("gamma1", -0.1), ("gamma2", 1.5), ("a3", float("nan")), ("A2", float("inf")), ("k2", "3"),
+])
+def test_invalid_params_name_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        QuadTankParams(**{field: value})
+
+
+def test_params_are_frozen():
+    with pytest.raises(Exception):
+        P.A1 = 1.0
+
+
+def test_derivatives_match_section_three_a():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        h = rng.uniform(0, 25, 4)
+        v = rng.uniform(0, 6, 2)
+        np.testing.assert_allclose(plant.derivatives(h, v), hand_rates(h, v), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(plant.derivatives(h, v, NON_MINIMUM_PHASE), hand_rates(h, v, NON_MINIMUM_PHASE),
+                                   rtol=1e-13, atol=1e-15)
+
+
+def test_derivatives_broadcast_over_leading_axes():
+    rng = np.random.default_rng(1)
+    h = rng.uniform(0, 20, (3, 5, 4))
+    v = rng.uniform(0, 6, (5, 2))
+    out = plant.derivatives(h, v)
+    assert out.shape == (3, 5, 4)
+    np.testing.assert_allclose(out[2, 3], hand_rates(h[2, 3], v[3]), rtol=1e-13)
+
+
+def test_negative_levels_count_as_empty():
+    h = np.array([-1.0, -0.5, -2.0, -3.0])
+    v = np.array([1.0, 2.0])
+    np.testing.assert_allclose(plant.derivatives(h, v), plant.derivatives(np.zeros(4), v))
+
+
+@pytest.mark.parametrize("h,v,name", [
+    ([np.nan, 1, 1, 1], [1, 1], "h"), ([1, 1, 1, 1], [np.inf, 1], "v"),
+    ([1, 1, 1], [1, 1], "h"), ([1, 1, 1, 1], [1, 1, 1], "v"), ("abcd", [1, 1], "h"),
+])
+def test_derivatives_reject_bad_input(h, v, name):
+    with pytest.raises(ValueError, match=f"^{name} "):
+        plant.derivatives(h, v)
+
+
+def test_casadi_and_torch_backends_share_the_definition():
+    rng = np.random.default_rng(2)
+    h = rng.uniform(0, 20, (20, 4))
+    v = rng.uniform(0, 6, (20, 2))
+    ref = plant.derivatives(h, v)
+    hs, vs = ca.SX.sym("h", 4), ca.SX.sym("v", 2)
+    f = ca.Function("f", [hs, vs], [plant.derivatives(hs, vs)])
+    hm, vm = ca.MX.sym("h", 4), ca.MX.sym("v", 2)
+    fm = ca.Function("f", [hm, vm], [plant.derivatives(hm, vm)])
+    for k in range(20):
+        np.testing.assert_allclose(np.array(f(h[k], v[k])).ravel(), ref[k], rtol=1e-14)
+        np.testing.assert_allclose(np.array(fm(h[k], v[k])).ravel(), ref[k], rtol=1e-14)
+    out = plant.derivatives(torch.tensor(h), torch.tensor(v))
+    assert isinstance(out, torch.Tensor) and out.shape == (20, 4)
+    np.testing.assert_allclose(out.numpy(), ref, rtol=1e-14)
+
+
+def test_torch_backend_is_differentiable():
+    h = torch.tensor([[10.0, 12.0, 2.0, 1.5]], dtype=torch.float64, requires_grad=True)
+    v = torch.tensor([[3.0, 3.0]], dtype=torch.float64)
+    plant.derivatives(h, v).sum().backward()
+    lin = plant.linearize(h.detach().numpy()[0], v.numpy()[0])
+    np.testing.assert_allclose(h.grad.numpy()[0], lin.A.sum(axis=0), rtol=1e-12)
+
+
+def test_steady_state_is_an_equilibrium():
+    for params in (MINIMUM_PHASE, NON_MINIMUM_PHASE):
+        for v in ([3.0, 3.0], [1.0, 5.0], [6.0, 0.5]):
+            hs = plant.steady_state(v, params)
+            assert np.abs(plant.derivatives(hs, v, params)).max() < 1e-12
+
+
+def test_johansson_operating_points_are_nearly_steady():
+    # Johansson (2000) rounds his operating levels; they hold to about 2%.
+    for op, params in ((P_MINUS, MINIMUM_PHASE), (P_PLUS, NON_MINIMUM_PHASE)):
+        np.testing.assert_allclose(plant.steady_state(op.v, params), op.h, rtol=0.13)
+        np.testing.assert_allclose(plant.steady_state(op.v, params)[:2], op.h[:2], rtol=0.03)
+
+
+def test_voltages_for_levels_invert_the_steady_state():
+    for params in (MINIMUM_PHASE, NON_MINIMUM_PHASE):
+        for h1, h2 in ((12.0, 16.0), (15.0, 14.0), (10.0, 10.0)):
+            v = plant.voltages_for_levels(h1, h2, params)
+            np.testing.assert_allclose(plant.steady_state(v, params)[:2], [h1, h2], rtol=1e-12)
+
+
+def test_voltages_for_levels_errors():
+    with pytest.raises(ValueError, match="h1"):
+        plant.voltages_for_levels(-1.0, 10.0)
+    with pytest.raises(ValueError, match="h2"):
+        plant.voltages_for_levels(10.0, np.nan)
+    with pytest.raises(ValueError, match="gamma1 \\+ gamma2 = 1"):
+        plant.voltages_for_levels(10.0, 10.0, QuadTankParams(gamma1=0.5, gamma2=0.5))
+    with pytest.raises(ValueError, match="negative voltage"):
+        plant.voltages_for_levels(1.0, 25.0)  # h2 far above h1 needs v1 < 0
+
+
+def test_linearization_matches_finite_differences():
+    h0, v0 = np.array(P_MINUS.h), np.array(P_MINUS.v)
+    lin = plant.linearize(h0, v0)
+    eps = 1e-6
+    A_fd = np.column_stack([(plant.derivatives(h0 + eps * e, v0) - plant.derivatives(h0 - eps * e, v0)) / (2 * eps)
+                            for e in np.eye(4)])
+    B_fd = np.column_stack([(plant.derivatives(h0, v0 + eps * e) - plant.derivatives(h0, v0 - eps * e)) / (2 * eps)
+                            for e in np.eye(2)])
+    np.testing.assert_allclose(lin.A, A_fd, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(lin.B, B_fd, rtol=1e-7, atol=1e-10)
+
+
+def test_linearization_matches_johansson_closed_form():
+    h0 = np.array(P_MINUS.h)
+    lin = plant.linearize(h0, P_MINUS.v)
+    T = P.A / P.a * np.sqrt(2 * h0 / P.g)
+    A = np.diag(-1 / T)
+    A[0, 2] = P.A3 / (P.A1 * T[2])
+    A[1, 3] = P.A4 / (P.A2 * T[3])
+    np.testing.assert_allclose(lin.A, A, rtol=1e-12)
+    np.testing.assert_allclose(T, [62, 90, 23, 30], rtol=0.04)  # Johansson's (rounded) time constants, P-
+
+
+def test_discretised_linearization_is_zero_order_hold():
+    lin = plant.linearize(P_MINUS.h, P_MINUS.v)
+    dlin = plant.linearize(P_MINUS.h, P_MINUS.v, dt=0.2)
+    # integrate the continuous linear model over one period with v held
+    dx0, du = np.array([0.3, -0.2, 0.1, 0.05]), np.array([0.4, -0.3])
+    sol = solve_ivp(lambda t, x: lin.A @ x + lin.B @ du, (0, 0.2), dx0, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(dlin.A @ dx0 + dlin.B @ du, sol.y[:, -1], atol=1e-12)
+    h = np.array(P_MINUS.h) + dx0
+    np.testing.assert_allclose(dlin.step(h, np.array(P_MINUS.v) + du), np.array(P_MINUS.h) + sol.y[:, -1], atol=1e-12)
+    with pytest.raises(ValueError, match="dt"):
+        lin.step(h, P_MINUS.v)
+
+
+def test_linearize_rejects_empty_tank():
+    with pytest.raises(ValueError, match="h0"):
+        plant.linearize([12.0, 12.0, 0.0, 1.0], [3.0, 3.0])
+
+
+@pytest.mark.parametrize("params,op,minimum_phase", [
+    (MINIMUM_PHASE, P_MINUS, True), (NON_MINIMUM_PHASE, P_PLUS, False)])
+def test_transmission_zeros_match_johansson(params, op, minimum_phase):
+    lin = plant.linearize(op.h, op.v, params)
+    z = plant.transmission_zeros(lin)
+    assert z.size == 2
+    np.testing.assert_allclose(z, plant.zeros_closed_form(op.h, params), rtol=1e-9)
+    assert bool(np.all(z.real < 0)) is minimum_phase
+    assert plant.is_minimum_phase(params) is minimum_phase
+    # the transfer matrix loses rank at each zero
+    for s in z:
+        G = lin.C @ np.linalg.solve(s * np.eye(4) - lin.A, lin.B)
+        assert abs(np.linalg.det(G)) < 1e-10 * np.abs(G).max() ** 2
+
+
+def test_minimum_phase_test_follows_gamma_sum():
+    for g1, g2 in ((0.7, 0.6), (0.43, 0.34), (0.9, 0.2), (0.2, 0.7)):
+        params = QuadTankParams(gamma1=g1, gamma2=g2)
+        h0 = plant.steady_state([3.0, 3.0], params)
+        z = plant.transmission_zeros(plant.linearize(h0, [3.0, 3.0], params))
+        assert plant.is_minimum_phase(params) == bool(np.all(z.real < 0)) == (g1 + g2 > 1)
+
+
+def test_simulator_matches_solve_ivp_over_the_paper_excitation():
+    """Simulator accuracy over the 5000 s excitation of Section V-B: within 1e-6 cm of rtol=1e-10."""
+    data = dataset.generate()
+    v = data.v[:-1]
+    ref = np.empty_like(data.h_true)
+    ref[0] = x = np.array(data.h_true[0])
+
+    def rhs(t, h, v1, v2):
+        return plant._balances(h, (v1, v2), P, np.sqrt, lambda x: np.maximum(x, 0.0))
+
+    for k in range(v.shape[0]):
+        x = solve_ivp(rhs, (0.0, data.dt), x, method="DOP853", rtol=1e-10, atol=1e-12, args=tuple(v[k])).y[:, -1]
+        ref[k + 1] = x
+    err = np.abs(data.h_true - ref).max()
+    assert err < 1e-6, err
+    assert data.h_true.min() >= 0.0
+    assert data.h_true[:, 3].min() < 1e-3  # the record does drain a tank: the clip is exercised
+
+
+def test_simulator_never_goes_negative_when_draining():
+    h = plant.simulate([0.5, 0.5, 0.5, 0.5], np.zeros((400, 2)), dt=0.5)
+    assert h.min() == 0.0
+    np.testing.assert_array_equal(h[-1], 0.0)
+
+
+def test_simulator_input_checks():
+    with pytest.raises(ValueError, match="h0"):
+        plant.simulate([1.0, -1.0, 1.0, 1.0], np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="v"):
+        plant.simulate(P_MINUS.h, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="v"):
+        plant.simulate(P_MINUS.h, np.full((3, 2), np.nan))
+    with pytest.raises(ValueError, match="dt"):
+        plant.simulate(P_MINUS.h, np.zeros((3, 2)), dt=0.0)
+    with pytest.raises(ValueError, match="substeps"):
+        plant.step_function(dt=0.1, substeps=0)
+
+
+def test_step_function_is_one_simulator_step():
+    F = plant.step_function(dt=0.2)
+    v = np.array([[2.0, 4.0], [5.0, 1.0]])
+    h = plant.simulate(P_MINUS.h, v, dt=0.2)
+    x1 = np.array(F(P_MINUS.h, v[0])).ravel()
+    np.testing.assert_allclose(x1, h[1], rtol=1e-14)
+    np.testing.assert_allclose(np.array(F(x1, v[1])).ravel(), h[2], rtol=1e-14)
+
+
+@pytest.mark.parametrize("params,op", [(MINIMUM_PHASE, P_MINUS), (NON_MINIMUM_PHASE, P_PLUS)])
+def test_relative_gain_equals_rga_of_dc_gain(params, op):
+    hs = plant.steady_state(op.v, params)
+    G0 = plant.dc_gain(plant.linearize(hs, op.v, params))
+    # the dc gain is the slope of the steady-state map
+    eps = 1e-6
+    fd = np.column_stack([(plant.steady_state(np.add(op.v, eps * e), params)[:2]
+                           - plant.steady_state(np.subtract(op.v, eps * e), params)[:2]) / (2 * eps) for e in np.eye(2)])
+    np.testing.assert_allclose(G0, fd, rtol=1e-7)
+    rga = G0 * np.linalg.inv(G0).T
+    assert rga[0, 0] == pytest.approx(plant.relative_gain(params), rel=1e-12)
