@@ -19,8 +19,9 @@ import functools
 import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from tqdm.auto import tqdm
 
-from . import plant
+from . import plant, settings
 from ._checks import as_finite_array, positive
 
 __all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "PlantEKF", "ekf_filter"]
@@ -152,7 +153,7 @@ def _identity_jacobian(x):
 
 
 def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-               q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
+               q: float = PAPER_Q, r: float = PAPER_R, progress: bool | None = None) -> np.ndarray:
     """Run :class:`PlantEKF` over a record.
 
     ``v[k]`` is the input held over ``[t_k, t_{k+1})``; the filter starts at
@@ -164,6 +165,8 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
         Measured levels [cm].
     v : array_like, shape (n, 2)
         Inputs the filter believes were applied [V] (the commanded ones).
+    progress : bool, optional
+        Show a progress bar; by default on, except in tests and fast mode.
     """
     z = as_finite_array(z, "z", last=4)
     v = as_finite_array(v, "v", last=2)
@@ -171,9 +174,9 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
         raise ValueError(f"z and v must have shapes (n, 4) and (n, 2), got {z.shape} and {v.shape}")
     ekf = PlantEKF(z[0], dt, params, q, r)
     out = np.empty_like(z)
-    out[0] = z[0]
     ekf.update(z[0].reshape(4, 1), HJacobian=_identity_jacobian, Hx=_identity)
     out[0] = ekf.x[:, 0]
-    for k in range(1, z.shape[0]):
+    show = not settings.progress_disabled() if progress is None else progress
+    for k in tqdm(range(1, z.shape[0]), desc="EKF", unit="sample", disable=not show, mininterval=1.0):
         out[k] = ekf.step(z[k], v[k - 1])
     return out

@@ -220,6 +220,8 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
     ValueError: h must have shape (..., 4), got (3,)
     """
     if _is_casadi(h) or _is_casadi(v):
+        h = h if _is_casadi(h) else ca.DM(as_finite_array(h, "h", last=4).reshape(-1, 1))
+        v = v if _is_casadi(v) else ca.DM(as_finite_array(v, "v", last=2).reshape(-1, 1))
         if h.shape != (4, 1) or v.shape != (2, 1):
             raise ValueError(f"h must be 4x1 and v 2x1, got {h.shape} and {v.shape}")
         rates = _balances(
@@ -230,6 +232,7 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
     if _is_torch(h):
         import torch
 
+        v = torch.as_tensor(v, dtype=h.dtype, device=h.device)
         if h.shape[-1] != 4 or v.shape[-1] != 2:
             raise ValueError(f"h must be (..., 4) and v (..., 2), got {tuple(h.shape)} and {tuple(v.shape)}")
         rates = _balances(h.unbind(-1), v.unbind(-1), params, torch.sqrt, lambda x: torch.clamp(x, min=0.0))
@@ -339,10 +342,13 @@ def voltages_for_levels(h1: float, h2: float, params: QuadTankParams = MINIMUM_P
 
 @dataclass(frozen=True)
 class Linearization:
-    """Jacobian linearisation ``dx' = A dx + B du``, ``dy = C dx`` about ``(h0, v0)``.
+    """First-order model ``d(dh)/dt = A dh + B dv + f0``, ``dy = C dh`` about ``(h0, v0)``.
 
-    ``C`` selects the controlled levels h1 and h2. When ``dt`` is set, ``A``
-    and ``B`` are the zero-order-hold discretisation over ``dt`` seconds.
+    ``dh = h - h0`` and ``dv = v - v0``; ``f0 = f(h0, v0)`` is zero at an
+    equilibrium and keeps the model exact to first order elsewhere. ``C``
+    selects the controlled levels h1 and h2. When ``dt`` is set, ``A``,
+    ``B`` and ``d`` are the zero-order-hold discretisation over ``dt``
+    seconds: ``dh+ = A dh + B dv + d``.
     """
 
     A: np.ndarray  # state matrix [1/s], or discrete [-]
@@ -350,7 +356,9 @@ class Linearization:
     C: np.ndarray  # output selection [-]
     h0: np.ndarray  # operating levels [cm]
     v0: np.ndarray  # operating voltages [V]
+    f0: np.ndarray  # level rates at the operating point, f(h0, v0) [cm/s]
     dt: float | None = None  # sampling period [s]; None means continuous time
+    d: np.ndarray | None = None  # discrete drift over one period [cm]; None in continuous time
 
     def step(self, h, v) -> np.ndarray:
         """Discrete-time prediction of the next levels from ``h`` and ``v``.
@@ -361,16 +369,19 @@ class Linearization:
             raise ValueError("dt: step() needs a discretised linearisation; pass dt to linearize()")
         h = as_finite_array(h, "h", last=4)
         v = as_finite_array(v, "v", last=2)
-        return self.h0 + (h - self.h0) @ self.A.T + (v - self.v0) @ self.B.T
+        return self.h0 + (h - self.h0) @ self.A.T + (v - self.v0) @ self.B.T + self.d
 
 
 def linearize(h0=P_MINUS.h, v0=None, params: QuadTankParams = MINIMUM_PHASE, dt: float | None = None) -> Linearization:
     r"""Jacobian linearisation of :func:`derivatives` at an operating point.
 
     The Jacobians come from CasADi's automatic differentiation of the one
-    ODE definition. With ``dt`` the pair ``(A, B)`` is discretised exactly
-    under zero-order hold, :math:`A_d = e^{A\,dt}`,
-    :math:`B_d = \int_0^{dt} e^{A s}\,ds\,B`.
+    ODE definition. With ``dt`` the model is discretised exactly under
+    zero-order hold, :math:`A_d = e^{A\,dt}`,
+    :math:`B_d = \int_0^{dt} e^{A s}\,ds\,B` and
+    :math:`d = \int_0^{dt} e^{A s}\,ds\,f_0`. The drift :math:`f_0 = f(h_0, v_0)`
+    vanishes at an equilibrium; at any other point (such as Johansson's
+    rounded levels) it keeps the prediction exact to first order.
 
     Parameters
     ----------
@@ -396,15 +407,16 @@ def linearize(h0=P_MINUS.h, v0=None, params: QuadTankParams = MINIMUM_PHASE, dt:
         raise ValueError("h0 must be positive in every tank to linearise")
     v0 = voltages_for_levels(h0[0], h0[1], params) if v0 is None else as_finite_array(v0, "v0", last=2).reshape(2)
     A, B = _jacobians(params)(h0, v0)
+    f0 = derivatives(h0, v0, params)
     C = np.hstack([np.eye(2), np.zeros((2, 2))])
     if dt is None:
-        return Linearization(A, B, C, h0, v0)
+        return Linearization(A, B, C, h0, v0, f0)
     positive(dt, "dt")
     n, m = B.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = A, B
+    block = np.zeros((n + m + 1, n + m + 1))
+    block[:n, :n], block[:n, n:n + m], block[:n, -1] = A, B, f0
     E = scipy.linalg.expm(block * dt)
-    return Linearization(E[:n, :n], E[:n, n:], C, h0, v0, float(dt))
+    return Linearization(E[:n, :n], E[:n, n:n + m], C, h0, v0, f0, float(dt), E[:n, -1])
 
 
 def transmission_zeros(lin: Linearization) -> np.ndarray:

@@ -169,12 +169,35 @@ def test_discretised_linearization_is_zero_order_hold():
     dlin = plant.linearize(P_MINUS.h, P_MINUS.v, dt=0.2)
     # integrate the continuous linear model over one period with v held
     dx0, du = np.array([0.3, -0.2, 0.1, 0.05]), np.array([0.4, -0.3])
-    sol = solve_ivp(lambda t, x: lin.A @ x + lin.B @ du, (0, 0.2), dx0, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(dlin.A @ dx0 + dlin.B @ du, sol.y[:, -1], atol=1e-12)
+    # Johansson's rounded levels are not an equilibrium: the drift f0 must be carried
+    assert np.abs(lin.f0).max() > 1e-3
+    sol = solve_ivp(lambda t, x: lin.A @ x + lin.B @ du + lin.f0, (0, 0.2), dx0, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(dlin.A @ dx0 + dlin.B @ du + dlin.d, sol.y[:, -1], atol=1e-12)
     h = np.array(P_MINUS.h) + dx0
     np.testing.assert_allclose(dlin.step(h, np.array(P_MINUS.v) + du), np.array(P_MINUS.h) + sol.y[:, -1], atol=1e-12)
     with pytest.raises(ValueError, match="dt"):
         lin.step(h, P_MINUS.v)
+
+
+def test_discrete_linearization_is_first_order_accurate():
+    """Away from equilibrium the affine model errs only to second order in the deviation."""
+    F = plant.step_function(dt=0.2)
+    dlin = plant.linearize(P_MINUS.h, P_MINUS.v, dt=0.2)
+    errs = []
+    for eps in (0.1, 0.05):
+        h = np.array(P_MINUS.h) + eps * np.array([1.0, -1.0, 0.5, 0.5])
+        v = np.array(P_MINUS.v) + eps * np.array([1.0, 1.0])
+        errs.append(np.abs(dlin.step(h, v) - np.array(F(h, v)).ravel()).max())
+    assert errs[0] < 1e-4 and 3.0 < errs[0] / errs[1] < 5.0  # quadratic: halving eps quarters the error
+
+
+def test_mixed_backend_inputs():
+    hs = ca.SX.sym("h", 4)
+    expr = plant.derivatives(hs, [3.0, 3.0])
+    f = ca.Function("f", [hs], [expr])
+    np.testing.assert_allclose(np.array(f(P_MINUS.h)).ravel(), plant.derivatives(P_MINUS.h, P_MINUS.v), rtol=1e-12)
+    out = plant.derivatives(torch.tensor(P_MINUS.h, dtype=torch.float64), np.array(P_MINUS.v))
+    np.testing.assert_allclose(out.numpy(), plant.derivatives(P_MINUS.h, P_MINUS.v), rtol=1e-12)
 
 
 def test_linearize_rejects_empty_tank():
