@@ -114,17 +114,24 @@ def filtering(t, h_true, h_meas, estimates: dict, tank: int = 0, window=None):
     return fig
 
 
-def step_responses(t, responses: dict, tank_labels=("$h_1$", "$h_2$", "$h_3$", "$h_4$")):
-    """Level deviations after an input step, one panel per tank, one line per configuration."""
+def step_responses(t, nonlinear: dict, linearised: dict | None = None,
+                   tank_labels=("$h_1$", "$h_2$", "$h_3$", "$h_4$")):
+    """Level deviations after an input step, one panel per tank.
+
+    ``nonlinear`` maps a configuration name to its ``(n, 4)`` deviations, drawn
+    solid; ``linearised``, with the same keys, is drawn dashed in the same colour.
+    """
     fig, axes = plt.subplots(1, 4, figsize=(11, 2.9), sharex=True)
-    for name, dh in responses.items():
+    for k, (name, dh) in enumerate(nonlinear.items()):
         for i, ax in enumerate(axes):
-            ax.plot(t, dh[:, i], label=name)
+            ax.plot(t, dh[:, i], color=f"C{k}", label=f"{name}, nonlinear")
+            if linearised is not None:
+                ax.plot(t, linearised[name][:, i], "--", color=f"C{k}", label=f"{name}, linearised")
     for i, ax in enumerate(axes):
         ax.set_title(tank_labels[i])
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel("time [s]")
     axes[0].set_ylabel("level change [cm]")
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     return fig
