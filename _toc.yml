@@ -2,4 +2,5 @@ format: jb-book
 root: book/intro
 chapters:
   - file: book/plant
+  - file: book/identification
   - file: book/bibliography

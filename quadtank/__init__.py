@@ -8,6 +8,15 @@ The package behind the book. Its modules are named after ideas:
 - :mod:`quadtank.dataset` -- the identification record (Section V-B);
 - :mod:`quadtank.estimation` -- Kalman filtering (Section V-C);
 - :mod:`quadtank.metrics` -- RMSE, MAE, NRMSE and VAF;
+- :mod:`quadtank.models` -- the interface every prediction model shares
+  (numpy and CasADi steps), the plant as an oracle, the linearisation;
+- :mod:`quadtank.koopman` -- lifting dictionaries, bilinear and linear
+  Koopman realisations (Section IV-A);
+- :mod:`quadtank.pinn` -- the physics-informed network (Section IV-B);
+- :mod:`quadtank.evaluation` -- scoring at one step, one horizon, free run;
+- :mod:`quadtank.identification` -- the experiment of Sections V-C to V-E;
+- :mod:`quadtank.tuning` -- Optuna studies (Table II);
+- :mod:`quadtank.cache` -- trained models on disk;
 - :mod:`quadtank.plotting` -- the book's figures;
 - :mod:`quadtank.settings` -- the test-only fast mode.
 """

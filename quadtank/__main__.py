@@ -4,6 +4,10 @@ Commands
 --------
 data
     Generate the identification record of Section V-B and write it as CSV.
+identify
+    Fit the four surrogates and the oracle and print Table III (Section V-E).
+tune
+    Run (or resume) an Optuna study of the Koopman or PINN settings.
 """
 
 from __future__ import annotations
@@ -11,6 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+
+import math
 
 from . import dataset
 
@@ -24,6 +30,74 @@ def _data(args) -> int:
     return 0
 
 
+def _finite(x):
+    """JSON has no inf/NaN: a diverged score is written as null."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _setup(args):
+    from . import identification
+
+    config = dataset.ExcitationConfig.fast(seed=args.seed) if args.fast else dataset.ExcitationConfig(seed=args.seed)
+    setup = identification.Setup(protocol=getattr(args, "protocol", "holdout"), filter=args.filter)
+    return dataset.generate(config), (setup.fast() if args.fast else setup)
+
+
+def _identify(args) -> int:
+    from . import identification
+
+    data, setup = _setup(args)
+    ident, res = identification.identify(data, setup, use_cache=not args.no_cache, progress=not args.json)
+    keep = ("rmse", "mae", "nrmse", "vaf")
+    pick = lambda table: {m: {t: {k: s[k] for k in keep} for t, s in tanks.items()} for m, tanks in table.items()}  # noqa: E731
+    spectra = identification.spectra(ident.models["bilinear_koopman"])
+    out = {
+        "protocol": setup.protocol, "seed": args.seed, "filter": setup.filter, "fast": bool(args.fast),
+        "dt_s": ident.models["bilinear_koopman"].dt,
+        "n_observables": ident.models["bilinear_koopman"].n_state,
+        "spectral_radius": spectra["spectral_radius"],
+        "worst_spectral_radius": spectra["worst_spectral_radius"],
+        "models": pick(res["headline"]),
+        "headline_depth": res["headline_depth"],
+        "depths": {d: pick(table) for d, table in res["depths"].items()},
+        "fit_seconds": ident.timings,
+    }
+    if args.json:
+        print(json.dumps(_finite(out)))
+    else:
+        print(f"protocol {setup.protocol}, filter {setup.filter}, seed {args.seed}, n_obs {out['n_observables']}, "
+              f"rho(A) {out['spectral_radius']:.5f}, worst rho {out['worst_spectral_radius']:.5f}")
+        for name, tanks in out["models"].items():
+            cells = "  ".join(f"{t} {s['rmse']:.4f} cm {s['vaf']:7.2f} %" for t, s in tanks.items())
+            print(f"{name:17s} [{out['headline_depth'][name]}]  {cells}")
+    return 0
+
+
+def _tune(args) -> int:
+    from . import identification, tuning
+
+    data, setup = _setup(args)
+    h_est = identification.estimate(data, setup.filter)
+    if args.model == "koopman":
+        study = tuning.tune_koopman(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
+                                    seed=args.seed, progress=not args.json)
+    else:
+        kw = dict(adam_epochs=40, lbfgs_iterations=10) if args.fast else {}
+        study = tuning.tune_pinn(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
+                                 seed=args.seed, progress=not args.json, **kw)
+    complete = [t for t in study.trials if t.value is not None]
+    out = {"study": study.study_name, "trials": len(complete), "best_value": study.best_value,
+           "best_params": study.best_params, "first_trial": {"params": complete[0].params, "value": complete[0].value}}
+    print(json.dumps(_finite(out)) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of ``python -m quadtank``."""
     parser = argparse.ArgumentParser(prog="python -m quadtank", description=__doc__.splitlines()[0])
@@ -32,6 +106,27 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="CSV file to write")
     p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="MT19937 seed (default 100)")
     p.set_defaults(func=_data)
+
+    def common(p):
+        p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="dataset seed (default 100)")
+        p.add_argument("--filter", choices=("random_walk", "ekf", "none"), default="random_walk",
+                       help="level estimates the models are fitted on (default: the paper's random-walk filter)")
+        p.add_argument("--fast", action="store_true", help="short record and schedule (for tests only)")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("identify", help="fit and score the surrogates (Table III)")
+    p.add_argument("--protocol", choices=("paper", "holdout"), default="paper")
+    p.add_argument("--no-cache", action="store_true", help="retrain the PINN even if a cached one exists")
+    common(p)
+    p.set_defaults(func=_identify)
+
+    p = sub.add_parser("tune", help="run or resume an Optuna study")
+    p.add_argument("--model", choices=("koopman", "pinn"), required=True)
+    p.add_argument("--trials", type=int, default=40, help="completed trials the study should hold")
+    p.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite in the cache folder)")
+    p.add_argument("--study-name", default=None)
+    common(p)
+    p.set_defaults(func=_tune)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

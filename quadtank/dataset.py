@@ -22,7 +22,7 @@ import numpy as np
 from . import plant, signals
 from ._checks import as_finite_array, positive
 
-__all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS"]
+__all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS", "transitions", "block_average"]
 
 #: CSV columns, in order.
 COLUMNS = ("t", "v1_cmd", "v2_cmd", "v1", "v2", "h1_true", "h2_true", "h3_true", "h4_true", "h1", "h2", "h3", "h4")
@@ -173,3 +173,67 @@ def generate(config: ExcitationConfig = ExcitationConfig(), params: plant.QuadTa
     h_true = plant.simulate(config.h0, v[:-1], config.dt, params)
     h = signals.add_noise(rng, h_true, config.sigma_y, low=0.0)
     return IdentificationData(t, v_cmd, v, h_true, h, config.split)
+
+
+def block_average(u, stride: int) -> np.ndarray:
+    """Mean of ``u`` over consecutive blocks of ``stride`` samples (a trailing partial block is dropped).
+
+    This is the input a model sampled every ``stride`` data periods sees: the
+    zero-order-hold value equivalent, to first order, to the varying input
+    the plant really received over the block.
+
+    Examples
+    --------
+    >>> block_average(np.arange(10.0).reshape(5, 2), 2)
+    array([[1., 2.],
+           [5., 6.]])
+    """
+    stride = _stride(stride)
+    u = as_finite_array(u, "u")
+    n = (u.shape[0] // stride) * stride
+    return u[:n].reshape((-1, stride) + u.shape[1:]).mean(axis=1)
+
+
+def transitions(h, u, stride: int = 1):
+    """Every transition ``(h_k, mean(u_k..u_{k+stride-1}), h_{k+stride})`` of a record.
+
+    All ``n - stride`` starting samples are used, so a model of period
+    ``stride * dt`` is fitted on every data sample, not one in ``stride``.
+
+    Parameters
+    ----------
+    h : array_like, shape (n, n_x)
+        Levels (or any states) at the data period.
+    u : array_like, shape (n, m) or (n - 1, m)
+        Inputs; ``u[k]`` is applied over ``[t_k, t_{k+1})``.
+    stride : int
+        Samples per model step.
+
+    Returns
+    -------
+    h0, u_bar, h1 : numpy.ndarray
+        Shapes ``(n - stride, n_x)``, ``(n - stride, m)``, ``(n - stride, n_x)``.
+
+    Examples
+    --------
+    >>> h0, ub, h1 = transitions(np.arange(5.0)[:, None], np.arange(5.0)[:, None], 2)
+    >>> h0.ravel(), ub.ravel(), h1.ravel()
+    (array([0., 1., 2.]), array([0.5, 1.5, 2.5]), array([2., 3., 4.]))
+    """
+    stride = _stride(stride)
+    h = as_finite_array(h, "h")
+    u = as_finite_array(u, "u")
+    if h.ndim != 2 or u.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
+        raise ValueError(f"h and u must have shapes (n, n_x) and (n or n-1, m), got {h.shape} and {u.shape}")
+    n = h.shape[0] - stride
+    if n < 1:
+        raise ValueError(f"stride: a record of {h.shape[0]} samples has no transition of {stride} samples")
+    c = np.cumsum(np.vstack([np.zeros((1, u.shape[1])), u[: h.shape[0] - 1]]), axis=0)
+    u_bar = (c[stride: stride + n] - c[:n]) / stride
+    return h[:n], u_bar, h[stride: stride + n]
+
+
+def _stride(stride) -> int:
+    if isinstance(stride, bool) or int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be a positive integer, got {stride!r}")
+    return int(stride)

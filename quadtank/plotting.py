@@ -8,7 +8,8 @@ from matplotlib.patches import FancyArrowPatch, Rectangle
 
 from . import plant
 
-__all__ = ["schematic", "excitation", "filtering", "step_responses"]
+__all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
+           "koopman_spectra", "error_vs_depth"]
 
 _WATER = "#6baed6"
 
@@ -133,5 +134,111 @@ def step_responses(t, nonlinear: dict, linearised: dict | None = None,
         ax.set_xlabel("time [s]")
     axes[0].set_ylabel("level change [cm]")
     axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+_MODEL_STYLE = {
+    "bilinear_koopman": ("Bilinear Koopman", "C0", "-"),
+    "linear_koopman": ("Linear Koopman", "C2", "--"),
+    "linearization": ("State-space linearisation", "C3", ":"),
+    "pinn": ("PINN", "C1", "-."),
+    "oracle": ("Oracle (true plant)", "C7", "-"),
+}
+
+
+def _style(name):
+    return _MODEL_STYLE.get(name, (name, None, "-"))
+
+
+def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: float = 2.0):
+    """Fig. 2: free runs of every model against the true levels, one panel per tank.
+
+    ``inset`` is a ``(t0, t1)`` window drawn magnified inside each panel.
+    Diverged (non-finite) stretches are simply not drawn.
+    """
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(t, h_true[:, i], color="k", lw=1.6, label="true level")
+        lo, hi = np.nanmin(h_true[:, i]), np.nanmax(h_true[:, i])
+        for name, pred in predictions.items():
+            label, color, ls = _style(name)
+            ax.plot(t, pred[:, i], color=color, ls=ls, lw=1.0, label=label)
+        ax.set_ylim(lo - ylim_pad, hi + ylim_pad)
+        ax.set_ylabel(f"$h_{i + 1}$ [cm]")
+        if inset is not None:
+            sub = ax.inset_axes([0.70, 0.55, 0.28, 0.42])
+            m = (t >= inset[0]) & (t <= inset[1])
+            sub.plot(t[m], h_true[m, i], color="k", lw=1.6)
+            for name, pred in predictions.items():
+                _, color, ls = _style(name)
+                sub.plot(t[m], pred[m, i], color=color, ls=ls, lw=1.0)
+            ylo, yhi = np.nanmin(h_true[m, i]), np.nanmax(h_true[m, i])
+            pad = 0.25 * (yhi - ylo) + 0.05
+            sub.set_xlim(*inset)
+            sub.set_ylim(ylo - pad, yhi + pad)
+            sub.tick_params(labelsize=7)
+            ax.indicate_inset_zoom(sub, edgecolor="0.4")
+    axes[0].legend(fontsize=8, ncol=3, loc="upper left")
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def loss_curves(history):
+    """PINN training: total, data, physics and initial-condition losses over Adam then L-BFGS."""
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    n_adam = len(history.adam["total"])
+    for k, key in enumerate(("total", "data", "phys", "ic")):
+        series = np.concatenate([history.adam[key], history.lbfgs[key]])
+        ax.semilogy(np.arange(series.size), series, color=f"C{k}", lw=1.0, label=key)
+    ax.axvline(n_adam, color="k", lw=0.7, ls="--")
+    ax.text(n_adam, ax.get_ylim()[1], " L-BFGS", va="top", fontsize=8)
+    ax.set_xlabel("Adam epoch, then L-BFGS function evaluation")
+    ax.set_ylabel("loss (scaled units)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def koopman_spectra(matrices: dict):
+    """Eigenvalues of Koopman state matrices, with the unit circle and a zoom near 1."""
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(10, 4.3))
+    theta = np.linspace(0, 2 * np.pi, 400)
+    for a in (ax, zoom):
+        a.plot(np.cos(theta), np.sin(theta), color="k", lw=0.7)
+        a.axhline(0, color="0.8", lw=0.5)
+        a.axvline(0, color="0.8", lw=0.5)
+    for k, (name, M) in enumerate(matrices.items()):
+        ev = np.linalg.eigvals(M)
+        for a in (ax, zoom):
+            a.plot(ev.real, ev.imag, "o", ms=4, mfc="none", color=f"C{k}", label=name)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re λ")
+    ax.set_ylabel("Im λ")
+    ax.legend(fontsize=7, loc="lower left")
+    zoom.set_xlim(0.95, 1.02)
+    zoom.set_ylim(-0.035, 0.035)
+    zoom.set_xlabel("Re λ (near 1)")
+    fig.tight_layout()
+    return fig
+
+
+def error_vs_depth(curves: dict, horizon: int | None = None, dt: float = 0.2):
+    """Mean RMSE over the tanks against prediction depth, one line per model.
+
+    ``curves`` maps a model name to ``(steps, rmse)``; ``horizon`` marks the NMPC horizon.
+    """
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name, (steps, err) in curves.items():
+        label, color, ls = _style(name)
+        err = np.where(np.isfinite(err), err, np.nan)
+        ax.loglog(np.asarray(steps) * dt, err, marker="o", ms=3, color=color, ls=ls, label=label)
+    if horizon is not None:
+        ax.axvline(horizon * dt, color="k", lw=0.7, ls="--")
+        ax.text(horizon * dt, ax.get_ylim()[1], " NMPC horizon", va="top", fontsize=8)
+    ax.set_xlabel("prediction depth [s]")
+    ax.set_ylabel("mean RMSE over tanks [cm]")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     return fig

@@ -3,6 +3,8 @@
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
 unset QUADTANK_FAST
+# trained models and Optuna studies live with the build, so a fresh clone measures the full cost
+export QUADTANK_CACHE="${QUADTANK_CACHE:-$ROOT/_build/cache}"
 start=$(date +%s)
 rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute"
 jupyter-book build --all --warningiserror --nitpick --keep-going "$ROOT"

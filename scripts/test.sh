@@ -17,7 +17,7 @@ for md in book/*.md; do
     jupytext --quiet --to notebook --output "$nbdir/$(basename "${md%.md}").ipynb" "$md"
   fi
 done
-(cd "$nbdir" && QUADTANK_FAST=1 python -m pytest -q --nbval-lax --nbval-current-env -n 2 --dist loadfile \
+(cd "$nbdir" && QUADTANK_FAST=1 QUADTANK_CACHE="$nbdir/cache" python -m pytest -q --nbval-lax --nbval-current-env -n 2 --dist loadfile \
    -p no:cacheprovider --nbval-cell-timeout=900 .)
 
 echo "== 3/4 book build at paper scale (warnings are errors)"

@@ -1,0 +1,135 @@
+r"""Scoring a model's predictions at three depths (Section V-E, Table III).
+
+All functions work on a record resampled to the model's period (see
+:func:`resample`): estimates ``h_est`` (what a controller would know),
+inputs ``u`` held over each step, and the true levels ``h_true`` the
+predictions are scored against.
+
+- :func:`one_step`: from every estimate, one step ahead;
+- :func:`k_step`: from every estimate, ``k`` steps ahead (``k = 25`` at
+  0.2 s is the NMPC horizon of 5 s);
+- :func:`free_run`: from the first estimate, through the whole record.
+
+:func:`score` turns predictions into per-tank RMSE, MAE, NRMSE and VAF. A
+prediction that diverges (non-finite, or beyond :data:`DIVERGED` cm) is
+reported as diverged rather than raising.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import dataset, metrics
+from ._checks import as_finite_array
+from .models import Model
+
+__all__ = ["resample", "one_step", "k_step", "free_run", "score", "depth_curve", "DIVERGED", "TANKS", "DEPTH_STEPS"]
+
+#: Level beyond which a prediction counts as diverged [cm].
+DIVERGED = 1e3
+TANKS = ("h1", "h2", "h3", "h4")
+
+
+def resample(h_est, u, h_true, stride: int):
+    """Every ``stride``-th sample of the levels and the block means of the inputs.
+
+    Returns ``(h_est[::stride], u_bar, h_true[::stride])`` trimmed to whole
+    blocks, with ``u_bar[k]`` the mean input over step ``k``.
+    """
+    h_est = as_finite_array(h_est, "h_est", last=4)
+    h_true = as_finite_array(h_true, "h_true", last=4)
+    u = as_finite_array(u, "u", last=2)
+    if h_est.shape != h_true.shape or h_est.ndim != 2:
+        raise ValueError(f"h_true must have the shape of h_est {h_est.shape}, got {h_true.shape}")
+    m = min((h_est.shape[0] - 1) // stride, u.shape[0] // stride)
+    if m < 1:
+        raise ValueError("stride: the record holds no whole step")
+    return h_est[: m * stride + 1: stride], dataset.block_average(u[: m * stride], stride), h_true[: m * stride + 1: stride]
+
+
+def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
+    """Predictions of sample ``j + k`` from the estimate at ``j``, for every ``j``.
+
+    Returns an array of shape ``(n - k, 4)`` aligned with ``h_true[k:]``.
+    """
+    h_est = as_finite_array(h_est, "h_est", last=4)
+    u = as_finite_array(u, "u", last=2)
+    if isinstance(k, bool) or int(k) != k or k < 1:
+        raise ValueError(f"k must be a positive integer, got {k!r}")
+    n = h_est.shape[0] - k
+    if n < 1 or u.shape[0] < h_est.shape[0] - 1:
+        raise ValueError(f"k: the record of {h_est.shape[0]} samples is too short for {k} steps")
+    z = model.lift(h_est[:n])
+    with np.errstate(all="ignore"):
+        for i in range(k):
+            z = model.step(np.nan_to_num(z, nan=0.0, posinf=DIVERGED, neginf=-DIVERGED), u[i: i + n])
+            z = np.clip(z, -1e12, 1e12)
+        return model.output(z)
+
+
+def one_step(model: Model, h_est, u) -> np.ndarray:
+    """One-step-ahead predictions, aligned with ``h_true[1:]``."""
+    return k_step(model, h_est, u, 1)
+
+
+def free_run(model: Model, h0, u) -> np.ndarray:
+    """Free-run simulation from ``h0``; ``(len(u) + 1, 4)``, aligned with ``h_true``.
+
+    Steps after the prediction leaves the finite range are NaN.
+    """
+    u = as_finite_array(u, "u", last=2)
+    z = model.lift(h0)
+    out = np.full((u.shape[0] + 1, 4), np.nan)
+    out[0] = model.output(z)
+    with np.errstate(all="ignore"):
+        for k in range(u.shape[0]):
+            z = model.step(z, u[k])
+            if not np.all(np.isfinite(z)) or np.max(np.abs(z)) > 1e12:
+                break
+            out[k + 1] = model.output(z)
+    return out
+
+
+def score(h_true, pred) -> dict:
+    """Per-tank ``{"rmse", "mae", "nrmse", "vaf", "diverged"}`` of a prediction.
+
+    A prediction with non-finite values or levels beyond :data:`DIVERGED`
+    is scored as diverged: errors ``inf``, VAF ``-inf``.
+
+    Examples
+    --------
+    >>> y = np.column_stack([np.arange(5.0)] * 4)
+    >>> round(score(y, y + 0.1)["h1"]["rmse"], 9)
+    0.1
+    """
+    h_true = as_finite_array(h_true, "h_true", last=4)
+    pred = np.asarray(pred, dtype=float)
+    if pred.shape != h_true.shape:
+        raise ValueError(f"pred must have the shape of h_true {h_true.shape}, got {pred.shape}")
+    out = {}
+    for i, tank in enumerate(TANKS):
+        p = pred[:, i]
+        if not np.all(np.isfinite(p)) or np.max(np.abs(p)) > DIVERGED:
+            out[tank] = {"rmse": float("inf"), "mae": float("inf"), "nrmse": float("inf"),
+                         "vaf": float("-inf"), "diverged": True}
+            continue
+        y = h_true[:, i]
+        out[tank] = {"rmse": float(metrics.rmse(y, p)), "mae": float(metrics.mae(y, p)),
+                     "nrmse": float(metrics.nrmse(y, p)), "vaf": float(metrics.vaf(y, p)), "diverged": False}
+    return out
+
+
+#: Prediction depths of the error-against-depth curve [steps].
+DEPTH_STEPS = (1, 2, 5, 10, 25, 50, 100, 250, 500)
+
+
+def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.ndarray, np.ndarray]:
+    """Mean RMSE over the tanks of ``k``-step predictions, for each ``k`` in ``steps``.
+
+    Diverged depths are ``inf``.
+    """
+    out = []
+    for k in steps:
+        s = score(h_true[k:], k_step(model, h_est, u, k))
+        out.append(float(np.mean([v["rmse"] for v in s.values()])))
+    return np.asarray(steps), np.asarray(out)

@@ -1,0 +1,389 @@
+r"""Physics-informed neural network surrogate (Sections II-D, IV-B, V-C).
+
+A multilayer perceptron maps the scaled state and input
+:math:`[x_k, u_k] \in \mathbb{R}^6` to the next state. It predicts the
+*increment*: with min-max scaling :math:`s(x) = (x - x_{\min})/(x_{\max} - x_{\min})`
+from the training extrema,
+
+.. math::
+
+    s(\hat x_{k+1}) = s(x_k) + \kappa\, \mathcal{N}\bigl(s(x_k), s(u_k); \theta\bigr),
+
+where :math:`\kappa` is the RMS of the scaled training increments, so the
+network's output is of order one. Four hidden layers of 48 SiLU units by
+default (Table II).
+
+The loss is :math:`w_d L_{data} + w_p L_{phys} + w_{ic} L_{ic}`, all three
+mean squares in the scaled units divided by :math:`\kappa`:
+
+- :math:`L_{data}`: the prediction against the next (filtered) sample;
+- :math:`L_{phys}`: the residual :math:`R_k = \hat x_{k+1} - \Phi(x_k, u_k)`
+  of the discrete mass balance, where :math:`\Phi` advances
+  :func:`quadtank.plant.derivatives` (the one ODE definition, evaluated in
+  torch) over one period. ``residual="euler"`` is the paper's
+  :math:`\Phi = x_k + \Delta t\, f_{phys}(x_k, u_k)`; the default
+  ``"rk4"`` is the plant's own RK4 map, whose residual vanishes on true
+  trajectories (Euler's does not: it is off by :math:`O(\Delta t^2)`).
+  :math:`\Phi` does not depend on :math:`\theta`, so it is evaluated once
+  and one forward pass serves both terms;
+- :math:`L_{ic}`: the first transition of the record (the initial
+  condition). For a one-step map this is one sample among thousands; it is
+  kept because the paper's loss has it.
+
+Training is full-batch: Adam, then L-BFGS with a strong-Wolfe line search,
+in float32 on the CPU, seeded. The trained weights are exported to float64
+numpy arrays; :class:`PINN` evaluates them in numpy and as a CasADi
+expression, and clips its predictions to the training range.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+
+import casadi as ca
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from . import dataset, plant, settings
+from ._checks import as_finite_array, positive
+from .models import Model, check_state
+
+__all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load"]
+
+RESIDUALS = ("rk4", "euler")
+
+
+@dataclass(frozen=True)
+class PINNConfig:
+    """Architecture, loss weights and schedule of the PINN (Table II)."""
+
+    hidden_layers: int = 4  # hidden layers [-]
+    width: int = 48  # neurons per hidden layer [-]
+    adam_epochs: int = 4000  # full-batch Adam iterations [-]
+    lbfgs_iterations: int = 4000  # L-BFGS iterations [-]
+    learning_rate: float = 1e-3  # Adam step size [-]
+    w_data: float = 1.0  # weight of the data term [-]
+    w_phys: float = 1.0  # weight of the physics residual [-]
+    w_ic: float = 0.1  # weight of the initial-condition term [-]
+    residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
+    seed: int = 0  # seed of the weight initialisation [-]
+
+    def __post_init__(self):
+        for name in ("hidden_layers", "width"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for name in ("adam_epochs", "lbfgs_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        positive(self.learning_rate, "learning_rate")
+        for name in ("w_data", "w_phys", "w_ic"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be non-negative and finite, got {v!r}")
+        if self.w_data + self.w_phys == 0:
+            raise ValueError("w_data and w_phys must not both be zero")
+        if self.residual not in RESIDUALS:
+            raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    @classmethod
+    def fast(cls, **overrides) -> "PINNConfig":
+        """A short schedule for the notebook tests; never used for a quoted number."""
+        return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
+
+
+@dataclass
+class TrainingHistory:
+    """Loss per Adam epoch and per L-BFGS function evaluation."""
+
+    adam: dict = field(default_factory=lambda: {"total": [], "data": [], "phys": [], "ic": []})
+    lbfgs: dict = field(default_factory=lambda: {"total": [], "data": [], "phys": [], "ic": []})
+    adam_seconds: float = 0.0
+    lbfgs_seconds: float = 0.0
+    lbfgs_iterations: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _silu_np(x):
+    return x / (1.0 + np.exp(-x))
+
+
+class PINN(Model):
+    """A trained PINN as a :class:`~quadtank.models.Model` on the levels.
+
+    Parameters
+    ----------
+    weights, biases : list of arrays
+        Layer ``i`` maps ``a -> W_i a + b_i``; SiLU between layers.
+    x_low, x_high : (4,) arrays
+        Training extrema of the levels [cm] (scaling and clipping range).
+    u_low, u_high : (2,) arrays
+        Training extrema of the inputs [V].
+    kappa : float
+        RMS of the scaled training increments.
+    dt : float
+        Prediction period [s].
+    """
+
+    name = "pinn"
+
+    def __init__(self, weights, biases, x_low, x_high, u_low, u_high, kappa: float, dt: float,
+                 config: PINNConfig = PINNConfig(), history: TrainingHistory | None = None):
+        self.weights = [as_finite_array(w, "weights") for w in weights]
+        self.biases = [as_finite_array(b, "biases") for b in biases]
+        self.x_low = as_finite_array(x_low, "x_low", last=4)
+        self.x_high = as_finite_array(x_high, "x_high", last=4)
+        if np.any(self.x_high <= self.x_low):
+            raise ValueError("x_high must exceed x_low in every tank")
+        self.u_low = as_finite_array(u_low, "u_low", last=2)
+        self.u_high = as_finite_array(u_high, "u_high", last=2)
+        if np.any(self.u_high <= self.u_low):
+            raise ValueError("u_high must exceed u_low for every input")
+        self.kappa = positive(kappa, "kappa")
+        self.dt = positive(dt, "dt")
+        self.config = config
+        self.history = history or TrainingHistory()
+
+    def raw_step(self, z, u) -> np.ndarray:
+        """Network prediction before clipping (numpy)."""
+        x = check_state(z, "z", 4)
+        u = check_state(u, "u", 2)
+        xs = (x - self.x_low) / (self.x_high - self.x_low)
+        us = (u - self.u_low) / (self.u_high - self.u_low)
+        a = np.concatenate(_broadcast_pair(xs, us), axis=-1)
+        for i, (W, b) in enumerate(zip(self.weights, self.biases)):
+            a = a @ W.T + b
+            if i < len(self.weights) - 1:
+                a = _silu_np(a)
+        return self.x_low + (xs + self.kappa * a) * (self.x_high - self.x_low)
+
+    def step(self, z, u):
+        return np.clip(self.raw_step(z, u), self.x_low, self.x_high)
+
+    def casadi_step(self, z, u):
+        xs = (z - self.x_low) / (self.x_high - self.x_low)
+        us = (u - self.u_low) / (self.u_high - self.u_low)
+        a = ca.vertcat(xs, us)
+        for i, (W, b) in enumerate(zip(self.weights, self.biases)):
+            a = ca.mtimes(W, a) + b
+            if i < len(self.weights) - 1:
+                a = a / (1 + ca.exp(-a))
+        x_next = self.x_low + (xs + self.kappa * a) * (self.x_high - self.x_low)
+        return ca.fmin(ca.fmax(x_next, self.x_low), self.x_high)
+
+    @property
+    def n_parameters(self) -> int:
+        return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases)))
+
+
+def _broadcast_pair(xs, us):
+    shape = np.broadcast_shapes(xs.shape[:-1], us.shape[:-1])
+    return [np.broadcast_to(xs, shape + (4,)), np.broadcast_to(us, shape + (2,))]
+
+
+def physics_target(x, u, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE, residual: str = "rk4"):
+    r"""The physics prediction :math:`\Phi(x_k, u_k)` of the discrete mass balance (torch or numpy).
+
+    ``"euler"``: :math:`x + \Delta t\, f(x, u)` (the paper's formula).
+    ``"rk4"``: the plant's RK4 map with the substeps and clipping of
+    :func:`quadtank.plant.step_function`.
+    """
+    if residual not in RESIDUALS:
+        raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    positive(dt, "dt")
+    is_torch = isinstance(x, torch.Tensor)
+    clip = (lambda a: torch.clamp(a, min=0.0)) if is_torch else (lambda a: np.maximum(a, 0.0))
+    if residual == "euler":
+        return x + dt * plant.derivatives(x, u, params)
+    n = plant._substeps(dt, None)
+    s = dt / n
+    for _ in range(n):
+        k1 = plant.derivatives(x, u, params)
+        k2 = plant.derivatives(x + s / 2 * k1, u, params)
+        k3 = plant.derivatives(x + s / 2 * k2, u, params)
+        k4 = plant.derivatives(x + s * k3, u, params)
+        x = clip(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return x
+
+
+def physics_residual(x, u, x_next, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+                     residual: str = "rk4") -> np.ndarray:
+    r"""Residual :math:`R_k = x_{k+1} - \Phi(x_k, u_k)` of a trajectory (numpy)."""
+    x = as_finite_array(x, "x", last=4)
+    u = as_finite_array(u, "u", last=2)
+    x_next = as_finite_array(x_next, "x_next", last=4)
+    return x_next - physics_target(x, u, dt, params, residual)
+
+
+def _network(config: PINNConfig) -> torch.nn.Sequential:
+    layers, width_in = [], 6
+    for _ in range(config.hidden_layers):
+        layers += [torch.nn.Linear(width_in, config.width), torch.nn.SiLU()]
+        width_in = config.width
+    layers.append(torch.nn.Linear(width_in, 4))
+    return torch.nn.Sequential(*layers)
+
+
+def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConfig(),
+          params: plant.QuadTankParams = plant.MINIMUM_PHASE, progress: bool | None = None) -> PINN:
+    """Train a PINN on a record of (filtered) levels ``h`` and inputs ``u``.
+
+    Parameters
+    ----------
+    h : array_like, shape (n, 4)
+        Levels at the data period [cm].
+    u : array_like, shape (n, 2) or (n - 1, 2)
+        Inputs [V].
+    dt : float
+        Data period [s]; the PINN predicts over ``stride * dt``.
+    stride : int
+        Data samples per prediction. The training pairs are taken on the
+        coarse grid ``h[0], h[stride], ...`` with block-averaged inputs.
+    config : PINNConfig
+    params : QuadTankParams
+        Plant parameters of the physics residual.
+    progress : bool, optional
+        Show a progress bar (off in tests and fast mode by default).
+    """
+    h = as_finite_array(h, "h", last=4)
+    u = as_finite_array(u, "u", last=2)
+    if h.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
+        raise ValueError(f"h and u must have shapes (n, 4) and (n or n-1, 2), got {h.shape} and {u.shape}")
+    stride = dataset._stride(stride)
+    period = positive(dt, "dt") * stride
+    m = (h.shape[0] - 1) // stride
+    if m < 2:
+        raise ValueError("h: the record is too short to train on")
+    x_grid = h[: m * stride + 1: stride]
+    u_grid = dataset.block_average(u[: m * stride], stride)
+    x0, uk, x1 = x_grid[:-1], u_grid, x_grid[1:]
+    x_low, x_high = x_grid.min(0), x_grid.max(0)
+    x_high = np.where(x_high > x_low, x_high, x_low + 1e-6)
+    u_low, u_high = uk.min(0), uk.max(0)
+    u_high = np.where(u_high > u_low, u_high, u_low + 1e-6)
+    span = x_high - x_low
+    inc = (x1 - x0) / span
+    kappa = float(np.sqrt(np.mean(inc ** 2))) or 1.0
+    phi = physics_target(torch.as_tensor(x0), torch.as_tensor(uk), period, params, config.residual).numpy()
+
+    dtype = torch.float32
+    to = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
+    inputs = to(np.hstack([(x0 - x_low) / span, (uk - u_low) / (u_high - u_low)]))
+    xs0 = to((x0 - x_low) / span)
+    y_data = to((x1 - x_low) / span)
+    y_phys = to((phi - x_low) / span)
+    k = float(kappa)
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        net = _network(config).to(dtype)
+
+    def losses():
+        pred = xs0 + k * net(inputs)
+        l_data = torch.mean(((pred - y_data) / k) ** 2)
+        l_phys = torch.mean(((pred - y_phys) / k) ** 2)
+        l_ic = torch.mean(((pred[:1] - y_data[:1]) / k) ** 2)
+        total = config.w_data * l_data + config.w_phys * l_phys + config.w_ic * l_ic
+        return total, l_data, l_phys, l_ic
+
+    history = TrainingHistory()
+    show = not settings.progress_disabled() if progress is None else progress
+
+    def record(part, values):
+        for key, v in zip(("total", "data", "phys", "ic"), values):
+            part[key].append(float(v))
+
+    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    start = time.perf_counter()
+    for _ in tqdm(range(config.adam_epochs), desc="PINN Adam", unit="epoch", disable=not show, mininterval=1.0):
+        opt.zero_grad(set_to_none=True)
+        values = losses()
+        values[0].backward()
+        opt.step()
+        record(history.adam, [v.detach() for v in values])
+    history.adam_seconds = time.perf_counter() - start
+
+    if config.lbfgs_iterations:
+        lbfgs = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=config.lbfgs_iterations,
+                                  max_eval=int(config.lbfgs_iterations * 1.25), history_size=50,
+                                  tolerance_grad=1e-10, tolerance_change=1e-14, line_search_fn="strong_wolfe")
+        bar = tqdm(total=int(config.lbfgs_iterations * 1.25), desc="PINN L-BFGS", unit="eval", disable=not show, mininterval=1.0)
+
+        def closure():
+            lbfgs.zero_grad(set_to_none=True)
+            values = losses()
+            values[0].backward()
+            record(history.lbfgs, [v.detach() for v in values])
+            bar.update(1)
+            return values[0]
+
+        start = time.perf_counter()
+        lbfgs.step(closure)
+        bar.close()
+        history.lbfgs_seconds = time.perf_counter() - start
+        history.lbfgs_iterations = int(lbfgs.state[lbfgs._params[0]].get("n_iter", 0))
+
+    linears = [mod for mod in net if isinstance(mod, torch.nn.Linear)]
+    weights = [mod.weight.detach().double().numpy().copy() for mod in linears]
+    biases = [mod.bias.detach().double().numpy().copy() for mod in linears]
+    return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history)
+
+
+def save(model: PINN, path) -> None:
+    """Write a trained PINN to ``path`` (a torch file of tensors and plain values), atomically."""
+    payload = {
+        "format": "quadtank-pinn-1",
+        "weights": [torch.from_numpy(w) for w in model.weights],
+        "biases": [torch.from_numpy(b) for b in model.biases],
+        "x_low": torch.from_numpy(model.x_low), "x_high": torch.from_numpy(model.x_high),
+        "u_low": torch.from_numpy(model.u_low), "u_high": torch.from_numpy(model.u_high),
+        "kappa": model.kappa, "dt": model.dt,
+        "config": asdict(model.config),
+        "history": json.dumps(model.history.as_dict()),
+    }
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".pt")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load(path) -> PINN:
+    """Read a PINN written by :func:`save`, with ``torch.load(..., weights_only=True)``."""
+    payload = torch.load(os.fspath(path), weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != "quadtank-pinn-1":
+        raise ValueError(f"path: {path} is not a quadtank PINN file")
+    history = TrainingHistory(**json.loads(payload["history"]))
+    n = lambda t: t.numpy()  # noqa: E731
+    return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]],
+                n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),
+                payload["kappa"], payload["dt"], PINNConfig(**payload["config"]), history)
+
+
+def fingerprint(*arrays, **settings_) -> str:
+    """A short hash of arrays and settings, used as a cache key."""
+    digest = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        digest.update(str(a.shape).encode())
+        digest.update(a.tobytes())
+    digest.update(json.dumps(settings_, sort_keys=True, default=str).encode())
+    return digest.hexdigest()[:16]

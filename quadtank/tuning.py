@@ -1,0 +1,139 @@
+r"""Hyperparameter studies with Optuna (Section V-C, Table II).
+
+Both studies score a candidate inside the *training* window only: the model
+is fitted on its first 80 % (0-2000 s of the 0-2500 s window) and the
+objective is the mean, over the four tanks, of the free-run RMSE on the last
+20 % (2000-2500 s). The scored window of Table III (2500-5000 s) is never
+seen.
+
+- :func:`tune_koopman`: number of RBF centres, bandwidth and ridge penalty.
+- :func:`tune_pinn`: depth, width, learning rate and the physics and
+  initial-condition weights, on a short training schedule.
+
+Studies persist in an Optuna storage: by default a SQLite file in the cache
+folder (:func:`quadtank.cache.optuna_storage`), so an interrupted study
+resumes where it stopped and only the missing trials run. Pass ``storage``
+(for example ``postgresql://user@host/db``) to run the same study from many
+workers at once; each stops when the study holds ``n_trials`` completed
+trials. The study name includes a hash of the data and settings, so studies
+of different data never mix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, replace
+
+import numpy as np
+import optuna
+
+from . import cache, dataset, evaluation, koopman, pinn
+from .identification import KoopmanConfig, Setup, _index
+
+__all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY"]
+
+#: Fraction of the training window used for fitting inside a study.
+TUNING_SPLIT = 0.8
+#: Objective value of a candidate whose free run diverges [cm].
+PENALTY = 100.0
+
+
+def _windows(data: dataset.IdentificationData, h_est, stride: int):
+    t_fit = data.t[0] + TUNING_SPLIT * (data.split - data.t[0])
+    a = _index(data.t, t_fit)
+    b = _index(data.t, data.split)
+    h_est = np.asarray(h_est, dtype=float)
+    he, u, ht = evaluation.resample(h_est[a: b + 1], data.v[a:b], data.h_true[a: b + 1], stride)
+    return h_est[: a + 1], data.v[:a], he, u, ht
+
+
+def _objective_value(model, he, u, ht) -> float:
+    run = evaluation.free_run(model, he[0], u)
+    scores = evaluation.score(ht, run)
+    values = [min(s["rmse"], PENALTY) for s in scores.values()]
+    return float(np.mean(values))
+
+
+def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None):
+    sampler = optuna.samplers.TPESampler(seed=seed)
+    return optuna.create_study(study_name=study_name or f"{kind}-{key}", storage=cache.optuna_storage(storage),
+                               sampler=sampler, direction="minimize", load_if_exists=True)
+
+
+def _run(study, objective, n_trials: int, n_jobs: int, progress: bool):
+    if isinstance(n_trials, bool) or int(n_trials) != n_trials or n_trials < 1:
+        raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
+    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    if done < n_trials:
+        stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
+        study.optimize(objective, n_trials=int(n_trials) - done, n_jobs=n_jobs, callbacks=[stop],
+                       show_progress_bar=progress)
+    return study
+
+
+def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, setup: Setup = Setup(),
+                 storage: str | None = None, study_name: str | None = None, seed: int = 0, n_jobs: int = 1,
+                 progress: bool = False) -> optuna.Study:
+    """Tune ``m``, ``sigma`` and ``alpha`` of the bilinear Koopman model.
+
+    The first trial of a new study is Table II (8 centres, sigma = 20,
+    alpha = 8.8e-7), so the study shows how the paper's setting ranks.
+    """
+    h_fit, u_fit, he, u, ht = _windows(data, h_est, setup.stride)
+    key = pinn.fingerprint(h_fit, u_fit, he, kind="koopman", stride=setup.stride, seed=setup.koopman.centres_seed,
+                           version=cache.VERSION)
+    study = _study("koopman", key, storage, seed, study_name)
+    if not study.trials:
+        study.enqueue_trial({"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA})
+
+    def objective(trial):
+        cfg = KoopmanConfig(m=trial.suggest_int("m", 2, 16), sigma=trial.suggest_float("sigma", 1.0, 200.0, log=True),
+                            alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
+                            centres_seed=setup.koopman.centres_seed)
+        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, data.dt, setup.stride)
+        trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
+        return _objective_value(model, he, u, ht)
+
+    return _run(study, objective, n_trials, n_jobs, progress)
+
+
+def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup: Setup = Setup(),
+              adam_epochs: int = 400, lbfgs_iterations: int = 100, storage: str | None = None,
+              study_name: str | None = None, seed: int = 0, n_jobs: int = 1, progress: bool = False) -> optuna.Study:
+    """Tune depth, width, learning rate and loss weights of the PINN on a short schedule.
+
+    The first trial of a new study is Table II's architecture (4 x 48) with
+    the package's default learning rate and weights.
+    """
+    h_fit, u_fit, he, u, ht = _windows(data, h_est, setup.stride)
+    key = pinn.fingerprint(h_fit, u_fit, he, kind="pinn", stride=setup.stride, adam=adam_epochs, lbfgs=lbfgs_iterations,
+                           base=asdict(setup.pinn), version=cache.VERSION)
+    study = _study("pinn", key, storage, seed, study_name)
+    base = setup.pinn
+    if not study.trials:
+        study.enqueue_trial({"hidden_layers": base.hidden_layers, "width": base.width,
+                             "learning_rate": base.learning_rate, "w_phys": base.w_phys, "w_ic": base.w_ic})
+
+    def objective(trial):
+        cfg = replace(base, hidden_layers=trial.suggest_int("hidden_layers", 2, 5),
+                      width=trial.suggest_int("width", 16, 64, step=16),
+                      learning_rate=trial.suggest_float("learning_rate", 1e-4, 1e-2, log=True),
+                      w_phys=trial.suggest_float("w_phys", 1e-2, 1e2, log=True),
+                      w_ic=trial.suggest_float("w_ic", 1e-3, 1.0, log=True),
+                      adam_epochs=adam_epochs, lbfgs_iterations=lbfgs_iterations)
+        model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
+        return _objective_value(model, he, u, ht)
+
+    return _run(study, objective, n_trials, n_jobs, progress)
+
+
+def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -> KoopmanConfig:
+    """The best trial of a Koopman study as a :class:`KoopmanConfig`."""
+    p = study.best_params
+    return replace(base, m=int(p["m"]), sigma=float(p["sigma"]), alpha=float(p["alpha"]))
+
+
+def pinn_config(study: optuna.Study, base: pinn.PINNConfig = pinn.PINNConfig()) -> pinn.PINNConfig:
+    """The best trial of a PINN study, with ``base``'s (full) schedule."""
+    p = study.best_params
+    return replace(base, hidden_layers=int(p["hidden_layers"]), width=int(p["width"]),
+                   learning_rate=float(p["learning_rate"]), w_phys=float(p["w_phys"]), w_ic=float(p["w_ic"]))

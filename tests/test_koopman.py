@@ -1,0 +1,169 @@
+"""Koopman surrogates (Section IV-A, Table II) and the shared model interface."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadtank import dataset, koopman, models, plant
+
+
+def _casadi_eval(model, z, u):
+    return np.array(model.casadi_function()(z, u)).ravel()
+
+
+@pytest.fixture(scope="module")
+def record():
+    data = dataset.generate(dataset.ExcitationConfig(duration=400.0, split=200.0, seed=3))
+    return data
+
+
+def test_paper_dictionary_has_32_observables_table_ii(record):
+    d = koopman.paper_dictionary(record.h, m=8, sigma=20.0, seed=0)
+    assert d.size == 32
+    assert len(d.labels) == 32
+    assert d.numpy(record.h).shape == (record.h.shape[0], 32)
+
+
+def test_dictionary_matches_section_iv_a_formula():
+    h = np.array([1.0, 4.0, 0.5, 2.0])
+    c = np.array([[1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+    d = koopman.Dictionary(koopman.PAPER_FAMILIES + (koopman.RBF(c, 20.0),))
+    expected = np.concatenate([h, np.sqrt(h), np.sin(h), np.cos(h), h ** 2, np.abs(h),
+                               np.exp(-((h - c) ** 2).sum(1) / 20.0)])
+    np.testing.assert_allclose(d.numpy(h), expected, rtol=1e-14)
+    np.testing.assert_allclose(np.array(d.casadi(ca.DM(h))).ravel(), expected, rtol=1e-14)
+
+
+def test_dictionary_can_be_composed_by_users():
+    fam = koopman.Elementwise("tanh", lambda h, lib: lib.tanh(h))
+    d = koopman.Dictionary([koopman.PAPER_FAMILIES[0], fam])
+    h = np.array([0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_allclose(d.numpy(h), np.concatenate([h, np.tanh(h)]))
+    assert d.size == 8 and d.labels[4] == "tanh(h1)"
+
+
+def test_kmeans_centres_are_reproducible(record):
+    a = koopman.kmeans_centres(record.h, 8, seed=5)
+    b = koopman.kmeans_centres(record.h, 8, seed=5)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (8, 4)
+
+
+def test_ridge_matches_normal_equations():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 5)) * np.array([1, 10, 100, 0.1, 1])
+    Y = rng.normal(size=(200, 3))
+    alpha = 0.7
+    W, _ = koopman.ridge(X, Y, alpha)
+    s = np.sqrt(np.mean(X ** 2, axis=0))
+    Xs = X / s
+    Ws = np.linalg.solve(Xs.T @ Xs + alpha * np.eye(5), Xs.T @ Y)
+    np.testing.assert_allclose(W, Ws / s[:, None], rtol=1e-10)
+
+
+def test_exact_recovery_of_a_known_bilinear_system():
+    """Section II-C: a system that is bilinear in its own coordinates is recovered exactly."""
+    rng = np.random.default_rng(1)
+    A = 0.95 * np.eye(4) + 0.01 * rng.normal(size=(4, 4))
+    B = 0.01 * rng.normal(size=(2, 4, 4))
+    D = rng.normal(size=(4, 2))
+    u = rng.uniform(0, 1, size=(600, 2))
+    h = np.zeros((601, 4))
+    h[0] = 1.0
+    for k in range(600):
+        h[k + 1] = A @ h[k] + sum(B[j] @ h[k] * u[k, j] for j in range(2)) + D @ u[k]
+    m = koopman.fit_bilinear(h, u, koopman.Dictionary([koopman.PAPER_FAMILIES[0]]), alpha=0.0)
+    np.testing.assert_allclose(m.A, A, atol=1e-9)
+    np.testing.assert_allclose(m.B, B, atol=1e-9)
+    np.testing.assert_allclose(m.D, D, atol=1e-9)
+    np.testing.assert_allclose(m.C, np.eye(4), atol=1e-9)
+    np.testing.assert_allclose(m.predict(h[0], u), h, atol=1e-7)
+
+
+def test_linear_koopman_is_linear_in_the_input(record):
+    """EDMDc: z+ = A z + B u has no input-state products (the paper's code reused the bilinear ones)."""
+    d = koopman.paper_dictionary(record.h, seed=0)
+    m = koopman.fit_linear(record.h, record.v, d, stride=4)
+    z = m.lift(record.h[100])
+    ua, ub = np.array([1.0, 2.0]), np.array([0.5, 3.0])
+    lhs = m.step(z, ua + ub) - m.step(z, ub)
+    rhs = m.step(z, ua) - m.step(z, np.zeros(2))
+    np.testing.assert_allclose(lhs, rhs, atol=1e-9)
+    assert m.B.shape == (32, 2) and m.dt == pytest.approx(0.2)
+
+
+def test_bilinear_transition_and_spectrum(record):
+    d = koopman.paper_dictionary(record.h, seed=0)
+    m = koopman.fit_bilinear(record.h, record.v, d, stride=4)
+    u = np.array([2.0, 5.0])
+    z = m.lift(record.h[50])
+    np.testing.assert_allclose(m.step(z, u), m.transition(u) @ z + m.D @ u, rtol=1e-12)
+    worst, where = koopman.worst_spectral_radius(m, n=5)
+    assert worst >= koopman.spectral_radius(m.A) - 1e-12 or np.allclose(where, 0)
+    assert worst == pytest.approx(koopman.spectral_radius(m.transition(where)))
+
+
+def test_casadi_and_numpy_steps_agree_for_every_model(record):
+    d = koopman.paper_dictionary(record.h, seed=0)
+    lin = models.LinearizedModel()
+    candidates = [
+        koopman.fit_bilinear(record.h, record.v, d, stride=4),
+        koopman.fit_linear(record.h, record.v, d, stride=4),
+        lin,
+        models.PlantModel(dt=0.2),
+        models.ComposedModel(lin, 4),
+    ]
+    rng = np.random.default_rng(2)
+    for model in candidates:
+        for _ in range(5):
+            h = rng.uniform(0.5, 20.0, size=4)
+            u = rng.uniform(0.0, 6.0, size=2)
+            z = model.lift(h)
+            zc = np.array(ca.Function("lift", [s := ca.SX.sym("h", 4)], [model.casadi_lift(s)])(h)).ravel()
+            np.testing.assert_allclose(zc, z, atol=1e-9, err_msg=model.name)
+            np.testing.assert_allclose(_casadi_eval(model, z, u), model.step(z, u), atol=1e-9, err_msg=model.name)
+            zs = ca.SX.sym("z", model.n_state)
+            out = np.array(ca.Function("out", [zs], [model.casadi_output(zs)])(z)).ravel()
+            np.testing.assert_allclose(out, model.output(z), atol=1e-9, err_msg=model.name)
+
+
+def test_composed_model_equals_repeated_steps():
+    lin = models.LinearizedModel()
+    comp = lin.compose(4)
+    h = np.array([10.0, 11.0, 2.0, 1.5])
+    u = np.array([3.5, 2.5])
+    x = h
+    for _ in range(4):
+        x = lin.step(x, u)
+    np.testing.assert_allclose(comp.step(h, u), x, rtol=1e-14)
+    assert comp.dt == pytest.approx(0.2)
+
+
+def test_oracle_matches_the_plant_simulator():
+    oracle = models.PlantModel(dt=0.2)
+    v = np.tile([3.2, 2.7], (50, 1))
+    np.testing.assert_allclose(oracle.predict(plant.P_MINUS.h, v), plant.simulate(plant.P_MINUS.h, v, 0.2), atol=1e-10)
+
+
+@pytest.mark.parametrize("bad, field", [
+    (dict(h=np.full((10, 3), 1.0)), "h"),
+    (dict(h=np.full((10, 4), np.nan)), "h"),
+    (dict(u=np.ones((3, 2))), "h and u"),
+])
+def test_fit_rejects_bad_input(bad, field):
+    args = dict(h=np.ones((10, 4)), u=np.ones((9, 2)))
+    args.update(bad)
+    d = koopman.Dictionary([koopman.PAPER_FAMILIES[0]])
+    with pytest.raises(ValueError, match=field):
+        koopman.fit_bilinear(args["h"], args["u"], d)
+
+
+def test_rbf_and_model_validation():
+    with pytest.raises(ValueError, match="sigma"):
+        koopman.RBF(np.zeros((2, 4)), sigma=0.0)
+    with pytest.raises(ValueError, match="centres"):
+        koopman.RBF(np.zeros(4))
+    with pytest.raises(ValueError, match="n must"):
+        models.ComposedModel(models.LinearizedModel(), 0)
+    with pytest.raises(ValueError, match="z"):
+        models.PlantModel().step(np.array([1.0, np.inf, 1.0, 1.0]), np.ones(2))

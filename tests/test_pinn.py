@@ -1,0 +1,124 @@
+"""The PINN surrogate (Sections II-D, IV-B, V-C)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+import torch
+
+from quadtank import dataset, pinn, plant
+
+SHORT = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=60, lbfgs_iterations=20, learning_rate=1e-2)
+
+
+@pytest.fixture(scope="module")
+def record():
+    return dataset.generate(dataset.ExcitationConfig(duration=300.0, split=150.0, seed=4))
+
+
+@pytest.fixture(scope="module")
+def trained(record):
+    return pinn.train(record.h_true, record.v, record.dt, 4, SHORT, progress=False)
+
+
+def test_physics_residual_vanishes_on_true_trajectories():
+    """Eq. of Section IV-B with the plant's RK4 map: R_k = 0 on the plant's own trajectory."""
+    rng = np.random.default_rng(0)
+    v = rng.uniform(0, 6, size=(200, 2))
+    h = plant.simulate(plant.P_MINUS.h, v, 0.2)
+    r = pinn.physics_residual(h[:-1], v, h[1:], 0.2, residual="rk4")
+    assert np.max(np.abs(r)) < 1e-10
+
+
+def test_euler_residual_is_second_order_in_dt():
+    """The paper's Euler residual is not zero on true trajectories: it shrinks like dt^2."""
+    v = np.tile([3.0, 3.0], (1, 1))
+    h0 = np.array([[8.0, 9.0, 3.0, 2.0]])
+    errs = []
+    for dt in (0.2, 0.1, 0.05):
+        h1 = plant.simulate(h0[0], v, dt)[1:]
+        errs.append(np.max(np.abs(pinn.physics_residual(h0, v, h1, dt, residual="euler"))))
+    assert errs[0] > 1e-6
+    assert 3.5 < errs[0] / errs[1] < 4.5 and 3.5 < errs[1] / errs[2] < 4.5
+
+
+def test_physics_target_torch_equals_numpy():
+    x = np.array([[10.0, 11.0, 2.0, 1.0], [3.0, 4.0, 0.5, 0.2]])
+    u = np.array([[3.0, 2.0], [1.0, 5.0]])
+    a = pinn.physics_target(x, u, 0.2)
+    b = pinn.physics_target(torch.as_tensor(x), torch.as_tensor(u), 0.2).numpy()
+    np.testing.assert_allclose(a, b, rtol=1e-13)
+
+
+def test_short_training_reduces_the_loss(trained):
+    h = trained.history
+    assert len(h.adam["total"]) == 60
+    assert h.adam["total"][-1] < 0.2 * h.adam["total"][0]
+    assert h.lbfgs["total"][-1] <= h.adam["total"][-1] + 1e-9
+    assert trained.n_parameters == 6 * 16 + 16 + 16 * 16 + 16 + 16 * 4 + 4
+
+
+def test_training_is_deterministic(record, trained):
+    again = pinn.train(record.h_true, record.v, record.dt, 4, SHORT, progress=False)
+    for a, b in zip(trained.weights, again.weights):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_pinn_casadi_and_numpy_steps_agree(trained):
+    rng = np.random.default_rng(3)
+    F = trained.casadi_function()
+    for _ in range(10):
+        h = rng.uniform(trained.x_low, trained.x_high)
+        u = rng.uniform(0, 6, size=2)
+        np.testing.assert_allclose(np.array(F(h, u)).ravel(), trained.step(h, u), atol=1e-9)
+
+
+def test_predictions_are_clipped_to_the_training_range(trained):
+    far = trained.x_high + 50.0
+    out = trained.step(far, np.array([6.0, 6.0]))
+    assert np.all(out <= trained.x_high) and np.all(out >= trained.x_low)
+    batch = trained.step(np.tile(trained.x_low, (3, 1)), np.zeros((3, 2)))
+    assert batch.shape == (3, 4) and np.all(batch >= trained.x_low)
+
+
+def test_save_and_load_roundtrip_with_weights_only(tmp_path, trained):
+    path = tmp_path / "net.pt"
+    pinn.save(trained, path)
+    payload = torch.load(path, weights_only=True)
+    assert payload["format"] == "quadtank-pinn-1"
+    back = pinn.load(path)
+    h = np.array([9.0, 10.0, 2.0, 1.5])
+    np.testing.assert_array_equal(back.step(h, np.ones(2)), trained.step(h, np.ones(2)))
+    assert back.config == trained.config
+    assert back.history.adam["total"] == trained.history.adam["total"]
+
+
+def test_load_rejects_foreign_files(tmp_path):
+    path = tmp_path / "other.pt"
+    torch.save({"weights": [torch.zeros(2)]}, path)
+    with pytest.raises(ValueError, match="not a quadtank PINN"):
+        pinn.load(path)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(width=0), "width"), (dict(hidden_layers=1.5), "hidden_layers"), (dict(learning_rate=-1.0), "learning_rate"),
+    (dict(w_phys=float("nan")), "w_phys"), (dict(residual="midpoint"), "residual"), (dict(adam_epochs=-1), "adam_epochs"),
+    (dict(w_data=0.0, w_phys=0.0), "w_data"),
+])
+def test_config_rejects_bad_values(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        pinn.PINNConfig(**kwargs)
+
+
+def test_train_rejects_bad_records():
+    with pytest.raises(ValueError, match="h"):
+        pinn.train(np.ones((10, 3)), np.ones((10, 2)), config=SHORT)
+    with pytest.raises(ValueError, match="finite"):
+        pinn.train(np.full((10, 4), np.nan), np.ones((10, 2)), config=SHORT)
+
+
+def test_casadi_pinn_expression_is_differentiable(trained):
+    z = ca.SX.sym("z", 4)
+    u = ca.SX.sym("u", 2)
+    J = ca.Function("J", [z, u], [ca.jacobian(trained.casadi_step(z, u), u)])
+    h = (trained.x_low + trained.x_high) / 2
+    assert np.all(np.isfinite(np.array(J(h, [3.0, 3.0]))))
