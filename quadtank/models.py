@@ -134,9 +134,8 @@ class Model:
 class PlantModel(Model):
     """The true plant as a model: the "oracle" every surrogate is measured against.
 
-    The numpy step is RK4 on :func:`quadtank.plant.derivatives` with the same
-    substeps and clipping as :func:`quadtank.plant.step_function`, which is
-    the CasADi step.
+    The numpy step is :func:`quadtank.plant.rk4`; the CasADi step is the same
+    map as :func:`quadtank.plant.step_function`.
     """
 
     def __init__(self, params: plant.QuadTankParams = plant.MINIMUM_PHASE, dt: float = 0.05,
@@ -147,17 +146,7 @@ class PlantModel(Model):
         self.name = name
 
     def step(self, z, u):
-        x = check_state(z, "z", 4)
-        u = check_state(u, "u", 2)
-        s = self.dt / self.substeps
-        p = self.params
-        for _ in range(self.substeps):
-            k1 = plant.derivatives(x, u, p)
-            k2 = plant.derivatives(x + s / 2 * k1, u, p)
-            k3 = plant.derivatives(x + s / 2 * k2, u, p)
-            k4 = plant.derivatives(x + s * k3, u, p)
-            x = np.maximum(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4), 0.0)
-        return x
+        return plant.rk4(check_state(z, "z", 4), check_state(u, "u", 2), self.dt, self.params, self.substeps)
 
     def casadi_step(self, z, u):
         return plant.step_function(self.params, self.dt, self.substeps)(z, u)

@@ -202,19 +202,9 @@ def physics_target(x, u, dt: float, params: plant.QuadTankParams = plant.MINIMUM
     if residual not in RESIDUALS:
         raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
     positive(dt, "dt")
-    is_torch = isinstance(x, torch.Tensor)
-    clip = (lambda a: torch.clamp(a, min=0.0)) if is_torch else (lambda a: np.maximum(a, 0.0))
     if residual == "euler":
         return x + dt * plant.derivatives(x, u, params)
-    n = plant._substeps(dt, None)
-    s = dt / n
-    for _ in range(n):
-        k1 = plant.derivatives(x, u, params)
-        k2 = plant.derivatives(x + s / 2 * k1, u, params)
-        k3 = plant.derivatives(x + s / 2 * k2, u, params)
-        k4 = plant.derivatives(x + s * k3, u, params)
-        x = clip(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-    return x
+    return plant.rk4(x, u, dt, params)
 
 
 def physics_residual(x, u, x_next, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,

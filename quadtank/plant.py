@@ -538,15 +538,33 @@ def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, subs
 def _step_function(params: QuadTankParams, dt: float, substeps: int) -> ca.Function:
     h = ca.SX.sym("h", 4)
     v = ca.SX.sym("v", 2)
-    s = dt / substeps
+    return ca.Function("plant_step", [h, v], [rk4(h, v, dt, params, substeps)], ["h", "v"], ["h_next"])
+
+
+def _clip_at_zero(x):
+    if _is_casadi(x):
+        return ca.fmax(x, 0)
+    if _is_torch(x):
+        return x.clamp(min=0.0)
+    return np.maximum(x, 0.0)
+
+
+def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int | None = None):
+    """One zero-order-hold step of ``dt`` seconds: RK4 substeps of :func:`derivatives`, clipped at zero.
+
+    Works on whatever backend :func:`derivatives` accepts (numpy, CasADi,
+    torch); :func:`step_function` is this map as a CasADi function.
+    """
+    n = _substeps(dt, substeps)
+    s = dt / n
     x = h
-    for _ in range(substeps):
+    for _ in range(n):
         k1 = derivatives(x, v, params)
         k2 = derivatives(x + s / 2 * k1, v, params)
         k3 = derivatives(x + s / 2 * k2, v, params)
         k4 = derivatives(x + s * k3, v, params)
-        x = ca.fmax(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4), 0)
-    return ca.Function("plant_step", [h, v], [x], ["h", "v"], ["h_next"])
+        x = _clip_at_zero(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return x
 
 
 @functools.lru_cache(maxsize=8)
