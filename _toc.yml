@@ -3,4 +3,5 @@ root: book/intro
 chapters:
   - file: book/plant
   - file: book/identification
+  - file: book/nmpc
   - file: book/bibliography

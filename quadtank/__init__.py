@@ -17,6 +17,11 @@ The package behind the book. Its modules are named after ideas:
 - :mod:`quadtank.identification` -- the experiment of Sections V-C to V-E;
 - :mod:`quadtank.tuning` -- Optuna studies (Table II);
 - :mod:`quadtank.cache` -- trained models on disk;
+- :mod:`quadtank.references` -- the closed-loop scenarios (Section V-G);
+- :mod:`quadtank.nmpc` -- the NMPC of Sections II-A and IV-C (Table IV);
+- :mod:`quadtank.pid` -- the decentralised PI baseline;
+- :mod:`quadtank.closed_loop` -- plant, sensors, estimator and controller in
+  closed loop, with Table V's metrics;
 - :mod:`quadtank.plotting` -- the book's figures;
 - :mod:`quadtank.settings` -- the test-only fast mode.
 """

@@ -8,6 +8,8 @@ identify
     Fit the four surrogates and the oracle and print Table III (Section V-E).
 tune
     Run (or resume) an Optuna study of the Koopman or PINN settings.
+control
+    Run one closed-loop scenario with one controller (Sections V-F, V-G).
 """
 
 from __future__ import annotations
@@ -98,6 +100,37 @@ def _tune(args) -> int:
     return 0
 
 
+def _control(args) -> int:
+    from . import closed_loop, identification, nmpc, references
+
+    if args.duration is not None and args.duration <= 0:
+        raise ValueError(f"duration must be positive, got {args.duration}")
+    loop = closed_loop.LoopConfig(estimator=args.estimator,
+                                  duration=args.duration or (60.0 if args.fast else closed_loop.LoopConfig.duration))
+    config = nmpc.NMPCConfig(mode=args.mode)
+    fitted = None
+    if args.controller != "dpid":
+        data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
+        fitted = identification.control_models(dataset.generate(data_config), fast=args.fast,
+                                               progress=False if args.json else None)
+    ctrl = closed_loop.make_controller(args.controller, fitted, config, loop.dt)
+    result = closed_loop.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
+                             progress=not args.json)
+    if args.save:
+        closed_loop.save(result, args.save)
+    perf = closed_loop.performance(result)
+    keys = ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solve_time_p99_ms", "solver_failures", "steps")
+    out = {k: perf[k] for k in keys}
+    out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
+                "estimator": args.estimator, "mode": args.mode if args.controller != "dpid" else None,
+                "constraint_violation": closed_loop.constraint_violation(result)})
+    if args.json:
+        print(json.dumps(_finite(out)))
+    else:
+        print("\n".join(f"{k}: {v}" for k, v in out.items()))
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of ``python -m quadtank``."""
     parser = argparse.ArgumentParser(prog="python -m quadtank", description=__doc__.splitlines()[0])
@@ -127,6 +160,20 @@ def main(argv=None) -> int:
     p.add_argument("--study-name", default=None)
     common(p)
     p.set_defaults(func=_tune)
+
+    p = sub.add_parser("control", help="run a closed-loop scenario (Table V's metrics)")
+    p.add_argument("--controller", required=True,
+                   choices=("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle", "dpid"))
+    p.add_argument("--scenario", required=True, choices=("steps", "sine"))
+    p.add_argument("--seed", type=int, default=0, help="seed of the loop's noise (default 0)")
+    p.add_argument("--estimator", choices=("ekf", "random_walk", "none"), default="ekf",
+                   help="what the controller sees (default: the plant EKF)")
+    p.add_argument("--mode", choices=("rti", "converged"), default="rti", help="NMPC iterations per sample")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds (default 1500; 60 with --fast)")
+    p.add_argument("--save", default=None, help="write the logged run to this .npz file")
+    p.add_argument("--fast", action="store_true", help="short record, schedule and run (for tests only)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_control)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

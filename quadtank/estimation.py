@@ -24,7 +24,8 @@ from tqdm.auto import tqdm
 from . import plant, settings
 from ._checks import as_finite_array, positive
 
-__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "PlantEKF", "ekf_filter"]
+__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "PlantEKF", "ekf_filter", "LoopEKF", "LoopRandomWalk",
+           "LoopRaw", "ESTIMATORS", "make_estimator"]
 
 PAPER_Q = 1e-5  # process noise variance of Section V-C [cm^2]
 PAPER_R = 1e-2  # measurement noise variance of Section V-C [cm^2]
@@ -79,11 +80,11 @@ def random_walk_filter(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _prediction(params: plant.QuadTankParams, dt: float) -> ca.Function:
+def _prediction(params: plant.QuadTankParams, dt: float, substeps: int | None = None) -> ca.Function:
     """CasADi ``(h, v) -> (F(h, v), dF/dh)``: the EKF's model and its Jacobian."""
     h = ca.SX.sym("h", 4)
     v = ca.SX.sym("v", 2)
-    x = plant.step_function(params, dt)(h, v)
+    x = plant.step_function(params, dt, substeps)(h, v)
     return ca.Function("ekf_prediction", [h, v], [x, ca.jacobian(x, h)])
 
 
@@ -102,6 +103,8 @@ class PlantEKF(ExtendedKalmanFilter):
         Process and measurement noise variances (Section V-C by default).
     p0 : float
         Initial estimate variance; ``r`` by default.
+    substeps : int, optional
+        RK4 substeps of the filter's model over ``dt`` (0.01 s each by default).
 
     Examples
     --------
@@ -112,13 +115,13 @@ class PlantEKF(ExtendedKalmanFilter):
     """
 
     def __init__(self, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None):
+                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None, substeps: int | None = None):
         super().__init__(dim_x=4, dim_z=4, dim_u=2)
         x0 = as_finite_array(x0, "x0", last=4).reshape(4)
         positive(q, "q")
         positive(r, "r")
         self.dt = positive(dt, "dt")
-        self._predict_fn = _prediction(params, self.dt)
+        self._predict_fn = _prediction(params, self.dt, substeps)
         self.x = x0.reshape(4, 1).copy()
         self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))
         self.Q = np.eye(4) * q
@@ -180,3 +183,107 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
     for k in tqdm(range(1, z.shape[0]), desc="EKF", unit="sample", disable=not show, mininterval=1.0):
         out[k] = ekf.step(z[k], v[k - 1])
     return out
+
+
+# ----- step-by-step estimators for the closed loop ----------------------------
+#
+# The closed loop calls its estimator 7500 times per run, so the EKF there is
+# one CasADi function (predict and update together) instead of filterpy's
+# dozen numpy calls. A test checks it against :class:`PlantEKF` to 1e-10.
+
+
+@functools.lru_cache(maxsize=16)
+def _ekf_step(params: plant.QuadTankParams, dt: float, q: float, r: float, substeps: int | None) -> ca.Function:
+    x = ca.SX.sym("x", 4)
+    P = ca.SX.sym("P", 4, 4)
+    z = ca.SX.sym("z", 4)
+    u = ca.SX.sym("u", 2)
+    F = plant.step_function(params, dt, substeps)
+    xp = F(x, u)
+    jac = ca.Function("ekf_jacobian", [x, u], [ca.jacobian(F(x, u), x)])
+    Fx = jac(ca.fmax(x, JACOBIAN_FLOOR), u)  # the EKF's Jacobian floor, as in PlantEKF
+    Pp = ca.mtimes([Fx, P, Fx.T]) + q * ca.DM.eye(4)
+    S = Pp + r * ca.DM.eye(4)
+    K = ca.mtimes(Pp, ca.inv(S))
+    x_new = xp + ca.mtimes(K, z - xp)
+    I_K = ca.DM.eye(4) - K
+    # Joseph form, as filterpy's update
+    P_new = ca.mtimes([I_K, Pp, I_K.T]) + r * ca.mtimes(K, K.T)
+    return ca.Function("ekf_step", [ca.vertcat(x, ca.vec(P), z, u)], [ca.vertcat(x_new, ca.vec(P_new))])
+
+
+class LoopEKF:
+    """The plant EKF of :class:`PlantEKF` as one CasADi step, for the closed loop.
+
+    ``substeps`` sets the RK4 substeps of the filter's model over ``dt``
+    (by default 0.05 s each: the model error is then below 1e-8 cm per
+    sample, far below the filter's process noise).
+
+    Examples
+    --------
+    >>> est = LoopEKF(plant.P_MINUS.h, dt=0.2)
+    >>> bool(np.allclose(est.step(plant.P_MINUS.h, plant.P_MINUS.v), plant.P_MINUS.h, atol=1e-3))
+    True
+    """
+
+    name = "ekf"
+
+    def __init__(self, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None, substeps: int | None = None):
+        x0 = as_finite_array(x0, "x0", last=4).reshape(4)
+        dt = positive(dt, "dt")
+        substeps = max(1, int(np.ceil(dt / 0.05 - 1e-9))) if substeps is None else substeps
+        self.substeps = plant._substeps(dt, substeps)
+        self._fn = _ekf_step(params, dt, positive(q, "q"), positive(r, "r"), self.substeps)
+        self.x = x0.copy()
+        self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))
+
+    def step(self, z, u) -> np.ndarray:
+        """Predict with ``u`` (held over the last period), update with ``z``; returns the estimate."""
+        packed = np.concatenate([self.x, self.P.ravel(order="F"), z, u])
+        out = np.asarray(self._fn.call([packed])[0]).ravel()
+        self.x = out[:4]
+        self.P = out[4:].reshape(4, 4, order="F")
+        return self.x.copy()
+
+
+class LoopRandomWalk:
+    """The paper's per-channel random-walk Kalman filter, step by step (as :func:`random_walk_filter`)."""
+
+    name = "random_walk"
+
+    def __init__(self, x0, dt: float | None = None, params=None, q: float = PAPER_Q, r: float = PAPER_R):
+        self.x = as_finite_array(x0, "x0", last=4).reshape(4).copy()
+        self.q, self.r = positive(q, "q"), positive(r, "r")
+        self.P = np.full(4, self.r)
+        self.step(self.x)  # as random_walk_filter: start at x0 with variance r, then update with x0
+
+    def step(self, z, u=None) -> np.ndarray:
+        P = self.P + self.q
+        K = P / (P + self.r)
+        self.x = self.x + K * (np.asarray(z, dtype=float) - self.x)
+        self.P = (1 - K) * P
+        return self.x.copy()
+
+
+class LoopRaw:
+    """No filter: the controller sees the raw measurements."""
+
+    name = "none"
+
+    def __init__(self, x0, dt: float | None = None, params=None):
+        self.x = as_finite_array(x0, "x0", last=4).reshape(4).copy()
+
+    def step(self, z, u=None) -> np.ndarray:
+        self.x = np.asarray(z, dtype=float).copy()
+        return self.x.copy()
+
+
+ESTIMATORS = {"ekf": LoopEKF, "random_walk": LoopRandomWalk, "none": LoopRaw}
+
+
+def make_estimator(name: str, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE):
+    """A closed-loop estimator by name: ``"ekf"``, ``"random_walk"`` or ``"none"``."""
+    if name not in ESTIMATORS:
+        raise ValueError(f"estimator must be one of {tuple(ESTIMATORS)}, got {name!r}")
+    return ESTIMATORS[name](x0, dt, params)

@@ -35,7 +35,8 @@ from . import cache, dataset, estimation, evaluation, koopman, models, pinn, pla
 from ._checks import positive
 
 __all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "MODEL_NAMES",
-           "estimate", "fit_models", "evaluate", "identify", "HORIZON_STEPS", "PAPER_TABLE_III"]
+           "estimate", "fit_models", "evaluate", "identify", "HORIZON_STEPS", "PAPER_TABLE_III",
+           "control_setup", "control_models"]
 
 PROTOCOLS = ("paper", "holdout")
 FILTERS = ("random_walk", "ekf", "none")
@@ -235,3 +236,42 @@ def identify(data: dataset.IdentificationData, setup: Setup = Setup(), use_cache
     """Fit and score: :func:`fit_models` then :func:`evaluate`."""
     ident = fit_models(data, setup, use_cache=use_cache, progress=progress)
     return ident, evaluate(ident, data)
+
+
+def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
+                  storage: str | None = None, progress: bool = False, h_est=None) -> Setup:
+    """The identification setting behind the book's controllers.
+
+    Hold-out protocol (fit on 0-2500 s) with the plant EKF, and the Koopman
+    settings of the Optuna study of the identification chapter (40 trials,
+    objective inside the training window). The study is stored, so a second
+    call only reads it back.
+    """
+    from . import tuning  # imported here: tuning imports this module
+
+    base = Setup(protocol="holdout", filter="ekf")
+    base = base.fast() if fast else base
+    h_est = estimate(data, "ekf", base.params) if h_est is None else h_est
+    study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base,
+                                storage=storage, progress=progress)
+    return replace(base, koopman=tuning.koopman_config(study))
+
+
+def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
+                   use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
+                   h_est=None) -> dict:
+    """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
+
+    ``data`` defaults to the paper's record (seed 100) and ``setup`` to
+    :func:`control_setup`. The oracle is the plant with ``oracle_substeps``
+    RK4 substeps per 0.2 s sample (0.05 s each): its predictions differ from
+    the simulator's 0.01 s integration by less than 1e-6 cm over a horizon.
+    """
+    data = dataset.generate() if data is None else data
+    h_est = estimate(data, "ekf") if h_est is None else h_est
+    setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est) if setup is None else setup
+    ident = fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None, use_cache=use_cache,
+                       progress=progress)
+    fitted = dict(ident.models)
+    fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
+    return fitted

@@ -269,6 +269,7 @@ class _Lifted(Model):
 
     dictionary: Dictionary
     C: np.ndarray
+    casadi_graph = "MX"
 
     def lift(self, h):
         return self.dictionary.numpy(h)
@@ -328,6 +329,19 @@ class BilinearKoopman(_Lifted):
         out = ca.mtimes(self.A, z) + ca.mtimes(self.D, u)
         for j in range(self.n_input):
             out = out + ca.mtimes(self.B[j], z) * u[j]
+        return out
+
+    def casadi_rollout(self, z0, moves):
+        """Held input: form :math:`M(u) = A + \\sum_j u_j B_j` once per move, then ``z+ = M z + D u``."""
+        out, z = [], z0
+        for u, count in moves:
+            M = self.A
+            for j in range(self.n_input):
+                M = M + u[j] * self.B[j]
+            du = ca.mtimes(self.D, u)
+            for _ in range(count):
+                z = ca.mtimes(M, z) + du
+                out.append(z)
         return out
 
 

@@ -57,6 +57,10 @@ class Model:
     dt: float = 0.05  # prediction period [s]
     n_state: int = 4  # length of the internal state [-]
     n_input: int = 2  # number of inputs [-]
+    #: Symbol type the NMPC builds its problem in: "SX" (scalar graph, best
+    #: for small non-linear maps) or "MX" (matrix graph, best for dense
+    #: matrix products such as a lifted model or a network).
+    casadi_graph: str = "SX"
 
     # ----- numpy ---------------------------------------------------------
     def lift(self, h) -> np.ndarray:
@@ -93,6 +97,29 @@ class Model:
             fun = ca.Function(f"{self.name}_step", [z, u], [self.casadi_step(z, u)], ["z", "u"], ["z_next"])
             self.__dict__["_casadi_function"] = fun
         return fun
+
+    def casadi_rollout(self, z0, moves):
+        """Symbolic states over a horizon of held moves.
+
+        Parameters
+        ----------
+        z0 : casadi.SX or casadi.MX, shape (n_state, 1)
+        moves : list of (u, count)
+            Input column ``u`` held for ``count`` consecutive steps.
+
+        Returns
+        -------
+        list
+            The states :math:`z_1, \\dots, z_N` (``N`` = total count).
+            Subclasses may exploit a held input (see
+            :class:`quadtank.koopman.BilinearKoopman`).
+        """
+        out, z = [], z0
+        for u, count in moves:
+            for _ in range(count):
+                z = self.casadi_step(z, u)
+                out.append(z)
+        return out
 
     # ----- derived -------------------------------------------------------
     def _inputs(self, u):

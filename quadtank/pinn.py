@@ -138,6 +138,8 @@ class PINN(Model):
 
     name = "pinn"
 
+    casadi_graph = "MX"
+
     def __init__(self, weights, biases, x_low, x_high, u_low, u_high, kappa: float, dt: float,
                  config: PINNConfig = PINNConfig(), history: TrainingHistory | None = None):
         self.weights = [as_finite_array(w, "weights") for w in weights]

@@ -149,19 +149,39 @@ P_MINUS = OperatingPoint(h=(12.4, 12.7, 1.8, 1.4), v=(3.00, 3.00))
 P_PLUS = OperatingPoint(h=(12.6, 13.0, 4.8, 4.9), v=(3.15, 3.15))
 
 
+#: Level below which the outflow is taken linear in the level [cm] (see :func:`_balances`).
+LEVEL_FLOOR = 1e-4
+
+
 def _balances(h, v, p: QuadTankParams, sqrt, pos):
-    """The four mass balances, backend-agnostic. The only place the ODE is typed.
+    r"""The four mass balances, backend-agnostic. The only place the ODE is typed.
 
     ``h`` and ``v`` are sequences of four and two components; ``sqrt`` and
     ``pos`` (``max(x, 0)``) come from the backend. Levels below zero count as
     empty tanks through ``pos``.
+
+    Torricelli's root is taken as :math:`\sqrt{h} \to h / \sqrt{\max(h, h_f)}`
+    with :math:`h_f` = :data:`LEVEL_FLOOR` = 1 micrometre of water: exactly
+    :math:`\sqrt{h}` above it, zero at an empty tank, and linear in between.
+    The true root has an infinite slope at :math:`h = 0`: automatic
+    differentiation (NMPC, EKF, PINN) then returns NaN, and the sensitivities
+    of an explicit RK4 step blow up near an empty tank. With the floor the
+    slope of an outflow is at most :math:`(a_i/A_i)\sqrt{2g}/\sqrt{h_f}
+    \approx 11\ \mathrm{s^{-1}}`, stable for RK4 steps up to 0.25 s. The
+    change to the flow is below :math:`a_i\sqrt{2g h_f} \approx 0.03` cm^3/s and
+    acts only in the last micrometre.
     """
     h1, h2, h3, h4 = h
     v1, v2 = v
-    q1 = p.a1 * sqrt(2.0 * p.g * pos(h1))  # outflows [cm^3/s]
-    q2 = p.a2 * sqrt(2.0 * p.g * pos(h2))
-    q3 = p.a3 * sqrt(2.0 * p.g * pos(h3))
-    q4 = p.a4 * sqrt(2.0 * p.g * pos(h4))
+
+    def root(x):
+        return x / sqrt(pos(x - LEVEL_FLOOR) + LEVEL_FLOOR)
+
+    s2g = (2.0 * p.g) ** 0.5
+    q1 = p.a1 * s2g * root(pos(h1))  # outflows [cm^3/s]
+    q2 = p.a2 * s2g * root(pos(h2))
+    q3 = p.a3 * s2g * root(pos(h3))
+    q4 = p.a4 * s2g * root(pos(h4))
     return (
         (-q1 + q3 + p.gamma1 * p.k1 * v1) / p.A1,
         (-q2 + q4 + p.gamma2 * p.k2 * v2) / p.A2,

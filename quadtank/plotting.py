@@ -9,7 +9,7 @@ from matplotlib.patches import FancyArrowPatch, Rectangle
 from . import plant
 
 __all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
-           "koopman_spectra", "error_vs_depth"]
+           "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep"]
 
 _WATER = "#6baed6"
 
@@ -144,6 +144,7 @@ _MODEL_STYLE = {
     "linearization": ("State-space linearisation", "C3", ":"),
     "pinn": ("PINN", "C1", "-."),
     "oracle": ("Oracle (true plant)", "C7", "-"),
+    "dpid": ("Decentralised PI (DPID)", "C4", "-"),
 }
 
 
@@ -240,5 +241,69 @@ def error_vs_depth(curves: dict, horizon: int | None = None, dt: float = 0.2):
     ax.set_xlabel("prediction depth [s]")
     ax.set_ylabel("mean RMSE over tanks [cm]")
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def closed_loop_runs(results: dict, inset=None, title: str | None = None):
+    """Fig. 3: one scenario, every controller: h1 and h2 with their references, h3 and h4, the inputs.
+
+    ``results`` maps a controller name to a
+    :class:`~quadtank.closed_loop.ClosedLoopResult`; ``inset`` is a
+    ``(t0, t1)`` window drawn magnified in the h1 and h2 panels.
+    """
+    fig, axes = plt.subplots(5, 1, figsize=(10, 12), sharex=True)
+    first = next(iter(results.values()))
+    for i in range(2):
+        axes[i].plot(first.t, first.r[:, i], color="k", lw=1.2, ls="--", label="reference")
+    for name, res in results.items():
+        label, color, ls = _style(name)
+        for i in range(2):
+            axes[i].plot(res.t, res.h[:, i], color=color, ls=ls, lw=0.9, label=label)
+        axes[2].plot(res.t, res.h[:, 2], color=color, ls=ls, lw=0.9)
+        axes[2].plot(res.t, res.h[:, 3], color=color, ls=ls, lw=0.9, alpha=0.5)
+        axes[3].plot(res.t, res.u[:, 0], color=color, ls=ls, lw=0.8)
+        axes[4].plot(res.t, res.u[:, 1], color=color, ls=ls, lw=0.8)
+    axes[0].set_ylabel("$h_1$ [cm]")
+    axes[1].set_ylabel("$h_2$ [cm]")
+    axes[2].set_ylabel("$h_3$, $h_4$ (pale) [cm]")
+    axes[3].set_ylabel("$u_1$ [V]")
+    axes[4].set_ylabel("$u_2$ [V]")
+    for ax in axes[3:]:
+        ax.set_ylim(-0.3, 6.3)
+    if inset is not None:
+        m = (first.t >= inset[0]) & (first.t <= inset[1])
+        for i in range(2):
+            sub = axes[i].inset_axes([0.72, 0.08, 0.26, 0.5])
+            sub.plot(first.t[m], first.r[m, i], color="k", lw=1.2, ls="--")
+            lo, hi = np.inf, -np.inf
+            for name, res in results.items():
+                _, color, ls = _style(name)
+                sub.plot(res.t[m], res.h[m, i], color=color, ls=ls, lw=0.9)
+                lo, hi = min(lo, res.h[m, i].min()), max(hi, res.h[m, i].max())
+            pad = 0.1 * (hi - lo) + 0.02
+            sub.set_xlim(*inset)
+            sub.set_ylim(lo - pad, hi + pad)
+            sub.tick_params(labelsize=7)
+            axes[i].indicate_inset_zoom(sub, edgecolor="0.4")
+    axes[0].legend(fontsize=8, ncol=4, loc="upper left")
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def dpid_sweep(sweep: dict, chosen: float | None = None):
+    """The DPID tuning sweep: the NMPC objective and the RMSE against the IMC time constant."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    a.loglog(sweep["tau_c"], sweep["objective"], "o-")
+    b.loglog(sweep["tau_c"], sweep["rmse"], "o-", color="C1")
+    for ax in (a, b):
+        ax.set_xlabel("IMC closed-loop time constant $\\tau_c$ [s]")
+        if chosen is not None:
+            ax.axvline(chosen, color="k", lw=0.7, ls="--")
+    a.set_ylabel("closed-loop NMPC objective [-]")
+    b.set_ylabel("RMSE on $h_1$, $h_2$ [cm]")
     fig.tight_layout()
     return fig

@@ -248,9 +248,32 @@ def test_simulator_matches_solve_ivp_over_the_paper_excitation():
 
 
 def test_simulator_never_goes_negative_when_draining():
+    # Below LEVEL_FLOOR (1 um) the outflow is linear, so the last micrometre
+    # decays exponentially (time constant < 0.1 s) instead of in finite time.
     h = plant.simulate([0.5, 0.5, 0.5, 0.5], np.zeros((400, 2)), dt=0.5)
-    assert h.min() == 0.0
-    np.testing.assert_array_equal(h[-1], 0.0)
+    assert h.min() >= 0.0
+    assert np.all(h[-1] < 1e-12)
+
+
+def test_outflow_root_is_exact_above_the_floor_and_has_a_finite_slope_at_an_empty_tank():
+    """Section III-A: Torricelli outflow a sqrt(2 g h), regularised below LEVEL_FLOOR only."""
+    p = plant.MINIMUM_PHASE
+    for level in (plant.LEVEL_FLOOR, 1e-3, 0.5, 12.4, 30.0):
+        rate = plant.derivatives([level, 0.0, 0.0, 0.0], [0.0, 0.0])[0]
+        assert rate == pytest.approx(-p.a1 * np.sqrt(2 * p.g * level) / p.A1, rel=1e-12)
+    assert plant.derivatives([0.0, 0.0, 0.0, 0.0], [0.0, 0.0])[0] == 0.0
+    h = ca.SX.sym("h", 4)
+    v = ca.SX.sym("v", 2)
+    jac = ca.Function("jac_h", [h, v], [ca.jacobian(plant.derivatives(h, v), h)])
+    J = np.array(jac([0.0, 0.0, 0.0, 0.0], [0.0, 0.0]))
+    assert np.all(np.isfinite(J))
+    # steepest outflow slope (a/A) sqrt(2g) / sqrt(h_f), about 11 per second, below the floor
+    J = np.array(jac([1e-6, 0.0, 0.0, 0.0], [0.0, 0.0]))
+    assert -J[0, 0] == pytest.approx(p.a1 / p.A1 * np.sqrt(2 * p.g / plant.LEVEL_FLOOR), rel=1e-9)
+    # the sensitivities of one 0.2 s RK4 step stay bounded at an empty tank
+    step = plant.step_function(p, 0.2)
+    Js = np.array(ca.Function("jac_step", [h, v], [ca.jacobian(step(h, v), h)])([0.0, 0.0, 0.0, 0.0], [0.0, 0.0]))
+    assert np.all(np.isfinite(Js)) and np.abs(Js).max() <= 1.0 + 1e-12
 
 
 def test_simulator_input_checks():
