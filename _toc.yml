@@ -1,7 +1,13 @@
 format: jb-book
 root: book/intro
 chapters:
+  - file: book/theory
   - file: book/plant
   - file: book/identification
   - file: book/nmpc
+  - file: book/statistics
+  - file: book/assignments/index
+    sections:
+      - file: book/assignments/dictionary
+      - file: book/assignments/nmpc_tuning
   - file: book/bibliography

@@ -22,6 +22,10 @@ The package behind the book. Its modules are named after ideas:
 - :mod:`quadtank.pid` -- the decentralised PI baseline;
 - :mod:`quadtank.closed_loop` -- plant, sensors, estimator and controller in
   closed loop, with Table V's metrics;
+- :mod:`quadtank.stats` -- Table V's statistics and the tests of the claims;
+- :mod:`quadtank.batch` -- parallel, resumable multi-seed batches;
+- :mod:`quadtank.examples` -- the small systems of the theory chapter;
+- :mod:`quadtank.grading` -- the checks of the assignments;
 - :mod:`quadtank.plotting` -- the book's figures;
 - :mod:`quadtank.settings` -- the test-only fast mode.
 """

@@ -10,6 +10,8 @@ tune
     Run (or resume) an Optuna study of the Koopman or PINN settings.
 control
     Run one closed-loop scenario with one controller (Sections V-F, V-G).
+batch
+    Run (or resume) a multi-seed batch and print Table V (Section V-I).
 """
 
 from __future__ import annotations
@@ -131,6 +133,36 @@ def _control(args) -> int:
     return 0
 
 
+def _batch(args) -> int:
+    from . import batch, closed_loop, identification
+
+    if args.seeds < 2:
+        raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
+    controllers = tuple(args.controllers)
+    loop = closed_loop.LoopConfig(duration=args.duration or (60.0 if args.fast else closed_loop.LoopConfig.duration))
+    fitted = None
+    if any(c != "dpid" for c in controllers):
+        data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
+        fitted = identification.control_models(dataset.generate(data_config), fast=args.fast,
+                                               progress=False if args.json else None)
+    out = batch.run_batch(args.scenario, fitted, controllers, range(args.seeds), directory=args.dir, loop=loop,
+                          n_jobs=args.jobs, progress=not args.json)
+    table = batch.summarize(out)
+    result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
+              "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
+              "controllers": {name: {m: {"mean": s["mean"], "std": s["std"], "ci99": list(s["ci"]),
+                                         "values": s["values"]} for m, s in per.items()}
+                              for name, per in table.items()},
+              "solver_failures": {name: int(sum(out["metrics"][name]["solver_failures"])) for name in controllers}}
+    if args.json:
+        print(json.dumps(_finite(result)))
+    else:
+        for name, per in result["controllers"].items():
+            cells = "  ".join(f"{m} {v['mean']:.4g} ± {v['std']:.2g}" for m, v in per.items())
+            print(f"{name:17s} {cells}")
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of ``python -m quadtank``."""
     parser = argparse.ArgumentParser(prog="python -m quadtank", description=__doc__.splitlines()[0])
@@ -174,6 +206,18 @@ def main(argv=None) -> int:
     p.add_argument("--fast", action="store_true", help="short record, schedule and run (for tests only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_control)
+
+    p = sub.add_parser("batch", help="run or resume a multi-seed batch (Table V)")
+    p.add_argument("--scenario", required=True, choices=("steps", "sine"))
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    p.add_argument("--controllers", nargs="+", default=["bilinear_koopman", "pinn", "dpid", "oracle", "linear_koopman"],
+                   choices=("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle", "dpid"))
+    p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
+    p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")
+    p.add_argument("--fast", action="store_true", help="short record, schedule and runs (for tests only)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_batch)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -128,7 +128,7 @@ def _index(t, time_s) -> int:
 
 
 def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=None, use_cache: bool = True,
-               progress: bool | None = None) -> Identified:
+               progress: bool | None = None, with_pinn: bool = True) -> Identified:
     """Fit every model of :data:`MODEL_NAMES` under ``setup``.
 
     Parameters
@@ -140,6 +140,8 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     use_cache : bool
         Load a PINN trained on the same data and settings from the cache
         (and store a newly trained one).
+    with_pinn : bool
+        Train (or load) the PINN; without it the result has no ``"pinn"`` entry.
     """
     if h_est is None:
         h_est = estimate(data, setup.filter, setup.params)
@@ -166,16 +168,18 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     lin = models.LinearizedModel(plant.linearize(plant.steady_state(v0, setup.params), v0, setup.params, dt=period))
     oracle = models.PlantModel(setup.params, dt=period)
 
-    key = pinn.fingerprint(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
-                           params=asdict(setup.params), version=cache.VERSION)
-    start = time.perf_counter()
-    net = cache.load_pinn(key) if use_cache else None
-    if net is None:
-        net = pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)
-        if use_cache:
-            cache.store_pinn(key, net)
-    timings["pinn"] = time.perf_counter() - start
-    fitted = {"bilinear_koopman": bilinear, "linear_koopman": linear, "linearization": lin, "pinn": net, "oracle": oracle}
+    fitted = {"bilinear_koopman": bilinear, "linear_koopman": linear, "linearization": lin, "oracle": oracle}
+    if with_pinn:
+        key = pinn.fingerprint(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
+                               params=asdict(setup.params), version=cache.VERSION)
+        start = time.perf_counter()
+        net = cache.load_pinn(key) if use_cache else None
+        if net is None:
+            net = pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)
+            if use_cache:
+                cache.store_pinn(key, net)
+        timings["pinn"] = time.perf_counter() - start
+        fitted["pinn"] = net
     return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings)
 
 
@@ -259,7 +263,7 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
 
 def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
                    use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
-                   h_est=None) -> dict:
+                   h_est=None, with_pinn: bool = True) -> dict:
     """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
 
     ``data`` defaults to the paper's record (seed 100) and ``setup`` to
@@ -271,7 +275,7 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
     h_est = estimate(data, "ekf") if h_est is None else h_est
     setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est) if setup is None else setup
     ident = fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None, use_cache=use_cache,
-                       progress=progress)
+                       progress=progress, with_pinn=with_pinn)
     fitted = dict(ident.models)
     fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
     return fitted

@@ -121,6 +121,12 @@ class Model:
                 out.append(z)
         return out
 
+    def __getstate__(self):
+        """Pickle without the cached CasADi function (it is rebuilt on demand), e.g. for joblib workers."""
+        state = dict(self.__dict__)
+        state.pop("_casadi_function", None)
+        return state
+
     # ----- derived -------------------------------------------------------
     def _inputs(self, u):
         u = check_state(u, "u", self.n_input)

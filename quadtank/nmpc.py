@@ -91,6 +91,12 @@ def _banner_silenced():
             os.close(devnull)
 
 
+def _jit_options(name: str) -> dict:
+    """CasADi JIT through the system compiler (the sources go to the working directory: see ``_build``)."""
+    return {"jit": True, "compiler": "shell", "jit_name": f"quadtank_jit_{''.join(ch for ch in name if ch.isalnum())}",
+            "jit_temp_suffix": True, "jit_cleanup": False, "jit_options": {"flags": ["-O2"], "verbose": False}}
+
+
 @dataclass(frozen=True)
 class NMPCConfig:
     """NMPC settings; the defaults are Table IV."""
@@ -108,6 +114,7 @@ class NMPCConfig:
     tol: float = 1e-8  # primal and dual tolerances in "converged" mode [-]
     hessian: str = "gauss-newton"  # "gauss-newton" or "exact"
     graph: str | None = None  # "SX", "MX", or None for the model's own hint
+    jit: bool = False  # compile the derivative functions with the system C compiler (CasADi JIT)
 
     def __post_init__(self):
         for name in ("horizon", "control_horizon", "max_iter"):
@@ -181,8 +188,10 @@ class NMPC:
         self.config = config
         self.dt = float(model.dt)
         self._tracked = list(config.tracked)
-        with _banner_silenced():
-            self._build()
+        import tempfile
+
+        with _banner_silenced(), tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+            self._build()  # in a scratch folder: CasADi's JIT writes its C sources to the working directory
         self._first = True
         self.reset()
 
@@ -235,14 +244,15 @@ class NMPC:
         # gives it cheaply, and with it the exact gradient 2 J_e' e.
         J = ca.jacobian(e, x)
         f = ca.sumsqr(e)
+        fopts = _jit_options(self.model.name) if c.jit else {}
         opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, 2 * ca.mtimes(J.T, e), g, ca.jacobian(g, x)],
-                                     ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"])
+                                     ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], fopts)
         if c.hessian == "gauss-newton":
             lam_f = T.sym("lam_f")
             lam_g = T.sym("lam_g", g.shape[0])
             hess = 2 * lam_f * ca.mtimes(J.T, J)
             opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"], fopts)
         self._solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
         nx, npar, ng = x.shape[0], p.shape[0], g.shape[0]
         self._ng = ng

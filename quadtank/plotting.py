@@ -9,7 +9,7 @@ from matplotlib.patches import FancyArrowPatch, Rectangle
 from . import plant
 
 __all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
-           "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep"]
+           "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep", "closed_loop_bands"]
 
 _WATER = "#6baed6"
 
@@ -281,12 +281,21 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
                 _, color, ls = _style(name)
                 sub.plot(res.t[m], res.h[m, i], color=color, ls=ls, lw=0.9)
                 lo, hi = min(lo, res.h[m, i].min()), max(hi, res.h[m, i].max())
-            pad = 0.1 * (hi - lo) + 0.02
-            sub.set_xlim(*inset)
-            sub.set_ylim(lo - pad, hi + pad)
-            sub.tick_params(labelsize=7)
-            axes[i].indicate_inset_zoom(sub, edgecolor="0.4")
-    axes[0].legend(fontsize=8, ncol=4, loc="upper left")
+            _zoom(axes[i], sub, inset, lo, hi, 0.02)
+    return _finish(fig, axes, title, ncol=4)
+
+
+def _zoom(ax, sub, window, lo, hi, margin):
+    """Frame an inset on ``window`` and ``[lo, hi]`` and mark it on its parent axes."""
+    pad = 0.1 * (hi - lo) + margin
+    sub.set_xlim(*window)
+    sub.set_ylim(lo - pad, hi + pad)
+    sub.tick_params(labelsize=7)
+    ax.indicate_inset_zoom(sub, edgecolor="0.4")
+
+
+def _finish(fig, axes, title, ncol):
+    axes[0].legend(fontsize=8, ncol=ncol, loc="upper left")
     axes[-1].set_xlabel("time [s]")
     if title:
         axes[0].set_title(title)
@@ -307,3 +316,44 @@ def dpid_sweep(sweep: dict, chosen: float | None = None):
     b.set_ylabel("RMSE on $h_1$, $h_2$ [cm]")
     fig.tight_layout()
     return fig
+
+
+def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
+    """Fig. 3 with bands: mean +- std over seeds of h1, h2 and the inputs, one line per controller.
+
+    ``bands`` maps a controller name to :func:`quadtank.batch.bands` output;
+    ``insets`` holds up to two ``(t0, t1)`` windows drawn magnified in the
+    h1 and h2 panels.
+    """
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10.5), sharex=True)
+    first = next(iter(bands.values()))
+    t = first["t"]
+    for i in range(2):
+        axes[i].plot(t, first["r"][:, i], color="k", lw=1.1, ls="--", label="reference")
+    for name, b in bands.items():
+        label, color, ls = _style(name)
+        for i in range(2):
+            m, s = b["h_mean"][:, i], b["h_std"][:, i]
+            axes[i].plot(t, m, color=color, ls=ls, lw=0.9, label=label)
+            axes[i].fill_between(t, m - s, m + s, color=color, alpha=0.25, lw=0)
+            m, s = b["u_mean"][:, i], b["u_std"][:, i]
+            axes[2 + i].plot(t, m, color=color, ls=ls, lw=0.8)
+            axes[2 + i].fill_between(t, m - s, m + s, color=color, alpha=0.2, lw=0)
+    for i, name in enumerate(("$h_1$ [cm]", "$h_2$ [cm]", "$u_1$ [V]", "$u_2$ [V]")):
+        axes[i].set_ylabel(name)
+    for ax in axes[2:]:
+        ax.set_ylim(-0.3, 6.3)
+    for j, window in enumerate(insets[:2]):
+        m = (t >= window[0]) & (t <= window[1])
+        for i in range(2):
+            sub = axes[i].inset_axes([0.42 + 0.29 * j, 0.06, 0.27, 0.5])
+            sub.plot(t[m], first["r"][m, i], color="k", lw=1.1, ls="--")
+            lo, hi = np.inf, -np.inf
+            for name, b in bands.items():
+                _, color, ls = _style(name)
+                mean, std = b["h_mean"][m, i], b["h_std"][m, i]
+                sub.plot(t[m], mean, color=color, ls=ls, lw=0.9)
+                sub.fill_between(t[m], mean - std, mean + std, color=color, alpha=0.25, lw=0)
+                lo, hi = min(lo, (mean - std).min()), max(hi, (mean + std).max())
+            _zoom(axes[i], sub, window, lo, hi, 0.01)
+    return _finish(fig, axes, title, ncol=3)

@@ -12,7 +12,7 @@ python -m pytest -q -n 2 tests --ignore=tests/browser --doctest-modules quadtank
 echo "== 2/4 every chapter under nbval (QUADTANK_FAST=1)"
 nbdir="$ROOT/_build/nbval"
 rm -rf "$nbdir" && mkdir -p "$nbdir"
-for md in book/*.md; do
+for md in book/*.md book/assignments/*.md; do
   if head -n 5 "$md" | grep -q '^jupytext:'; then
     jupytext --quiet --to notebook --output "$nbdir/$(basename "${md%.md}").ipynb" "$md"
   fi
@@ -20,8 +20,9 @@ done
 (cd "$nbdir" && QUADTANK_FAST=1 QUADTANK_CACHE="$nbdir/cache" python -m pytest -q --nbval-lax --nbval-current-env -n 2 --dist loadfile \
    -p no:cacheprovider --nbval-cell-timeout=900 .)
 
-echo "== 3/4 book build at paper scale (warnings are errors)"
+echo "== 3/4 book build at paper scale (warnings are errors), then the student edition"
 bash "$ROOT/scripts/book.sh"
+bash "$ROOT/scripts/student.sh"
 
 echo "== 4/4 built pages in headless Chromium"
 if ! command -v chromium >/dev/null 2>&1; then
@@ -32,5 +33,6 @@ if ! command -v chromium >/dev/null 2>&1; then
     exit 1
   fi
 fi
-QUADTANK_HTML="$ROOT/_build/html" python -m pytest -q tests/browser -p no:cacheprovider
+QUADTANK_HTML="$ROOT/_build/html" QUADTANK_STUDENT_HTML="$ROOT/_build/student/_build/html" \
+  python -m pytest -q tests/browser -p no:cacheprovider
 echo "== test suite finished in $(( $(date +%s) - t0 )) s"

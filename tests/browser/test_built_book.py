@@ -23,8 +23,9 @@ if not HTML:
 ROOT = Path(HTML).resolve()
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 PAGES = sorted(p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.html") if "_static" not in p.parts)
-CHAPTERS = ["book/intro.html", "book/plant.html", "book/identification.html", "book/nmpc.html",
-            "book/bibliography.html"]
+CHAPTERS = ["book/intro.html", "book/theory.html", "book/plant.html", "book/identification.html", "book/nmpc.html",
+            "book/statistics.html", "book/assignments/index.html", "book/assignments/dictionary.html",
+            "book/assignments/nmpc_tuning.html", "book/bibliography.html"]
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,46 @@
+# Student edition of the quadtank book: every exercise solution removed (sphinx-exercise's
+# hide_solutions). scripts/student.sh builds it from the chapters the last scripts/book.sh run
+# executed, so nothing is executed twice.
+title: "quadtank: identification and NMPC of the quadruple-tank process (student edition)"
+author: The quadtank developers
+copyright: "2026"
+only_build_toc_files: true
+exclude_patterns: [_build, .venv, .pytest_cache, "**.ipynb_checkpoints", tests, benchmarks, README.md]
+
+execute:
+  # the staged chapters are the executed notebooks of the paper-scale build
+  execute_notebooks: "off"
+
+bibtex_bibfiles:
+  - references.bib
+
+parse:
+  myst_enable_extensions: [amsmath, dollarmath, colon_fence, deflist, substitution]
+
+html:
+  use_issues_button: false
+  use_repository_button: false
+  use_edit_page_button: false
+
+launch_buttons:
+  notebook_interface: classic
+  thebe: false
+
+sphinx:
+  recursive_update: true
+  extra_extensions:
+    - sphinx_exercise
+    - sphinx-mathjax-offline
+    - quadtank_sphinx
+  local_extensions:
+    quadtank_sphinx: book/_ext
+  config:
+    numfig: true
+    numfig_secnum_depth: 1
+    bibtex_reference_style: author_year
+    html_show_copyright: false
+    html_context:
+      default_mode: light
+    suppress_warnings: ["mystnb.unknown_mime_type"]
+    nb_merge_streams: true
+    hide_solutions: true

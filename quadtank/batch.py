@@ -1,0 +1,171 @@
+r"""Multi-seed closed-loop batches (Sections V-G to V-I), parallel and resumable.
+
+:func:`run_batch` runs every (controller, seed) pair of a scenario as an
+independent closed loop, in parallel through joblib, and writes each run to
+``directory`` as soon as it finishes (atomically, :func:`quadtank.closed_loop.save`).
+A batch that is interrupted resumes where it stopped: runs already on disk
+are read back, not repeated.
+
+The parallel engine is joblib's. By default a local process pool (``loky``)
+with ``n_jobs`` workers; any other joblib backend is used by wrapping the
+call, without changing code::
+
+    with joblib.parallel_config(backend="dask"):   # e.g. a dask.distributed cluster
+        batch.run_batch(...)
+
+Each worker runs one loop on one core, so the real-time factors it reports
+are single-core figures (joblib's loky backend limits the BLAS threads of
+its workers).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict
+
+import joblib
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import closed_loop, nmpc, references, settings, stats
+
+__all__ = ["run_batch", "summarize", "bands", "METRICS", "BATCH_CONTROLLERS", "run_name"]
+
+#: The metrics Table V reports.
+METRICS = ("rmse", "nrmse", "ise", "rtf")
+#: Controllers of the statistics chapter: the paper's three plus two yardsticks.
+BATCH_CONTROLLERS = ("bilinear_koopman", "pinn", "dpid", "oracle", "linear_koopman")
+
+
+def run_name(scenario: str, controller: str, seed: int) -> str:
+    """File name of one run inside a batch directory."""
+    return f"{scenario}-{controller}-seed{int(seed):03d}.npz"
+
+
+def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: closed_loop.LoopConfig,
+         config: nmpc.NMPCConfig, path: str) -> dict:
+    """Worker: build the controller, run the loop, write the run, return its metrics."""
+    ctrl = closed_loop.make_controller(controller, fitted, config, loop.dt)
+    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
+    closed_loop.save(res, path)
+    return closed_loop.performance(res)
+
+
+def _key(fitted: dict | None, controllers, loop, config) -> str:
+    """A short hash of everything a run depends on besides its seed (the batch directory's name)."""
+    h = hashlib.sha256()
+    h.update(json.dumps({"loop": asdict(loop), "nmpc": asdict(config), "controllers": sorted(controllers)},
+                        sort_keys=True, default=str).encode())
+    for name in sorted(fitted or {}):
+        model = fitted[name]
+        for attr in ("A", "B", "C", "D", "weights", "biases", "x_low", "x_high", "dt"):
+            value = getattr(model, attr, None)
+            if value is None:
+                continue
+            for arr in (value if isinstance(value, list) else [value]):
+                h.update(np.ascontiguousarray(np.asarray(arr, dtype=float)).tobytes())
+        h.update(name.encode())
+    return h.hexdigest()[:16]
+
+
+def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
+              directory=None, loop: closed_loop.LoopConfig = closed_loop.LoopConfig(),
+              config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
+              progress: bool | None = None) -> dict:
+    """Run (or resume) a batch of closed loops: every controller on every seed.
+
+    Parameters
+    ----------
+    scenario : {"steps", "sine"}
+    fitted : dict
+        Models by name (:func:`quadtank.identification.control_models`);
+        may be None when only ``"dpid"`` runs.
+    controllers : sequence of str
+    seeds : iterable of int
+        Noise seeds; the same seed gives every controller the same noise.
+    directory : path, optional
+        Where the runs are written; by default a folder of the cache named
+        after a hash of the models and settings, so a rerun resumes.
+    n_jobs : int, optional
+        Parallel workers (joblib); by default one per core.
+    progress : bool, optional
+        Progress bar over the runs.
+
+    Returns
+    -------
+    dict
+        ``{"directory": str, "metrics": {controller: {metric: [value per seed]}},
+        "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s}``.
+    """
+    references.scenario(scenario)
+    controllers = tuple(controllers)
+    for name in controllers:
+        if name not in closed_loop.CONTROLLERS:
+            raise ValueError(f"controllers: unknown controller {name!r}; choose from {closed_loop.CONTROLLERS}")
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    if directory is None:
+        from . import cache
+
+        directory = os.path.join(cache.cache_dir(), "batch", _key(fitted, controllers, loop, config))
+    directory = os.fspath(directory)
+    os.makedirs(directory, exist_ok=True)
+
+    done, todo = {}, []
+    for name in controllers:
+        for seed in seeds:
+            path = os.path.join(directory, run_name(scenario, name, seed))
+            if os.path.exists(path):
+                try:
+                    done[name, seed] = closed_loop.performance(closed_loop.load(path))
+                    continue
+                except (ValueError, OSError, KeyError):  # a damaged file is run again
+                    os.remove(path)
+            todo.append((name, seed, path))
+    show = not settings.progress_disabled() if progress is None else progress
+    start = time.perf_counter()
+    if todo:
+        # the slowest runs first, so the pool stays busy to the end
+        runner = joblib.Parallel(n_jobs=n_jobs or os.cpu_count() or 1, return_as="generator")
+        order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
+        todo = [todo[i] for i in order]
+        jobs = [joblib.delayed(_one)(name, fitted if name != "dpid" else None, scenario, seed, loop, config, path)
+                for name, seed, path in todo]
+        bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
+        for (name, seed, _), perf in zip(todo, runner(jobs)):
+            done[name, seed] = perf
+            bar.update(1)
+        bar.close()
+    metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
+               for name in controllers}
+    return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
+            "reused": len(controllers) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+
+
+def _cost(controller: str) -> float:
+    """Rough relative run time, to start the slow runs first."""
+    return {"pinn": 10.0, "oracle": 3.5, "bilinear_koopman": 2.0, "linear_koopman": 1.8}.get(controller, 0.5)
+
+
+def summarize(batch: dict, confidence: float = 0.99) -> dict:
+    """Table V: ``{controller: {metric: stats.summary(values)}}`` for the metrics of :data:`METRICS`."""
+    return {name: {m: stats.summary(values, confidence) for m, values in per.items() if m in METRICS}
+            for name, per in batch["metrics"].items()}
+
+
+def bands(batch: dict, controller: str) -> dict:
+    """Mean and standard deviation over the seeds of a controller's time series, read from the batch files.
+
+    Returns ``{"t", "r", "h_mean", "h_std", "u_mean", "u_std"}`` (each ``(n, 4)`` or ``(n, 2)``).
+    """
+    runs = [closed_loop.load(os.path.join(batch["directory"], run_name(batch["scenario"], controller, s)))
+            for s in batch["seeds"]]
+    H = np.stack([r.h for r in runs])
+    U = np.stack([r.u for r in runs])
+    ddof = 1 if len(runs) > 1 else 0
+    return {"t": runs[0].t, "r": runs[0].r, "h_mean": H.mean(0), "h_std": H.std(0, ddof=ddof),
+            "u_mean": U.mean(0), "u_std": U.std(0, ddof=ddof)}

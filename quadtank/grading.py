@@ -1,0 +1,151 @@
+"""Checks for the assignment notebooks: each grades a student's answer with clear messages.
+
+A check returns a :class:`Grade`; it never raises on a wrong answer (an
+answer that is not even the right kind of object gets a failing grade that
+says so). Tests run every check against a reference solution, which must
+pass, and against wrong answers, which must fail.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import closed_loop, dataset, evaluation, identification, koopman, metrics, models, nmpc, references
+
+__all__ = ["Grade", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "weights_baseline"]
+
+
+@dataclass
+class Grade:
+    """The outcome of a check."""
+
+    passed: bool
+    messages: list = field(default_factory=list)
+    figures: dict = field(default_factory=dict)  # the numbers the verdict rests on
+
+    def __str__(self) -> str:
+        head = "PASSED" if self.passed else "NOT YET PASSED"
+        return "\n".join([head] + [f"- {m}" for m in self.messages])
+
+    def _repr_markdown_(self) -> str:
+        head = "**Passed.**" if self.passed else "**Not yet passed.**"
+        return "\n".join([head, ""] + [f"- {m}" for m in self.messages])
+
+
+def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, stride: int = 4):
+    """Fit a bilinear model on 0-2500 s and score its free run on 2500-5000 s (true levels)."""
+    stop = int(np.argmin(np.abs(data.t - data.split))) + 1
+    model = koopman.fit_bilinear(h_est[:stop], data.v[: stop - 1], dictionary, alpha, None, data.dt, stride)
+    h_e, u_e, h_t = evaluation.resample(h_est, data.v, data.h_true, stride)
+    t = data.t[: h_e.shape[0] * stride: stride]
+    i0 = int(np.argmin(np.abs(t - data.split)))
+    run = evaluation.free_run(model, h_e[i0], u_e[i0:])
+    return model, evaluation.score(h_t[i0:], run)
+
+
+def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
+    """Hold-out free-run score of the paper's dictionary with Table II's settings (the bar to beat)."""
+    cfg = identification.KoopmanConfig()
+    _, score = _holdout(data, h_est, cfg.dictionary(h_est[: int(np.argmin(np.abs(data.t - data.split))) + 1]),
+                        cfg.alpha)
+    return score
+
+
+def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha: float = koopman.PAPER_ALPHA,
+                     baseline: dict | None = None, target_vaf: float = 99.0) -> Grade:
+    """Assignment 1: a Koopman dictionary whose hold-out free run beats the default's.
+
+    Passes when the bilinear model fitted with ``dictionary`` on 0-2500 s
+    runs free over 2500-5000 s with a worst-tank VAF of at least
+    ``target_vaf`` and above the baseline's worst-tank VAF, without
+    diverging.
+    """
+    msgs = []
+    if not isinstance(dictionary, koopman.Dictionary):
+        return Grade(False, [f"`dictionary` must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}."])
+    if dictionary.n_x != 4:
+        return Grade(False, [f"The dictionary must lift the four levels (n_x = 4), it has n_x = {dictionary.n_x}."])
+    try:
+        model, score = _holdout(data, h_est, dictionary, alpha)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return Grade(False, [f"The model could not be fitted: {exc}"])
+    base = dictionary_baseline(data, h_est) if baseline is None else baseline
+    worst = min(s["vaf"] for s in score.values())
+    base_worst = min(s["vaf"] for s in base.values())
+    figures = {"worst_vaf": worst, "baseline_worst_vaf": base_worst, "n_observables": dictionary.size,
+               "vaf": {t: s["vaf"] for t, s in score.items()}, "rmse": {t: s["rmse"] for t, s in score.items()}}
+    if not np.isfinite(worst):
+        return Grade(False, ["The free run diverged: check the spectral radius of A + u1 B1 + u2 B2 "
+                             "(koopman.worst_spectral_radius) and add ridge regularisation."], figures)
+    cells = ", ".join(f"{t} {s['vaf']:.2f} %" for t, s in score.items())
+    msgs.append(f"Your dictionary ({dictionary.size} observables): hold-out free-run VAF {cells}.")
+    msgs.append(f"Worst tank: {worst:.2f} % against the default's {base_worst:.2f} % and the target {target_vaf:.0f} %.")
+    ok = worst >= target_vaf and worst > base_worst
+    if worst <= base_worst:
+        msgs.append("It does not beat the default yet: look at the tank with the lowest VAF and at what its "
+                    "observables can express.")
+    elif worst < target_vaf:
+        msgs.append(f"It beats the default but not the {target_vaf:.0f} % target on every tank.")
+    else:
+        msgs.append("It beats the default on the worst tank and reaches the target.")
+    return Grade(ok, msgs, figures)
+
+
+def _input_variation(result: closed_loop.ClosedLoopResult) -> float:
+    return float(np.abs(np.diff(result.u, axis=0)).sum())
+
+
+def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
+                     loop: closed_loop.LoopConfig = closed_loop.LoopConfig()) -> dict:
+    """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat)."""
+    ctrl = closed_loop.NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
+    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
+    return {"rmse": closed_loop.performance(res)["rmse"], "variation": _input_variation(res)}
+
+
+def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed: int = 0,
+                       loop: closed_loop.LoopConfig = closed_loop.LoopConfig(), baseline: dict | None = None,
+                       improvement: float = 0.97, max_variation: float = 1.1) -> Grade:
+    """Assignment 2: NMPC settings that track better than Table IV's without a nervous input.
+
+    Passes when the NMPC with ``config`` reaches an RMSE at most
+    ``improvement`` times Table IV's on the same seed, with a total input
+    variation :math:`\\sum_k |\\Delta u_k|` at most ``max_variation`` times
+    Table IV's, no solver failure and every constraint met.
+    """
+    if not isinstance(config, nmpc.NMPCConfig):
+        return Grade(False, [f"`config` must be a quadtank.nmpc.NMPCConfig, got {type(config).__name__}."])
+    if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):
+        return Grade(False, ["Keep the plant's limits: u_low = 0, u_high = 6 and du_max = 0.5 V are not yours "
+                             "to change."])
+    base = weights_baseline(model, scenario, seed, loop) if baseline is None else baseline
+    ctrl = closed_loop.NMPCController(nmpc.NMPC(model, config))
+    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
+    perf = closed_loop.performance(res)
+    variation = _input_variation(res)
+    viol = closed_loop.constraint_violation(res)
+    figures = {"rmse": perf["rmse"], "baseline_rmse": base["rmse"], "variation": variation,
+               "baseline_variation": base["variation"], "solver_failures": perf["solver_failures"],
+               "rtf": perf["rtf"]}
+    msgs = [f"RMSE {perf['rmse']:.4f} cm against Table IV's {base['rmse']:.4f} cm "
+            f"(needed: at most {improvement * base['rmse']:.4f} cm).",
+            f"Input variation {variation:.1f} V against Table IV's {base['variation']:.1f} V "
+            f"(allowed: at most {max_variation * base['variation']:.1f} V)."]
+    ok = True
+    if perf["rmse"] > improvement * base["rmse"]:
+        ok = False
+        msgs.append("Tracking is not better enough yet. Which setting decides how hard the controller reacts?")
+    if variation > max_variation * base["variation"]:
+        ok = False
+        msgs.append("The inputs move too much: a real pump would not thank you.")
+    if perf["solver_failures"]:
+        ok = False
+        msgs.append(f"The solver failed {perf['solver_failures']} times: the problem may be badly scaled.")
+    if viol["bounds"] > 0 or viol["slew"] > 1e-9:
+        ok = False
+        msgs.append(f"A constraint was violated: {viol}.")
+    if ok:
+        msgs.append("Passed: better tracking with an input that stays calm.")
+    return Grade(ok, msgs, figures)

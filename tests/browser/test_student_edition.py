@@ -1,0 +1,37 @@
+"""The student edition (scripts/student.sh): the same chapters, every exercise kept, every solution gone.
+
+Run after both builds, with ``QUADTANK_HTML`` and ``QUADTANK_STUDENT_HTML`` pointing at their
+``html`` folders (``scripts/test.sh`` does this).
+"""
+
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+MAIN = os.environ.get("QUADTANK_HTML")
+STUDENT = os.environ.get("QUADTANK_STUDENT_HTML")
+if not (MAIN and STUDENT):
+    pytest.skip("QUADTANK_HTML and QUADTANK_STUDENT_HTML must point at the two builds", allow_module_level=True)
+
+PAGES = ["book/theory.html", "book/identification.html", "book/nmpc.html", "book/statistics.html",
+         "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html"]
+SOLUTION = re.compile(r'<div[^>]*class="[^"]*\bsolution\b')
+EXERCISE = re.compile(r'<div[^>]*class="[^"]*\bexercise\b')
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_solutions_are_removed_and_exercises_kept(page):
+    main = (Path(MAIN) / page).read_text(encoding="utf-8")
+    student = (Path(STUDENT) / page).read_text(encoding="utf-8")
+    n_ex = len(EXERCISE.findall(main))
+    assert n_ex >= 1 and len(SOLUTION.findall(main)) >= 1, f"{page}: the main edition has no exercises/solutions"
+    assert len(EXERCISE.findall(student)) == n_ex, f"{page}: exercises lost in the student edition"
+    assert not SOLUTION.findall(student), f"{page}: a solution survived in the student edition"
+
+
+def test_student_edition_keeps_the_computed_results():
+    # the figures and glued numbers come from the executed chapters of the main build
+    page = (Path(STUDENT) / "book/nmpc.html").read_text(encoding="utf-8")
+    assert "<img" in page and "tab-v-seed0" in page

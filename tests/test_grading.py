@@ -1,0 +1,88 @@
+"""The assignment checks (quadtank.grading): reference solutions pass, wrong answers fail."""
+
+import numpy as np
+import pytest
+
+from quadtank import closed_loop, dataset, grading, identification, koopman, nmpc
+
+
+@pytest.fixture(scope="module")
+def record():
+    data = dataset.generate()
+    return data, identification.estimate(data, "ekf")
+
+
+@pytest.fixture(scope="module")
+def train(record):
+    data, h_est = record
+    stop = int(np.argmin(np.abs(data.t - data.split))) + 1
+    return h_est[:stop], data.v[: stop - 1]
+
+
+@pytest.fixture(scope="module")
+def baseline(record):
+    return grading.dictionary_baseline(*record)
+
+
+def test_assignment_1_reference_solution_passes(record, baseline):
+    data, h_est = record
+    grade = grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
+                                     baseline=baseline)
+    assert grade.passed, str(grade)
+    assert grade.figures["worst_vaf"] >= 99.0 > min(s["vaf"] for s in baseline.values())
+    assert "PASSED" in str(grade) and "beats the default" in str(grade)
+
+
+@pytest.mark.parametrize("answer", ["default", "linear", "wrong type", "wrong size"])
+def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, answer):
+    data, h_est = record
+    dictionary, alpha = {
+        "default": (koopman.paper_dictionary(train[0], 8, 20.0), koopman.PAPER_ALPHA),
+        "linear": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)]), 1e-8),
+        "wrong type": ("sqrt(h)", 1e-8),
+        "wrong size": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)], n_x=2), 1e-8),
+    }[answer]
+    grade = grading.check_dictionary(dictionary, data, h_est, alpha, baseline=baseline)
+    assert not grade.passed
+    assert "NOT YET PASSED" in str(grade) and len(grade.messages) >= 1
+    if answer == "default":
+        assert "does not beat the default" in str(grade)
+    if answer == "wrong type":
+        assert "Dictionary" in grade.messages[0]
+
+
+@pytest.fixture(scope="module")
+def bilinear(record, train):
+    """The book's controller model, from the settings the chapter's study finds (fixed here)."""
+    data, h_est = record
+    cfg = identification.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
+    return koopman.fit_bilinear(train[0], train[1], cfg.dictionary(train[0]), cfg.alpha, None, data.dt, 4)
+
+
+@pytest.fixture(scope="module")
+def weights_base(bilinear):
+    return grading.weights_baseline(bilinear, "sine", seed=0)
+
+
+def test_assignment_2_reference_solution_passes(bilinear, weights_base):
+    grade = grading.check_nmpc_weights(nmpc.NMPCConfig(horizon=10, rd=300.0), bilinear, baseline=weights_base)
+    assert grade.passed, str(grade)
+    assert grade.figures["rmse"] <= 0.97 * weights_base["rmse"]
+    assert grade.figures["variation"] <= 1.1 * weights_base["variation"]
+
+
+@pytest.mark.parametrize("config, reason", [
+    (nmpc.NMPCConfig(), "not better enough"),                       # Table IV itself
+    (nmpc.NMPCConfig(horizon=5), "move too much"),               # tight but nervous
+    (nmpc.NMPCConfig(q=(5.0, 5.0, 0.0, 0.0)), "not better enough"),  # calm but loose
+    (nmpc.NMPCConfig(du_max=1.0), "limits"),                     # changes the plant's limits
+])
+def test_assignment_2_wrong_answers_fail_with_a_reason(bilinear, weights_base, config, reason):
+    grade = grading.check_nmpc_weights(config, bilinear, baseline=weights_base)
+    assert not grade.passed
+    assert reason in str(grade)
+
+
+def test_assignment_2_rejects_a_non_config(bilinear, weights_base):
+    grade = grading.check_nmpc_weights({"horizon": 10}, bilinear, baseline=weights_base)
+    assert not grade.passed and "NMPCConfig" in str(grade)
