@@ -6,9 +6,11 @@ only_build_toc_files: true
 exclude_patterns: [_build, .venv, .pytest_cache, "**.ipynb_checkpoints", tests, benchmarks, README.md]
 
 execute:
-  # `force` always runs every chapter: a cache would ignore QUADTANK_FAST and
-  # could show fast-mode numbers in the paper-scale book.
-  execute_notebooks: force
+  # scripts/book.sh empties this cache before every build, so every chapter runs again
+  # at paper scale each time (a stale or fast-mode output can never reach the book);
+  # the student edition (scripts/student.sh) then reuses the chapters it executed.
+  execute_notebooks: cache
+  cache: _build/.jupyter_cache
   timeout: 1800
   allow_errors: false
 

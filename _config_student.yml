@@ -1,6 +1,6 @@
 # Student edition of the quadtank book: every exercise solution removed (sphinx-exercise's
-# hide_solutions). scripts/student.sh builds it from the chapters the last scripts/book.sh run
-# executed, so nothing is executed twice.
+# hide_solutions). scripts/student.sh builds it from the same sources, reading the chapters the
+# last scripts/book.sh run executed from their cache, so nothing is executed twice.
 title: "quadtank: identification and NMPC of the quadruple-tank process (student edition)"
 author: The quadtank developers
 copyright: "2026"
@@ -8,8 +8,11 @@ only_build_toc_files: true
 exclude_patterns: [_build, .venv, .pytest_cache, "**.ipynb_checkpoints", tests, benchmarks, README.md]
 
 execute:
-  # the staged chapters are the executed notebooks of the paper-scale build
-  execute_notebooks: "off"
+  # the chapters scripts/book.sh executed, read back from its cache
+  execute_notebooks: cache
+  cache: _build/.jupyter_cache
+  timeout: 1800
+  allow_errors: false
 
 bibtex_bibfiles:
   - references.bib

@@ -91,6 +91,18 @@ def _banner_silenced():
             os.close(devnull)
 
 
+@contextlib.contextmanager
+def _scratch_directory(active: bool):
+    """Work in a temporary folder while building with JIT: CasADi writes its C sources to the working directory."""
+    if not active:
+        yield
+        return
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+        yield
+
+
 def _jit_options(name: str) -> dict:
     """CasADi JIT through the system compiler (the sources go to the working directory: see ``_build``)."""
     return {"jit": True, "compiler": "shell", "jit_name": f"quadtank_jit_{''.join(ch for ch in name if ch.isalnum())}",
@@ -188,10 +200,8 @@ class NMPC:
         self.config = config
         self.dt = float(model.dt)
         self._tracked = list(config.tracked)
-        import tempfile
-
-        with _banner_silenced(), tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
-            self._build()  # in a scratch folder: CasADi's JIT writes its C sources to the working directory
+        with _banner_silenced(), _scratch_directory(config.jit):
+            self._build()
         self._first = True
         self.reset()
 

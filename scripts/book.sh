@@ -6,6 +6,7 @@ unset QUADTANK_FAST
 # trained models and Optuna studies live with the build, so a fresh clone measures the full cost
 export QUADTANK_CACHE="${QUADTANK_CACHE:-$ROOT/_build/cache}"
 start=$(date +%s)
-rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute"
+# an empty execution cache: every chapter runs now, at paper scale
+rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute" "$ROOT/_build/.jupyter_cache"
 jupyter-book build --all --warningiserror --nitpick --keep-going "$ROOT"
 echo "== book built in $(( $(date +%s) - start )) s: open $ROOT/_build/html/index.html"

@@ -29,7 +29,8 @@ def test_assignment_1_reference_solution_passes(record, baseline):
     grade = grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
                                      baseline=baseline)
     assert grade.passed, str(grade)
-    assert grade.figures["worst_vaf"] >= 99.0 > min(s["vaf"] for s in baseline.values())
+    # the solution text quotes "above 99.5 %"
+    assert grade.figures["worst_vaf"] >= 99.5 and 99.0 > min(s["vaf"] for s in baseline.values())
     assert "PASSED" in str(grade) and "beats the default" in str(grade)
 
 

@@ -1,5 +1,7 @@
 """The NMPC of Sections II-A and IV-C with Table IV's settings (quadtank.nmpc)."""
 
+import shutil
+
 import numpy as np
 import pytest
 import scipy.optimize
@@ -186,3 +188,15 @@ def test_every_model_kind_builds_and_solves(oracle):
         sol = mpc.solve(H0, U0, np.full((25, 2), 13.0))
         assert sol.success, (model.name, sol.status)
         assert np.all(np.abs(sol.u - U0) <= 0.5 + 1e-12)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="CasADi's JIT needs a C compiler (gcc)")
+def test_jit_compiled_derivatives_give_the_same_solution(oracle, tmp_path, monkeypatch):
+    """CasADi JIT (system C compiler) is an option; it changes speed, not the answer, and leaves no files behind."""
+    monkeypatch.chdir(tmp_path)
+    lin = models.LinearizedModel(plant.linearize(plant.steady_state(U0), U0, dt=0.2))
+    ref = np.full((25, 2), 13.0)
+    plain = nmpc.NMPC(lin, nmpc.NMPCConfig(mode="converged")).solve(H0, U0, ref)
+    jitted = nmpc.NMPC(lin, nmpc.NMPCConfig(mode="converged", jit=True)).solve(H0, U0, ref)
+    np.testing.assert_allclose(jitted.u, plain.u, atol=1e-10)
+    assert list(tmp_path.iterdir()) == []
