@@ -17,10 +17,11 @@ seed always gives the same run.
 
 Controllers are objects with ``name``, ``dt``, ``preview`` (how many future
 reference samples they need), ``reset(h, u)`` and
-``control(h_est, u_prev, r_window) -> Decision``; ``r_window[0]`` is
+``control(h_est, u_prev, r_window) -> Decision``, and optionally ``du_max``
+(the slew limit they promise, which the result records); ``r_window[0]`` is
 :math:`r_k` and ``r_window[i]`` is :math:`r_{k+i}`. :class:`NMPCController`
 and :class:`PIDController` are the two kinds the book uses; a student's own
-needs only the same five members.
+needs only the same members.
 """
 
 from __future__ import annotations
@@ -111,6 +112,7 @@ class NMPCController:
         self.name = name or mpc.model.name
         self.dt = mpc.dt
         self.preview = mpc.config.horizon
+        self.du_max = mpc.config.du_max
 
     def reset(self, h, u):
         self.mpc.reset(u)
@@ -129,6 +131,7 @@ class PIDController:
         self.pid = dpid
         self.name = name
         self.dt = dpid.dt
+        self.du_max = dpid.du_max
 
     def reset(self, h, u):
         self.pid.reset()
@@ -234,14 +237,13 @@ def run(controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
     controller.reset(h, u_prev)
     show = not settings.progress_disabled() if progress is None else progress
     bar = tqdm(total=n, desc=f"{controller.name} {scenario}".strip(), unit="step", disable=not show, mininterval=1.0)
-    estimator = None
     start = time.perf_counter()
+    y = np.maximum(h + noise_y[0], 0.0)
+    estimator = estimation.make_estimator(config.estimator, y, dt, params)  # starts at the first reading
+    x = estimator.x.copy()
     for k in range(n):
-        y = np.maximum(h + noise_y[k], 0.0)
-        if estimator is None:
-            estimator = estimation.make_estimator(config.estimator, y, dt, params)
-            x = estimator.x.copy()
-        else:
+        if k:
+            y = np.maximum(h + noise_y[k], 0.0)
             x = estimator.step(y, u_prev)
         d = controller.control(x, u_prev, r_grid[k: k + 1 + preview])
         u = np.asarray(d.u, dtype=float).reshape(2)
@@ -256,11 +258,9 @@ def run(controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
             bar.update(k + 1 - bar.n)
     wall = time.perf_counter() - start
     bar.close()
-    du_max = getattr(getattr(controller, "mpc", None), "config", None)
-    du_max = du_max.du_max if du_max is not None else getattr(getattr(controller, "pid", None), "du_max", float("inf"))
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
                             wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high,
-                            float(du_max))
+                            float(getattr(controller, "du_max", float("inf"))))
 
 
 def performance(result: ClosedLoopResult, start: float = 0.0) -> dict:

@@ -127,7 +127,9 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
                   params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> OneTankResult:
     r"""A continuous-time PINN for tank 1 alone, fed by pump 1 at ``v`` volts.
 
-    The ODE is :math:`\dot h = (\gamma_1 k_1 v - a_1\sqrt{2 g h}) / A_1`: from
+    The ODE, the first row of :func:`quadtank.plant.derivatives` with pump 2
+    off and the other tanks empty, is
+    :math:`\dot h = (\gamma_1 k_1 v - a_1\sqrt{2 g h}) / A_1`: from
     :math:`h_0` = 12.4 cm the level settles towards
     :math:`(\gamma_1 k_1 v / a_1)^2 / 2g` over a few minutes. The network
     :math:`h_\theta(t)` (1 -> 20 -> 20 -> 1, tanh) is fitted to ``n_data``
@@ -146,20 +148,11 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
         raise ValueError(f"t_data_end must be in (0, t_end], got {t_data_end!r}")
     if w_phys < 0 or not np.isfinite(w_phys):
         raise ValueError(f"w_phys must be non-negative and finite, got {w_phys!r}")
-    p = params
-    inflow = p.gamma1 * p.k1 * v / p.A1  # [cm/s]
-    c = p.a1 / p.A1 * np.sqrt(2 * p.g)  # outflow coefficient [cm^0.5/s]
-    # reference solution: RK4 with 0.05 s steps
+    # Tank 1 alone is the plant with pump 2 off and tanks 2-4 empty: nothing flows into it from
+    # tank 3, so its ODE is the first row of plant.derivatives (the one definition of the ODE).
     t = np.linspace(0.0, t_end, 301)
-    h_true = np.empty_like(t)
-    h, dt_fine = h0, 0.05
-    f = lambda x: inflow - c * np.sqrt(max(x, 0.0))  # noqa: E731
-    for i, ti in enumerate(t):
-        h_true[i] = h
-        if i + 1 < t.size:
-            for _ in range(int(round((t[i + 1] - ti) / dt_fine))):
-                k1 = f(h); k2 = f(h + dt_fine / 2 * k1); k3 = f(h + dt_fine / 2 * k2); k4 = f(h + dt_fine * k3)  # noqa: E702
-                h = h + dt_fine / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    u = np.tile([v, 0.0], (t.size - 1, 1))
+    h_true = plant.simulate([h0, 0.0, 0.0, 0.0], u, dt=float(t[1] - t[0]), params=params)[:, 0]
     rng = signals.make_rng(seed)
     idx = np.round(np.linspace(0, np.searchsorted(t, t_data_end), n_data)).astype(int)
     t_data = t[idx]
@@ -171,14 +164,16 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
         td = torch.tensor(t_data / t_end)[:, None]
         hd = torch.tensor(h_data / h0)[:, None]
         tc = torch.linspace(0.0, 1.0, 100, dtype=torch.float64)[:, None].requires_grad_(True)
-        # the ODE in scaled units H = h / h0, T = t / t_end
-        a_in, a_out = inflow * t_end / h0, c * t_end / np.sqrt(h0)
+        zeros = torch.zeros((tc.shape[0], 3), dtype=torch.float64)
+        v_in = torch.tensor([v, 0.0], dtype=torch.float64)
         opt = torch.optim.Adam(net.parameters(), lr=3e-3)
 
         def residual():
+            # the ODE in scaled units H = h / h0, T = t / t_end: dH/dT = f1(h0 H) t_end / h0
             H = net(tc)
             dH = torch.autograd.grad(H.sum(), tc, create_graph=True)[0]
-            return dH - (a_in - a_out * torch.sqrt(torch.clamp(H, min=1e-8)))
+            f1 = plant.derivatives(torch.cat([h0 * H, zeros], dim=1), v_in, params)[:, :1]
+            return dH - f1 * t_end / h0
 
         for _ in range(int(epochs)):
             opt.zero_grad()

@@ -36,11 +36,11 @@ class Grade:
 
 def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, stride: int = 4):
     """Fit a bilinear model on 0-2500 s and score its free run on 2500-5000 s (true levels)."""
-    stop = int(np.argmin(np.abs(data.t - data.split))) + 1
+    stop = identification._index(data.t, data.split) + 1
     model = koopman.fit_bilinear(h_est[:stop], data.v[: stop - 1], dictionary, alpha, None, data.dt, stride)
     h_e, u_e, h_t = evaluation.resample(h_est, data.v, data.h_true, stride)
     t = data.t[: h_e.shape[0] * stride: stride]
-    i0 = int(np.argmin(np.abs(t - data.split)))
+    i0 = identification._index(t, data.split)
     run = evaluation.free_run(model, h_e[i0], u_e[i0:])
     return model, evaluation.score(h_t[i0:], run)
 
@@ -48,7 +48,7 @@ def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, 
 def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
     """Hold-out free-run score of the paper's dictionary with Table II's settings (the bar to beat)."""
     cfg = identification.KoopmanConfig()
-    _, score = _holdout(data, h_est, cfg.dictionary(h_est[: int(np.argmin(np.abs(data.t - data.split))) + 1]),
+    _, score = _holdout(data, h_est, cfg.dictionary(h_est[: identification._index(data.t, data.split) + 1]),
                         cfg.alpha)
     return score
 

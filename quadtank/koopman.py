@@ -271,6 +271,17 @@ class _Lifted(Model):
     C: np.ndarray
     casadi_graph = "MX"
 
+    def _common(self, dictionary: Dictionary, A, C, dt: float) -> int:
+        """Set what both realisations share: the dictionary, A, C and dt; returns the lifted size."""
+        self.dictionary = dictionary
+        n = dictionary.size
+        self.A = as_finite_array(A, "A").reshape(n, n)
+        self.C = as_finite_array(C, "C").reshape(4, n)
+        self.n_state = n
+        self.dt = positive(dt, "dt")
+        self.fit_info = _Fit()
+        return n
+
     def lift(self, h):
         return self.dictionary.numpy(h)
 
@@ -301,16 +312,10 @@ class BilinearKoopman(_Lifted):
     name = "bilinear_koopman"
 
     def __init__(self, dictionary: Dictionary, A, B, D, C, dt: float = 0.05):
-        self.dictionary = dictionary
-        n = dictionary.size
-        self.A = as_finite_array(A, "A").reshape(n, n)
+        n = self._common(dictionary, A, C, dt)
         self.B = as_finite_array(B, "B").reshape(-1, n, n)
         self.D = as_finite_array(D, "D").reshape(n, -1)
-        self.C = as_finite_array(C, "C").reshape(4, n)
-        self.n_state = n
         self.n_input = self.B.shape[0]
-        self.dt = positive(dt, "dt")
-        self.fit_info = _Fit()
 
     def transition(self, u) -> np.ndarray:
         r"""The state matrix :math:`A + \sum_j u_j B_j` the input ``u`` selects."""
@@ -326,10 +331,7 @@ class BilinearKoopman(_Lifted):
         return out
 
     def casadi_step(self, z, u):
-        out = ca.mtimes(self.A, z) + ca.mtimes(self.D, u)
-        for j in range(self.n_input):
-            out = out + ca.mtimes(self.B[j], z) * u[j]
-        return out
+        return self.casadi_rollout(z, [(u, 1)])[0]
 
     def casadi_rollout(self, z0, moves):
         """Held input: form :math:`M(u) = A + \\sum_j u_j B_j` once per move, then ``z+ = M z + D u``."""
@@ -351,15 +353,9 @@ class LinearKoopman(_Lifted):
     name = "linear_koopman"
 
     def __init__(self, dictionary: Dictionary, A, B, C, dt: float = 0.05):
-        self.dictionary = dictionary
-        n = dictionary.size
-        self.A = as_finite_array(A, "A").reshape(n, n)
+        n = self._common(dictionary, A, C, dt)
         self.B = as_finite_array(B, "B").reshape(n, -1)
-        self.C = as_finite_array(C, "C").reshape(4, n)
-        self.n_state = n
         self.n_input = self.B.shape[1]
-        self.dt = positive(dt, "dt")
-        self.fit_info = _Fit()
 
     def step(self, z, u):
         z = check_state(z, "z", self.n_state)
