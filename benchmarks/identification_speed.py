@@ -7,13 +7,15 @@ Run with ``python benchmarks/identification_speed.py [--full]``. Prints:
 - the PINN's full-batch Adam and L-BFGS cost per iteration on 100,000
   samples, the size the paper's code trains on (its own figure on a 2-core
   machine like this one: about 0.19 s per Adam epoch, 25 minutes for
-  4000 + 4000 iterations);
-- with ``--full``, the complete Adam + L-BFGS schedule of Table II on the
-  hold-out training window, as the book trains it.
+  4000 + 4000 iterations), in float32 and under bfloat16 autocast;
+- with ``--full``, the complete Adam + L-BFGS schedule of Table II as the
+  book trains it (0.2 s period, paper protocol, whole record), with the
+  accuracy it reaches against the paper's Table III PINN row.
 """
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -21,6 +23,16 @@ import torch
 from quadtank import dataset, estimation, identification, koopman, pinn
 
 PAPER_EPOCH_S = 0.19  # the paper's code, full-batch Adam epoch on 100k samples, 2 cores [s]
+PAPER_TOTAL_S = 25 * 60  # the paper's code, 4000 Adam + 4000 L-BFGS on 100k samples [s]
+
+
+def per_iteration(h, v, dt, precision: str, epochs: int = 30, iters: int = 20):
+    """Adam and L-BFGS cost per iteration on the 0.05 s grid (stride 1): 100,000 transitions."""
+    config = pinn.PINNConfig(adam_epochs=epochs, lbfgs_iterations=iters, precision=precision)
+    model = pinn.train(h, v, dt, 1, config, progress=False)
+    adam = model.history.adam_seconds / epochs
+    lbfgs = model.history.lbfgs_seconds / max(1, len(model.history.lbfgs["total"]))
+    return adam, lbfgs
 
 
 def main():
@@ -41,30 +53,32 @@ def main():
             times.append(time.perf_counter() - t)
         print(f"{name} Koopman fit, whole record (n_obs={d.size}): {min(times):.2f} s")
 
-    # PINN cost per iteration on 100k samples: the paper's data size. Train on the
-    # 0.05 s grid (stride 1) so that the whole record gives 100,000 transitions.
-    epochs, iters = 30, 20
-    config = pinn.PINNConfig(adam_epochs=epochs, lbfgs_iterations=iters)
-    model = pinn.train(h, data.v[:-1], data.dt, 1, config, progress=False)
-    adam = model.history.adam_seconds / epochs
-    evals = len(model.history.lbfgs["total"])
-    lbfgs = model.history.lbfgs_seconds / max(1, evals)
-    print(f"PINN on {h.shape[0] - 1:,} samples: {1e3 * adam:.1f} ms per Adam epoch "
-          f"({PAPER_EPOCH_S / adam:.1f}x faster than the paper's code), {1e3 * lbfgs:.1f} ms per L-BFGS evaluation")
-    est = 4000 * adam + 4000 * 1.1 * lbfgs
-    print(f"  projected 4000 Adam + 4000 L-BFGS on 100k samples: {est / 60:.1f} min "
-          f"(paper's code: about {2 * 4000 * PAPER_EPOCH_S / 60:.0f} min)")
+    for precision in pinn.PRECISIONS:
+        adam, lbfgs = per_iteration(h, data.v[:-1], data.dt, precision)
+        print(f"PINN on {h.shape[0] - 1:,} samples, {precision}: {1e3 * adam:.1f} ms per Adam epoch "
+              f"({PAPER_EPOCH_S / adam:.1f}x faster than the paper's code), {1e3 * lbfgs:.1f} ms per L-BFGS evaluation")
+        est = 4000 * adam + 4000 * 1.1 * lbfgs
+        print(f"  projected 4000 Adam + 4000 L-BFGS on 100k samples: {est / 60:.1f} min "
+              f"(paper's code: about {PAPER_TOTAL_S / 60:.0f} min, {PAPER_TOTAL_S / est:.1f}x)")
 
     if args.full:
-        setup = identification.Setup(protocol="holdout", filter="random_walk")
-        stop = int(np.argmin(np.abs(data.t - data.split))) + 1
-        t = time.perf_counter()
-        full = pinn.train(h[:stop], data.v[: stop - 1], data.dt, setup.stride, setup.pinn, progress=False)
-        total = time.perf_counter() - t
-        n = (stop - 1) // setup.stride
-        print(f"full schedule on the hold-out window ({n:,} transitions of 0.2 s): {total:.1f} s "
-              f"(Adam {full.history.adam_seconds:.1f} s, L-BFGS {full.history.lbfgs_seconds:.1f} s, "
-              f"{full.history.lbfgs_iterations} iterations)")
+        setup = identification.Setup(protocol="paper", filter="random_walk")
+        ident = identification.fit_models(data, setup, h_est=h, use_cache=False, progress=False)
+        net = ident.models["pinn"]
+        total = net.history.adam_seconds + net.history.lbfgs_seconds
+        n = (h.shape[0] - 1) // setup.stride
+        print(f"book's PINN, full schedule on the whole record ({n:,} transitions of 0.2 s): {total:.1f} s "
+              f"(Adam {net.history.adam_seconds:.1f} s, L-BFGS {net.history.lbfgs_seconds:.1f} s, "
+              f"{net.history.lbfgs_iterations} iterations); {PAPER_TOTAL_S / total:.1f}x faster than the paper's code")
+        res = identification.evaluate(ident, data)["headline"]["pinn"]
+        ours = [res[tank]["rmse"] for tank in ("h1", "h2", "h3", "h4")]
+        paper = identification.PAPER_TABLE_III["pinn"]["rmse"]
+        print("  one-step RMSE on its training data [cm]: ours " + ", ".join(f"{x:.4f}" for x in ours)
+              + "; paper " + ", ".join(f"{x:.4f}" for x in paper)
+              + ("; at or below the paper on every tank" if all(np.less_equal(ours, paper)) else "; NOT below the paper"))
+        low = replace(setup, pinn=replace(setup.pinn, precision="bfloat16"))
+        net = identification.fit_models(data, low, h_est=h, use_cache=False, progress=False).models["pinn"]
+        print(f"  the same in bfloat16: {net.history.adam_seconds + net.history.lbfgs_seconds:.1f} s")
 
 
 if __name__ == "__main__":

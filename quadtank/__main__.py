@@ -21,6 +21,7 @@ import json
 import sys
 
 import math
+from dataclasses import asdict, replace
 
 from . import dataset
 
@@ -57,7 +58,18 @@ def _identify(args) -> int:
     from . import identification
 
     data, setup = _setup(args)
-    ident, res = identification.identify(data, setup, use_cache=not args.no_cache, progress=not args.json)
+    h_est = identification.estimate(data, setup.filter, setup.params)
+    if args.koopman_trials < 0:
+        raise ValueError(f"koopman-trials must be non-negative, got {args.koopman_trials}")
+    if args.koopman_trials:
+        from . import tuning
+
+        # the study scores candidates on 2000-2500 s after fitting on 0-2000 s, whatever the protocol
+        study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, storage=args.storage,
+                                    progress=not args.json)
+        setup = replace(setup, koopman=tuning.koopman_config(study))
+    ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=not args.json)
+    res = identification.evaluate(ident, data)
     keep = ("rmse", "mae", "nrmse", "vaf")
     pick = lambda table: {m: {t: {k: s[k] for k in keep} for t, s in tanks.items()} for m, tanks in table.items()}  # noqa: E731
     spectra = identification.spectra(ident.models["bilinear_koopman"])
@@ -65,6 +77,7 @@ def _identify(args) -> int:
         "protocol": setup.protocol, "seed": args.seed, "filter": setup.filter, "fast": bool(args.fast),
         "dt_s": ident.models["bilinear_koopman"].dt,
         "n_observables": ident.models["bilinear_koopman"].n_state,
+        "koopman": asdict(setup.koopman),
         "spectral_radius": spectra["spectral_radius"],
         "worst_spectral_radius": spectra["worst_spectral_radius"],
         "models": pick(res["headline"]),
@@ -174,7 +187,7 @@ def main(argv=None) -> int:
 
     def common(p):
         p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="dataset seed (default 100)")
-        p.add_argument("--filter", choices=("random_walk", "ekf", "none"), default="random_walk",
+        p.add_argument("--filter", choices=("random_walk", "rts", "ekf", "none"), default="random_walk",
                        help="level estimates the models are fitted on (default: the paper's random-walk filter)")
         p.add_argument("--fast", action="store_true", help="short record and schedule (for tests only)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -182,6 +195,9 @@ def main(argv=None) -> int:
     p = sub.add_parser("identify", help="fit and score the surrogates (Table III)")
     p.add_argument("--protocol", choices=("paper", "holdout"), default="paper")
     p.add_argument("--no-cache", action="store_true", help="retrain the PINN even if a cached one exists")
+    p.add_argument("--koopman-trials", type=int, default=0, metavar="N",
+                   help="tune the Koopman settings with an N-trial Optuna study first (default 0: Table II)")
+    p.add_argument("--storage", default=None, help="Optuna storage URL of that study (default: SQLite in the cache)")
     common(p)
     p.set_defaults(func=_identify)
 

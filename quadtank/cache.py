@@ -15,7 +15,7 @@ from pathlib import Path
 __all__ = ["VERSION", "CACHE_ENV", "cache_dir", "load_pinn", "store_pinn", "optuna_storage"]
 
 #: Bump when a change to the code invalidates cached results.
-VERSION = "1"
+VERSION = "2"
 CACHE_ENV = "QUADTANK_CACHE"
 
 

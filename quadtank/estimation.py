@@ -1,11 +1,13 @@
 r"""Kalman filtering of the level measurements (Section V-C).
 
-Two filters, both built on filterpy and both with the paper's covariances
+Two filters and a smoother, all built on filterpy and both with the paper's covariances
 :math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:
 
 - :func:`random_walk_filter` is what the paper's code does: each level is
   its own scalar random walk, :math:`x_{k+1} = x_k + w_k`. It knows nothing
   about the pumps, so it lags every step of the excitation.
+- :func:`random_walk_smoother` is the same model with a Rauch-Tung-Striebel
+  backward pass: offline only, still model-free, and without the lag.
 - :class:`PlantEKF` is an extended Kalman filter on the plant model itself,
   :math:`x_{k+1} = F(x_k, v_k) + w_k`, driven by the *commanded* voltages
   (the actuator noise is unknown to it, and is what ``Q`` stands for). It is
@@ -24,7 +26,7 @@ from tqdm.auto import tqdm
 from . import plant, settings
 from ._checks import as_finite_array, positive
 
-__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "PlantEKF", "ekf_filter", "LoopEKF", "LoopRandomWalk",
+__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter", "LoopEKF", "LoopRandomWalk",
            "LoopRaw", "ESTIMATORS", "make_estimator"]
 
 PAPER_Q = 1e-5  # process noise variance of Section V-C [cm^2]
@@ -67,6 +69,14 @@ def random_walk_filter(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
     positive(q, "q")
     positive(r, "r")
     m = z.shape[1]
+    # filterpy predicts before it updates; the first update then uses z[0].
+    means, _, _, _ = _random_walk_kf(z, q, r).batch_filter(z.reshape(-1, m, 1))
+    return means[:, :, 0]
+
+
+def _random_walk_kf(z: np.ndarray, q: float, r: float) -> KalmanFilter:
+    """Independent random walks per channel, started at the first measurement with variance ``r``."""
+    m = z.shape[1]
     kf = KalmanFilter(dim_x=m, dim_z=m)
     kf.x = z[0].reshape(m, 1).copy()
     kf.F = np.eye(m)
@@ -74,9 +84,49 @@ def random_walk_filter(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
     kf.P = np.eye(m) * r
     kf.Q = np.eye(m) * q
     kf.R = np.eye(m) * r
-    # filterpy predicts before it updates; the first update then uses z[0].
-    means, _, _, _ = kf.batch_filter(z.reshape(-1, m, 1))
-    return means[:, :, 0]
+    return kf
+
+
+def random_walk_smoother(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
+    """The paper's random-walk filter followed by a Rauch-Tung-Striebel backward pass.
+
+    Same model and covariances as :func:`random_walk_filter`, and just as
+    model-free, but each estimate uses the whole record, before and after
+    it (filterpy's ``rts_smoother``). The smoother cannot run in a loop,
+    but identification is offline: it removes the filter's lag, which is
+    where most of the filter's error against the true levels comes from.
+
+    Parameters
+    ----------
+    z : array_like, shape (n, m)
+        Measurements, one column per channel.
+    q, r : float
+        Process and measurement noise variances.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, m)
+        Smoothed estimates, ``x[k]`` using all of ``z``.
+
+    Examples
+    --------
+    A ramp is tracked by the filter with a lag, by the smoother without:
+
+    >>> z = np.linspace(0.0, 10.0, 2001)[:, None]
+    >>> lag = z[1000, 0] - random_walk_filter(z)[1000, 0]
+    >>> bool(lag > 0.1), bool(abs(z[1000, 0] - random_walk_smoother(z)[1000, 0]) < 1e-6)
+    (True, True)
+    """
+    z = as_finite_array(z, "z")
+    if z.ndim != 2 or z.shape[0] < 1:
+        raise ValueError(f"z must have shape (n, m), got {z.shape}")
+    positive(q, "q")
+    positive(r, "r")
+    m = z.shape[1]
+    kf = _random_walk_kf(z, q, r)
+    means, covs, _, _ = kf.batch_filter(z.reshape(-1, m, 1))
+    smoothed, _, _, _ = kf.rts_smoother(means, covs)
+    return smoothed[:, :, 0]
 
 
 @functools.lru_cache(maxsize=16)

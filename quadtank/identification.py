@@ -39,7 +39,7 @@ __all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "MODE
            "control_setup", "control_models"]
 
 PROTOCOLS = ("paper", "holdout")
-FILTERS = ("random_walk", "ekf", "none")
+FILTERS = ("random_walk", "rts", "ekf", "none")
 MODEL_NAMES = ("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle")
 HORIZON_STEPS = 25  # NMPC prediction horizon N_p (Table IV) [-]
 
@@ -80,7 +80,7 @@ class Setup:
     """Everything an identification run depends on besides the data."""
 
     protocol: str = "paper"  # "paper" or "holdout"
-    filter: str = "random_walk"  # level estimates: "random_walk" (paper), "ekf" or "none"
+    filter: str = "random_walk"  # level estimates: "random_walk" (paper), "rts", "ekf" or "none"
     stride: int = 4  # data samples per model step (0.2 s) [-]
     koopman: KoopmanConfig = field(default_factory=KoopmanConfig)
     pinn: pinn.PINNConfig = field(default_factory=pinn.PINNConfig)
@@ -101,9 +101,24 @@ class Setup:
 
 
 def estimate(data: dataset.IdentificationData, method: str = "random_walk", params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> np.ndarray:
-    """Level estimates for a record: the paper's random-walk filter, the plant EKF, or the raw measurements."""
+    """Level estimates for a record.
+
+    ``"random_walk"`` is the paper's filter, ``"rts"`` the same filter
+    with a Rauch-Tung-Striebel backward pass (offline, model-free),
+    ``"ekf"`` the plant EKF, and ``"none"`` the raw measurements.
+
+    The smoother is not causal, so it runs on the training window
+    (up to ``data.split``) and on the rest of the record separately: the
+    estimates a model is fitted on never see the scored window. Inside the
+    scored window its estimates do use later samples, so one-step and
+    horizon scores from them are not what a controller could reach; the
+    free run, which uses only its first estimate, is unaffected.
+    """
     if method == "random_walk":
         return estimation.random_walk_filter(data.h)
+    if method == "rts":
+        cut = _index(data.t, data.split) + 1
+        return np.vstack([estimation.random_walk_smoother(data.h[:cut]), estimation.random_walk_smoother(data.h[cut:])])
     if method == "ekf":
         return estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
     if method == "none":

@@ -31,9 +31,14 @@ mean squares in the scaled units divided by :math:`\kappa`:
   kept because the paper's loss has it.
 
 Training is full-batch: Adam, then L-BFGS with a strong-Wolfe line search,
-in float32 on the CPU, seeded. The trained weights are exported to float64
-numpy arrays; :class:`PINN` evaluates them in numpy and as a CasADi
-expression, and clips its predictions to the training range.
+on the CPU, seeded. The network's passes run in float32 (or, with
+``precision="bfloat16"``, under bfloat16 autocast, which pays off on large
+records on CPUs with bfloat16 matrix units); the residuals and the loss
+sums are formed in float64. The loss is dominated by the noise left in the
+data, and in float32 its sum cannot resolve the last improvements: L-BFGS's
+line search then fails after a few iterations. The trained weights are
+exported to float64 numpy arrays; :class:`PINN` evaluates them in numpy and
+as a CasADi expression, and clips its predictions to the training range.
 """
 
 from __future__ import annotations
@@ -57,6 +62,7 @@ from .models import Model, check_state
 __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load"]
 
 RESIDUALS = ("rk4", "euler")
+PRECISIONS = ("float32", "bfloat16")
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,7 @@ class PINNConfig:
     w_ic: float = 0.1  # weight of the initial-condition term [-]
     residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
     seed: int = 0  # seed of the weight initialisation [-]
+    precision: str = "float32"  # arithmetic of the network passes in training: "float32" or "bfloat16"
 
     def __post_init__(self):
         for name in ("hidden_layers", "width"):
@@ -92,6 +99,8 @@ class PINNConfig:
             raise ValueError("w_data and w_phys must not both be zero")
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
 
@@ -272,17 +281,23 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
     dtype = torch.float32
     to = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
     inputs = to(np.hstack([(x0 - x_low) / span, (uk - u_low) / (u_high - u_low)]))
-    xs0 = to((x0 - x_low) / span)
-    y_data = to((x1 - x_low) / span)
-    y_phys = to((phi - x_low) / span)
+    # the network runs in float32; the residuals and the loss sums in float64
+    wide = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
+    xs0 = wide((x0 - x_low) / span)
+    y_data = wide((x1 - x_low) / span)
+    y_phys = wide((phi - x_low) / span)
     k = float(kappa)
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
         net = _network(config).to(dtype)
 
+    low_precision = config.precision == "bfloat16"
+
     def losses():
-        pred = xs0 + k * net(inputs)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low_precision):
+            out = net(inputs)
+        pred = xs0 + k * out.double()
         l_data = torch.mean(((pred - y_data) / k) ** 2)
         l_phys = torch.mean(((pred - y_phys) / k) ** 2)
         l_ic = torch.mean(((pred[:1] - y_data[:1]) / k) ** 2)

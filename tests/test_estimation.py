@@ -38,6 +38,46 @@ def test_random_walk_filter_lags_but_smooths(record):
     assert rms[0] > raw[0]  # fast h1: the lag costs more than the noise it removes
 
 
+def scalar_rts(z, q, r):
+    """Textbook scalar Rauch-Tung-Striebel smoother of the random walk, written out as the oracle."""
+    x, p = z[0], r
+    xf, pf, pp = [], [], []
+    for zk in z:
+        p = p + q
+        pp.append(p)
+        k = p / (p + r)
+        x = x + k * (zk - x)
+        p = (1 - k) * p
+        xf.append(x)
+        pf.append(p)
+    xs = list(xf)
+    for k in range(len(z) - 2, -1, -1):
+        gain = pf[k] / pp[k + 1]
+        xs[k] = xf[k] + gain * (xs[k + 1] - xf[k])
+    return np.array(xs)
+
+
+def test_random_walk_smoother_is_the_rts_pass_of_the_paper_filter(record):
+    z = record.h[:3000]
+    est = estimation.random_walk_smoother(z)
+    for i in range(4):
+        np.testing.assert_allclose(est[:, i], scalar_rts(z[:, i], 1e-5, 1e-2), rtol=1e-12)
+    # the last sample has no future: smoother and filter agree there
+    np.testing.assert_allclose(est[-1], estimation.random_walk_filter(z)[-1], rtol=1e-12)
+
+
+def test_random_walk_smoother_removes_the_lag(record):
+    smooth = estimation.random_walk_smoother(record.h)
+    rw = estimation.random_walk_filter(record.h)
+    e = lambda est: np.sqrt(np.mean((est - record.h_true) ** 2, axis=0))  # noqa: E731
+    assert np.all(e(smooth) < 0.5 * e(record.h))  # better than raw on every tank, h1 included
+    assert np.all(e(smooth) < 0.5 * e(rw))
+    with pytest.raises(ValueError, match="^z "):
+        estimation.random_walk_smoother(np.array([[np.nan]]))
+    with pytest.raises(ValueError, match="q"):
+        estimation.random_walk_smoother(record.h, q=0.0)
+
+
 def test_ekf_beats_raw_and_random_walk(record):
     ekf = estimation.ekf_filter(record.h, record.v_cmd, record.dt)
     rw = estimation.random_walk_filter(record.h)

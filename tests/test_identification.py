@@ -1,5 +1,6 @@
 """The identification experiment (Sections V-C to V-E, Table III), its scoring, tuning and CLI."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -83,6 +84,20 @@ def test_holdout_protocol_never_fits_on_the_scored_window(data):
         np.testing.assert_array_equal(wa, wb)
 
 
+def test_smoothed_training_estimates_never_see_the_scored_window(data):
+    """The RTS smoother is not causal: it is run on the training window on its own."""
+    est = identification.estimate(data, "rts")
+    h = data.h.copy()
+    h[data.t > data.split + 1e-9] += 5.0
+    again = identification.estimate(dataclasses.replace(data, h=h), "rts")
+    train = data.t <= data.split + 1e-9
+    np.testing.assert_array_equal(est[train], again[train])
+    assert not np.allclose(est[~train], again[~train])
+    rw = identification.estimate(data, "random_walk")
+    e = lambda x: np.sqrt(np.mean((x - data.h_true) ** 2))  # noqa: E731
+    assert e(est) < 0.5 * e(rw)
+
+
 def test_pinn_is_cached_by_its_settings(data, tmp_path):
     setup = identification.Setup(protocol="holdout", pinn=TINY)
     first = identification.fit_models(data, setup, progress=False)
@@ -149,6 +164,18 @@ def test_cli_identify_prints_table_iii_json(capsys):
     assert set(out["models"]["pinn"]) == {"h1", "h2", "h3", "h4"}
     assert set(out["depths"]) == {"one_step", "horizon", "free_run"}
     assert out["headline_depth"]["pinn"] == "one_step_training"
+
+
+def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'cli.db'}"
+    assert main(["identify", "--fast", "--json", "--seed", "3", "--filter", "rts", "--koopman-trials", "2",
+                 "--storage", storage]) == 0
+    out = json.loads(capsys.readouterr().out)
+    study = optuna.load_study(study_name=optuna.get_all_study_names(storage)[0], storage=storage)
+    assert len(study.trials) == 2 and out["filter"] == "rts"
+    assert out["koopman"]["m"] == study.best_params["m"] and out["koopman"]["alpha"] == study.best_params["alpha"]
+    assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) != 0
+    assert "koopman-trials must be non-negative" in capsys.readouterr().err
 
 
 def test_cli_reports_bad_arguments_cleanly():

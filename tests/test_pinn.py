@@ -63,6 +63,18 @@ def test_training_is_deterministic(record, trained):
         np.testing.assert_array_equal(a, b)
 
 
+def test_bfloat16_training_reaches_the_float32_loss(record, trained):
+    """The bfloat16 option only changes the arithmetic of the network passes, not what is learnt."""
+    cfg = pinn.PINNConfig(**{**SHORT.__dict__, "precision": "bfloat16"})
+    low = pinn.train(record.h_true, record.v, record.dt, 4, cfg, progress=False)
+    assert low.weights[0].dtype == np.float64  # exported like any other PINN
+    final = lambda m: (m.history.lbfgs["total"] or m.history.adam["total"])[-1]  # noqa: E731
+    assert final(low) < 0.2 * low.history.adam["total"][0]
+    assert final(low) < 1.5 * final(trained)  # close to float32 on the same short schedule
+    x, u = record.h_true[:-4:4], record.v[:-4:4]
+    assert np.max(np.abs(low.step(x, u) - trained.step(x, u))) < 0.05  # cm, over one 0.2 s step
+
+
 def test_pinn_casadi_and_numpy_steps_agree(trained):
     rng = np.random.default_rng(3)
     F = trained.casadi_function()
@@ -102,7 +114,7 @@ def test_load_rejects_foreign_files(tmp_path):
 @pytest.mark.parametrize("kwargs, field", [
     (dict(width=0), "width"), (dict(hidden_layers=1.5), "hidden_layers"), (dict(learning_rate=-1.0), "learning_rate"),
     (dict(w_phys=float("nan")), "w_phys"), (dict(residual="midpoint"), "residual"), (dict(adam_epochs=-1), "adam_epochs"),
-    (dict(w_data=0.0, w_phys=0.0), "w_data"),
+    (dict(w_data=0.0, w_phys=0.0), "w_data"), (dict(precision="float16"), "precision"),
 ])
 def test_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ValueError, match=field):
