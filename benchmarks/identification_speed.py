@@ -7,7 +7,8 @@ Run with ``python benchmarks/identification_speed.py [--full]``. Prints:
 - the PINN's full-batch Adam and L-BFGS cost per iteration on 100,000
   samples, the size the paper's code trains on (its own figure on a 2-core
   machine like this one: about 0.19 s per Adam epoch, 25 minutes for
-  4000 + 4000 iterations), in float32 and under bfloat16 autocast;
+  4000 + 4000 iterations), in float32 and with the Adam epochs under
+  bfloat16 autocast (L-BFGS is float32 in both);
 - with ``--full``, the complete Adam + L-BFGS schedule of Table II as the
   book trains it (0.2 s period, paper protocol, whole record), with the
   accuracy it reaches against the paper's Table III PINN row.
@@ -70,15 +71,24 @@ def main():
         print(f"book's PINN, full schedule on the whole record ({n:,} transitions of 0.2 s): {total:.1f} s "
               f"(Adam {net.history.adam_seconds:.1f} s, L-BFGS {net.history.lbfgs_seconds:.1f} s, "
               f"{net.history.lbfgs_iterations} iterations); {PAPER_TOTAL_S / total:.1f}x faster than the paper's code")
-        res = identification.evaluate(ident, data)["headline"]["pinn"]
-        ours = [res[tank]["rmse"] for tank in ("h1", "h2", "h3", "h4")]
-        paper = identification.PAPER_TABLE_III["pinn"]["rmse"]
-        print("  one-step RMSE on its training data [cm]: ours " + ", ".join(f"{x:.4f}" for x in ours)
-              + "; paper " + ", ".join(f"{x:.4f}" for x in paper)
-              + ("; at or below the paper on every tank" if all(np.less_equal(ours, paper)) else "; NOT below the paper"))
+        accuracy(ident, data)
         low = replace(setup, pinn=replace(setup.pinn, precision="bfloat16"))
-        net = identification.fit_models(data, low, h_est=h, use_cache=False, progress=False).models["pinn"]
-        print(f"  the same in bfloat16: {net.history.adam_seconds + net.history.lbfgs_seconds:.1f} s")
+        ident = identification.fit_models(data, low, h_est=h, use_cache=False, progress=False)
+        net = ident.models["pinn"]
+        print(f"the same in bfloat16: {net.history.adam_seconds + net.history.lbfgs_seconds:.1f} s "
+              f"(Adam {net.history.adam_seconds:.1f} s, L-BFGS {net.history.lbfgs_seconds:.1f} s, "
+              f"{net.history.lbfgs_iterations} iterations)")
+        accuracy(ident, data)
+
+
+def accuracy(ident, data):
+    """The PINN's Table III figure (one step on its training data) beside the paper's."""
+    res = identification.evaluate(ident, data)["headline"]["pinn"]
+    ours = [res[tank]["rmse"] for tank in ("h1", "h2", "h3", "h4")]
+    paper = identification.PAPER_TABLE_III["pinn"]["rmse"]
+    print("  one-step RMSE on its training data [cm]: ours " + ", ".join(f"{x:.4f}" for x in ours)
+          + "; paper " + ", ".join(f"{x:.4f}" for x in paper)
+          + ("; at or below the paper on every tank" if all(np.less_equal(ours, paper)) else "; NOT below the paper"))
 
 
 if __name__ == "__main__":

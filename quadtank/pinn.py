@@ -31,12 +31,13 @@ mean squares in the scaled units divided by :math:`\kappa`:
   kept because the paper's loss has it.
 
 Training is full-batch: Adam, then L-BFGS with a strong-Wolfe line search,
-on the CPU, seeded. The network's passes run in float32 (or, with
-``precision="bfloat16"``, under bfloat16 autocast, which pays off on large
-records on CPUs with bfloat16 matrix units); the residuals and the loss
-sums are formed in float64. The loss is dominated by the noise left in the
-data, and in float32 its sum cannot resolve the last improvements: L-BFGS's
-line search then fails after a few iterations. The trained weights are
+on the CPU, seeded. The network's passes run in float32; the residuals and the loss sums are
+formed in float64. The loss is dominated by the noise left in the data, and
+in float32 its sum cannot resolve the last improvements: L-BFGS's line
+search then fails after a few iterations. ``precision="bfloat16"`` runs
+the Adam epochs under bfloat16 autocast, which pays off on large records
+on CPUs with bfloat16 matrix units; L-BFGS stays in float32, because with
+bfloat16 gradients its line search gives up just as early. The trained weights are
 exported to float64 numpy arrays; :class:`PINN` evaluates them in numpy and
 as a CasADi expression, and clips its predictions to the training range.
 """
@@ -79,7 +80,7 @@ class PINNConfig:
     w_ic: float = 0.1  # weight of the initial-condition term [-]
     residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
     seed: int = 0  # seed of the weight initialisation [-]
-    precision: str = "float32"  # arithmetic of the network passes in training: "float32" or "bfloat16"
+    precision: str = "float32"  # arithmetic of the Adam epochs: "float32" or "bfloat16" (L-BFGS: float32) [-]
 
     def __post_init__(self):
         for name in ("hidden_layers", "width"):
@@ -294,8 +295,8 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
 
     low_precision = config.precision == "bfloat16"
 
-    def losses():
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low_precision):
+    def losses(low: bool = False):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
             out = net(inputs)
         pred = xs0 + k * out.double()
         l_data = torch.mean(((pred - y_data) / k) ** 2)
@@ -315,7 +316,7 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
     start = time.perf_counter()
     for _ in tqdm(range(config.adam_epochs), desc="PINN Adam", unit="epoch", disable=not show, mininterval=1.0):
         opt.zero_grad(set_to_none=True)
-        values = losses()
+        values = losses(low_precision)
         values[0].backward()
         opt.step()
         record(history.adam, [v.detach() for v in values])
