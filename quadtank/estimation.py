@@ -1,7 +1,7 @@
 r"""Kalman filtering of the level measurements (Section V-C).
 
-Two filters and a smoother, all built on filterpy and both with the paper's covariances
-:math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:
+Two filters and a smoother, all built on filterpy and all with the paper's
+covariances :math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:
 
 - :func:`random_walk_filter` is what the paper's code does: each level is
   its own scalar random walk, :math:`x_{k+1} = x_k + w_k`. It knows nothing
@@ -26,8 +26,8 @@ from tqdm.auto import tqdm
 from . import plant, settings
 from ._checks import as_finite_array, positive
 
-__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter", "LoopEKF", "LoopRandomWalk",
-           "LoopRaw", "ESTIMATORS", "make_estimator"]
+__all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter",
+           "LoopEKF", "LoopRandomWalk", "LoopRaw", "ESTIMATORS", "make_estimator"]
 
 PAPER_Q = 1e-5  # process noise variance of Section V-C [cm^2]
 PAPER_R = 1e-2  # measurement noise variance of Section V-C [cm^2]

@@ -118,7 +118,8 @@ def estimate(data: dataset.IdentificationData, method: str = "random_walk", para
         return estimation.random_walk_filter(data.h)
     if method == "rts":
         cut = _index(data.t, data.split) + 1
-        return np.vstack([estimation.random_walk_smoother(data.h[:cut]), estimation.random_walk_smoother(data.h[cut:])])
+        parts = [data.h[:cut]] + ([data.h[cut:]] if cut < data.h.shape[0] else [])
+        return np.vstack([estimation.random_walk_smoother(part) for part in parts])
     if method == "ekf":
         return estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
     if method == "none":

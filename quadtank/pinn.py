@@ -31,15 +31,16 @@ mean squares in the scaled units divided by :math:`\kappa`:
   kept because the paper's loss has it.
 
 Training is full-batch: Adam, then L-BFGS with a strong-Wolfe line search,
-on the CPU, seeded. The network's passes run in float32; the residuals and the loss sums are
-formed in float64. The loss is dominated by the noise left in the data, and
-in float32 its sum cannot resolve the last improvements: L-BFGS's line
-search then fails after a few iterations. ``precision="bfloat16"`` runs
-the Adam epochs under bfloat16 autocast, which pays off on large records
-on CPUs with bfloat16 matrix units; L-BFGS stays in float32, because with
-bfloat16 gradients its line search gives up just as early. The trained weights are
-exported to float64 numpy arrays; :class:`PINN` evaluates them in numpy and
-as a CasADi expression, and clips its predictions to the training range.
+on the CPU, seeded. The network's passes run in float32; the residuals and
+the loss sums are formed in float64. The loss is dominated by the noise
+left in the data, and in float32 its sum cannot resolve the last
+improvements: L-BFGS's line search then fails after a few iterations.
+``precision="bfloat16"`` runs the Adam epochs under bfloat16 autocast,
+which pays off on large records on CPUs with bfloat16 matrix units; L-BFGS
+stays in float32, because with bfloat16 gradients its line search gives up
+just as early. The trained weights are exported to float64 numpy arrays;
+:class:`PINN` evaluates them in numpy and as a CasADi expression, and clips
+its predictions to the training range.
 """
 
 from __future__ import annotations
