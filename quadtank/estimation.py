@@ -63,19 +63,23 @@ def random_walk_filter(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
     >>> float(random_walk_filter(z)[-1, 0])
     5.0
     """
+    kf, z = _random_walk_kf(z, q, r)
+    # filterpy predicts before it updates; the first update then uses z[0].
+    means, _, _, _ = kf.batch_filter(z)
+    return means[:, :, 0]
+
+
+def _random_walk_kf(z, q: float, r: float) -> tuple[KalmanFilter, np.ndarray]:
+    """Independent random walks per channel, started at the first measurement with variance ``r``.
+
+    Checks the arguments and returns the filter with the measurements shaped
+    for ``batch_filter``.
+    """
     z = as_finite_array(z, "z")
     if z.ndim != 2 or z.shape[0] < 1:
         raise ValueError(f"z must have shape (n, m), got {z.shape}")
     positive(q, "q")
     positive(r, "r")
-    m = z.shape[1]
-    # filterpy predicts before it updates; the first update then uses z[0].
-    means, _, _, _ = _random_walk_kf(z, q, r).batch_filter(z.reshape(-1, m, 1))
-    return means[:, :, 0]
-
-
-def _random_walk_kf(z: np.ndarray, q: float, r: float) -> KalmanFilter:
-    """Independent random walks per channel, started at the first measurement with variance ``r``."""
     m = z.shape[1]
     kf = KalmanFilter(dim_x=m, dim_z=m)
     kf.x = z[0].reshape(m, 1).copy()
@@ -84,7 +88,7 @@ def _random_walk_kf(z: np.ndarray, q: float, r: float) -> KalmanFilter:
     kf.P = np.eye(m) * r
     kf.Q = np.eye(m) * q
     kf.R = np.eye(m) * r
-    return kf
+    return kf, z.reshape(-1, m, 1)
 
 
 def random_walk_smoother(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarray:
@@ -117,14 +121,8 @@ def random_walk_smoother(z, q: float = PAPER_Q, r: float = PAPER_R) -> np.ndarra
     >>> bool(lag > 0.1), bool(abs(z[1000, 0] - random_walk_smoother(z)[1000, 0]) < 1e-6)
     (True, True)
     """
-    z = as_finite_array(z, "z")
-    if z.ndim != 2 or z.shape[0] < 1:
-        raise ValueError(f"z must have shape (n, m), got {z.shape}")
-    positive(q, "q")
-    positive(r, "r")
-    m = z.shape[1]
-    kf = _random_walk_kf(z, q, r)
-    means, covs, _, _ = kf.batch_filter(z.reshape(-1, m, 1))
+    kf, z = _random_walk_kf(z, q, r)
+    means, covs, _, _ = kf.batch_filter(z)
     smoothed, _, _, _ = kf.rts_smoother(means, covs)
     return smoothed[:, :, 0]
 
