@@ -21,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from quadtank import dataset, estimation, identification, koopman, pinn
+from quadtank import dataset, estimation, identification, koopman, pinn, pipeline
 
 PAPER_EPOCH_S = 0.19  # the paper's code, full-batch Adam epoch on 100k samples, 2 cores [s]
 PAPER_TOTAL_S = 25 * 60  # the paper's code, 4000 Adam + 4000 L-BFGS on 100k samples [s]
@@ -85,7 +85,7 @@ def accuracy(ident, data):
     """The PINN's Table III figure (one step on its training data) beside the paper's."""
     res = identification.evaluate(ident, data)["headline"]["pinn"]
     ours = [res[tank]["rmse"] for tank in ("h1", "h2", "h3", "h4")]
-    paper = identification.PAPER_TABLE_III["pinn"]["rmse"]
+    paper = pipeline.PAPER_TABLE_III["pinn"]["rmse"]
     print("  one-step RMSE on its training data [cm]: ours " + ", ".join(f"{x:.4f}" for x in ours)
           + "; paper " + ", ".join(f"{x:.4f}" for x in paper)
           + ("; at or below the paper on every tank" if all(np.less_equal(ours, paper)) else "; NOT below the paper"))

@@ -15,12 +15,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import optuna  # noqa: E402
 
-from quadtank import closed_loop, dataset, identification, nmpc, references  # noqa: E402
+from quadtank import controllers, dataset, identification, nmpc, pipeline, references, results, simulator  # noqa: E402
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
-class _Recording(closed_loop.NMPCController):
+class _Recording(controllers.NMPCController):
     """An NMPC controller that adds up CasADi's own timers after every solve."""
 
     KEYS = ("t_wall_nlp_jac_fg", "t_wall_nlp_hess_l", "t_wall_QP")
@@ -42,23 +42,23 @@ class _Recording(closed_loop.NMPCController):
 def breakdown(mpc: nmpc.NMPC, duration=300.0):
     """Mean CasADi wall time per closed-loop sample of each part of an RTI step [us] (sinusoid)."""
     ctrl = _Recording(mpc)
-    closed_loop.run(ctrl, references.sinusoid, closed_loop.LoopConfig(duration=duration), seed=1, progress=False)
+    simulator.run(ctrl, references.sinusoid, simulator.LoopConfig(duration=duration), seed=1, progress=False)
     return {k.replace("t_wall_", ""): 1e6 * v / ctrl.n for k, v in ctrl.acc.items()}
 
 
 def main():
     data = dataset.generate()
     h_est = identification.estimate(data, "ekf")
-    setup = identification.control_setup(data, h_est=h_est)
-    fitted = identification.control_models(data, setup, h_est=h_est)
+    setup = pipeline.control_setup(data, h_est=h_est)
+    fitted = pipeline.control_models(data, setup, h_est=h_est)
     print(f"{'controller':17s} {'build s':>8s} {'median ms':>10s} {'p99 ms':>8s} {'RTF':>7s}  RTI breakdown [us]")
-    for name in closed_loop.CONTROLLERS:
+    for name in controllers.CONTROLLER_NAMES:
         t = time.perf_counter()
-        ctrl = closed_loop.make_controller(name, fitted)
+        ctrl = controllers.make_controller(name, fitted)
         build = time.perf_counter() - t
-        res = closed_loop.run(ctrl, references.sinusoid, closed_loop.LoopConfig(), seed=0, progress=False)
-        perf = closed_loop.performance(res)
-        parts = breakdown(ctrl.mpc) if name != "dpid" else {}
+        res = simulator.run(ctrl, references.sinusoid, simulator.LoopConfig(), seed=0, progress=False)
+        perf = results.performance(res)
+        parts = breakdown(ctrl.mpc) if controllers.REGISTRY[name].needs_model else {}
         cells = ", ".join(f"{k} {v:.0f}" for k, v in parts.items())
         print(f"{name:17s} {build:8.2f} {perf['solve_time_median_ms']:10.3f} {perf['solve_time_p99_ms']:8.3f} "
               f"{perf['rtf']:7.0f}  {cells}")

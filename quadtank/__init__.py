@@ -1,33 +1,55 @@
 """quadtank: data-driven identification and NMPC of the quadruple-tank process.
 
-The package behind the book. Its modules are named after ideas:
+The package behind the book. Its modules are named after ideas and stacked
+in layers; a module imports only from its own layer or the ones below it
+(``tests/test_architecture.py`` checks this, and that there is no cycle)::
 
-- :mod:`quadtank.plant` -- the process model (Section III-A, Table I), with
-  numpy, CasADi and torch backends of one ODE definition;
-- :mod:`quadtank.signals` -- excitation and noise;
-- :mod:`quadtank.dataset` -- the identification record (Section V-B);
-- :mod:`quadtank.estimation` -- Kalman filtering (Section V-C);
-- :mod:`quadtank.metrics` -- RMSE, MAE, NRMSE and VAF;
-- :mod:`quadtank.models` -- the interface every prediction model shares
-  (numpy and CasADi steps), the plant as an oracle, the linearisation;
-- :mod:`quadtank.koopman` -- lifting dictionaries, bilinear and linear
-  Koopman realisations (Section IV-A);
-- :mod:`quadtank.pinn` -- the physics-informed network (Section IV-B);
-- :mod:`quadtank.evaluation` -- scoring at one step, one horizon, free run;
-- :mod:`quadtank.identification` -- the experiment of Sections V-C to V-E;
-- :mod:`quadtank.tuning` -- Optuna studies (Table II);
-- :mod:`quadtank.cache` -- trained models on disk;
-- :mod:`quadtank.references` -- the closed-loop scenarios (Section V-G);
-- :mod:`quadtank.nmpc` -- the NMPC of Sections II-A and IV-C (Table IV);
-- :mod:`quadtank.pid` -- the decentralised PI baseline;
-- :mod:`quadtank.closed_loop` -- plant, sensors, estimator and controller in
-  closed loop, with Table V's metrics;
-- :mod:`quadtank.stats` -- Table V's statistics and the tests of the claims;
-- :mod:`quadtank.batch` -- parallel, resumable multi-seed batches;
-- :mod:`quadtank.examples` -- the small systems of the theory chapter;
-- :mod:`quadtank.grading` -- the checks of the assignments;
-- :mod:`quadtank.plotting` -- the book's figures;
-- :mod:`quadtank.settings` -- the test-only fast mode.
+    report and CLI    plotting  report  __main__
+                          |        |       |
+    experiments       identification  tuning  pipeline  batch  stats  examples  grading
+                          |
+    controllers       pid  controllers (registry, adapters, make_controller)
+                          |
+    closed loop       results  simulator
+                          |
+    methods           estimation  evaluation  koopman  pinn  nmpc
+                          |
+    models and data   models  dataset  roles
+                          |
+    plant and signals plant  signals  references  metrics
+                          |
+    utilities         _checks  settings  cache  casadi_tools
+
+- utilities: :mod:`quadtank._checks` (shared validators, the atomic writer,
+  the content hash), :mod:`quadtank.settings` (the test-only fast mode),
+  :mod:`quadtank.cache` (where trained models live),
+  :mod:`quadtank.casadi_tools` (qpOASES's banner, JIT builds);
+- plant and signals: :mod:`quadtank.plant` (Section III-A, Table I; one ODE
+  definition evaluated from numpy, CasADi and torch),
+  :mod:`quadtank.signals`, :mod:`quadtank.references` (the closed-loop
+  scenarios), :mod:`quadtank.metrics`;
+- models and data: :mod:`quadtank.models` (the interface every prediction
+  model shares), :mod:`quadtank.dataset` (Section V-B),
+  :mod:`quadtank.roles` (the Controller and Estimator protocols);
+- methods: :mod:`quadtank.estimation` (Kalman filters),
+  :mod:`quadtank.evaluation` (scoring, the hold-out scorer),
+  :mod:`quadtank.koopman` (observables + regressor -> realisation),
+  :mod:`quadtank.pinn`, :mod:`quadtank.nmpc` (Table IV);
+- closed loop: :mod:`quadtank.results` (the result type, Table V's
+  metrics, save/load), :mod:`quadtank.simulator` (Sections V-F, V-G);
+- controllers: :mod:`quadtank.pid` (the decentralised PI and its tuning),
+  :mod:`quadtank.controllers` (the registry of names, labels, styles and
+  builders);
+- experiments: :mod:`quadtank.identification` (Sections V-C to V-E),
+  :mod:`quadtank.tuning` (Optuna), :mod:`quadtank.pipeline` (the book's
+  models and the paper's tables), :mod:`quadtank.batch` (multi-seed runs),
+  :mod:`quadtank.stats` (Table V's statistics), :mod:`quadtank.examples`
+  (the theory chapter's small systems), :mod:`quadtank.grading` (the
+  assignments' checks);
+- report and CLI: :mod:`quadtank.plotting` (figures), :mod:`quadtank.report`
+  (the chapters' tables and findings), ``python -m quadtank``.
+
+torch is imported only where a PINN is trained, saved or loaded.
 """
 
 from . import dataset, estimation, metrics, plant, settings, signals

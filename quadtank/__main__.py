@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-
 import math
+import sys
 from dataclasses import asdict, replace
 
 from . import dataset
+from .batch import BATCH_CONTROLLERS
+from .controllers import CONTROLLER_NAMES
 
 
 def _data(args) -> int:
@@ -116,29 +117,29 @@ def _tune(args) -> int:
 
 
 def _control(args) -> int:
-    from . import closed_loop, identification, nmpc, references
+    from . import controllers, nmpc, pipeline, references, results, simulator
 
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"duration must be positive, got {args.duration}")
-    loop = closed_loop.LoopConfig(estimator=args.estimator,
-                                  duration=args.duration or (60.0 if args.fast else closed_loop.LoopConfig.duration))
+    loop = simulator.LoopConfig(estimator=args.estimator,
+                                duration=args.duration or (60.0 if args.fast else simulator.LoopConfig.duration))
     config = nmpc.NMPCConfig(mode=args.mode)
     fitted = None
-    if args.controller != "dpid":
+    if controllers.REGISTRY[args.controller].needs_model:
         data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
-        fitted = identification.control_models(dataset.generate(data_config), fast=args.fast,
-                                               progress=False if args.json else None)
-    ctrl = closed_loop.make_controller(args.controller, fitted, config, loop.dt)
-    result = closed_loop.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
-                             progress=not args.json)
+        fitted = pipeline.control_models(dataset.generate(data_config), fast=args.fast,
+                                         progress=False if args.json else None)
+    ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt)
+    result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
+                           progress=not args.json)
     if args.save:
-        closed_loop.save(result, args.save)
-    perf = closed_loop.performance(result)
+        results.save(result, args.save)
+    perf = results.performance(result)
     keys = ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solve_time_p99_ms", "solver_failures", "steps")
     out = {k: perf[k] for k in keys}
     out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
                 "estimator": args.estimator, "mode": args.mode if args.controller != "dpid" else None,
-                "constraint_violation": closed_loop.constraint_violation(result)})
+                "constraint_violation": results.constraint_violation(result)})
     if args.json:
         print(json.dumps(_finite(out)))
     else:
@@ -147,18 +148,18 @@ def _control(args) -> int:
 
 
 def _batch(args) -> int:
-    from . import batch, closed_loop, identification
+    from . import batch, controllers, pipeline, simulator
 
     if args.seeds < 2:
         raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
-    controllers = tuple(args.controllers)
-    loop = closed_loop.LoopConfig(duration=args.duration or (60.0 if args.fast else closed_loop.LoopConfig.duration))
+    names = tuple(args.controllers)
+    loop = simulator.LoopConfig(duration=args.duration or (60.0 if args.fast else simulator.LoopConfig.duration))
     fitted = None
-    if any(c != "dpid" for c in controllers):
+    if any(controllers.REGISTRY[c].needs_model for c in names):
         data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
-        fitted = identification.control_models(dataset.generate(data_config), fast=args.fast,
-                                               progress=False if args.json else None)
-    out = batch.run_batch(args.scenario, fitted, controllers, range(args.seeds), directory=args.dir, loop=loop,
+        fitted = pipeline.control_models(dataset.generate(data_config), fast=args.fast,
+                                         progress=False if args.json else None)
+    out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
                           n_jobs=args.jobs, progress=not args.json)
     table = batch.summarize(out)
     result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
@@ -166,7 +167,7 @@ def _batch(args) -> int:
               "controllers": {name: {m: {"mean": s["mean"], "std": s["std"], "ci99": list(s["ci"]),
                                          "values": s["values"]} for m, s in per.items()}
                               for name, per in table.items()},
-              "solver_failures": {name: int(sum(out["metrics"][name]["solver_failures"])) for name in controllers}}
+              "solver_failures": {name: int(sum(out["metrics"][name]["solver_failures"])) for name in names}}
     if args.json:
         print(json.dumps(_finite(result)))
     else:
@@ -177,7 +178,18 @@ def _batch(args) -> int:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``python -m quadtank``."""
+    """Entry point of ``python -m quadtank``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (``sys.argv[1:]`` by default).
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 2 for a rejected argument.
+    """
     parser = argparse.ArgumentParser(prog="python -m quadtank", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("data", help="write the identification dataset (Section V-B) as CSV")
@@ -210,8 +222,7 @@ def main(argv=None) -> int:
     p.set_defaults(func=_tune)
 
     p = sub.add_parser("control", help="run a closed-loop scenario (Table V's metrics)")
-    p.add_argument("--controller", required=True,
-                   choices=("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle", "dpid"))
+    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES)
     p.add_argument("--scenario", required=True, choices=("steps", "sine"))
     p.add_argument("--seed", type=int, default=0, help="seed of the loop's noise (default 0)")
     p.add_argument("--estimator", choices=("ekf", "random_walk", "none"), default="ekf",
@@ -226,8 +237,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("batch", help="run or resume a multi-seed batch (Table V)")
     p.add_argument("--scenario", required=True, choices=("steps", "sine"))
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
-    p.add_argument("--controllers", nargs="+", default=["bilinear_koopman", "pinn", "dpid", "oracle", "linear_koopman"],
-                   choices=("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle", "dpid"))
+    p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES)
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
     p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")

@@ -2,7 +2,7 @@ r"""Multi-seed closed-loop batches (Sections V-G to V-I), parallel and resumable
 
 :func:`run_batch` runs every (controller, seed) pair of a scenario as an
 independent closed loop, in parallel through joblib, and writes each run to
-``directory`` as soon as it finishes (atomically, :func:`quadtank.closed_loop.save`).
+``directory`` as soon as it finishes (atomically, :func:`quadtank.results.save`).
 A batch that is interrupted resumes where it stopped: runs already on disk
 are read back, not repeated.
 
@@ -30,7 +30,8 @@ import joblib
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import closed_loop, nmpc, references, settings, stats
+from . import cache, nmpc, references, results, settings, simulator, stats
+from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
 __all__ = ["run_batch", "summarize", "bands", "METRICS", "BATCH_CONTROLLERS", "run_name"]
 
@@ -41,17 +42,32 @@ BATCH_CONTROLLERS = ("bilinear_koopman", "pinn", "dpid", "oracle", "linear_koopm
 
 
 def run_name(scenario: str, controller: str, seed: int) -> str:
-    """File name of one run inside a batch directory."""
+    """File name of one run inside a batch directory.
+
+    Parameters
+    ----------
+    scenario : str
+        Scenario name.
+    controller : str
+        Controller name.
+    seed : int
+        Noise seed.
+
+    Returns
+    -------
+    str
+        ``"{scenario}-{controller}-seed{seed:03d}.npz"``.
+    """
     return f"{scenario}-{controller}-seed{int(seed):03d}.npz"
 
 
-def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: closed_loop.LoopConfig,
+def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
          config: nmpc.NMPCConfig, path: str) -> dict:
     """Worker: build the controller, run the loop, write the run, return its metrics."""
-    ctrl = closed_loop.make_controller(controller, fitted, config, loop.dt)
-    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
-    closed_loop.save(res, path)
-    return closed_loop.performance(res)
+    ctrl = make_controller(controller, fitted, config, loop.dt)
+    res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
+    results.save(res, path)
+    return results.performance(res)
 
 
 def _key(fitted: dict | None, controllers, loop, config) -> str:
@@ -72,7 +88,7 @@ def _key(fitted: dict | None, controllers, loop, config) -> str:
 
 
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
-              directory=None, loop: closed_loop.LoopConfig = closed_loop.LoopConfig(),
+              directory=None, loop: simulator.LoopConfig = simulator.LoopConfig(),
               config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
               progress: bool | None = None) -> dict:
     """Run (or resume) a batch of closed loops: every controller on every seed.
@@ -80,15 +96,21 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     Parameters
     ----------
     scenario : {"steps", "sine"}
+        The reference of every run.
     fitted : dict
-        Models by name (:func:`quadtank.identification.control_models`);
+        Models by name (:func:`quadtank.pipeline.control_models`);
         may be None when only ``"dpid"`` runs.
     controllers : sequence of str
+        Names of :data:`quadtank.controllers.CONTROLLER_NAMES`.
     seeds : iterable of int
         Noise seeds; the same seed gives every controller the same noise.
     directory : path, optional
         Where the runs are written; by default a folder of the cache named
         after a hash of the models and settings, so a rerun resumes.
+    loop : LoopConfig
+        Closed-loop settings of every run.
+    config : NMPCConfig
+        NMPC settings of every NMPC.
     n_jobs : int, optional
         Parallel workers (joblib); by default one per core.
     progress : bool, optional
@@ -101,27 +123,25 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s}``.
     """
     references.scenario(scenario)
-    controllers = tuple(controllers)
-    for name in controllers:
-        if name not in closed_loop.CONTROLLERS:
-            raise ValueError(f"controllers: unknown controller {name!r}; choose from {closed_loop.CONTROLLERS}")
+    names = tuple(controllers)
+    for name in names:
+        if name not in REGISTRY:
+            raise ValueError(f"controllers: unknown controller {name!r}; choose from {CONTROLLER_NAMES}")
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
     if directory is None:
-        from . import cache
-
-        directory = os.path.join(cache.cache_dir(), "batch", _key(fitted, controllers, loop, config))
+        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config)))
     directory = os.fspath(directory)
     os.makedirs(directory, exist_ok=True)
 
     done, todo = {}, []
-    for name in controllers:
+    for name in names:
         for seed in seeds:
             path = os.path.join(directory, run_name(scenario, name, seed))
             if os.path.exists(path):
                 try:
-                    done[name, seed] = closed_loop.performance(closed_loop.load(path))
+                    done[name, seed] = results.performance(results.load(path))
                     continue
                 except (ValueError, OSError, KeyError):  # a damaged file is run again
                     os.remove(path)
@@ -133,7 +153,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         runner = joblib.Parallel(n_jobs=n_jobs or os.cpu_count() or 1, return_as="generator")
         order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
         todo = [todo[i] for i in order]
-        jobs = [joblib.delayed(_one)(name, fitted if name != "dpid" else None, scenario, seed, loop, config, path)
+        jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop, config, path)
                 for name, seed, path in todo]
         bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
         for (name, seed, _), perf in zip(todo, runner(jobs)):
@@ -141,9 +161,9 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             bar.update(1)
         bar.close()
     metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
-               for name in controllers}
+               for name in names}
     return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
-            "reused": len(controllers) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+            "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
 
 
 def _cost(controller: str) -> float:
@@ -152,7 +172,20 @@ def _cost(controller: str) -> float:
 
 
 def summarize(batch: dict, confidence: float = 0.99) -> dict:
-    """Table V: ``{controller: {metric: stats.summary(values)}}`` for the metrics of :data:`METRICS`."""
+    """Table V: ``{controller: {metric: stats.summary(values)}}`` for the metrics of :data:`METRICS`.
+
+    Parameters
+    ----------
+    batch : dict
+        A result of :func:`run_batch`.
+    confidence : float
+        Level of the confidence intervals.
+
+    Returns
+    -------
+    dict
+        The summaries.
+    """
     return {name: {m: stats.summary(values, confidence) for m, values in per.items() if m in METRICS}
             for name, per in batch["metrics"].items()}
 
@@ -160,9 +193,19 @@ def summarize(batch: dict, confidence: float = 0.99) -> dict:
 def bands(batch: dict, controller: str) -> dict:
     """Mean and standard deviation over the seeds of a controller's time series, read from the batch files.
 
-    Returns ``{"t", "r", "h_mean", "h_std", "u_mean", "u_std"}`` (each ``(n, 4)`` or ``(n, 2)``).
+    Parameters
+    ----------
+    batch : dict
+        A result of :func:`run_batch`.
+    controller : str
+        One of its controllers.
+
+    Returns
+    -------
+    dict
+        ``{"t", "r", "h_mean", "h_std", "u_mean", "u_std"}`` (each ``(n, 4)`` or ``(n, 2)``).
     """
-    runs = [closed_loop.load(os.path.join(batch["directory"], run_name(batch["scenario"], controller, s)))
+    runs = [results.load(os.path.join(batch["directory"], run_name(batch["scenario"], controller, s)))
             for s in batch["seeds"]]
     H = np.stack([r.h for r in runs])
     U = np.stack([r.u for r in runs])

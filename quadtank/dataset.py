@@ -13,16 +13,15 @@ order: the step levels, then the input noise, then the sensor noise.
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import plant, signals
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, atomic_write, nearest_index, non_negative, positive, positive_int
 
-__all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS", "transitions", "block_average"]
+__all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS", "transitions", "block_average",
+           "check_stride"]
 
 #: CSV columns, in order.
 COLUMNS = ("t", "v1_cmd", "v2_cmd", "v1", "v2", "h1_true", "h2_true", "h3_true", "h4_true", "h1", "h2", "h3", "h4")
@@ -47,9 +46,7 @@ class ExcitationConfig:
         for name in ("duration", "dt", "hold"):
             positive(getattr(self, name), name)
         for name in ("sigma_u", "sigma_y"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
+            non_negative(getattr(self, name), name)
         if not self.v_high > self.v_low >= 0:
             raise ValueError(f"v_low/v_high must satisfy 0 <= v_low < v_high, got {self.v_low}, {self.v_high}")
         if not 0 < self.split < self.duration:
@@ -69,7 +66,7 @@ class ExcitationConfig:
         return int(round(self.duration / self.dt)) + 1
 
     @classmethod
-    def fast(cls, **overrides) -> "ExcitationConfig":
+    def fast(cls, **overrides) -> ExcitationConfig:
         """A 600 s record for the notebook tests; never used for a quoted number."""
         return cls(**{"duration": 600.0, "split": 300.0, **overrides})
 
@@ -104,8 +101,45 @@ class IdentificationData:
         """Sampling period [s]."""
         return float(self.t[1] - self.t[0])
 
-    def window(self, start: float, stop: float) -> "IdentificationData":
-        """The samples with ``start <= t <= stop`` (both ends included)."""
+    def index(self, time_s: float) -> int:
+        """Index of the sample nearest to ``time_s``.
+
+        Parameters
+        ----------
+        time_s : float
+            Time [s].
+
+        Returns
+        -------
+        int
+            The index into :attr:`t`.
+
+        Examples
+        --------
+        >>> data = generate(ExcitationConfig(duration=100.0, split=50.0))
+        >>> data.index(data.split)
+        1000
+        """
+        return nearest_index(self.t, time_s)
+
+    @property
+    def n_train(self) -> int:
+        """Samples of the training window, ``0 <= t <= split`` (both ends included)."""
+        return self.index(self.split) + 1
+
+    def window(self, start: float, stop: float) -> IdentificationData:
+        """The samples with ``start <= t <= stop`` (both ends included).
+
+        Parameters
+        ----------
+        start, stop : float
+            Window ends [s].
+
+        Returns
+        -------
+        IdentificationData
+            The samples inside, with the same ``split``.
+        """
         eps = 1e-9 * max(1.0, abs(stop))
         mask = (self.t >= start - eps) & (self.t <= stop + eps)
         if mask.sum() < 2:
@@ -113,12 +147,12 @@ class IdentificationData:
         return IdentificationData(self.t[mask], self.v_cmd[mask], self.v[mask], self.h_true[mask], self.h[mask], self.split)
 
     @property
-    def train(self) -> "IdentificationData":
+    def train(self) -> IdentificationData:
         """Training window, ``0 <= t <= split`` (0–2500 s)."""
         return self.window(self.t[0], self.split)
 
     @property
-    def validation(self) -> "IdentificationData":
+    def validation(self) -> IdentificationData:
         """Validation window, ``split <= t <= end`` (2500–5000 s)."""
         return self.window(self.split, self.t[-1])
 
@@ -127,27 +161,34 @@ class IdentificationData:
         return np.column_stack([self.t, self.v_cmd, self.v, self.h_true, self.h])
 
     def to_csv(self, path) -> None:
-        """Write the record as CSV with a header; the file appears atomically."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".csv")
-        try:
-            with os.fdopen(fd, "w", newline="") as fh:
-                writer = csv.writer(fh)
-                writer.writerow(COLUMNS)
-                writer.writerows(np.char.mod("%.10g", self.to_array()).tolist())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        """Write the record as CSV with a header; the file appears atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            File to write.
+        """
+        with atomic_write(path, "w") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(COLUMNS)
+            writer.writerows(np.char.mod("%.10g", self.to_array()).tolist())
 
     @classmethod
-    def from_csv(cls, path, split: float = ExcitationConfig.split) -> "IdentificationData":
-        """Read a record written by :meth:`to_csv`."""
+    def from_csv(cls, path, split: float = ExcitationConfig.split) -> IdentificationData:
+        """Read a record written by :meth:`to_csv`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            CSV file with the header :data:`COLUMNS`.
+        split : float
+            End of the training window [s].
+
+        Returns
+        -------
+        IdentificationData
+            The record.
+        """
         with open(path, newline="") as fh:
             header = tuple(next(csv.reader(fh)))
         if header != COLUMNS:
@@ -156,8 +197,21 @@ class IdentificationData:
         return cls(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:9], a[:, 9:13], split)
 
 
-def generate(config: ExcitationConfig = ExcitationConfig(), params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> IdentificationData:
+def generate(config: ExcitationConfig = ExcitationConfig(),
+             params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> IdentificationData:
     """Run the identification experiment of Section V-B.
+
+    Parameters
+    ----------
+    config : ExcitationConfig
+        The experiment's settings and seed.
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    IdentificationData
+        The record.
 
     Examples
     --------
@@ -182,13 +236,25 @@ def block_average(u, stride: int) -> np.ndarray:
     zero-order-hold value equivalent, to first order, to the varying input
     the plant really received over the block.
 
+    Parameters
+    ----------
+    u : array_like, shape (n, ...)
+        Samples.
+    stride : int
+        Samples per block.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n // stride, ...)
+        The block means.
+
     Examples
     --------
     >>> block_average(np.arange(10.0).reshape(5, 2), 2)
     array([[1., 2.],
            [5., 6.]])
     """
-    stride = _stride(stride)
+    stride = check_stride(stride)
     u = as_finite_array(u, "u")
     n = (u.shape[0] // stride) * stride
     return u[:n].reshape((-1, stride) + u.shape[1:]).mean(axis=1)
@@ -220,7 +286,7 @@ def transitions(h, u, stride: int = 1):
     >>> h0.ravel(), ub.ravel(), h1.ravel()
     (array([0., 1., 2.]), array([0.5, 1.5, 2.5]), array([2., 3., 4.]))
     """
-    stride = _stride(stride)
+    stride = check_stride(stride)
     h = as_finite_array(h, "h")
     u = as_finite_array(u, "u")
     if h.ndim != 2 or u.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
@@ -233,7 +299,17 @@ def transitions(h, u, stride: int = 1):
     return h[:n], u_bar, h[stride: stride + n]
 
 
-def _stride(stride) -> int:
-    if isinstance(stride, bool) or int(stride) != stride or stride < 1:
-        raise ValueError(f"stride must be a positive integer, got {stride!r}")
-    return int(stride)
+def check_stride(stride) -> int:
+    """Data samples per model step, checked: a positive integer.
+
+    Parameters
+    ----------
+    stride : int
+        Value to check.
+
+    Returns
+    -------
+    int
+        ``stride``.
+    """
+    return positive_int(stride, "stride")

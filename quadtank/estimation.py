@@ -281,7 +281,7 @@ class LoopEKF:
         x0 = as_finite_array(x0, "x0", last=4).reshape(4)
         dt = positive(dt, "dt")
         substeps = max(1, int(np.ceil(dt / 0.05 - 1e-9))) if substeps is None else substeps
-        self.substeps = plant._substeps(dt, substeps)
+        self.substeps = plant.substep_count(dt, substeps)
         self._fn = _ekf_step(params, dt, positive(q, "q"), positive(r, "r"), self.substeps)
         self.x = x0.copy()
         self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))

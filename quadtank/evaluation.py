@@ -17,13 +17,16 @@ reported as diverged rather than raising.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import dataset, metrics
-from ._checks import as_finite_array
+from ._checks import as_finite_array, nearest_index, positive_int
 from .models import Model
 
-__all__ = ["resample", "one_step", "k_step", "free_run", "score", "depth_curve", "DIVERGED", "TANKS", "DEPTH_STEPS"]
+__all__ = ["resample", "Grid", "on_grid", "holdout", "one_step", "k_step", "free_run", "score", "depth_curve",
+           "DIVERGED", "TANKS", "DEPTH_STEPS"]
 
 #: Level beyond which a prediction counts as diverged [cm].
 DIVERGED = 1e3
@@ -33,8 +36,22 @@ TANKS = ("h1", "h2", "h3", "h4")
 def resample(h_est, u, h_true, stride: int):
     """Every ``stride``-th sample of the levels and the block means of the inputs.
 
-    Returns ``(h_est[::stride], u_bar, h_true[::stride])`` trimmed to whole
-    blocks, with ``u_bar[k]`` the mean input over step ``k``.
+    Parameters
+    ----------
+    h_est : array_like, shape (n, 4)
+        Level estimates at the data period [cm].
+    u : array_like, shape (n or n - 1, 2)
+        Inputs [V].
+    h_true : array_like, shape (n, 4)
+        True levels [cm].
+    stride : int
+        Data samples per model step.
+
+    Returns
+    -------
+    h_est, u_bar, h_true : numpy.ndarray
+        ``(h_est[::stride], u_bar, h_true[::stride])`` trimmed to whole
+        blocks, with ``u_bar[k]`` the mean input over step ``k``.
     """
     h_est = as_finite_array(h_est, "h_est", last=4)
     h_true = as_finite_array(h_true, "h_true", last=4)
@@ -47,15 +64,102 @@ def resample(h_est, u, h_true, stride: int):
     return h_est[: m * stride + 1: stride], dataset.block_average(u[: m * stride], stride), h_true[: m * stride + 1: stride]
 
 
+@dataclass(frozen=True)
+class Grid:
+    """A record on a model's period: estimates, held inputs and true levels every ``stride`` samples."""
+
+    t: np.ndarray  # sample times [s], shape (n,)
+    h_est: np.ndarray  # level estimates [cm], shape (n, 4)
+    u: np.ndarray  # inputs held over each step [V], shape (n - 1, 2)
+    h_true: np.ndarray  # true levels [cm], shape (n, 4)
+
+    def index(self, time_s: float) -> int:
+        """Index of the grid sample nearest to ``time_s``.
+
+        Parameters
+        ----------
+        time_s : float
+            Time [s].
+
+        Returns
+        -------
+        int
+            The index.
+        """
+        return nearest_index(self.t, time_s)
+
+
+def on_grid(data: dataset.IdentificationData, h_est, stride: int) -> Grid:
+    """A record resampled to the model period ``stride * data.dt`` (:func:`resample`).
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates at the data period [cm].
+    stride : int
+        Data samples per model step.
+
+    Returns
+    -------
+    Grid
+        The resampled record.
+    """
+    stride = dataset.check_stride(stride)
+    he, u, ht = resample(h_est, data.v, data.h_true, stride)
+    return Grid(data.t[: he.shape[0] * stride: stride], he, u, ht)
+
+
+def holdout(model: Model, grid: Grid, start: float) -> tuple[np.ndarray, dict]:
+    """The hold-out score: a free run from the estimate at ``start`` to the end of the grid.
+
+    This is the one out-of-sample scorer of the package: the identification
+    experiment, the Optuna studies and the assignment checks all call it.
+
+    Parameters
+    ----------
+    model : Model
+        The model, at the grid's period.
+    grid : Grid
+        The record on the model's period (:func:`on_grid`).
+    start : float
+        First scored time [s]; the run starts from the estimate there.
+
+    Returns
+    -------
+    prediction : numpy.ndarray, shape (m, 4)
+        The free run, aligned with ``grid.h_true[grid.index(start):]``.
+    scores : dict
+        Per-tank :func:`score` against the true levels.
+    """
+    i0 = grid.index(start)
+    run = free_run(model, grid.h_est[i0], grid.u[i0:])
+    return run, score(grid.h_true[i0:], run)
+
+
 def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
     """Predictions of sample ``j + k`` from the estimate at ``j``, for every ``j``.
 
-    Returns an array of shape ``(n - k, 4)`` aligned with ``h_true[k:]``.
+    Parameters
+    ----------
+    model : Model
+        The model, at the grid's period.
+    h_est : array_like, shape (n, 4)
+        Level estimates on the model's grid [cm].
+    u : array_like, shape (n - 1, 2)
+        Inputs held over each step [V].
+    k : int
+        Prediction depth [steps].
+
+    Returns
+    -------
+    numpy.ndarray, shape (n - k, 4)
+        Predictions aligned with ``h_true[k:]``.
     """
     h_est = as_finite_array(h_est, "h_est", last=4)
     u = as_finite_array(u, "u", last=2)
-    if isinstance(k, bool) or int(k) != k or k < 1:
-        raise ValueError(f"k must be a positive integer, got {k!r}")
+    k = positive_int(k, "k")
     n = h_est.shape[0] - k
     if n < 1 or u.shape[0] < h_est.shape[0] - 1:
         raise ValueError(f"k: the record of {h_est.shape[0]} samples is too short for {k} steps")
@@ -68,14 +172,43 @@ def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
 
 
 def one_step(model: Model, h_est, u) -> np.ndarray:
-    """One-step-ahead predictions, aligned with ``h_true[1:]``."""
+    """One-step-ahead predictions, aligned with ``h_true[1:]``.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    h_est : array_like, shape (n, 4)
+        Level estimates on the model's grid [cm].
+    u : array_like, shape (n - 1, 2)
+        Inputs held over each step [V].
+
+    Returns
+    -------
+    numpy.ndarray, shape (n - 1, 4)
+        The predictions.
+    """
     return k_step(model, h_est, u, 1)
 
 
 def free_run(model: Model, h0, u) -> np.ndarray:
-    """Free-run simulation from ``h0``; ``(len(u) + 1, 4)``, aligned with ``h_true``.
+    """Free-run simulation from ``h0``, aligned with ``h_true``.
 
     Steps after the prediction leaves the finite range are NaN.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    h0 : array_like, shape (4,)
+        Initial levels [cm].
+    u : array_like, shape (N, 2)
+        Inputs held over each step [V].
+
+    Returns
+    -------
+    numpy.ndarray, shape (N + 1, 4)
+        The run.
     """
     u = as_finite_array(u, "u", last=2)
     z = model.lift(h0)
@@ -95,6 +228,18 @@ def score(h_true, pred) -> dict:
 
     A prediction with non-finite values or levels beyond :data:`DIVERGED`
     is scored as diverged: errors ``inf``, VAF ``-inf``.
+
+    Parameters
+    ----------
+    h_true : array_like, shape (n, 4)
+        True levels [cm].
+    pred : array_like, shape (n, 4)
+        Predicted levels [cm].
+
+    Returns
+    -------
+    dict
+        ``{tank: {"rmse", "mae", "nrmse", "vaf", "diverged"}}``.
 
     Examples
     --------
@@ -127,6 +272,24 @@ def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.n
     """Mean RMSE over the tanks of ``k``-step predictions, for each ``k`` in ``steps``.
 
     Diverged depths are ``inf``.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    h_est : array_like, shape (n, 4)
+        Level estimates on the model's grid [cm].
+    u : array_like, shape (n - 1, 2)
+        Inputs held over each step [V].
+    h_true : array_like, shape (n, 4)
+        True levels [cm].
+    steps : sequence of int
+        Depths [steps].
+
+    Returns
+    -------
+    steps, rmse : numpy.ndarray
+        The depths and the mean RMSE at each [cm].
     """
     out = []
     for k in steps:

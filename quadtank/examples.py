@@ -3,9 +3,11 @@ r"""Small systems for the theory chapter (Section II): each shows one idea in is
 - :func:`slow_manifold` and :func:`edmd`: a nonlinear map with a known
   finite Koopman-invariant subspace, and EDMD recovering its eigenvalues
   and eigenfunctions;
-- :func:`control_affine_toy`, :func:`fit_lifted`: a system whose input
-  multiplies the state, where a linear lifting with input (EDMDc) cannot be
-  exact and a bilinear one is;
+- :func:`control_affine_toy`: a system whose input multiplies the state,
+  where a linear lifting with input (EDMDc) cannot be exact and a bilinear
+  one is; the chapter fits it with :func:`quadtank.koopman.fit_linear` and
+  :func:`quadtank.koopman.fit_bilinear` on the dictionary :data:`STATE_ONLY`,
+  the same code as the quadruple tank's;
 - :func:`one_tank_pinn`: a physics-informed network :math:`h_\theta(t)`
   for the draining of one tank, trained with and without the ODE residual.
 """
@@ -19,8 +21,11 @@ import numpy as np
 from . import koopman, plant, signals
 from ._checks import positive
 
-__all__ = ["slow_manifold", "slow_manifold_koopman", "edmd", "control_affine_toy", "fit_lifted", "free_run_lifted",
-           "one_tank_pinn", "OneTankResult"]
+__all__ = ["slow_manifold", "slow_manifold_koopman", "edmd", "control_affine_toy", "STATE_ONLY", "one_tank_pinn",
+           "OneTankResult"]
+
+#: The lifting :math:`z = x` of a scalar state: one observable, the state itself.
+STATE_ONLY = koopman.Dictionary([koopman.Elementwise("x", lambda x, lib: x)], n_x=1)
 
 
 # ----- EDMD on a map with a known Koopman subspace ----------------------------------------
@@ -74,38 +79,6 @@ def control_affine_toy(n: int = 400, seed: int = 0, a: float = 0.7, b: float = 0
     for k in range(n):
         x[k + 1] = a * x[k] + b * u[k] * x[k] + c * u[k]
     return x, u
-
-
-def _toy_lift(x):
-    return np.atleast_1d(np.asarray(x, dtype=float))[..., None]
-
-
-def fit_lifted(x, u, bilinear: bool) -> dict:
-    r"""EDMDc (``bilinear=False``): :math:`z^+ = A z + B u`; bilinear: :math:`z^+ = A z + (N z) u + B u`.
-
-    The lifting is the state itself, :math:`z = x`: the toy is exactly
-    bilinear in it, so the bilinear fit recovers ``(a, b, c)`` and the
-    linear one cannot. Returns the matrices.
-    """
-    z = _toy_lift(x)
-    Z0, Z1, U = z[:-1], z[1:], np.asarray(u, dtype=float)[:, None]
-    X = np.hstack([Z0, U] + ([Z0 * U] if bilinear else []))
-    W, _ = koopman.ridge(X, Z1, 0.0)
-    W = W.T
-    out = {"A": W[:, :1], "B": W[:, 1:2]}
-    if bilinear:
-        out["N"] = W[:, 2:3]
-    return out
-
-
-def free_run_lifted(model: dict, x0: float, u) -> np.ndarray:
-    """Free run of a :func:`fit_lifted` model; returns the predicted ``x`` (first observable)."""
-    z = _toy_lift(float(x0)).ravel()
-    out = [z[0]]
-    for uk in np.asarray(u, dtype=float):
-        z = model["A"] @ z + model["B"][:, 0] * uk + (model["N"] @ z * uk if "N" in model else 0.0)
-        out.append(z[0])
-    return np.array(out)
 
 
 # ----- a PINN on one tank ------------------------------------------------------------------

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import closed_loop, dataset, evaluation, identification, koopman, metrics, models, nmpc, references
+from . import dataset, evaluation, identification, koopman, models, nmpc, references, results, simulator
+from .controllers import NMPCController
 
 __all__ = ["Grade", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "weights_baseline"]
 
@@ -36,20 +37,29 @@ class Grade:
 
 def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, stride: int = 4):
     """Fit a bilinear model on 0-2500 s and score its free run on 2500-5000 s (true levels)."""
-    stop = identification._index(data.t, data.split) + 1
+    stop = data.n_train
     model = koopman.fit_bilinear(h_est[:stop], data.v[: stop - 1], dictionary, alpha, None, data.dt, stride)
-    h_e, u_e, h_t = evaluation.resample(h_est, data.v, data.h_true, stride)
-    t = data.t[: h_e.shape[0] * stride: stride]
-    i0 = identification._index(t, data.split)
-    run = evaluation.free_run(model, h_e[i0], u_e[i0:])
-    return model, evaluation.score(h_t[i0:], run)
+    _, score = evaluation.holdout(model, evaluation.on_grid(data, h_est, stride), data.split)
+    return model, score
 
 
 def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
-    """Hold-out free-run score of the paper's dictionary with Table II's settings (the bar to beat)."""
+    """Hold-out free-run score of the paper's dictionary with Table II's settings (the bar to beat).
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+
+    Returns
+    -------
+    dict
+        Per-tank scores of :func:`quadtank.evaluation.score`.
+    """
     cfg = identification.KoopmanConfig()
-    _, score = _holdout(data, h_est, cfg.dictionary(h_est[: identification._index(data.t, data.split) + 1]),
-                        cfg.alpha)
+    _, score = _holdout(data, h_est, cfg.dictionary(h_est[: data.n_train]), cfg.alpha)
     return score
 
 
@@ -61,6 +71,26 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
     runs free over 2500-5000 s with a worst-tank VAF of at least
     ``target_vaf`` and above the baseline's worst-tank VAF, without
     diverging.
+
+    Parameters
+    ----------
+    dictionary : Dictionary
+        The student's dictionary.
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    alpha : float
+        Ridge penalty.
+    baseline : dict, optional
+        :func:`dictionary_baseline` (computed when not given).
+    target_vaf : float
+        Worst-tank VAF to reach [%].
+
+    Returns
+    -------
+    Grade
+        The verdict and its figures.
     """
     msgs = []
     if not isinstance(dictionary, koopman.Dictionary):
@@ -93,20 +123,37 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
     return Grade(ok, msgs, figures)
 
 
-def _input_variation(result: closed_loop.ClosedLoopResult) -> float:
+def _input_variation(result: results.ClosedLoopResult) -> float:
     return float(np.abs(np.diff(result.u, axis=0)).sum())
 
 
 def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
-                     loop: closed_loop.LoopConfig = closed_loop.LoopConfig()) -> dict:
-    """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat)."""
-    ctrl = closed_loop.NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
-    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
-    return {"rmse": closed_loop.performance(res)["rmse"], "variation": _input_variation(res)}
+                     loop: simulator.LoopConfig = simulator.LoopConfig()) -> dict:
+    """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat).
+
+    Parameters
+    ----------
+    model : Model
+        The NMPC's model.
+    scenario : str
+        Scenario name.
+    seed : int
+        Noise seed.
+    loop : LoopConfig
+        Closed-loop settings.
+
+    Returns
+    -------
+    dict
+        ``{"rmse", "variation"}``.
+    """
+    ctrl = NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
+    res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
+    return {"rmse": results.performance(res)["rmse"], "variation": _input_variation(res)}
 
 
 def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed: int = 0,
-                       loop: closed_loop.LoopConfig = closed_loop.LoopConfig(), baseline: dict | None = None,
+                       loop: simulator.LoopConfig = simulator.LoopConfig(), baseline: dict | None = None,
                        improvement: float = 0.97, max_variation: float = 1.1) -> Grade:
     """Assignment 2: NMPC settings that track better than Table IV's without a nervous input.
 
@@ -114,6 +161,30 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
     ``improvement`` times Table IV's on the same seed, with a total input
     variation :math:`\\sum_k |\\Delta u_k|` at most ``max_variation`` times
     Table IV's, no solver failure and every constraint met.
+
+    Parameters
+    ----------
+    config : NMPCConfig
+        The student's settings.
+    model : Model
+        The NMPC's model.
+    scenario : str
+        Scenario name.
+    seed : int
+        Noise seed.
+    loop : LoopConfig
+        Closed-loop settings.
+    baseline : dict, optional
+        :func:`weights_baseline` (computed when not given).
+    improvement : float
+        Largest allowed ratio of the RMSE to Table IV's.
+    max_variation : float
+        Largest allowed ratio of the input variation to Table IV's.
+
+    Returns
+    -------
+    Grade
+        The verdict and its figures.
     """
     if not isinstance(config, nmpc.NMPCConfig):
         return Grade(False, [f"`config` must be a quadtank.nmpc.NMPCConfig, got {type(config).__name__}."])
@@ -121,11 +192,11 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
         return Grade(False, ["Keep the plant's limits: u_low = 0, u_high = 6 and du_max = 0.5 V are not yours "
                              "to change."])
     base = weights_baseline(model, scenario, seed, loop) if baseline is None else baseline
-    ctrl = closed_loop.NMPCController(nmpc.NMPC(model, config))
-    res = closed_loop.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
-    perf = closed_loop.performance(res)
+    ctrl = NMPCController(nmpc.NMPC(model, config))
+    res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
+    perf = results.performance(res)
     variation = _input_variation(res)
-    viol = closed_loop.constraint_violation(res)
+    viol = results.constraint_violation(res)
     figures = {"rmse": perf["rmse"], "baseline_rmse": base["rmse"], "variation": variation,
                "baseline_variation": base["variation"], "solver_failures": perf["solver_failures"],
                "rtf": perf["rtf"]}

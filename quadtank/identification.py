@@ -22,6 +22,9 @@ Protocols
 
 Models that take time to train (the PINN) are cached on disk, keyed by a
 hash of their data and settings (:mod:`quadtank.cache`).
+
+The models the NMPC chapter puts in closed loop, and the paper's tables,
+are the book's pipeline: :mod:`quadtank.pipeline`.
 """
 
 from __future__ import annotations
@@ -32,24 +35,15 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from . import cache, dataset, estimation, evaluation, koopman, models, pinn, plant
-from ._checks import positive
+from ._checks import content_hash, non_negative, non_negative_int, positive, positive_int
+from .controllers import MODEL_NAMES
 
 __all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "MODEL_NAMES",
-           "estimate", "fit_models", "evaluate", "identify", "HORIZON_STEPS", "PAPER_TABLE_III",
-           "control_setup", "control_models"]
+           "estimate", "fit_models", "evaluate", "identify", "spectra", "HORIZON_STEPS"]
 
 PROTOCOLS = ("paper", "holdout")
 FILTERS = ("random_walk", "rts", "ekf", "none")
-MODEL_NAMES = ("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle")
 HORIZON_STEPS = 25  # NMPC prediction horizon N_p (Table IV) [-]
-
-#: The paper's Table III: RMSE [cm] and VAF [%] per tank.
-PAPER_TABLE_III = {
-    "pinn": {"rmse": (0.2061, 0.1770, 0.1228, 0.1125), "vaf": (99.85, 99.83, 99.06, 99.03)},
-    "bilinear_koopman": {"rmse": (0.2107, 0.1764, 0.1222, 0.1114), "vaf": (99.84, 99.83, 99.07, 99.05)},
-    "linear_koopman": {"rmse": (0.8986, 0.7192, 0.3322, 0.2543), "vaf": (98.35, 98.75, 93.25, 95.28)},
-    "linearization": {"rmse": (1.3188, 1.2000, 1.1826, 0.8995), "vaf": (96.24, 96.59, 59.26, 75.24)},
-}
 
 
 @dataclass(frozen=True)
@@ -63,15 +57,26 @@ class KoopmanConfig:
     centres_seed: int = 0  # seed of the k-means centre selection [-]
 
     def __post_init__(self):
-        if isinstance(self.m, bool) or int(self.m) != self.m or self.m < 1:
-            raise ValueError(f"m must be a positive integer, got {self.m!r}")
+        positive_int(self.m, "m")
         positive(self.sigma, "sigma")
-        if not np.isfinite(self.alpha) or self.alpha < 0:
-            raise ValueError(f"alpha must be non-negative and finite, got {self.alpha!r}")
-        if self.alpha_out is not None and (not np.isfinite(self.alpha_out) or self.alpha_out < 0):
-            raise ValueError(f"alpha_out must be non-negative and finite, got {self.alpha_out!r}")
+        non_negative(self.alpha, "alpha")
+        if self.alpha_out is not None:
+            non_negative(self.alpha_out, "alpha_out")
+        non_negative_int(self.centres_seed, "centres_seed")
 
     def dictionary(self, h_train) -> koopman.Dictionary:
+        """The paper's dictionary with these settings and k-means centres from ``h_train``.
+
+        Parameters
+        ----------
+        h_train : array_like, shape (n, 4)
+            Training levels [cm].
+
+        Returns
+        -------
+        Dictionary
+            The lifting.
+        """
         return koopman.paper_dictionary(h_train, self.m, self.sigma, self.centres_seed)
 
 
@@ -92,15 +97,22 @@ class Setup:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.filter not in FILTERS:
             raise ValueError(f"filter must be one of {FILTERS}, got {self.filter!r}")
-        dataset._stride(self.stride)
+        dataset.check_stride(self.stride)
 
-    def fast(self) -> "Setup":
-        """The same setup with the PINN's short test schedule."""
+    def fast(self) -> Setup:
+        """The same setup with the PINN's short test schedule.
+
+        Returns
+        -------
+        Setup
+            A copy with at most 150 Adam epochs and 50 L-BFGS iterations.
+        """
         return replace(self, pinn=replace(self.pinn, adam_epochs=min(self.pinn.adam_epochs, 150),
                                           lbfgs_iterations=min(self.pinn.lbfgs_iterations, 50)))
 
 
-def estimate(data: dataset.IdentificationData, method: str = "random_walk", params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> np.ndarray:
+def estimate(data: dataset.IdentificationData, method: str = "random_walk",
+             params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> np.ndarray:
     """Level estimates for a record.
 
     ``"random_walk"`` is the paper's filter, ``"rts"`` the same filter
@@ -113,11 +125,25 @@ def estimate(data: dataset.IdentificationData, method: str = "random_walk", para
     scored window its estimates do use later samples, so one-step and
     horizon scores from them are not what a controller could reach; the
     free run, which uses only its first estimate, is unaffected.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    method : {"random_walk", "rts", "ekf", "none"}
+        The estimate.
+    params : QuadTankParams
+        The EKF's plant model.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 4)
+        Level estimates [cm].
     """
     if method == "random_walk":
         return estimation.random_walk_filter(data.h)
     if method == "rts":
-        cut = _index(data.t, data.split) + 1
+        cut = data.n_train
         parts = [data.h[:cut]] + ([data.h[cut:]] if cut < data.h.shape[0] else [])
         return np.vstack([estimation.random_walk_smoother(part) for part in parts])
     if method == "ekf":
@@ -139,10 +165,6 @@ class Identified:
     timings: dict  # fit/training wall-clock times [s]
 
 
-def _index(t, time_s) -> int:
-    return int(np.argmin(np.abs(t - time_s)))
-
-
 def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=None, use_cache: bool = True,
                progress: bool | None = None, with_pinn: bool = True) -> Identified:
     """Fit every model of :data:`MODEL_NAMES` under ``setup``.
@@ -150,14 +172,23 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     Parameters
     ----------
     data : IdentificationData
+        The record.
     setup : Setup
+        Protocol, filter and model settings.
     h_est : array_like, optional
         Level estimates to use instead of running ``setup.filter``.
     use_cache : bool
         Load a PINN trained on the same data and settings from the cache
         (and store a newly trained one).
+    progress : bool, optional
+        Progress bars of the PINN training.
     with_pinn : bool
         Train (or load) the PINN; without it the result has no ``"pinn"`` entry.
+
+    Returns
+    -------
+    Identified
+        The models with their estimates and windows.
     """
     if h_est is None:
         h_est = estimate(data, setup.filter, setup.params)
@@ -165,7 +196,7 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     if h_est.shape != data.h.shape:
         raise ValueError(f"h_est must have shape {data.h.shape}, got {h_est.shape}")
     fit_stop = float(data.t[-1]) if setup.protocol == "paper" else float(data.split)
-    stop = _index(data.t, fit_stop) + 1
+    stop = data.index(fit_stop) + 1
     h_fit, u_fit = h_est[:stop], data.v[: stop - 1]
     timings = {}
 
@@ -186,21 +217,39 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
 
     fitted = {"bilinear_koopman": bilinear, "linear_koopman": linear, "linearization": lin, "oracle": oracle}
     if with_pinn:
-        key = pinn.fingerprint(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
-                               params=asdict(setup.params), version=cache.VERSION)
+        key = content_hash(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
+                           params=asdict(setup.params), version=cache.VERSION)
         start = time.perf_counter()
-        net = cache.load_pinn(key) if use_cache else None
+        net = _cached_pinn(key) if use_cache else None
         if net is None:
             net = pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)
             if use_cache:
-                cache.store_pinn(key, net)
+                pinn.save(net, cache.entry("pinn", key, ".pt"))
         timings["pinn"] = time.perf_counter() - start
         fitted["pinn"] = net
     return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings)
 
 
+def _cached_pinn(key: str):
+    """The cached PINN for ``key``, or None; a damaged file is ignored (and retrained)."""
+    path = cache.entry("pinn", key, ".pt")
+    if not path.exists():
+        return None
+    try:
+        return pinn.load(path)
+    except Exception:  # a truncated or foreign file: train again rather than fail
+        return None
+
+
 def evaluate(ident: Identified, data: dataset.IdentificationData) -> dict:
     """Score every model at every depth, plus the protocol's headline figures.
+
+    Parameters
+    ----------
+    ident : Identified
+        Fitted models (:func:`fit_models`).
+    data : IdentificationData
+        The record they were fitted on.
 
     Returns
     -------
@@ -210,10 +259,9 @@ def evaluate(ident: Identified, data: dataset.IdentificationData) -> dict:
         Every depth is scored against the true levels on the scored window
         (2500-5000 s); ``horizon`` is :data:`HORIZON_STEPS` steps ahead.
     """
-    s = ident.setup.stride
-    h_est, u, h_true = evaluation.resample(ident.h_est, data.v, data.h_true, s)
-    t = data.t[: h_est.shape[0] * s: s]
-    i0 = _index(t, ident.score_start)
+    grid = evaluation.on_grid(data, ident.h_est, ident.setup.stride)
+    t, h_est, u, h_true = grid.t, grid.h_est, grid.u, grid.h_true
+    i0 = grid.index(ident.score_start)
     depths = {"one_step": {}, "horizon": {}, "free_run": {}}
     predictions = {}
     for name, model in ident.models.items():
@@ -223,14 +271,14 @@ def evaluate(ident: Identified, data: dataset.IdentificationData) -> dict:
         depths["horizon"][name] = evaluation.score(tw[HORIZON_STEPS:], evaluation.k_step(model, hw, uw, HORIZON_STEPS))
         if ident.setup.protocol == "paper":
             run = evaluation.free_run(model, h_est[0], u)[i0:]
+            depths["free_run"][name] = evaluation.score(tw, run)
         else:
-            run = evaluation.free_run(model, h_est[i0], u[i0:])
+            run, depths["free_run"][name] = evaluation.holdout(model, grid, ident.score_start)
         predictions[name] = run
-        depths["free_run"][name] = evaluation.score(tw, run)
     headline, headline_depth = {}, {}
     for name in ident.models:
         if ident.setup.protocol == "paper" and name == "pinn":
-            stop = _index(t, ident.fit_stop)
+            stop = grid.index(ident.fit_stop)
             pred = evaluation.one_step(ident.models[name], h_est[: stop + 1], u[:stop])
             headline[name] = evaluation.score(h_true[1: stop + 1], pred)
             headline_depth[name] = "one_step_training"
@@ -242,7 +290,19 @@ def evaluate(ident: Identified, data: dataset.IdentificationData) -> dict:
 
 
 def spectra(model) -> dict:
-    """Spectral radius of ``A`` and the worst over the input box [0, 6]^2 (bilinear) or of ``A`` (linear)."""
+    """Spectral radius of ``A`` and the worst over the input box [0, 6]^2 (bilinear) or of ``A`` (linear).
+
+    Parameters
+    ----------
+    model : BilinearKoopman or LinearKoopman
+        The model.
+
+    Returns
+    -------
+    dict
+        ``{"spectral_radius"}``, plus ``"worst_spectral_radius"`` and
+        ``"worst_input"`` for a bilinear model.
+    """
     out = {"spectral_radius": koopman.spectral_radius(model.A)}
     if isinstance(model, koopman.BilinearKoopman):
         worst, where = koopman.worst_spectral_radius(model)
@@ -253,45 +313,26 @@ def spectra(model) -> dict:
 
 def identify(data: dataset.IdentificationData, setup: Setup = Setup(), use_cache: bool = True,
              progress: bool | None = None) -> tuple[Identified, dict]:
-    """Fit and score: :func:`fit_models` then :func:`evaluate`."""
+    """Fit and score: :func:`fit_models` then :func:`evaluate`.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    setup : Setup
+        Protocol, filter and model settings.
+    use_cache : bool
+        Reuse a cached PINN trained on the same data and settings.
+    progress : bool, optional
+        Progress bars of the PINN training.
+
+    Returns
+    -------
+    ident : Identified
+        The fitted models.
+    results : dict
+        :func:`evaluate`'s scores.
+    """
     ident = fit_models(data, setup, use_cache=use_cache, progress=progress)
     return ident, evaluate(ident, data)
 
-
-def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
-                  storage: str | None = None, progress: bool = False, h_est=None) -> Setup:
-    """The identification setting behind the book's controllers.
-
-    Hold-out protocol (fit on 0-2500 s) with the plant EKF, and the Koopman
-    settings of the Optuna study of the identification chapter (40 trials,
-    objective inside the training window). The study is stored, so a second
-    call only reads it back.
-    """
-    from . import tuning  # imported here: tuning imports this module
-
-    base = Setup(protocol="holdout", filter="ekf")
-    base = base.fast() if fast else base
-    h_est = estimate(data, "ekf", base.params) if h_est is None else h_est
-    study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base,
-                                storage=storage, progress=progress)
-    return replace(base, koopman=tuning.koopman_config(study))
-
-
-def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
-                   use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
-                   h_est=None, with_pinn: bool = True) -> dict:
-    """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
-
-    ``data`` defaults to the paper's record (seed 100) and ``setup`` to
-    :func:`control_setup`. The oracle is the plant with ``oracle_substeps``
-    RK4 substeps per 0.2 s sample (0.05 s each): its predictions differ from
-    the simulator's 0.01 s integration by less than 1e-6 cm over a horizon.
-    """
-    data = dataset.generate() if data is None else data
-    h_est = estimate(data, "ekf") if h_est is None else h_est
-    setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est) if setup is None else setup
-    ident = fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None, use_cache=use_cache,
-                       progress=progress, with_pinn=with_pinn)
-    fitted = dict(ident.models)
-    fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
-    return fitted

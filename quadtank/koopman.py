@@ -19,13 +19,31 @@ second ridge regression. Regressors are divided by their RMS before the fit
 (and the weights mapped back afterwards), so the ridge penalty weighs every
 observable alike whatever its units; no centring, so no intercept appears.
 
-Observable *families* are small objects with a numpy and a CasADi
-evaluation; :class:`Dictionary` concatenates any sequence of them, so a
-dictionary can be extended or replaced (see the exercises).
+The pieces compose as in pykoopman (``observables + regressor``):
+
+- *observables*: :class:`Elementwise` and :class:`RBF` families, each with a
+  numpy and a CasADi evaluation, added with ``+`` into a :class:`Dictionary`
+  (which adds on further families the same way);
+- *regressor*: :class:`Ridge` (RMS-scaled ridge regression by SVD), or any
+  object with the same ``fit(X, Y) -> W`` method;
+- *realisation*: :func:`fit_bilinear` or :func:`fit_linear` turn observables
+  and a regressor into a :class:`~quadtank.models.Model`.
+
+Nothing is fixed to the four levels: a dictionary on ``n_x`` states gives a
+model with ``n_x`` outputs, so the scalar examples of the theory chapter go
+through the same code as the quadruple tank.
+
+Examples
+--------
+>>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
+>>> d = Elementwise("h", lambda h, lib: h) + Elementwise("sqrt", lambda h, lib: lib.sqrt(h))
+>>> (d + RBF(kmeans_centres(h, 3), 20.0)).size
+11
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -33,11 +51,13 @@ import numpy as np
 import scipy.cluster.vq
 
 from . import dataset
+from ._checks import as_finite_array, non_negative, positive, positive_int
 from .models import Model, check_state
-from ._checks import as_finite_array, positive
 
 __all__ = [
+    "Observable",
     "Elementwise",
+    "Ridge",
     "RBF",
     "Dictionary",
     "PAPER_FAMILIES",
@@ -60,12 +80,106 @@ PAPER_SIGMA = 20.0  # RBF bandwidth sigma (Table II) [cm^2]
 PAPER_M = 8  # number of RBF centres (Table II) [-]
 
 
-class Elementwise:
-    """An observable family applied to each level: ``fn(h, lib)``.
+class Observable:
+    """A family of observables: ``size(n_x)`` functions of the state, in numpy and in CasADi.
+
+    Subclasses implement :meth:`size`, :meth:`numpy`, :meth:`casadi` and
+    :meth:`labels`. Families add up: ``family + family`` and
+    ``dictionary + family`` give a :class:`Dictionary`.
+    """
+
+    name = "observable"
+
+    def size(self, n_x: int) -> int:  # pragma: no cover - abstract
+        """Number of observables on ``n_x`` states.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state.
+
+        Returns
+        -------
+        int
+            The number of observables.
+        """
+        raise NotImplementedError
+
+    def numpy(self, h: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        """Evaluate on states ``h`` of shape ``(..., n_x)``.
+
+        Parameters
+        ----------
+        h : numpy.ndarray, shape (..., n_x)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., size)
+            The observables.
+        """
+        raise NotImplementedError
+
+    def casadi(self, h):  # pragma: no cover - abstract
+        """Evaluate on a symbolic column.
+
+        Parameters
+        ----------
+        h : casadi.SX or casadi.MX, shape (n_x, 1)
+            State.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (size, 1)
+            The observables.
+        """
+        raise NotImplementedError
+
+    def labels(self, n_x: int) -> list[str]:  # pragma: no cover - abstract
+        """One label per observable.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state.
+
+        Returns
+        -------
+        list of str
+            The labels.
+        """
+        raise NotImplementedError
+
+    def __add__(self, other) -> Dictionary:
+        """This family followed by ``other`` (a family or a :class:`Dictionary`)."""
+        if isinstance(other, Dictionary):
+            return Dictionary((self,) + other.families, other.n_x)
+        if isinstance(other, Observable):
+            return Dictionary((self, other), _n_x(self, other))
+        return NotImplemented
+
+
+def _n_x(*families) -> int:
+    """The state length an RBF family fixes, or 4 (the levels) when none does."""
+    sizes = {f.centres.shape[1] for f in families if isinstance(f, RBF)}
+    if len(sizes) > 1:
+        raise ValueError(f"families: RBF centres disagree on the state length ({sorted(sizes)})")
+    return sizes.pop() if sizes else 4
+
+
+class Elementwise(Observable):
+    """An observable family applied to each state: ``fn(h, lib)``.
 
     ``lib`` is :mod:`numpy` or :mod:`casadi`, so ``fn`` should use functions
     both offer under the same name (``sqrt``, ``fabs``, ``sin``, ``cos``,
     ``exp``, ``tanh``, ...) or plain arithmetic.
+
+    Parameters
+    ----------
+    name : str
+        Label stem of the family.
+    fn : callable
+        ``fn(h, lib)``, elementwise in ``h``.
 
     Examples
     --------
@@ -78,28 +192,76 @@ class Elementwise:
         self.fn = fn
 
     def size(self, n_x: int) -> int:
-        """Number of observables for ``n_x`` levels."""
+        """Number of observables on ``n_x`` states: one per state.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state.
+
+        Returns
+        -------
+        int
+            ``n_x``.
+        """
         return n_x
 
     def numpy(self, h: np.ndarray) -> np.ndarray:
+        """Evaluate on states ``h`` of shape ``(..., n_x)``.
+
+        Parameters
+        ----------
+        h : numpy.ndarray, shape (..., n_x)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n_x)
+            ``fn`` of each state.
+        """
         return np.broadcast_to(np.asarray(self.fn(h, np), dtype=float), h.shape)
 
     def casadi(self, h):
+        """Evaluate on a symbolic column.
+
+        Parameters
+        ----------
+        h : casadi.SX or casadi.MX, shape (n_x, 1)
+            State.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (n_x, 1)
+            ``fn`` of each state.
+        """
         return self.fn(h, ca) + ca.DM.zeros(h.shape[0], 1)
 
     def labels(self, n_x: int) -> list[str]:
+        """One label per state, e.g. ``sqrt_abs(h1)``.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state.
+
+        Returns
+        -------
+        list of str
+            The labels.
+        """
         return [f"{self.name}(h{i + 1})" for i in range(n_x)]
 
     def __repr__(self) -> str:
         return f"Elementwise({self.name!r})"
 
 
-class RBF:
+class RBF(Observable):
     r"""Gaussian radial basis functions :math:`e^{-\|h - c_j\|^2/\sigma}`, one per centre.
 
     Parameters
     ----------
     centres : array_like, shape (M, n_x)
+        The centres :math:`c_j`.
     sigma : float
         Bandwidth [cm^2], positive.
     """
@@ -114,18 +276,66 @@ class RBF:
         self.sigma = positive(sigma, "sigma")
 
     def size(self, n_x: int) -> int:
+        """Number of observables: one per centre.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state; must match the centres.
+
+        Returns
+        -------
+        int
+            ``M``.
+        """
         if n_x != self.centres.shape[1]:
             raise ValueError(f"centres: have {self.centres.shape[1]} coordinates, the state has {n_x}")
         return self.centres.shape[0]
 
     def numpy(self, h: np.ndarray) -> np.ndarray:
+        """Evaluate on states ``h`` of shape ``(..., n_x)``.
+
+        Parameters
+        ----------
+        h : numpy.ndarray, shape (..., n_x)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., M)
+            One value per centre.
+        """
         d2 = ((h[..., None, :] - self.centres) ** 2).sum(-1)
         return np.exp(-d2 / self.sigma)
 
     def casadi(self, h):
+        """Evaluate on a symbolic column.
+
+        Parameters
+        ----------
+        h : casadi.SX or casadi.MX, shape (n_x, 1)
+            State.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (M, 1)
+            One value per centre.
+        """
         return ca.vertcat(*[ca.exp(-ca.sumsqr(h - c) / self.sigma) for c in self.centres])
 
     def labels(self, n_x: int) -> list[str]:
+        """Labels ``rbf1 .. rbfM``.
+
+        Parameters
+        ----------
+        n_x : int
+            Length of the state.
+
+        Returns
+        -------
+        list of str
+            The labels.
+        """
         return [f"rbf{j + 1}" for j in range(self.centres.shape[0])]
 
     def __repr__(self) -> str:
@@ -146,19 +356,38 @@ PAPER_FAMILIES = (
 class Dictionary:
     """A lifting :math:`\\psi`: the concatenation of observable families.
 
+    Parameters
+    ----------
+    families : sequence of Observable
+        The families, in order.
+    n_x : int
+        Length of the state they lift (4 levels by default).
+
     Examples
     --------
     >>> d = Dictionary(PAPER_FAMILIES + (RBF(np.zeros((8, 4))),))
     >>> d.size, d.numpy(np.ones((3, 4))).shape
     (32, (3, 32))
+    >>> (d + Elementwise("tanh", lambda h, lib: lib.tanh(h / 10))).size
+    36
     """
 
     def __init__(self, families, n_x: int = 4):
         self.families = tuple(families)
         if not self.families:
             raise ValueError("families must not be empty")
-        self.n_x = int(n_x)
+        self.n_x = positive_int(n_x, "n_x")
         self.sizes = [f.size(self.n_x) for f in self.families]
+
+    def __add__(self, other) -> Dictionary:
+        """This dictionary followed by a family or by another dictionary on the same states."""
+        if isinstance(other, Dictionary):
+            if other.n_x != self.n_x:
+                raise ValueError(f"other: lifts {other.n_x} states, this dictionary {self.n_x}")
+            return Dictionary(self.families + other.families, self.n_x)
+        if isinstance(other, Observable):
+            return Dictionary(self.families + (other,), self.n_x)
+        return NotImplemented
 
     @property
     def size(self) -> int:
@@ -167,15 +396,38 @@ class Dictionary:
 
     @property
     def labels(self) -> list[str]:
+        """One label per observable."""
         return [lab for f in self.families for lab in f.labels(self.n_x)]
 
     def numpy(self, h) -> np.ndarray:
-        """Lift ``h`` of shape ``(..., n_x)`` to ``(..., n_obs)``."""
+        """Lift states to observables.
+
+        Parameters
+        ----------
+        h : array_like, shape (..., n_x)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n_obs)
+            The lifted states.
+        """
         h = check_state(h, "h", self.n_x)
         return np.concatenate([f.numpy(h) for f in self.families], axis=-1)
 
     def casadi(self, h):
-        """Lift a symbolic ``(n_x, 1)`` column."""
+        """Lift a symbolic column.
+
+        Parameters
+        ----------
+        h : casadi.SX or casadi.MX, shape (n_x, 1)
+            State.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (n_obs, 1)
+            The lifted state.
+        """
         return ca.vertcat(*[f.casadi(h) for f in self.families])
 
     def __repr__(self) -> str:
@@ -187,18 +439,48 @@ def kmeans_centres(h, m: int = PAPER_M, seed: int = 0) -> np.ndarray:
 
     Deterministic for a given ``seed``; the centres are sorted by their first
     coordinate so their order does not depend on the clustering's labels.
+
+    Parameters
+    ----------
+    h : array_like, shape (n, n_x)
+        Training states.
+    m : int
+        Number of centres.
+    seed : int
+        Seed of the k-means++ start.
+
+    Returns
+    -------
+    numpy.ndarray, shape (m, n_x)
+        The centres.
     """
     h = as_finite_array(h, "h")
+    m = positive_int(m, "m")
     if h.ndim != 2 or h.shape[0] < m:
         raise ValueError(f"h must have shape (n, n_x) with n >= m={m}, got {h.shape}")
-    if isinstance(m, bool) or int(m) != m or m < 1:
-        raise ValueError(f"m must be a positive integer, got {m!r}")
     centres, _ = scipy.cluster.vq.kmeans2(h, int(m), minit="++", seed=np.random.default_rng(seed))
     return centres[np.lexsort(centres.T[::-1])]
 
 
 def paper_dictionary(h_train, m: int = PAPER_M, sigma: float = PAPER_SIGMA, seed: int = 0) -> Dictionary:
-    """The dictionary of Section IV-A with k-means centres from ``h_train``."""
+    """The dictionary of Section IV-A with k-means centres from ``h_train``.
+
+    Parameters
+    ----------
+    h_train : array_like, shape (n, 4)
+        Training levels [cm].
+    m : int
+        Number of RBF centres.
+    sigma : float
+        RBF bandwidth [cm^2].
+    seed : int
+        Seed of the k-means++ start.
+
+    Returns
+    -------
+    Dictionary
+        The 24 elementwise observables and ``m`` RBFs.
+    """
     return Dictionary(PAPER_FAMILIES + (RBF(kmeans_centres(h_train, m, seed), sigma),))
 
 
@@ -209,6 +491,15 @@ def ridge(X, Y, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     columns are left alone); the ridge problem is solved in those units by an
     SVD (stable even when columns repeat, as ``h`` and ``|h|`` do) and the
     weights are mapped back, ``W = W_s / s``.
+
+    Parameters
+    ----------
+    X : array_like, shape (n, p)
+        Regressors.
+    Y : array_like, shape (n, q)
+        Targets.
+    alpha : float
+        Ridge penalty, non-negative.
 
     Returns
     -------
@@ -227,8 +518,7 @@ def ridge(X, Y, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     Y = as_finite_array(Y, "Y")
     if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0]:
         raise ValueError(f"X and Y must be 2-D with the same number of rows, got {X.shape} and {Y.shape}")
-    if not np.isfinite(alpha) or alpha < 0:
-        raise ValueError(f"alpha must be non-negative and finite, got {alpha!r}")
+    non_negative(alpha, "alpha")
     s = np.sqrt(np.mean(X ** 2, axis=0))
     s[s == 0] = 1.0
     U, S, Vt = np.linalg.svd(X / s, full_matrices=False)
@@ -238,23 +528,92 @@ def ridge(X, Y, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     return Ws / s[:, None], S
 
 
+class Ridge:
+    """The regressor of both realisations: :func:`ridge` with a fixed penalty.
+
+    Any object with the same ``fit(X, Y)`` method can take its place in
+    :func:`fit_bilinear` and :func:`fit_linear`.
+
+    Parameters
+    ----------
+    alpha : float
+        Ridge penalty, non-negative.
+
+    Examples
+    --------
+    >>> X = np.eye(3); Ridge(0.0).fit(X, 2 * X)
+    array([[2., 0., 0.],
+           [0., 2., 0.],
+           [0., 0., 2.]])
+    """
+
+    def __init__(self, alpha: float = PAPER_ALPHA):
+        self.alpha = non_negative(alpha, "alpha")
+        self.singular_values = np.zeros(0)
+
+    def fit(self, X, Y) -> np.ndarray:
+        """Weights ``W`` with ``Y ≈ X @ W``; the singular values are kept in ``singular_values``.
+
+        Parameters
+        ----------
+        X : array_like, shape (n, p)
+            Regressors.
+        Y : array_like, shape (n, q)
+            Targets.
+
+        Returns
+        -------
+        numpy.ndarray, shape (p, q)
+            The weights.
+        """
+        W, self.singular_values = ridge(X, Y, self.alpha)
+        return W
+
+    def __repr__(self) -> str:
+        return f"Ridge(alpha={self.alpha!r})"
+
+
 def spectral_radius(M) -> float:
-    """Largest eigenvalue modulus of a square matrix."""
+    """Largest eigenvalue modulus of a square matrix.
+
+    Parameters
+    ----------
+    M : array_like, shape (n, n)
+        The matrix.
+
+    Returns
+    -------
+    float
+        :math:`\\max_i |\\lambda_i(M)|`.
+    """
     return float(np.max(np.abs(np.linalg.eigvals(np.asarray(M, dtype=float)))))
 
 
-def worst_spectral_radius(model: "BilinearKoopman", low: float = 0.0, high: float = 6.0, n: int = 25) -> tuple[float, np.ndarray]:
-    r"""Largest :math:`\rho(A + \sum_j u_j B_j)` over an ``n x n`` grid of the input box.
+def worst_spectral_radius(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, n: int = 25) -> tuple[float, np.ndarray]:
+    r"""Largest :math:`\rho(A + \sum_j u_j B_j)` over a grid of the input box.
 
-    Returns the radius and the input where it occurs.
+    Parameters
+    ----------
+    model : BilinearKoopman
+        The model.
+    low, high : float
+        Bounds of every input [V].
+    n : int
+        Grid points per input.
+
+    Returns
+    -------
+    radius : float
+        The largest spectral radius on the grid.
+    where : numpy.ndarray
+        The input where it occurs [V].
     """
-    grid = np.linspace(low, high, n)
+    grid = np.linspace(low, high, positive_int(n, "n"))
     best, arg = -1.0, None
-    for u1 in grid:
-        for u2 in grid:
-            r = spectral_radius(model.transition(np.array([u1, u2])))
-            if r > best:
-                best, arg = r, np.array([u1, u2])
+    for u in itertools.product(grid, repeat=model.n_input):
+        r = spectral_radius(model.transition(np.array(u)))
+        if r > best:
+            best, arg = r, np.array(u)
     return best, arg
 
 
@@ -276,22 +635,27 @@ class _Lifted(Model):
         self.dictionary = dictionary
         n = dictionary.size
         self.A = as_finite_array(A, "A").reshape(n, n)
-        self.C = as_finite_array(C, "C").reshape(4, n)
+        self.C = as_finite_array(C, "C").reshape(-1, n)
+        self.n_output = self.C.shape[0]
         self.n_state = n
         self.dt = positive(dt, "dt")
         self.fit_info = _Fit()
         return n
 
     def lift(self, h):
+        """Observables :math:`\\psi(h)` of states ``h`` (shape ``(..., n_x)``)."""
         return self.dictionary.numpy(h)
 
     def output(self, z):
+        """States :math:`C z` read from observables ``z`` (shape ``(..., n_state)``)."""
         return check_state(z, "z", self.n_state) @ self.C.T
 
     def casadi_lift(self, h):
+        """Symbolic :math:`\\psi(h)` of a ``(n_x, 1)`` column."""
         return self.dictionary.casadi(h)
 
     def casadi_output(self, z):
+        """Symbolic :math:`C z` of a ``(n_state, 1)`` column."""
         return ca.mtimes(self.C, z)
 
 
@@ -301,12 +665,17 @@ class BilinearKoopman(_Lifted):
     Parameters
     ----------
     dictionary : Dictionary
-    A : (n, n) array
-    B : (m, n, n) array, one :math:`B_j` per input
-    D : (n, m) array
-    C : (4, n) array
+        The lifting :math:`\\psi`.
+    A : array_like, shape (n, n)
+        Drift.
+    B : array_like, shape (m, n, n)
+        One :math:`B_j` per input.
+    D : array_like, shape (n, m)
+        Direct input matrix.
+    C : array_like, shape (n_x, n)
+        Output matrix.
     dt : float
-        Sampling period of the data it was fitted on [s].
+        Prediction period [s].
     """
 
     name = "bilinear_koopman"
@@ -318,11 +687,23 @@ class BilinearKoopman(_Lifted):
         self.n_input = self.B.shape[0]
 
     def transition(self, u) -> np.ndarray:
-        r"""The state matrix :math:`A + \sum_j u_j B_j` the input ``u`` selects."""
+        r"""The state matrix :math:`A + \sum_j u_j B_j` the input ``u`` selects.
+
+        Parameters
+        ----------
+        u : array_like, shape (m,)
+            Input [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, n)
+            The matrix.
+        """
         u = check_state(u, "u", self.n_input).reshape(self.n_input)
         return self.A + np.tensordot(u, self.B, axes=1)
 
     def step(self, z, u):
+        """Next observables :math:`A z + \\sum_j (B_j z) u_j + D u`."""
         z = check_state(z, "z", self.n_state)
         u = check_state(u, "u", self.n_input)
         out = z @ self.A.T + u @ self.D.T
@@ -331,6 +712,7 @@ class BilinearKoopman(_Lifted):
         return out
 
     def casadi_step(self, z, u):
+        """Symbolic next observables (one held move of :meth:`casadi_rollout`)."""
         return self.casadi_rollout(z, [(u, 1)])[0]
 
     def casadi_rollout(self, z0, moves):
@@ -348,7 +730,21 @@ class BilinearKoopman(_Lifted):
 
 
 class LinearKoopman(_Lifted):
-    r"""Linear Koopman (EDMDc) realisation :math:`z^+ = A z + B u`, :math:`\hat h = C z`."""
+    r"""Linear Koopman (EDMDc) realisation :math:`z^+ = A z + B u`, :math:`\hat h = C z`.
+
+    Parameters
+    ----------
+    dictionary : Dictionary
+        The lifting :math:`\psi`.
+    A : array_like, shape (n, n)
+        Drift.
+    B : array_like, shape (n, m)
+        Input matrix.
+    C : array_like, shape (n_x, n)
+        Output matrix.
+    dt : float
+        Prediction period [s].
+    """
 
     name = "linear_koopman"
 
@@ -358,50 +754,79 @@ class LinearKoopman(_Lifted):
         self.n_input = self.B.shape[1]
 
     def step(self, z, u):
+        """Next observables :math:`A z + B u`."""
         z = check_state(z, "z", self.n_state)
         u = check_state(u, "u", self.n_input)
         return z @ self.A.T + u @ self.B.T
 
     def casadi_step(self, z, u):
+        """Symbolic next observables :math:`A z + B u`."""
         return ca.mtimes(self.A, z) + ca.mtimes(self.B, u)
 
 
 def _lifted_pairs(h, u, dictionary: Dictionary, stride: int):
     h = as_finite_array(h, "h", last=dictionary.n_x)
     u = as_finite_array(u, "u")
+    u = u[:, None] if u.ndim == 1 else u
     if h.ndim != 2 or u.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
         raise ValueError(f"h and u must have shapes (n, {dictionary.n_x}) and (n or n-1, m), got {h.shape} and {u.shape}")
     h0, u_bar, h1 = dataset.transitions(h, u, stride)
     if h0.shape[0] < 2:
         raise ValueError("h: the record is too short to fit a model")
-    return dictionary.numpy(h0), u_bar, dictionary.numpy(h1), dictionary.numpy(h)
+    return dictionary.numpy(h0), u_bar, dictionary.numpy(h1), dictionary.numpy(h), h
+
+
+def _regressors(alpha, alpha_out, regressor, output_regressor):
+    """The dynamics and output regressors: given ones, or :class:`Ridge` with ``alpha`` / ``alpha_out``."""
+    dyn = Ridge(alpha) if regressor is None else regressor
+    out = Ridge(alpha if alpha_out is None else alpha_out) if output_regressor is None else output_regressor
+    for name, r in (("regressor", dyn), ("output_regressor", out)):
+        if not callable(getattr(r, "fit", None)):
+            raise ValueError(f"{name} must have a fit(X, Y) method, got {type(r).__name__}")
+    return dyn, out
+
+
+def _fit_info(regressor, X, W, z1) -> _Fit:
+    return _Fit(np.asarray(getattr(regressor, "singular_values", np.zeros(0))),
+                float(np.sqrt(np.mean((X @ W - z1) ** 2))))
 
 
 def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_out: float | None = None,
-                 dt: float = 0.05, stride: int = 1) -> BilinearKoopman:
-    r"""Fit a :class:`BilinearKoopman` to a record of levels ``h`` and inputs ``u``.
+                 dt: float = 0.05, stride: int = 1, regressor=None, output_regressor=None) -> BilinearKoopman:
+    r"""Fit a :class:`BilinearKoopman` to a record of states ``h`` and inputs ``u``.
 
     The regressors are :math:`X_k = [z_k,\ z_k u_{1,k},\ \dots,\ z_k u_{m,k},\ u_k]`
     and the targets :math:`z_{k+s}`, over every transition of
     :func:`quadtank.dataset.transitions` with stride :math:`s` (the input is
     the mean over the transition). :math:`W_{dyn} = [A, B_1, \dots, B_m, D]`
-    solves the ridge problem of Section IV-A (:func:`ridge`). The output
+    solves the ridge problem of Section IV-A (:class:`Ridge`). The output
     matrix solves :math:`\min_C \|H - C Z\|_F^2 + \alpha_2 \|C\|_F^2` over
     the whole record, with ``alpha_out`` (default ``alpha``).
 
     Parameters
     ----------
-    h : array_like, shape (n, 4)
-        Levels at the data period ``dt`` [cm] (filtered measurements).
+    h : array_like, shape (n, n_x)
+        States at the data period ``dt``: filtered levels [cm] for the tank.
     u : array_like, shape (n, m) or (n - 1, m)
-        Inputs [V].
+        Inputs [V]; a 1-D array is one input.
     dictionary : Dictionary
-    alpha, alpha_out : float
-        Ridge penalties for the dynamics and for ``C``.
+        The observables; its ``n_x`` is the number of outputs.
+    alpha : float
+        Ridge penalty of the dynamics.
+    alpha_out : float, optional
+        Ridge penalty of ``C``; ``alpha`` by default.
     dt : float
         Data period [s]; the model's period is ``stride * dt``.
     stride : int
         Data samples per model step.
+    regressor, output_regressor : object, optional
+        Anything with ``fit(X, Y) -> W`` in place of ``Ridge(alpha)`` and
+        ``Ridge(alpha_out)``.
+
+    Returns
+    -------
+    BilinearKoopman
+        The fitted model.
 
     Examples
     --------
@@ -416,33 +841,58 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     >>> bool(np.allclose(m.A, A) and np.allclose(m.B, B) and np.allclose(m.D, D))
     True
     """
-    z0, uk, z1, Z = _lifted_pairs(h, u, dictionary, stride)
+    dyn, out = _regressors(alpha, alpha_out, regressor, output_regressor)
+    z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n, m = z0.shape[1], uk.shape[1]
     X = np.concatenate([z0] + [z0 * uk[:, j:j + 1] for j in range(m)] + [uk], axis=1)
-    W, S = ridge(X, z1, alpha)
+    W = dyn.fit(X, z1)
     Wt = W.T  # (n, n + m n + m)
     A = Wt[:, :n]
     B = np.stack([Wt[:, n * (j + 1): n * (j + 2)] for j in range(m)])
     D = Wt[:, n * (m + 1):]
-    C = ridge(Z, np.asarray(h, dtype=float)[:, :4], alpha if alpha_out is None else alpha_out)[0].T
-    model = BilinearKoopman(dictionary, A, B, D, C, positive(dt, "dt") * dataset._stride(stride))
-    model.fit_info = _Fit(S, float(np.sqrt(np.mean((X @ W - z1) ** 2))))
+    C = out.fit(Z, h).T
+    model = BilinearKoopman(dictionary, A, B, D, C, positive(dt, "dt") * dataset.check_stride(stride))
+    model.fit_info = _fit_info(dyn, X, W, z1)
     return model
 
 
 def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_out: float | None = None,
-               dt: float = 0.05, stride: int = 1) -> LinearKoopman:
+               dt: float = 0.05, stride: int = 1, regressor=None, output_regressor=None) -> LinearKoopman:
     r"""Fit a :class:`LinearKoopman` (EDMDc): regressors :math:`[z_k, u_k]`, targets :math:`z_{k+s}`.
 
-    The same transitions, ridge regression and output fit as
-    :func:`fit_bilinear`, with genuinely linear dynamics: no input-state
-    products.
+    The same transitions, regression and output fit as :func:`fit_bilinear`,
+    with genuinely linear dynamics: no input-state products.
+
+    Parameters
+    ----------
+    h : array_like, shape (n, n_x)
+        States at the data period ``dt``.
+    u : array_like, shape (n, m) or (n - 1, m)
+        Inputs; a 1-D array is one input.
+    dictionary : Dictionary
+        The observables.
+    alpha : float
+        Ridge penalty of the dynamics.
+    alpha_out : float, optional
+        Ridge penalty of ``C``; ``alpha`` by default.
+    dt : float
+        Data period [s].
+    stride : int
+        Data samples per model step.
+    regressor, output_regressor : object, optional
+        Anything with ``fit(X, Y) -> W``.
+
+    Returns
+    -------
+    LinearKoopman
+        The fitted model.
     """
-    z0, uk, z1, Z = _lifted_pairs(h, u, dictionary, stride)
+    dyn, out = _regressors(alpha, alpha_out, regressor, output_regressor)
+    z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n = z0.shape[1]
     X = np.concatenate([z0, uk], axis=1)
-    W, S = ridge(X, z1, alpha)
-    C = ridge(Z, np.asarray(h, dtype=float)[:, :4], alpha if alpha_out is None else alpha_out)[0].T
-    model = LinearKoopman(dictionary, W.T[:, :n], W.T[:, n:], C, positive(dt, "dt") * dataset._stride(stride))
-    model.fit_info = _Fit(S, float(np.sqrt(np.mean((X @ W - z1) ** 2))))
+    W = dyn.fit(X, z1)
+    C = out.fit(Z, h).T
+    model = LinearKoopman(dictionary, W.T[:, :n], W.T[:, n:], C, positive(dt, "dt") * dataset.check_stride(stride))
+    model.fit_info = _fit_info(dyn, X, W, z1)
     return model

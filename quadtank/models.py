@@ -35,13 +35,28 @@ import casadi as ca
 import numpy as np
 
 from . import plant
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, positive, positive_int
 
 __all__ = ["Model", "PlantModel", "LinearizedModel", "ComposedModel", "check_state"]
 
 
 def check_state(x, name: str, size: int) -> np.ndarray:
-    """Finite float array with last axis ``size``; ``ValueError`` naming ``name`` otherwise."""
+    """Finite float array with last axis ``size``; ``ValueError`` naming ``name`` otherwise.
+
+    Parameters
+    ----------
+    x : array_like
+        Value to check.
+    name : str
+        Name used in the error message.
+    size : int
+        Required size of the last axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``x`` as a float array.
+    """
     return as_finite_array(x, name, last=size)
 
 
@@ -50,13 +65,16 @@ class Model:
 
     Subclasses set ``name``, ``dt`` and ``n_state`` and implement
     :meth:`step` and :meth:`casadi_step`. The default lift and output are the
-    identity, for models whose state is the four levels.
+    identity on the first ``n_output`` entries, for models whose state is the
+    measured quantities themselves (the four levels for the quadruple tank;
+    one for the theory chapter's scalar examples).
     """
 
     name: str = "model"
     dt: float = 0.05  # prediction period [s]
     n_state: int = 4  # length of the internal state [-]
     n_input: int = 2  # number of inputs [-]
+    n_output: int = 4  # number of outputs: levels, or the states of a small example [-]
     #: Symbol type the NMPC builds its problem in: "SX" (scalar graph, best
     #: for small non-linear maps) or "MX" (matrix graph, best for dense
     #: matrix products such as a lifted model or a network).
@@ -64,32 +82,108 @@ class Model:
 
     # ----- numpy ---------------------------------------------------------
     def lift(self, h) -> np.ndarray:
-        """Internal state for levels ``h`` (shape ``(..., 4)``)."""
-        return check_state(h, "h", 4).copy()
+        """Internal state for outputs ``h``.
+
+        Parameters
+        ----------
+        h : array_like, shape (..., n_output)
+            Levels [cm] (or the outputs of a small example).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n_state)
+            The internal state.
+        """
+        return check_state(h, "h", self.n_output).copy()
 
     def output(self, z) -> np.ndarray:
-        """Levels ``(..., 4)`` read from internal states ``z``."""
-        return check_state(z, "z", self.n_state)[..., :4].copy()
+        """Outputs read from internal states.
+
+        Parameters
+        ----------
+        z : array_like, shape (..., n_state)
+            Internal states.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n_output)
+            The levels.
+        """
+        return check_state(z, "z", self.n_state)[..., :self.n_output].copy()
 
     def step(self, z, u) -> np.ndarray:  # pragma: no cover - abstract
-        """Next internal state; ``z`` is ``(..., n_state)``, ``u`` is ``(..., 2)``."""
+        """Next internal state.
+
+        Parameters
+        ----------
+        z : array_like, shape (..., n_state)
+            Internal state.
+        u : array_like, shape (..., n_input)
+            Input held over the step [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n_state)
+            The state ``dt`` seconds later.
+        """
         raise NotImplementedError
 
     # ----- CasADi --------------------------------------------------------
     def casadi_lift(self, h):
-        """Symbolic lift of a ``(4, 1)`` column."""
+        """Symbolic lift.
+
+        Parameters
+        ----------
+        h : casadi.SX or casadi.MX, shape (n_output, 1)
+            Levels.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (n_state, 1)
+            The internal state.
+        """
         return h
 
     def casadi_output(self, z):
-        """Symbolic levels of a ``(n_state, 1)`` column."""
-        return z[:4]
+        """Symbolic outputs.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX, shape (n_state, 1)
+            Internal state.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (n_output, 1)
+            The levels.
+        """
+        return z[:self.n_output]
 
     def casadi_step(self, z, u):  # pragma: no cover - abstract
-        """Symbolic next state of columns ``z`` ``(n_state, 1)`` and ``u`` ``(2, 1)``."""
+        """Symbolic next state.
+
+        Parameters
+        ----------
+        z : casadi.SX or casadi.MX, shape (n_state, 1)
+            Internal state.
+        u : casadi.SX or casadi.MX, shape (n_input, 1)
+            Input held over the step.
+
+        Returns
+        -------
+        casadi.SX or casadi.MX, shape (n_state, 1)
+            The next state.
+        """
         raise NotImplementedError
 
     def casadi_function(self) -> ca.Function:
-        """``Function('step', [z, u], [z_next])`` built from :meth:`casadi_step` (cached)."""
+        """``Function('step', [z, u], [z_next])`` built from :meth:`casadi_step` (cached).
+
+        Returns
+        -------
+        casadi.Function
+            The step as one CasADi function.
+        """
         fun = self.__dict__.get("_casadi_function")
         if fun is None:
             z = ca.SX.sym("z", self.n_state)
@@ -104,6 +198,7 @@ class Model:
         Parameters
         ----------
         z0 : casadi.SX or casadi.MX, shape (n_state, 1)
+            Initial internal state.
         moves : list of (u, count)
             Input column ``u`` held for ``count`` consecutive steps.
 
@@ -128,36 +223,43 @@ class Model:
         return state
 
     # ----- derived -------------------------------------------------------
-    def _inputs(self, u):
-        u = check_state(u, "u", self.n_input)
-        return u
-
     def predict(self, h0, u) -> np.ndarray:
         """Free run from levels ``h0`` under inputs ``u``.
 
         Parameters
         ----------
-        h0 : array_like, shape (..., 4)
+        h0 : array_like, shape (..., n_output)
             Initial levels [cm]; leading axes run as independent batches.
-        u : array_like, shape (N, ..., 2)
+        u : array_like, shape (N, ..., n_input)
             Inputs [V]; ``u[k]`` is held over step ``k``.
 
         Returns
         -------
-        numpy.ndarray, shape (N + 1, ..., 4)
+        numpy.ndarray, shape (N + 1, ..., n_output)
             Predicted levels, starting with ``output(lift(h0))``.
         """
-        u = self._inputs(u)
+        u = check_state(u, "u", self.n_input)
         z = self.lift(h0)
-        out = np.empty((u.shape[0] + 1,) + np.broadcast_shapes(z.shape[:-1], u.shape[1:-1]) + (4,))
+        out = np.empty((u.shape[0] + 1,) + np.broadcast_shapes(z.shape[:-1], u.shape[1:-1]) + (self.n_output,))
         out[0] = self.output(z)
         for k in range(u.shape[0]):
             z = self.step(z, u[k])
             out[k + 1] = self.output(z)
         return out
 
-    def compose(self, n: int) -> "Model":
-        """This model applied ``n`` times with the input held: a model over ``n * dt``."""
+    def compose(self, n: int) -> Model:
+        """This model applied ``n`` times with the input held: a model over ``n * dt``.
+
+        Parameters
+        ----------
+        n : int
+            Steps per composed step.
+
+        Returns
+        -------
+        ComposedModel
+            The composed model.
+        """
         return ComposedModel(self, n)
 
     def __repr__(self) -> str:
@@ -169,13 +271,24 @@ class PlantModel(Model):
 
     The numpy step is :func:`quadtank.plant.rk4`; the CasADi step is the same
     map as :func:`quadtank.plant.step_function`.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+    dt : float
+        Prediction period [s].
+    substeps : int, optional
+        RK4 substeps per period (0.01 s each by default).
+    name : str
+        Name in tables and plots.
     """
 
     def __init__(self, params: plant.QuadTankParams = plant.MINIMUM_PHASE, dt: float = 0.05,
                  substeps: int | None = None, name: str = "oracle"):
         self.params = params
         self.dt = positive(dt, "dt")
-        self.substeps = plant._substeps(self.dt, substeps)
+        self.substeps = plant.substep_count(self.dt, substeps)
         self.name = name
 
     def step(self, z, u):
@@ -191,6 +304,13 @@ class LinearizedModel(Model):
     ``h+ = h0 + A (h - h0) + B (u - v0) + d`` from
     :func:`quadtank.plant.linearize`. By default it linearises at the
     equilibrium the centre of the excitation box (3 V, 3 V) holds.
+
+    Parameters
+    ----------
+    lin : Linearization, optional
+        A discretised linearisation (``dt`` given to :func:`quadtank.plant.linearize`).
+    name : str
+        Name in tables and plots.
     """
 
     def __init__(self, lin: plant.Linearization | None = None, name: str = "linearization"):
@@ -217,16 +337,22 @@ class ComposedModel(Model):
     This is how a model identified at the 0.05 s data period predicts at the
     controller's 0.2 s period (``n = 4``): the input is held between
     controller samples (zero-order hold), exactly as the plant sees it.
+
+    Parameters
+    ----------
+    inner : Model
+        The model to repeat.
+    n : int
+        Steps of ``inner`` per step.
     """
 
     def __init__(self, inner: Model, n: int):
-        if isinstance(n, bool) or int(n) != n or n < 1:
-            raise ValueError(f"n must be a positive integer, got {n!r}")
         self.inner = inner
-        self.n = int(n)
+        self.n = positive_int(n, "n")
         self.dt = inner.dt * self.n
         self.n_state = inner.n_state
         self.n_input = inner.n_input
+        self.n_output = inner.n_output
         self.name = f"{inner.name}_x{self.n}"
 
     def lift(self, h):

@@ -44,18 +44,14 @@ counts the failure.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import io
-import os
-import sys
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, non_negative, positive, positive_int
+from .casadi_tools import jit_options, scratch_directory, silenced_stdout
 from .models import Model
 
 __all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS"]
@@ -63,50 +59,6 @@ __all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS"]
 MODES = ("rti", "converged")
 BOUND_TOL = 1e-8  # bound violation a returned plan may have before it is rejected [V]
 HESSIANS = ("gauss-newton", "exact")
-
-
-@contextlib.contextmanager
-def _banner_silenced():
-    """Swallow qpOASES's licence banner, printed when a solver is made and first run.
-
-    CasADi routes it through Python's ``sys.stdout`` (so it would land in a
-    notebook cell), or through file descriptor 1 when that redirection is
-    off; both are silenced.
-    """
-    with contextlib.redirect_stdout(io.StringIO()):
-        try:
-            sys.__stdout__.flush()
-            saved = os.dup(1)
-        except (OSError, ValueError, AttributeError):  # no usable descriptor 1
-            yield
-            return
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 1)
-        try:
-            yield
-        finally:
-            ctypes.CDLL(None).fflush(None)  # C stdio buffers go to /dev/null, not into later output
-            os.dup2(saved, 1)
-            os.close(saved)
-            os.close(devnull)
-
-
-@contextlib.contextmanager
-def _scratch_directory(active: bool):
-    """Work in a temporary folder while building with JIT: CasADi writes its C sources to the working directory."""
-    if not active:
-        yield
-        return
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
-        yield
-
-
-def _jit_options(name: str) -> dict:
-    """CasADi JIT through the system compiler (the sources go to the working directory: see ``_build``)."""
-    return {"jit": True, "compiler": "shell", "jit_name": f"quadtank_jit_{''.join(ch for ch in name if ch.isalnum())}",
-            "jit_temp_suffix": True, "jit_cleanup": False, "jit_options": {"flags": ["-O2"], "verbose": False}}
 
 
 @dataclass(frozen=True)
@@ -130,9 +82,7 @@ class NMPCConfig:
 
     def __post_init__(self):
         for name in ("horizon", "control_horizon", "max_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            positive_int(getattr(self, name), name)
         if self.control_horizon > self.horizon:
             raise ValueError(f"control_horizon must not exceed horizon ({self.horizon}), got {self.control_horizon}")
         q = np.asarray(self.q, dtype=float)
@@ -141,9 +91,7 @@ class NMPCConfig:
         if not np.any(q > 0):
             raise ValueError("q must weight at least one tank")
         for name in ("r", "rd"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
+            non_negative(getattr(self, name), name)
         if not (np.isfinite(self.u_low) and np.isfinite(self.u_high) and self.u_low < self.u_high):
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {self.u_low!r}, {self.u_high!r}")
         positive(self.du_max, "du_max")
@@ -200,7 +148,7 @@ class NMPC:
         self.config = config
         self.dt = float(model.dt)
         self._tracked = list(config.tracked)
-        with _banner_silenced(), _scratch_directory(config.jit):
+        with silenced_stdout(), scratch_directory(config.jit):
             self._build()
         self._first = True
         self.reset()
@@ -208,7 +156,7 @@ class NMPC:
     # ----- problem -------------------------------------------------------
     def _build(self):
         c, m = self.config, self.model
-        n, nu, Np, Nc = m.n_state, m.n_input, c.horizon, c.control_horizon
+        nu, Np, Nc = m.n_input, c.horizon, c.control_horizon
         nt = len(self._tracked)
         T = ca.MX if c.graph == "MX" or (c.graph is None and m.casadi_graph == "MX") else ca.SX
         self.graph = T.__name__
@@ -254,7 +202,7 @@ class NMPC:
         # gives it cheaply, and with it the exact gradient 2 J_e' e.
         J = ca.jacobian(e, x)
         f = ca.sumsqr(e)
-        fopts = _jit_options(self.model.name) if c.jit else {}
+        fopts = jit_options(self.model.name) if c.jit else {}
         opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, 2 * ca.mtimes(J.T, e), g, ca.jacobian(g, x)],
                                      ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], fopts)
         if c.hessian == "gauss-newton":
@@ -360,7 +308,7 @@ class NMPC:
         try:
             if self._first:
                 self._first = False
-                with _banner_silenced():
+                with silenced_stdout():
                     out = np.asarray(self._packed.call([packed])[0]).ravel()
             else:
                 out = np.asarray(self._packed.call([packed])[0]).ravel()

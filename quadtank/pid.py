@@ -22,18 +22,27 @@ Implementation
     after the bounds and the slew limit. The integral therefore never winds
     up: a saturated loop stops integrating the moment its input is clipped.
     The same bounds and slew limit as the NMPC are applied.
+
+:class:`DecentralizedPID` is a :class:`quadtank.roles.Controller` itself,
+so :func:`quadtank.simulator.run` drives it directly, and
+:func:`tune_dpid` picks :math:`\tau_c` by simulating it.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import plant
+from . import nmpc, plant, references, results, simulator
 from ._checks import as_finite_array, positive
+from .roles import Decision
 
-__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "BOOK_TAU_C"]
+__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "tune_dpid", "BOOK_TAU_C", "TUNING_STEPS"]
+
+#: The DPID's tuning sequence: steps unlike either scenario's, 800 s.
+TUNING_STEPS = references.Steps(levels=((13.0, 14.0), (11.0, 12.0), (15.0, 15.0), (12.0, 13.5)), hold=200.0)
 
 #: Closed-loop time constant of the book's DPID tuning [s].
 BOOK_TAU_C = 0.5
@@ -64,6 +73,22 @@ def imc_tuning(tau_c: float = BOOK_TAU_C, h0=plant.P_MINUS.h, v0=plant.P_MINUS.v
                params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> PIDGains:
     """IMC/SIMC PI gains for closed-loop time constant ``tau_c`` [s] from the linearisation at ``(h0, v0)``.
 
+    Parameters
+    ----------
+    tau_c : float
+        Closed-loop time constant [s].
+    h0 : array_like, shape (4,)
+        Operating levels [cm].
+    v0 : array_like, shape (2,)
+        Operating voltages [V].
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    PIDGains
+        Proportional gains and integral times of the two loops.
+
     Examples
     --------
     >>> g = imc_tuning(20.0)
@@ -82,9 +107,13 @@ def imc_tuning(tau_c: float = BOOK_TAU_C, h0=plant.P_MINUS.h, v0=plant.P_MINUS.v
 class DecentralizedPID:
     """Two velocity-form PID loops with bounds and a slew limit.
 
+    It is a :class:`quadtank.roles.Controller`: :meth:`control` is the
+    closed loop's step verb, :meth:`step` the bare control law.
+
     Parameters
     ----------
-    gains : PIDGains
+    gains : PIDGains, optional
+        Gains of the two loops (:func:`imc_tuning` by default).
     dt : float
         Sampling period [s].
     u_low, u_high, du_max : float
@@ -100,6 +129,7 @@ class DecentralizedPID:
     """
 
     name = "dpid"
+    preview = 0  # reference samples ahead it needs [-]
 
     def __init__(self, gains: PIDGains | None = None, dt: float = 0.2, u_low: float = 0.0, u_high: float = 6.0,
                  du_max: float = 0.5):
@@ -111,14 +141,58 @@ class DecentralizedPID:
         self.du_max = positive(du_max, "du_max")
         self.reset()
 
-    def reset(self, h=None, r=None):
-        """Forget the past errors (the next step has no proportional kick from a stale error)."""
+    def reset(self, h=None, u=None):
+        """Forget the past errors (the next step has no proportional kick from a stale error).
+
+        Parameters
+        ----------
+        h : array_like, optional
+            Initial levels [cm] (unused).
+        u : array_like, optional
+            Input applied before the start [V] (unused).
+        """
         self._e_prev = None
         self._d = np.zeros(2)
         self._y_prev = None
 
+    def control(self, h_est, u_prev, r_window) -> Decision:
+        """The closed loop's step: :meth:`step` towards the current set-point ``r_window[0]``, timed.
+
+        Parameters
+        ----------
+        h_est : array_like, shape (4,)
+            Level estimate [cm].
+        u_prev : array_like, shape (2,)
+            Input applied over the last sample [V].
+        r_window : array_like, shape (1, 2)
+            The current reference [cm].
+
+        Returns
+        -------
+        Decision
+            The input.
+        """
+        start = time.perf_counter()
+        u = self.step(h_est, u_prev, r_window[0])
+        return Decision(u, True, "ok", time.perf_counter() - start, 0)
+
     def step(self, h, u_prev, r) -> np.ndarray:
-        """Next input from the level estimate ``h`` (4,), the last input ``u_prev`` (2,) and the set-point ``r`` (2,)."""
+        """Next input of the two loops.
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Level estimate [cm].
+        u_prev : array_like, shape (2,)
+            Input applied over the last sample [V].
+        r : array_like, shape (2,)
+            Set-points of h1 and h2 [cm].
+
+        Returns
+        -------
+        numpy.ndarray, shape (2,)
+            The input, within the bounds and the slew limit [V].
+        """
         h = as_finite_array(h, "h", last=4).reshape(4)
         u_prev = as_finite_array(u_prev, "u_prev", last=2).reshape(2)
         r = as_finite_array(r, "r").reshape(-1)[:2]
@@ -139,3 +213,46 @@ class DecentralizedPID:
         self._y_prev = y
         du = np.clip(du, -self.du_max, self.du_max)
         return np.clip(u_prev + du, self.u_low, self.u_high)
+
+
+def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, seeds=(1000, 1001),
+              config: simulator.LoopConfig = simulator.LoopConfig(duration=800.0),
+              nmpc_config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
+              params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> dict:
+    """Sweep the IMC closed-loop time constant of the DPID on :data:`TUNING_STEPS`.
+
+    Each candidate runs in closed loop (same estimator, noise and limits as
+    the scenarios, seeds distinct from theirs) and is scored by
+    :func:`quadtank.results.objective`, the NMPC's own cost.
+
+    Parameters
+    ----------
+    tau_c : sequence of float
+        Candidate closed-loop time constants [s].
+    reference : callable
+        The tuning reference.
+    seeds : sequence of int
+        Noise seeds; each candidate's score is the mean over them.
+    config : LoopConfig
+        Closed-loop settings.
+    nmpc_config : NMPCConfig
+        Bounds, slew limit and the cost weights of the score.
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    dict
+        ``{"tau_c": [...], "objective": [...], "rmse": [...], "best": tau}``.
+    """
+    taus = [positive(t, "tau_c") for t in tau_c]
+    if not taus:
+        raise ValueError("tau_c must hold at least one candidate")
+    scores, rmses = [], []
+    for tau in taus:
+        ctrl = DecentralizedPID(imc_tuning(tau, params=params), config.dt, nmpc_config.u_low, nmpc_config.u_high,
+                                nmpc_config.du_max)
+        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False) for s in seeds]
+        scores.append(float(np.mean([results.objective(r, nmpc_config) for r in runs])))
+        rmses.append(float(np.mean([results.performance(r)["rmse"] for r in runs])))
+    return {"tau_c": taus, "objective": scores, "rmse": rmses, "best": taus[int(np.argmin(scores))]}

@@ -45,23 +45,28 @@ its predictions to the training range.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 
 import casadi as ca
 import numpy as np
-import torch
 from tqdm.auto import tqdm
 
 from . import dataset, plant, settings
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, atomic_write, non_negative, non_negative_int, positive, positive_int
 from .models import Model, check_state
 
-__all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load"]
+__all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
+           "RESIDUALS", "PRECISIONS"]
+
+
+def _torch():
+    """torch, imported on first use: a trained PINN evaluates in numpy and CasADi without it."""
+    import torch
+
+    return torch
 
 RESIDUALS = ("rk4", "euler")
 PRECISIONS = ("float32", "bfloat16")
@@ -85,29 +90,22 @@ class PINNConfig:
 
     def __post_init__(self):
         for name in ("hidden_layers", "width"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or int(v) != v or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+            positive_int(getattr(self, name), name)
         for name in ("adam_epochs", "lbfgs_iterations"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or int(v) != v or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+            non_negative_int(getattr(self, name), name)
         positive(self.learning_rate, "learning_rate")
         for name in ("w_data", "w_phys", "w_ic"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be non-negative and finite, got {v!r}")
+            non_negative(getattr(self, name), name)
         if self.w_data + self.w_phys == 0:
             raise ValueError("w_data and w_phys must not both be zero")
         if self.residual not in RESIDUALS:
             raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        non_negative_int(self.seed, "seed")
 
     @classmethod
-    def fast(cls, **overrides) -> "PINNConfig":
+    def fast(cls, **overrides) -> PINNConfig:
         """A short schedule for the notebook tests; never used for a quoted number."""
         return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
 
@@ -229,7 +227,8 @@ def physics_residual(x, u, x_next, dt: float, params: plant.QuadTankParams = pla
     return x_next - physics_target(x, u, dt, params, residual)
 
 
-def _network(config: PINNConfig) -> torch.nn.Sequential:
+def _network(config: PINNConfig):
+    torch = _torch()
     layers, width_in = [], 6
     for _ in range(config.hidden_layers):
         layers += [torch.nn.Linear(width_in, config.width), torch.nn.SiLU()]
@@ -259,11 +258,12 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
     progress : bool, optional
         Show a progress bar (off in tests and fast mode by default).
     """
+    torch = _torch()
     h = as_finite_array(h, "h", last=4)
     u = as_finite_array(u, "u", last=2)
     if h.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
         raise ValueError(f"h and u must have shapes (n, 4) and (n or n-1, 2), got {h.shape} and {u.shape}")
-    stride = dataset._stride(stride)
+    stride = dataset.check_stride(stride)
     period = positive(dt, "dt") * stride
     m = (h.shape[0] - 1) // stride
     if m < 2:
@@ -350,7 +350,16 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
 
 
 def save(model: PINN, path) -> None:
-    """Write a trained PINN to ``path`` (a torch file of tensors and plain values), atomically."""
+    """Write a trained PINN to ``path`` (a torch file of tensors and plain values), atomically.
+
+    Parameters
+    ----------
+    model : PINN
+        The network.
+    path : str or os.PathLike
+        File to write.
+    """
+    torch = _torch()
     payload = {
         "format": "quadtank-pinn-1",
         "weights": [torch.from_numpy(w) for w in model.weights],
@@ -361,23 +370,24 @@ def save(model: PINN, path) -> None:
         "config": asdict(model.config),
         "history": json.dumps(model.history.as_dict()),
     }
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".pt")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path) as fh:
+        torch.save(payload, fh)
 
 
 def load(path) -> PINN:
-    """Read a PINN written by :func:`save`, with ``torch.load(..., weights_only=True)``."""
-    payload = torch.load(os.fspath(path), weights_only=True)
+    """Read a PINN written by :func:`save`, with ``torch.load(..., weights_only=True)``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File written by :func:`save`.
+
+    Returns
+    -------
+    PINN
+        The network.
+    """
+    payload = _torch().load(os.fspath(path), weights_only=True)
     if not isinstance(payload, dict) or payload.get("format") != "quadtank-pinn-1":
         raise ValueError(f"path: {path} is not a quadtank PINN file")
     history = TrainingHistory(**json.loads(payload["history"]))
@@ -386,13 +396,3 @@ def load(path) -> PINN:
                 n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),
                 payload["kappa"], payload["dt"], PINNConfig(**payload["config"]), history)
 
-
-def fingerprint(*arrays, **settings_) -> str:
-    """A short hash of arrays and settings, used as a cache key."""
-    digest = hashlib.sha256()
-    for a in arrays:
-        a = np.ascontiguousarray(a, dtype=float)
-        digest.update(str(a.shape).encode())
-        digest.update(a.tobytes())
-    digest.update(json.dumps(settings_, sort_keys=True, default=str).encode())
-    return digest.hexdigest()[:16]

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, positive, positive_int
 
 __all__ = [
     "QuadTankParams",
@@ -47,8 +47,10 @@ __all__ = [
     "dc_gain",
     "relative_gain",
     "MAX_SUBSTEP",
+    "substep_count",
     "step_function",
     "simulate",
+    "simulate_reference",
 ]
 
 
@@ -494,7 +496,7 @@ def dc_gain(lin: Linearization) -> np.ndarray:
 def relative_gain(params: QuadTankParams = MINIMUM_PHASE) -> float:
     r"""Bristol's relative gain :math:`\lambda = \gamma_1\gamma_2/(\gamma_1+\gamma_2-1)` for the v1-h1 pairing.
 
-    It is the (1, 1) entry of :math:`G(0) \circ G(0)^{-	op}` and depends on
+    It is the (1, 1) entry of :math:`G(0) \circ G(0)^{-\top}` and depends on
     the valves only (Johansson 2000). Negative means the diagonal pairing
     reverses sign when the other loop closes.
 
@@ -527,12 +529,29 @@ def is_minimum_phase(params: QuadTankParams = MINIMUM_PHASE) -> bool:
 MAX_SUBSTEP = 0.01
 
 
-def _substeps(dt: float, substeps: int | None) -> int:
-    if substeps is None:
-        return max(1, int(np.ceil(dt / MAX_SUBSTEP - 1e-9)))
-    if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    return int(substeps)
+def substep_count(dt: float, count: int | None = None) -> int:
+    """RK4 substeps over ``dt``: ``count`` checked, or enough to keep each at most :data:`MAX_SUBSTEP`.
+
+    Parameters
+    ----------
+    dt : float
+        Integration period [s].
+    count : int, optional
+        Substeps asked for; a positive integer.
+
+    Returns
+    -------
+    int
+        The number of substeps.
+
+    Examples
+    --------
+    >>> substep_count(0.2), substep_count(0.2, 4)
+    (20, 4)
+    """
+    if count is None:
+        return max(1, int(np.ceil(positive(dt, "dt") / MAX_SUBSTEP - 1e-9)))
+    return positive_int(count, "substeps")
 
 
 def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, substeps: int | None = None) -> ca.Function:
@@ -551,7 +570,7 @@ def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, subs
     True
     """
     positive(dt, "dt")
-    return _step_function(params, float(dt), _substeps(dt, substeps))
+    return _step_function(params, float(dt), substep_count(dt, substeps))
 
 
 @functools.lru_cache(maxsize=32)
@@ -575,7 +594,7 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
     Works on whatever backend :func:`derivatives` accepts (numpy, CasADi,
     torch); :func:`step_function` is this map as a CasADi function.
     """
-    n = _substeps(dt, substeps)
+    n = substep_count(dt, substeps)
     s = dt / n
     x = h
     for _ in range(n):
@@ -631,6 +650,51 @@ def simulate(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, su
     out = np.empty((n + 1, 4))
     out[0] = h0
     if n:
-        traj = _trajectory_function(params, float(dt), _substeps(dt, substeps), n)
+        traj = _trajectory_function(params, float(dt), substep_count(dt, substeps), n)
         out[1:] = np.array(traj(h0, v.T)).T
     return out
+
+
+def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, rtol: float = 1e-10,
+                       atol: float = 1e-12, progress: bool | None = None) -> np.ndarray:
+    """The same simulation as :func:`simulate` with scipy's adaptive DOP853: the reference to check it against.
+
+    Each held input is integrated over its sample with :func:`scipy.integrate.solve_ivp`
+    at tight tolerances. It is slow (seconds per thousand samples) and
+    exists to measure the fixed-step simulator's error.
+
+    Parameters
+    ----------
+    h0 : array_like, shape (4,)
+        Initial levels [cm].
+    v : array_like, shape (n, 2)
+        Voltages held over each sample [V].
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+        The plant.
+    rtol, atol : float
+        Tolerances of the integrator.
+    progress : bool, optional
+        Progress bar (off in fast mode or with ``TQDM_DISABLE``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n + 1, 4)
+        Levels at every sample [cm].
+    """
+    from scipy.integrate import solve_ivp
+    from tqdm.auto import tqdm
+
+    from . import settings
+
+    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
+    v = as_finite_array(v, "v", last=2)
+    positive(dt, "dt")
+    show = not settings.progress_disabled() if progress is None else progress
+    out = [h0]
+    for v_k in tqdm(v, desc="reference", disable=not show, mininterval=1.0):
+        sol = solve_ivp(lambda t, h, a, b: derivatives(h, [a, b], params), (0.0, dt), out[-1], method="DOP853",
+                        rtol=rtol, atol=atol, args=tuple(v_k))
+        out.append(sol.y[:, -1])
+    return np.array(out)

@@ -7,9 +7,11 @@ import numpy as np
 from matplotlib.patches import FancyArrowPatch, Rectangle
 
 from . import plant
+from .controllers import style
 
 __all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
-           "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep", "closed_loop_bands"]
+           "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep", "closed_loop_bands", "study_histories",
+           "study_slice", "receding_horizon", "toy_free_runs", "one_tank"]
 
 _WATER = "#6baed6"
 
@@ -138,20 +140,6 @@ def step_responses(t, nonlinear: dict, linearised: dict | None = None,
     return fig
 
 
-_MODEL_STYLE = {
-    "bilinear_koopman": ("Bilinear Koopman", "C0", "-"),
-    "linear_koopman": ("Linear Koopman", "C2", "--"),
-    "linearization": ("State-space linearisation", "C3", ":"),
-    "pinn": ("PINN", "C1", "-."),
-    "oracle": ("Oracle (true plant)", "C7", "-"),
-    "dpid": ("Decentralised PI (DPID)", "C4", "-"),
-}
-
-
-def _style(name):
-    return _MODEL_STYLE.get(name, (name, None, "-"))
-
-
 def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: float = 2.0):
     """Fig. 2: free runs of every model against the true levels, one panel per tank.
 
@@ -163,7 +151,7 @@ def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: floa
         ax.plot(t, h_true[:, i], color="k", lw=1.6, label="true level")
         lo, hi = np.nanmin(h_true[:, i]), np.nanmax(h_true[:, i])
         for name, pred in predictions.items():
-            label, color, ls = _style(name)
+            label, color, ls = style(name)
             ax.plot(t, pred[:, i], color=color, ls=ls, lw=1.0, label=label)
         ax.set_ylim(lo - ylim_pad, hi + ylim_pad)
         ax.set_ylabel(f"$h_{i + 1}$ [cm]")
@@ -172,7 +160,7 @@ def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: floa
             m = (t >= inset[0]) & (t <= inset[1])
             sub.plot(t[m], h_true[m, i], color="k", lw=1.6)
             for name, pred in predictions.items():
-                _, color, ls = _style(name)
+                _, color, ls = style(name)
                 sub.plot(t[m], pred[m, i], color=color, ls=ls, lw=1.0)
             ylo, yhi = np.nanmin(h_true[m, i]), np.nanmax(h_true[m, i])
             pad = 0.25 * (yhi - ylo) + 0.05
@@ -232,7 +220,7 @@ def error_vs_depth(curves: dict, horizon: int | None = None, dt: float = 0.2):
     """
     fig, ax = plt.subplots(figsize=(8, 4))
     for name, (steps, err) in curves.items():
-        label, color, ls = _style(name)
+        label, color, ls = style(name)
         err = np.where(np.isfinite(err), err, np.nan)
         ax.loglog(np.asarray(steps) * dt, err, marker="o", ms=3, color=color, ls=ls, label=label)
     if horizon is not None:
@@ -249,7 +237,7 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
     """Fig. 3: one scenario, every controller: h1 and h2 with their references, h3 and h4, the inputs.
 
     ``results`` maps a controller name to a
-    :class:`~quadtank.closed_loop.ClosedLoopResult`; ``inset`` is a
+    :class:`~quadtank.results.ClosedLoopResult`; ``inset`` is a
     ``(t0, t1)`` window drawn magnified in the h1 and h2 panels.
     """
     fig, axes = plt.subplots(5, 1, figsize=(10, 12), sharex=True)
@@ -257,7 +245,7 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
     for i in range(2):
         axes[i].plot(first.t, first.r[:, i], color="k", lw=1.2, ls="--", label="reference")
     for name, res in results.items():
-        label, color, ls = _style(name)
+        label, color, ls = style(name)
         for i in range(2):
             axes[i].plot(res.t, res.h[:, i], color=color, ls=ls, lw=0.9, label=label)
         axes[2].plot(res.t, res.h[:, 2], color=color, ls=ls, lw=0.9)
@@ -278,7 +266,7 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
             sub.plot(first.t[m], first.r[m, i], color="k", lw=1.2, ls="--")
             lo, hi = np.inf, -np.inf
             for name, res in results.items():
-                _, color, ls = _style(name)
+                _, color, ls = style(name)
                 sub.plot(res.t[m], res.h[m, i], color=color, ls=ls, lw=0.9)
                 lo, hi = min(lo, res.h[m, i].min()), max(hi, res.h[m, i].max())
             _zoom(axes[i], sub, inset, lo, hi, 0.02)
@@ -331,7 +319,7 @@ def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
     for i in range(2):
         axes[i].plot(t, first["r"][:, i], color="k", lw=1.1, ls="--", label="reference")
     for name, b in bands.items():
-        label, color, ls = _style(name)
+        label, color, ls = style(name)
         for i in range(2):
             m, s = b["h_mean"][:, i], b["h_std"][:, i]
             axes[i].plot(t, m, color=color, ls=ls, lw=0.9, label=label)
@@ -350,10 +338,153 @@ def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
             sub.plot(t[m], first["r"][m, i], color="k", lw=1.1, ls="--")
             lo, hi = np.inf, -np.inf
             for name, b in bands.items():
-                _, color, ls = _style(name)
+                _, color, ls = style(name)
                 mean, std = b["h_mean"][m, i], b["h_std"][m, i]
                 sub.plot(t[m], mean, color=color, ls=ls, lw=0.9)
                 sub.fill_between(t[m], mean - std, mean + std, color=color, alpha=0.25, lw=0)
                 lo, hi = min(lo, (mean - std).min()), max(hi, (mean + std).max())
             _zoom(axes[i], sub, window, lo, hi, 0.01)
     return _finish(fig, axes, title, ncol=3)
+
+
+def study_histories(studies: dict):
+    """Each Optuna study's objective per trial and the best so far, with Table II's first trial starred.
+
+    Parameters
+    ----------
+    studies : dict
+        ``{panel title: optuna.Study}``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per study.
+    """
+    fig, axes = plt.subplots(1, len(studies), figsize=(13, 3.8), squeeze=False)
+    axes = axes[0]
+    for ax, (title, study) in zip(axes, studies.items()):
+        vals = np.array([t.value for t in study.trials])
+        ax.semilogy(np.arange(vals.size), vals, "o", ms=4, label="trial")
+        ax.semilogy(np.arange(vals.size), np.minimum.accumulate(vals), "-", label="best so far")
+        ax.semilogy([0], vals[:1], "*", ms=12, color="C3", label="Table II setting")
+        ax.set_title(title)
+        ax.set_xlabel("trial")
+    axes[0].set_ylabel("objective: mean free-run RMSE [cm]")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def study_slice(study):
+    """Optuna's slice plot of a study: the objective against each setting.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        The study.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    import optuna
+
+    fig = optuna.visualization.matplotlib.plot_slice(study).flatten()[0].figure
+    fig.set_size_inches(11, 3.5)
+    return fig
+
+
+def receding_horizon(run, t_pred, predicted, u_first):
+    """What the receding horizon did against what the controller predicted at t = 0.
+
+    Parameters
+    ----------
+    run : ClosedLoopResult
+        The closed-loop run.
+    t_pred : array_like
+        Times of the prediction [s].
+    predicted : array_like, shape (N_p, 4)
+        Levels predicted at t = 0 [cm].
+    u_first : array_like, shape (2,)
+        The input planned at t = 0 [V].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Levels (left) and inputs (right).
+    """
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for i, color in ((0, "C0"), (1, "C1")):
+        a.plot(run.t, run.h[:, i], color=color, label=f"$h_{i + 1}$, receding horizon")
+        a.plot(t_pred, predicted[:, i], color=color, ls="--", label=f"$h_{i + 1}$ predicted at $t = 0$")
+    a.axhline(float(run.r[0, 0]), color="k", lw=0.7, ls=":")
+    a.set_xlabel("time [s]")
+    a.set_ylabel("level [cm]")
+    a.legend(fontsize=7)
+    for i, color in ((0, "C0"), (1, "C1")):
+        b.step(run.t, run.u[:, i], where="post", label=f"$u_{i + 1}$")
+        b.axhline(u_first[i], color=color, ls="--", lw=0.8)
+    b.set_xlabel("time [s]")
+    b.set_ylabel("input [V]")
+    b.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def toy_free_runs(x, runs: dict, n: int = 80):
+    """Free runs of the linear and bilinear lifts against the toy system (first ``n`` steps).
+
+    Parameters
+    ----------
+    x : array_like
+        The system's states.
+    runs : dict
+        ``{"linear": run, "bilinear": run}``.
+    n : int
+        Steps shown.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    ax.plot(x[:n], "k", lw=1.4, label="system")
+    ax.plot(runs["linear"][:n], "C3--", label="linear lift (EDMDc)")
+    ax.plot(runs["bilinear"][:n], "C0:", lw=2, label="bilinear lift")
+    ax.set_xlabel("step $k$")
+    ax.set_ylabel("$x_k$")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def one_tank(pinns: dict, data_end: float = 60.0):
+    """The one-tank networks with and without the physics residual against the true draining curve.
+
+    Parameters
+    ----------
+    pinns : dict
+        :func:`quadtank.examples.one_tank_pinn` results by physics weight (0 and 1).
+    data_end : float
+        End of the training data [s], shaded.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    first = pinns[1.0]
+    ax.plot(first.t, first.h_true, "k", lw=1.4, label="true level")
+    ax.plot(first.t_data, first.h_data, "ko", ms=4, mfc="none", label="training data")
+    ax.plot(pinns[0.0].t, pinns[0.0].h_pred, "C3--", label="network, data only ($w_p = 0$)")
+    ax.plot(first.t, first.h_pred, "C0", label="PINN ($w_p = 1$)")
+    ax.axvspan(0, data_end, color="0.9", zorder=0)
+    ax.set_ylim(0, 16)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("$h_1$ [cm]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -26,6 +26,11 @@ def _flag(name: str) -> bool:
 def fast_mode() -> bool:
     """True when ``QUADTANK_FAST`` is set to a true value.
 
+    Returns
+    -------
+    bool
+        Whether the chapters should run short.
+
     Examples
     --------
     >>> import os
@@ -37,5 +42,14 @@ def fast_mode() -> bool:
 
 
 def progress_disabled() -> bool:
-    """True when progress bars should stay silent (tests, fast mode, ``TQDM_DISABLE``)."""
-    return fast_mode() or _flag("TQDM_DISABLE") or "PYTEST_CURRENT_TEST" in os.environ
+    """True when progress bars should stay silent: in fast mode or with ``TQDM_DISABLE`` set.
+
+    The test suite sets ``TQDM_DISABLE=1`` (``tests/conftest.py``); nothing
+    here guesses whether it runs under a test runner.
+
+    Returns
+    -------
+    bool
+        Whether to hide progress bars by default.
+    """
+    return fast_mode() or _flag("TQDM_DISABLE")

@@ -27,7 +27,8 @@ import numpy as np
 import optuna
 
 from . import cache, dataset, evaluation, koopman, pinn
-from .identification import KoopmanConfig, Setup, _index
+from ._checks import content_hash, positive_int
+from .identification import KoopmanConfig, Setup
 
 __all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY"]
 
@@ -38,17 +39,16 @@ PENALTY = 100.0
 
 
 def _windows(data: dataset.IdentificationData, h_est, stride: int):
+    """The fitting part of the training window and the scored rest, on the model's grid."""
     t_fit = data.t[0] + TUNING_SPLIT * (data.split - data.t[0])
-    a = _index(data.t, t_fit)
-    b = _index(data.t, data.split)
+    a, b = data.index(t_fit), data.index(data.split)
     h_est = np.asarray(h_est, dtype=float)
-    he, u, ht = evaluation.resample(h_est[a: b + 1], data.v[a:b], data.h_true[a: b + 1], stride)
-    return h_est[: a + 1], data.v[:a], he, u, ht
+    grid = evaluation.on_grid(data.window(data.t[a], data.t[b]), h_est[a: b + 1], stride)
+    return h_est[: a + 1], data.v[:a], grid
 
 
-def _objective_value(model, he, u, ht) -> float:
-    run = evaluation.free_run(model, he[0], u)
-    scores = evaluation.score(ht, run)
+def _objective_value(model, grid: evaluation.Grid) -> float:
+    _, scores = evaluation.holdout(model, grid, grid.t[0])
     values = [min(s["rmse"], PENALTY) for s in scores.values()]
     return float(np.mean(values))
 
@@ -60,8 +60,7 @@ def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str 
 
 
 def _run(study, objective, n_trials: int, n_jobs: int, progress: bool):
-    if isinstance(n_trials, bool) or int(n_trials) != n_trials or n_trials < 1:
-        raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
+    n_trials = positive_int(n_trials, "n_trials")
     done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     if done < n_trials:
         stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
@@ -77,10 +76,36 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
 
     The first trial of a new study is Table II (8 centres, sigma = 20,
     alpha = 8.8e-7), so the study shows how the paper's setting ranks.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record; only its training window is used.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    n_trials : int
+        Completed trials the study should hold.
+    setup : Setup
+        Stride and centre seed.
+    storage : str, optional
+        Optuna storage URL (a SQLite file in the cache by default).
+    study_name : str, optional
+        Name of the study (by default one from a hash of the data and settings).
+    seed : int
+        Seed of the TPE sampler.
+    n_jobs : int
+        Parallel trials (Optuna threads).
+    progress : bool
+        Optuna's progress bar.
+
+    Returns
+    -------
+    optuna.Study
+        The study.
     """
-    h_fit, u_fit, he, u, ht = _windows(data, h_est, setup.stride)
-    key = pinn.fingerprint(h_fit, u_fit, he, kind="koopman", stride=setup.stride, seed=setup.koopman.centres_seed,
-                           version=cache.VERSION)
+    h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
+    key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride,
+                       seed=setup.koopman.centres_seed, version=cache.VERSION)
     study = _study("koopman", key, storage, seed, study_name)
     if not study.trials:
         study.enqueue_trial({"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA})
@@ -91,7 +116,7 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
                             centres_seed=setup.koopman.centres_seed)
         model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, data.dt, setup.stride)
         trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
-        return _objective_value(model, he, u, ht)
+        return _objective_value(model, grid)
 
     return _run(study, objective, n_trials, n_jobs, progress)
 
@@ -103,10 +128,38 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
 
     The first trial of a new study is Table II's architecture (4 x 48) with
     the package's default learning rate and weights.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record; only its training window is used.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    n_trials : int
+        Completed trials the study should hold.
+    setup : Setup
+        Stride, base PINN settings and plant parameters of the residual.
+    adam_epochs, lbfgs_iterations : int
+        The short schedule of every trial.
+    storage : str, optional
+        Optuna storage URL (a SQLite file in the cache by default).
+    study_name : str, optional
+        Name of the study (by default one from a hash of the data and settings).
+    seed : int
+        Seed of the TPE sampler.
+    n_jobs : int
+        Parallel trials (Optuna threads).
+    progress : bool
+        Optuna's progress bar.
+
+    Returns
+    -------
+    optuna.Study
+        The study.
     """
-    h_fit, u_fit, he, u, ht = _windows(data, h_est, setup.stride)
-    key = pinn.fingerprint(h_fit, u_fit, he, kind="pinn", stride=setup.stride, adam=adam_epochs, lbfgs=lbfgs_iterations,
-                           base=asdict(setup.pinn), version=cache.VERSION)
+    h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
+    key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
+                       lbfgs=lbfgs_iterations, base=asdict(setup.pinn), version=cache.VERSION)
     study = _study("pinn", key, storage, seed, study_name)
     base = setup.pinn
     if not study.trials:
@@ -121,19 +174,45 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
                       w_ic=trial.suggest_float("w_ic", 1e-3, 1.0, log=True),
                       adam_epochs=adam_epochs, lbfgs_iterations=lbfgs_iterations)
         model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
-        return _objective_value(model, he, u, ht)
+        return _objective_value(model, grid)
 
     return _run(study, objective, n_trials, n_jobs, progress)
 
 
 def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -> KoopmanConfig:
-    """The best trial of a Koopman study as a :class:`KoopmanConfig`."""
+    """The best trial of a Koopman study as a :class:`KoopmanConfig`.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A study of :func:`tune_koopman`.
+    base : KoopmanConfig
+        Settings the study does not tune.
+
+    Returns
+    -------
+    KoopmanConfig
+        The best settings.
+    """
     p = study.best_params
     return replace(base, m=int(p["m"]), sigma=float(p["sigma"]), alpha=float(p["alpha"]))
 
 
 def pinn_config(study: optuna.Study, base: pinn.PINNConfig = pinn.PINNConfig()) -> pinn.PINNConfig:
-    """The best trial of a PINN study, with ``base``'s (full) schedule."""
+    """The best trial of a PINN study, with ``base``'s (full) schedule.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A study of :func:`tune_pinn`.
+    base : PINNConfig
+        Settings the study does not tune.
+
+    Returns
+    -------
+    PINNConfig
+        The best settings.
+    """
     p = study.best_params
     return replace(base, hidden_layers=int(p["hidden_layers"]), width=int(p["width"]),
                    learning_rate=float(p["learning_rate"]), w_phys=float(p["w_phys"]), w_ic=float(p["w_ic"]))

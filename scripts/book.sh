@@ -5,8 +5,11 @@ source "$(dirname "$0")/setup.sh"
 unset QUADTANK_FAST
 # trained models and Optuna studies live with the build, so a fresh clone measures the full cost
 export QUADTANK_CACHE="${QUADTANK_CACHE:-$ROOT/_build/cache}"
+# what each chapter computed and glued, for the paper-scale regression tests (tests/test_book.py)
+export QUADTANK_FINDINGS="$ROOT/_build/findings"
 start=$(date +%s)
 # an empty execution cache: every chapter runs now, at paper scale
-rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute" "$ROOT/_build/.jupyter_cache"
+rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute" "$ROOT/_build/.jupyter_cache" \
+  "$QUADTANK_FINDINGS"
 jupyter-book build --all --warningiserror --nitpick --keep-going "$ROOT"
 echo "== book built in $(( $(date +%s) - start )) s: open $ROOT/_build/html/index.html"

@@ -6,8 +6,10 @@ source "$(dirname "$0")/setup.sh"
 export TQDM_DISABLE=1
 t0=$(date +%s)
 
-echo "== 1/4 unit tests and doctests"
-python -m pytest -q -n 2 tests --ignore=tests/browser --doctest-modules quadtank -p no:cacheprovider
+echo "== 1/4 lint (ruff), unit tests and doctests"
+ruff check quadtank tests benchmarks
+python -m pytest -q -n 2 tests --ignore=tests/browser --ignore=tests/test_book.py --doctest-modules quadtank \
+  -p no:cacheprovider
 
 echo "== 2/4 every chapter under nbval (QUADTANK_FAST=1)"
 nbdir="$ROOT/_build/nbval"
@@ -24,7 +26,8 @@ echo "== 3/4 book build at paper scale (warnings are errors), then the student e
 bash "$ROOT/scripts/book.sh"
 bash "$ROOT/scripts/student.sh"
 
-echo "== 4/4 built pages in headless Chromium"
+echo "== 4/4 the book's paper-scale figures against the stored reference, and the built pages in headless Chromium"
+QUADTANK_FINDINGS="$ROOT/_build/findings" python -m pytest -q tests/test_book.py -p no:cacheprovider
 if ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ]; then
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null

@@ -5,9 +5,9 @@ import os
 import numpy as np
 import pytest
 
-from quadtank import batch, closed_loop, models, plant
+from quadtank import batch, controllers, models, plant, references, results, simulator
 
-LOOP = closed_loop.LoopConfig(duration=40.0)
+LOOP = simulator.LoopConfig(duration=40.0)
 
 
 @pytest.fixture(scope="module")
@@ -23,9 +23,9 @@ def test_batch_runs_every_pair_in_parallel_and_matches_single_runs(tmp_path, fit
     assert sorted(os.listdir(tmp_path)) == sorted(batch.run_name("sine", c, s)
                                                   for c in ("linearization", "dpid") for s in (0, 1, 2))
     # a run in a worker is the same run as in this process (same seed, same numbers)
-    single = closed_loop.run(closed_loop.make_controller("linearization", fitted), closed_loop.references.sinusoid,
+    single = simulator.run(controllers.make_controller("linearization", fitted), references.sinusoid,
                              LOOP, seed=1)
-    assert out["metrics"]["linearization"]["rmse"][1] == pytest.approx(closed_loop.performance(single)["rmse"],
+    assert out["metrics"]["linearization"]["rmse"][1] == pytest.approx(results.performance(single)["rmse"],
                                                                      rel=1e-12)
     table = batch.summarize(out)
     assert table["dpid"]["rmse"]["n"] == 3 and set(table["dpid"]) == set(batch.METRICS)
@@ -55,16 +55,3 @@ def test_batch_checks_its_arguments(tmp_path):
         batch.run_batch("ramp", None, ("dpid",), seeds=(0,), directory=tmp_path, loop=LOOP)
 
 
-def test_cli_batch_prints_table_v(capsys, tmp_path):
-    import json
-
-    from quadtank.__main__ import main
-
-    assert main(["batch", "--scenario", "sine", "--seeds", "3", "--controllers", "dpid", "--duration", "40",
-                 "--dir", str(tmp_path), "--jobs", "1", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    row = out["controllers"]["dpid"]
-    for metric in ("rmse", "nrmse", "ise", "rtf"):
-        assert set(row[metric]) == {"mean", "std", "ci99", "values"} and len(row[metric]["values"]) == 3
-        assert row[metric]["ci99"][0] <= row[metric]["mean"] <= row[metric]["ci99"][1]
-    assert main(["batch", "--scenario", "sine", "--seeds", "1", "--controllers", "dpid", "--json"]) == 2

@@ -1,14 +1,10 @@
 """Tests of the identification dataset (Section V-B), the signals and the CLI."""
 
-import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from quadtank import dataset, plant, signals
-from quadtank.__main__ import main
+from quadtank import dataset, plant
 
 
 @pytest.fixture(scope="module")
@@ -91,29 +87,12 @@ def test_from_csv_rejects_wrong_columns(tmp_path):
         dataset.IdentificationData.from_csv(path)
 
 
-def test_cli_writes_dataset(tmp_path, capsys):
-    out = tmp_path / "data.csv"
-    assert main(["data", "--out", str(out), "--seed", "3"]) == 0
-    report = json.loads(capsys.readouterr().out)
-    assert report["samples"] == 100001 and report["seed"] == 3
-    d = dataset.IdentificationData.from_csv(out)
-    np.testing.assert_allclose(d.v_cmd[0], signals.make_rng(3).uniform(0, 6, 2), rtol=1e-9)
-
-
-def test_cli_rejects_bad_seed(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "quadtank", "data", "--out", str(tmp_path / "x.csv"), "--seed", "-1"],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and "seed" in r.stderr
-    assert not (tmp_path / "x.csv").exists()
-
-
-def test_signals_validation():
-    rng = signals.make_rng(0)
-    with pytest.raises(ValueError, match="hold"):
-        signals.random_steps(rng, 10, dt=0.3, hold=1.0)
-    with pytest.raises(ValueError, match="high"):
-        signals.random_steps(rng, 10, dt=0.1, low=6.0, high=0.0)
-    with pytest.raises(ValueError, match="sigma"):
-        signals.add_noise(rng, np.zeros(3), -1.0)
-    with pytest.raises(ValueError, match="seed"):
-        signals.make_rng(1.5)
+def test_transitions_average_the_input_over_each_step():
+    h = np.arange(10.0)[:, None] * np.ones((1, 4))
+    u = np.arange(9.0)[:, None] * np.ones((1, 2))
+    h0, ub, h1 = dataset.transitions(h, u, 4)
+    assert h0.shape == (6, 4)
+    np.testing.assert_allclose(ub[:, 0], [1.5, 2.5, 3.5, 4.5, 5.5, 6.5])
+    np.testing.assert_allclose(h1[:, 0] - h0[:, 0], 4.0)
+    with pytest.raises(ValueError, match="stride"):
+        dataset.transitions(h, u, 0)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from quadtank import dataset, estimation, plant
+from quadtank import dataset, estimation, plant, simulator
 
 
 @pytest.fixture(scope="module")
@@ -104,3 +104,31 @@ def test_ekf_rejects_bad_input():
         estimation.PlantEKF(plant.P_MINUS.h, dt=-1.0)
     with pytest.raises(ValueError, match="^z "):
         estimation.random_walk_filter(np.array([[np.inf]]))
+
+
+def test_loop_ekf_is_the_filterpy_plant_ekf():
+    """Section V-F: the loop's one-call EKF equals quadtank.estimation.PlantEKF (filterpy) to 1e-10."""
+    rng = np.random.default_rng(5)
+    h = np.array(plant.P_MINUS.h)
+    a = estimation.LoopEKF(h, 0.2, substeps=4)
+    b = estimation.PlantEKF(h, 0.2, substeps=4)
+    for _ in range(200):
+        u = rng.uniform(0, 6, 2)
+        z = h + rng.normal(0, 0.1, 4)
+        h = plant.rk4(h, u, 0.2)
+        np.testing.assert_allclose(a.step(z, u), b.step(z, u), atol=1e-10)
+    np.testing.assert_allclose(a.P, b.P, atol=1e-12)
+
+
+def test_loop_random_walk_is_the_batch_filter():
+    z = np.random.default_rng(2).normal(10, 0.1, (50, 4))
+    est = estimation.LoopRandomWalk(z[0])
+    out = np.vstack([est.x, [est.step(zk) for zk in z[1:]]])
+    np.testing.assert_allclose(out, estimation.random_walk_filter(z), atol=1e-12)
+
+
+def test_estimator_names_are_checked():
+    with pytest.raises(ValueError, match="estimator"):
+        estimation.make_estimator("ukf", np.ones(4), 0.2)
+    with pytest.raises(ValueError, match="estimator"):
+        simulator.LoopConfig(estimator="ukf")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from quadtank import closed_loop, dataset, grading, identification, koopman, nmpc
+from quadtank import dataset, grading, identification, koopman, nmpc
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,7 @@
 """Tests of quadtank.plant: the ODE of Section III-A and Table I."""
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -46,7 +48,7 @@ def test_invalid_params_name_the_field(field, value):
 
 
 def test_params_are_frozen():
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         P.A1 = 1.0
 
 

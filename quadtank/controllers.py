@@ -1,0 +1,197 @@
+"""The book's controllers by name: one registry, the closed-loop adapters and :func:`make_controller`.
+
+:data:`REGISTRY` is the one list of model and controller names. Each
+:class:`Entry` carries the labels and the line style every table and figure
+uses, whether it needs an identified model, and the builder that turns
+models into a controller. The command line, :mod:`quadtank.batch`, the plots
+and the chapters all read it.
+
+:class:`NMPCController` adapts :class:`quadtank.nmpc.NMPC` to the
+:class:`quadtank.roles.Controller` protocol that
+:func:`quadtank.simulator.run` drives; :class:`quadtank.pid.DecentralizedPID`
+implements it itself. A student's own controller needs only that
+protocol's members, no adapter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import nmpc, pid
+from .roles import Decision
+
+__all__ = ["Entry", "REGISTRY", "MODEL_NAMES", "CONTROLLER_NAMES", "NMPCController",
+           "make_controller", "label", "short_label", "style"]
+
+
+class NMPCController:
+    """An :class:`~quadtank.nmpc.NMPC` as a closed-loop controller.
+
+    Parameters
+    ----------
+    mpc : NMPC
+        The optimal-control problem.
+    name : str, optional
+        Name in results; the model's by default.
+    """
+
+    def __init__(self, mpc: nmpc.NMPC, name: str | None = None):
+        self.mpc = mpc
+        self.name = name or mpc.model.name
+        self.dt = mpc.dt
+        self.preview = mpc.config.horizon
+        self.du_max = mpc.config.du_max
+
+    def reset(self, h, u):
+        """Start a new run from input ``u`` (the NMPC's warm start).
+
+        Parameters
+        ----------
+        h : numpy.ndarray, shape (4,)
+            Initial levels [cm] (unused).
+        u : numpy.ndarray, shape (2,)
+            Input applied before the start [V].
+        """
+        self.mpc.reset(u)
+
+    def control(self, h_est, u_prev, r_window) -> Decision:
+        """One NMPC solve; the reference window's first row is the current sample's.
+
+        Parameters
+        ----------
+        h_est : numpy.ndarray, shape (4,)
+            Level estimate [cm].
+        u_prev : numpy.ndarray, shape (2,)
+            Input applied over the last sample [V].
+        r_window : numpy.ndarray, shape (N_p + 1, 2)
+            References :math:`r_k .. r_{k+N_p}` [cm].
+
+        Returns
+        -------
+        Decision
+            The input, or the counted fallback.
+        """
+        sol = self.mpc.solve(h_est, u_prev, r_window[1:])
+        return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
+
+
+def _build_nmpc(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):
+    if not models or name not in models:
+        raise ValueError(f"models must hold a {name!r} model for that controller")
+    model = models[name]
+    if not np.isclose(model.dt, dt):
+        raise ValueError(f"models[{name!r}].dt ({model.dt}) must equal the sampling period ({dt})")
+    return NMPCController(nmpc.NMPC(model, config), name)
+
+
+def _build_dpid(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):
+    ctrl = pid.DecentralizedPID(gains or pid.imc_tuning(), dt, config.u_low, config.u_high, config.du_max)
+    ctrl.name = name
+    return ctrl
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One model or controller name of the book."""
+
+    name: str  # key used by the command line, batches, results and files
+    label: str  # legend label of the figures
+    short: str  # row label of the tables
+    color: str  # matplotlib colour
+    linestyle: str  # matplotlib line style
+    needs_model: bool  # True for an NMPC on an identified (or the true) model
+    build: object  # builder (name, models, config, dt, gains) -> controller
+
+
+#: Every model and controller name, in the order the book lists them.
+REGISTRY = {e.name: e for e in (
+    Entry("bilinear_koopman", "Bilinear Koopman", "Bilinear Koopman", "C0", "-", True, _build_nmpc),
+    Entry("linear_koopman", "Linear Koopman", "Linear Koopman", "C2", "--", True, _build_nmpc),
+    Entry("linearization", "State-space linearisation", "Linearisation", "C3", ":", True, _build_nmpc),
+    Entry("pinn", "PINN", "PINN", "C1", "-.", True, _build_nmpc),
+    Entry("oracle", "Oracle (true plant)", "Oracle (true plant)", "C7", "-", True, _build_nmpc),
+    Entry("dpid", "Decentralised PI (DPID)", "DPID", "C4", "-", False, _build_dpid),
+)}
+#: The identified models (and the oracle): every name an NMPC runs on.
+MODEL_NAMES = tuple(name for name, e in REGISTRY.items() if e.needs_model)
+#: Every controller name.
+CONTROLLER_NAMES = tuple(REGISTRY)
+
+
+def make_controller(name: str, models: dict | None = None, config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
+                    dt: float = 0.2, gains: pid.PIDGains | None = None):
+    """A controller of :data:`REGISTRY` by name.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`CONTROLLER_NAMES`.
+    models : dict, optional
+        Models by name (see :func:`quadtank.pipeline.control_models`); every
+        NMPC needs its own, ``"dpid"`` none.
+    config : NMPCConfig
+        NMPC settings; the DPID takes its bounds and slew limit from it.
+    dt : float
+        Sampling period [s]; a model's must match.
+    gains : PIDGains, optional
+        DPID gains (the IMC tuning of :data:`quadtank.pid.BOOK_TAU_C` by default).
+
+    Returns
+    -------
+    NMPCController or DecentralizedPID
+        The controller.
+    """
+    if name not in REGISTRY:
+        raise ValueError(f"controller must be one of {CONTROLLER_NAMES}, got {name!r}")
+    return REGISTRY[name].build(name, models, config, dt, gains)
+
+
+def label(name: str) -> str:
+    """Legend label of a name (the name itself when it is not registered).
+
+    Parameters
+    ----------
+    name : str
+        A model or controller name.
+
+    Returns
+    -------
+    str
+        The label.
+    """
+    return REGISTRY[name].label if name in REGISTRY else name
+
+
+def short_label(name: str) -> str:
+    """Table row label of a name (the name itself when it is not registered).
+
+    Parameters
+    ----------
+    name : str
+        A model or controller name.
+
+    Returns
+    -------
+    str
+        The label.
+    """
+    return REGISTRY[name].short if name in REGISTRY else name
+
+
+def style(name: str) -> tuple:
+    """``(label, color, linestyle)`` of a name for matplotlib; unregistered names get the default colour.
+
+    Parameters
+    ----------
+    name : str
+        A model or controller name.
+
+    Returns
+    -------
+    tuple
+        ``(label, color or None, linestyle)``.
+    """
+    e = REGISTRY.get(name)
+    return (e.label, e.color, e.linestyle) if e else (name, None, "-")

@@ -1,0 +1,116 @@
+"""The book's pipeline: which models the NMPC chapter puts in closed loop, and the paper's tables.
+
+:func:`control_setup` fixes the identification setting behind the book's
+controllers (hold-out protocol, plant EKF, Koopman settings from the
+chapter's Optuna study) and :func:`control_models` fits every model at the
+controller's 0.2 s period. The command line, :mod:`quadtank.batch` and the
+chapters take their models from here. :data:`PAPER_TABLE_III` and
+:data:`PAPER_TABLE_V` are the paper's published figures the book compares
+against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from . import dataset, identification, models, tuning
+from .identification import Setup
+
+__all__ = ["control_setup", "control_models", "PAPER_TABLE_III", "PAPER_TABLE_V"]
+
+#: The paper's Table III: RMSE [cm] and VAF [%] per tank.
+PAPER_TABLE_III = {
+    "pinn": {"rmse": (0.2061, 0.1770, 0.1228, 0.1125), "vaf": (99.85, 99.83, 99.06, 99.03)},
+    "bilinear_koopman": {"rmse": (0.2107, 0.1764, 0.1222, 0.1114), "vaf": (99.84, 99.83, 99.07, 99.05)},
+    "linear_koopman": {"rmse": (0.8986, 0.7192, 0.3322, 0.2543), "vaf": (98.35, 98.75, 93.25, 95.28)},
+    "linearization": {"rmse": (1.3188, 1.2000, 1.1826, 0.8995), "vaf": (96.24, 96.59, 59.26, 75.24)},
+}
+
+#: Table V of the paper: mean over 10 seeds of each metric (RTF on the authors' i5-8300H).
+PAPER_TABLE_V = {
+    "sine": {"bilinear_koopman": {"rmse": 0.0955, "nrmse": 0.0159, "ise": 27.382, "rtf": 22.38},
+             "pinn": {"rmse": 0.0955, "nrmse": 0.0159, "ise": 27.444, "rtf": 10.68},
+             "dpid": {"rmse": 0.1207, "nrmse": 0.0201, "ise": 47.787, "rtf": 9.51}},
+    "steps": {"bilinear_koopman": {"rmse": 0.4403, "nrmse": 0.0734, "ise": 595.84, "rtf": 23.24},
+              "pinn": {"rmse": 0.4528, "nrmse": 0.0755, "ise": 624.28, "rtf": 10.78},
+              "dpid": {"rmse": 0.8224, "nrmse": 0.1371, "ise": 2032.3, "rtf": 10.24}},
+}
+
+
+def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
+                  storage: str | None = None, progress: bool = False, h_est=None) -> Setup:
+    """The identification setting behind the book's controllers.
+
+    Hold-out protocol (fit on 0-2500 s) with the plant EKF, and the Koopman
+    settings of the Optuna study of the identification chapter (40 trials,
+    objective inside the training window). The study is stored, so a second
+    call only reads it back.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    n_trials : int
+        Trials of the Koopman study.
+    fast : bool
+        The PINN's short test schedule.
+    storage : str, optional
+        Optuna storage URL.
+    progress : bool
+        Optuna's progress bar.
+    h_est : array_like, optional
+        EKF estimates of ``data`` (computed when not given).
+
+    Returns
+    -------
+    Setup
+        The setting.
+    """
+    base = Setup(protocol="holdout", filter="ekf")
+    base = base.fast() if fast else base
+    h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
+    study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
+    return replace(base, koopman=tuning.koopman_config(study))
+
+
+def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
+                   use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
+                   h_est=None, with_pinn: bool = True) -> dict:
+    """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
+
+    The oracle is the plant with ``oracle_substeps`` RK4 substeps per 0.2 s
+    sample (0.05 s each): its predictions differ from the simulator's
+    0.01 s integration by less than 1e-6 cm over a horizon.
+
+    Parameters
+    ----------
+    data : IdentificationData, optional
+        The record; the paper's (seed 100) by default.
+    setup : Setup, optional
+        The identification setting; :func:`control_setup` by default.
+    fast : bool
+        Short study and PINN schedule (tests only).
+    use_cache : bool
+        Reuse a cached PINN.
+    oracle_substeps : int
+        RK4 substeps of the oracle per sample.
+    progress : bool, optional
+        Progress bars of the PINN training.
+    h_est : array_like, optional
+        EKF estimates of ``data``.
+    with_pinn : bool
+        Train (or load) the PINN.
+
+    Returns
+    -------
+    dict
+        Models by name (:data:`quadtank.controllers.MODEL_NAMES`).
+    """
+    data = dataset.generate() if data is None else data
+    h_est = identification.estimate(data, "ekf") if h_est is None else h_est
+    setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est) if setup is None else setup
+    ident = identification.fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None,
+                                      use_cache=use_cache, progress=progress, with_pinn=with_pinn)
+    fitted = dict(ident.models)
+    fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
+    return fitted

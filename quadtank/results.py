@@ -1,0 +1,193 @@
+r"""Results of a closed-loop run: the logged series, Table V's metrics, and save/load.
+
+:class:`ClosedLoopResult` holds every logged series of one run;
+:func:`performance` computes Table V's metrics from it,
+:func:`constraint_violation` checks the limits it promised, and
+:func:`objective` scores it by the NMPC's own stage cost. :func:`save` and
+:func:`load` write and read it as ``.npz`` (atomically, no pickles).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from . import metrics as _metrics
+from . import nmpc
+from ._checks import atomic_write
+
+__all__ = ["ClosedLoopResult", "performance", "constraint_violation", "objective", "save", "load", "FORMAT"]
+
+#: Format tag of a saved run.
+FORMAT = "quadtank-closed-loop-1"
+
+
+@dataclass
+class ClosedLoopResult:
+    """The logged time series of one closed-loop run (row ``k`` is sample :math:`t_k`)."""
+
+    t: np.ndarray  # sample times [s]
+    r: np.ndarray  # references r_k (h1, h2) [cm]
+    h: np.ndarray  # true levels [cm]
+    y: np.ndarray  # measurements [cm]
+    h_est: np.ndarray  # estimates the controller used [cm]
+    u: np.ndarray  # commanded inputs [V]
+    v: np.ndarray  # inputs the pumps received (with actuator noise) [V]
+    solve_time: np.ndarray  # controller time per sample [s]
+    success: np.ndarray  # False where the controller fell back
+    status: np.ndarray  # solver status per sample
+    wall_time: float  # wall-clock time of the whole loop [s]
+    controller: str = ""
+    scenario: str = ""
+    seed: int = 0
+    dt: float = 0.2  # sampling period [s]
+    u_low: float = 0.0  # input bounds the run enforced [V]
+    u_high: float = 6.0
+    du_max: float = float("inf")  # slew limit the run enforced [V]; inf for none
+
+    @property
+    def steps(self) -> int:
+        """Samples in the run."""
+        return int(self.t.shape[0])
+
+    @property
+    def failures(self) -> int:
+        """Samples where the controller fell back."""
+        return int(np.count_nonzero(~self.success))
+
+
+def performance(result: ClosedLoopResult, start: float = 0.0) -> dict:
+    r"""Table V's metrics of a run, pooled over :math:`h_1, h_2` against the true levels.
+
+    - ``rmse`` :math:`= \sqrt{\frac{1}{2n}\sum_k (e_{1,k}^2 + e_{2,k}^2)}` [cm];
+    - ``nrmse`` = rmse / (max r - min r) [-] (0.4403 / 6 = 0.0734 in Table V);
+    - ``ise`` :math:`= \sum_k (e_{1,k}^2 + e_{2,k}^2)\,\Delta t` [cm^2 s];
+    - ``rtf`` = simulated time / wall-clock time of the whole loop [-];
+    - ``solve_time_median_ms``, ``solve_time_p99_ms`` per sample [ms];
+    - ``solver_failures`` and ``steps``.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+    start : float
+        Skip the run before this time for the error metrics [s].
+
+    Returns
+    -------
+    dict
+        The metrics by name.
+    """
+    keep = result.t >= start - 1e-9
+    e = (result.h[keep, :2] - result.r[keep, :2])
+    r = result.r[keep, :2]
+    rmse = float(_metrics.rmse(r.ravel(), result.h[keep, :2].ravel()))  # pooled over h1 and h2
+    span = float(r.max() - r.min())
+    return {
+        "rmse": rmse,
+        "nrmse": rmse / span if span > 0 else float("nan"),
+        "ise": float(np.sum(e ** 2) * result.dt),
+        "rtf": float(result.steps * result.dt / result.wall_time) if result.wall_time > 0 else float("inf"),
+        "solve_time_median_ms": float(np.median(result.solve_time) * 1e3),
+        "solve_time_p99_ms": float(np.percentile(result.solve_time, 99) * 1e3),
+        "solver_failures": result.failures,
+        "steps": result.steps,
+    }
+
+
+def constraint_violation(result: ClosedLoopResult) -> dict:
+    """Largest violation of the input bounds and of the slew limit over a run (0 when they hold).
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+
+    Returns
+    -------
+    dict
+        ``{"bounds": V, "slew": V}``.
+    """
+    u = result.u
+    moves = np.abs(np.diff(u, axis=0))
+    return {
+        "bounds": float(max(0.0, np.max(result.u_low - u), np.max(u - result.u_high))),
+        "slew": float(max(0.0, np.max(moves) - result.du_max)) if np.isfinite(result.du_max) else 0.0,
+    }
+
+
+def objective(result: ClosedLoopResult, config: nmpc.NMPCConfig = nmpc.NMPCConfig()) -> float:
+    r"""The NMPC's stage cost summed over a closed-loop run (true levels).
+
+    :math:`\sum_k \|h_k - r_k\|_Q^2 + \|u_k\|_R^2 + \|\Delta u_k\|_{R_d}^2`:
+    it scores any controller by the criterion the NMPC is designed for,
+    which is how :func:`quadtank.pid.tune_dpid` picks the PID baseline.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+    config : NMPCConfig
+        The weights ``q`` (on h1 and h2), ``r`` and ``rd``; Table IV by default.
+
+    Returns
+    -------
+    float
+        The summed cost.
+    """
+    q = np.asarray(config.q, dtype=float)[:2]
+    e = result.h[:, :2] - result.r[:, :2]
+    du = np.diff(result.u, axis=0)
+    return float(np.sum(q * e ** 2) + config.r * np.sum(result.u ** 2) + config.rd * np.sum(du ** 2))
+
+
+_ARRAYS = ("t", "r", "h", "y", "h_est", "u", "v", "solve_time", "success", "status")
+
+
+def save(result: ClosedLoopResult, path) -> None:
+    """Write a run to ``path`` (``.npz``) atomically: a partial file never replaces a good one.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+    path : str or os.PathLike
+        File to write.
+    """
+    payload = {f.name: getattr(result, f.name) for f in fields(result)}
+    payload["status"] = np.asarray(result.status, dtype=str)
+    payload["format"] = np.array(FORMAT)
+    with atomic_write(path) as fh:
+        np.savez(fh, **{k: np.asarray(v) for k, v in payload.items()})
+
+
+def load(path) -> ClosedLoopResult:
+    """Read a run written by :func:`save` (no pickles: ``allow_pickle=False``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File written by :func:`save`.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The run.
+    """
+    with np.load(os.fspath(path), allow_pickle=False) as f:
+        if "format" not in f or str(f["format"]) != FORMAT:
+            raise ValueError(f"path: {path} is not a quadtank closed-loop result")
+        kwargs = {}
+        for fl in fields(ClosedLoopResult):
+            value = f[fl.name]
+            if fl.name in _ARRAYS:
+                kwargs[fl.name] = value
+            elif fl.name in ("controller", "scenario"):
+                kwargs[fl.name] = str(value)
+            elif fl.name == "seed":
+                kwargs[fl.name] = int(value)
+            else:
+                kwargs[fl.name] = float(value)
+    return ClosedLoopResult(**kwargs)

@@ -1,0 +1,145 @@
+r"""The simulator of Sections V-F and V-G: plant, sensors, estimator and a controller in closed loop.
+
+At every sample :math:`t_k = k\,\Delta t` (:math:`\Delta t` = 0.2 s):
+
+1. the sensors read :math:`y_k = \max(h_k + w_k, 0)`, :math:`w_k \sim N(0, 0.1^2)`;
+2. the estimator (the plant EKF by default) updates :math:`\hat h_k` from
+   :math:`y_k` and the input it commanded over the last sample;
+3. the controller picks :math:`u_k` from :math:`\hat h_k`, :math:`u_{k-1}`
+   and the reference;
+4. the pumps receive :math:`v_k = \mathrm{clip}(u_k + n_k, 0, 6)`,
+   :math:`n_k \sim N(0, 0.15^2)`, held over the sample (zero-order hold),
+   and the nonlinear plant is integrated by RK4 with 0.01 s substeps.
+
+All noise is drawn up front from one seed, so every controller meets the
+same noise sequence for the same seed (common random numbers), and the same
+seed always gives the same run.
+
+The controller is anything with the members of
+:class:`quadtank.roles.Controller`; :mod:`quadtank.controllers` builds the
+book's by name. The result is a :class:`quadtank.results.ClosedLoopResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import estimation, plant, references, settings, signals
+from ._checks import as_finite_array, non_negative, positive
+from .results import ClosedLoopResult
+from .roles import Controller
+
+__all__ = ["LoopConfig", "run"]
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Closed-loop settings (Sections V-F, V-G)."""
+
+    duration: float = 1500.0  # simulated time [s]
+    dt: float = 0.2  # sampling period [s]
+    sigma_y: float = 0.1  # sensor noise standard deviation [cm]
+    sigma_u: float = 0.15  # actuator noise standard deviation [V]
+    h0: tuple = plant.P_MINUS.h  # initial levels [cm]
+    u0: tuple = plant.P_MINUS.v  # input applied before t = 0 [V]
+    estimator: str = "ekf"  # "ekf" (plant EKF), "random_walk" (the paper's filter) or "none"
+    u_low: float = 0.0  # pump voltage range [V]
+    u_high: float = 6.0  # pump voltage range [V]
+
+    def __post_init__(self):
+        positive(self.duration, "duration")
+        positive(self.dt, "dt")
+        for name in ("sigma_y", "sigma_u"):
+            non_negative(getattr(self, name), name)
+        h0 = as_finite_array(self.h0, "h0", last=4)
+        if h0.shape != (4,) or np.any(h0 < 0):
+            raise ValueError(f"h0 must be four non-negative levels, got {self.h0!r}")
+        u0 = as_finite_array(self.u0, "u0", last=2)
+        if u0.shape != (2,):
+            raise ValueError(f"u0 must have two entries, got {self.u0!r}")
+        if self.estimator not in estimation.ESTIMATORS:
+            raise ValueError(f"estimator must be one of {tuple(estimation.ESTIMATORS)}, got {self.estimator!r}")
+
+    @property
+    def n_steps(self) -> int:
+        """Samples in a run."""
+        return int(round(self.duration / self.dt))
+
+
+def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
+        params: plant.QuadTankParams = plant.MINIMUM_PHASE, scenario: str = "", progress: bool | None = None,
+        ) -> ClosedLoopResult:
+    """Simulate ``controller`` against the nonlinear plant.
+
+    Parameters
+    ----------
+    controller : Controller
+        Anything with the members of :class:`quadtank.roles.Controller`.
+    reference : callable
+        ``r(t) -> (len(t), 2)`` set-points [cm] (see :mod:`quadtank.references`).
+    config : LoopConfig
+        Duration, period, noise, initial state, estimator and input range.
+    seed : int
+        Seed of every noise draw of the run.
+    params : QuadTankParams
+        The plant.
+    scenario : str
+        Name recorded with the result.
+    progress : bool, optional
+        Progress bar; on by default unless ``TQDM_DISABLE`` or fast mode is set.
+
+    Returns
+    -------
+    ClosedLoopResult
+        Every logged series of the run.
+    """
+    if not isinstance(controller, Controller):
+        raise ValueError(f"controller must have the members of quadtank.roles.Controller "
+                         f"(name, dt, preview, du_max, reset, control), got {type(controller).__name__}")
+    if not np.isclose(controller.dt, config.dt):
+        raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
+    n, dt = config.n_steps, config.dt
+    rng = signals.make_rng(seed)
+    noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
+    noise_u = rng.normal(0.0, config.sigma_u, (n, 2)) if config.sigma_u > 0 else np.zeros((n, 2))
+    preview = int(controller.preview)
+    r_grid = references.evaluate(reference, dt * np.arange(n + preview + 1))
+    step = plant.step_function(params, dt)
+
+    t = dt * np.arange(n)
+    H = np.empty((n, 4)); Y = np.empty((n, 4)); X = np.empty((n, 4))  # noqa: E702
+    U = np.empty((n, 2)); V = np.empty((n, 2))  # noqa: E702
+    solve_time = np.empty(n); success = np.ones(n, dtype=bool); status = []  # noqa: E702
+    h = np.asarray(config.h0, dtype=float).copy()
+    u_prev = np.asarray(config.u0, dtype=float).copy()
+    controller.reset(h, u_prev)
+    show = not settings.progress_disabled() if progress is None else progress
+    bar = tqdm(total=n, desc=f"{controller.name} {scenario}".strip(), unit="step", disable=not show, mininterval=1.0)
+    start = time.perf_counter()
+    y = np.maximum(h + noise_y[0], 0.0)
+    estimator = estimation.make_estimator(config.estimator, y, dt, params)  # starts at the first reading
+    x = estimator.x.copy()
+    for k in range(n):
+        if k:
+            y = np.maximum(h + noise_y[k], 0.0)
+            x = estimator.step(y, u_prev)
+        d = controller.control(x, u_prev, r_grid[k: k + 1 + preview])
+        u = np.asarray(d.u, dtype=float).reshape(2)
+        v = np.clip(u + noise_u[k], config.u_low, config.u_high)
+        H[k], Y[k], X[k], U[k], V[k] = h, y, x, u, v
+        solve_time[k] = d.solve_time
+        success[k] = d.success
+        status.append(d.status)
+        h = np.asarray(step(h, v)).ravel()
+        u_prev = u
+        if (k + 1) % 250 == 0 or k == n - 1:
+            bar.update(k + 1 - bar.n)
+    wall = time.perf_counter() - start
+    bar.close()
+    return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
+                            wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high,
+                            float(getattr(controller, "du_max", float("inf"))))

@@ -1,0 +1,183 @@
+"""Paper-scale regression checks of the book, on what its chapters computed in the last build.
+
+``scripts/book.sh`` executes every chapter at paper scale and each chapter's
+:class:`quadtank.report.Findings` writes what it glued to
+``$QUADTANK_FINDINGS/<chapter>.json``. These tests read those files and check
+
+- the statements the chapters' prose makes (which model beats which, what
+  reproduces the paper, which constraint holds), and
+- every figure against the stored reference ``tests/reference/findings.json``
+  with a tolerance, timings excepted.
+
+``scripts/test.sh`` runs them after the build; on their own they need
+``QUADTANK_FINDINGS`` pointing at a paper-scale build's findings.
+"""
+
+import json
+import math
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+FOLDER = os.environ.get("QUADTANK_FINDINGS")
+if not FOLDER:
+    pytest.skip("QUADTANK_FINDINGS is not set: build the book (scripts/book.sh) and point it at _build/findings",
+                allow_module_level=True)
+
+REFERENCE = Path(__file__).parent / "reference" / "findings.json"
+CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics")
+#: Keys that measure this machine's speed, not the book's results: never compared to the reference.
+TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|speedup|speed-|vs-paper|n-cores|batch-ran)")
+#: Table columns that measure this machine's speed.
+TIMING_COLUMNS = re.compile(r"RTF|solve")
+RTOL = 0.02  # relative tolerance of a reproduced figure
+ATOL = 2e-4  # absolute tolerance, for figures near zero (at the last printed digit of most cells)
+
+
+@pytest.fixture(scope="module")
+def book():
+    out = {}
+    for chapter in CHAPTERS:
+        path = Path(FOLDER) / f"{chapter}.json"
+        assert path.exists(), f"{path} is missing: the {chapter} chapter did not run at paper scale"
+        out[chapter] = json.loads(path.read_text())
+    return out
+
+
+def num(value) -> float:
+    """A glued cell as a number ('diverged' is inf)."""
+    if isinstance(value, str) and value.strip() == "diverged":
+        return math.inf
+    return float(value)
+
+
+def nums(text: str) -> list:
+    """Every number in a glued phrase such as '0.203, 0.155, 0.077, 0.058'."""
+    return [float(x) for x in re.findall(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", text)]
+
+
+# ----- theory and plant --------------------------------------------------------------------------
+def test_theory_examples(book):
+    f = book["theory"]
+    assert float(f["edmd-err"]) < 1e-10 and f["edmd-w-err"] < 1e-8  # EDMD recovers the exact Koopman subspace
+    assert f["toy-bil-err"] < 1e-10 < f["toy-lin-err"]  # bilinear lift exact, linear lift cannot be
+    assert num(f["pinn-beyond-1"]) < 0.1 < 1.0 < num(f["pinn-beyond-0"])  # the residual extrapolates
+
+
+def test_plant_facts(book):
+    f = book["plant"]
+    assert f["zeros-closed-form-err"] < 1e-9 and f["mp-consistent"] == "yes"
+    assert f["v-12-14-err"] < 1e-8
+    assert f["sim-error"] < 1e-6 and f["sim-min-level"] >= 0.0
+    raw, rw, ekf = ([f[f"err-{k}-{i}"] for i in range(1, 5)] for k in ("raw", "rw", "ekf"))
+    assert rw[0] > raw[0]  # the random-walk filter's lag on h1
+    assert all(e < 0.5 * r and e < 0.05 for e, r in zip(ekf, rw))
+
+
+# ----- identification ---------------------------------------------------------------------------
+def test_table_iii_reproduces_the_paper(book):
+    f = book["identification"]
+    assert f["n-obs"] == 32  # Table II
+    assert f["pinn-beats"] == "below"  # PINN one-step RMSE at or below the paper's on every tank
+    assert num(f["p3-bk-min-vaf"]) >= 99.0 and num(f["p3-pinn-min-vaf"]) >= 99.0
+    # reproduction of the Koopman row: smoothed estimates and the study's settings ...
+    assert f["rts-tuned-beats"] == "h1, h2, h3, h4" and num(f["p3-rts-tuned-min-vaf"]) >= 99.0
+    assert f["rts-pinn-beats"] == "h1, h2, h3, h4" and num(f["p3-rts-pinn-min-vaf"]) >= 99.0
+    # ... and not with the paper's causal filter
+    assert f["tuned-beats"] != "h1, h2, h3, h4"
+    assert f["rts-over-rw-max"] < 0.5
+    assert f["oracle-free-max"] < 0.05
+
+
+def test_hold_out_statements(book):
+    f = book["identification"]
+    assert num(f["h3-ekf-tuned-min-vaf"]) >= 99.0  # out of sample with the EKF
+    assert num(f["h3-rw-tuned-min-vaf"]) < 99.0  # and not with the paper's filter
+    assert f["tuned-free-ekf"] < 0.5 * f["baseline-free-ekf-min"]
+
+
+# ----- NMPC ---------------------------------------------------------------------------------------
+def test_closed_loop_on_seed_0(book):
+    f = book["nmpc"]
+    assert f["bounds-violation-max"] == 0.0 and f["slew-violation-max"] <= 1e-12
+    assert f["failures"] == 0
+    assert num(f["steps-bilinear_koopman-ratio"]) <= 1.05 and num(f["steps-pinn-ratio"]) <= 1.10
+    for name in ("bilinear_koopman", "pinn"):
+        assert num(f[f"sine-{name}-rmse"]) <= 0.0955 and num(f[f"sine-{name}-ratio"]) <= 2.0
+    assert num(f["steps-dpid-rmse"]) > 1.3 * max(num(f["steps-bilinear_koopman-rmse"]), num(f["steps-pinn-rmse"]))
+    assert f["tau-book-over-best"] <= 1.02  # the book's DPID time constant is the sweep's best, within 2 %
+
+
+def test_converged_solves_and_estimators(book):
+    f = book["nmpc"]
+    assert f["conv-rmse-gap"] < 0.005 and num(f["conv-du"]) < 0.05 and f["conv-fail"] == 0
+    e = lambda est, scenario, name: num(f[f"est-{est}-{scenario}-{name}"])  # noqa: E731
+    assert e("random_walk", "sine", "oracle") > 3 * e("ekf", "sine", "oracle")
+    for name in ("bilinear_koopman", "linearization", "oracle"):
+        assert e("none", "sine", name) < 1.25 * e("ekf", "sine", name)
+    assert e("none", "sine", "dpid") > 3 * e("ekf", "sine", "dpid")
+
+
+def test_horizon_statements(book):
+    f = book["nmpc"]
+    h = lambda n_p, n_c: num(f[f"hor-{n_p}-{n_c}-rmse"])  # noqa: E731
+    assert abs(h(25, 3) - h(25, 1)) < 0.01  # move blocking costs nothing
+    assert h(50, 1) < h(25, 1) < h(10, 1)  # a longer prediction horizon helps on the steps
+    assert num(f["hor-sine-10-rmse"]) < num(f["sine-dpid-rmse"]) < num(f["sine-bilinear_koopman-rmse"])
+    assert num(f["hor-sine-10-var"]) > 1.5
+
+
+# ----- statistics ---------------------------------------------------------------------------------
+def test_statistics_statements(book):
+    f = book["statistics"]
+    assert f["steps-koopman-dpid-verdict"] == "yes" and f["steps-pinn-dpid-verdict"] == "yes"
+    assert num(f["steps-koopman-oracle-ratio"]) < 1.05 and num(f["sine-koopman-oracle-ratio"]) < 1.05
+    assert num(f["steps-speed-ratio"]) > 2.0 and num(f["sine-speed-ratio"]) > 2.0
+    paper = {"steps": {"bilinear_koopman": 0.4403, "pinn": 0.4528}, "sine": {"bilinear_koopman": 0.0955, "pinn": 0.0955}}
+    for scenario, rows in paper.items():
+        for name, value in rows.items():
+            assert num(f[f"{scenario}-{name}-rmse-mean"]) < value
+    bands = [num(f[f"steps-{name}-band"]) for name in ("dpid", "pinn", "bilinear_koopman")]
+    assert max(bands) < 1.1 * min(bands)
+    assert num(f["chatter-pinn"]) > 2 * num(f["chatter-koopman"])
+    assert f["failures"] == 0
+
+
+# ----- every figure against the stored reference ---------------------------------------------------
+def _close(a, b) -> bool:
+    try:
+        x, y = num(a), num(b)
+    except (TypeError, ValueError):
+        if isinstance(a, str) and isinstance(b, str) and nums(a) and len(nums(a)) == len(nums(b)):
+            return re.sub(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", "#", a) == re.sub(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", "#", b) \
+                and all(_close(p, q) for p, q in zip(nums(a), nums(b)))
+        return a == b
+    if math.isinf(x) or math.isinf(y):
+        return x == y
+    return math.isclose(x, y, rel_tol=RTOL, abs_tol=ATOL)
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_figures_match_the_stored_reference(book, chapter):
+    assert REFERENCE.exists(), f"{REFERENCE} is missing"
+    reference = json.loads(REFERENCE.read_text())[chapter]
+    found = book[chapter]
+    missing = sorted(set(reference) - set(found))
+    assert not missing, f"{chapter}: figures no longer computed: {missing[:10]}"
+    wrong = []
+    for key, ref in reference.items():
+        if TIMING.search(key):
+            continue
+        got = found[key]
+        if key.startswith("table:"):
+            keep = [j for j, c in enumerate(ref["columns"]) if not TIMING_COLUMNS.search(c)]
+            pairs = [(f"{key}[{i}][{ref['columns'][j]}]", gr[j], rr[j])
+                     for i, (gr, rr) in enumerate(zip(got["rows"], ref["rows"])) for j in keep]
+            if len(got["rows"]) != len(ref["rows"]) or got["columns"] != ref["columns"]:
+                wrong.append((key, "shape or columns differ", ""))
+        else:
+            pairs = [(key, got, ref)]
+        wrong += [(k, g, r) for k, g, r in pairs if not _close(g, r)]
+    assert not wrong, f"{chapter}: {len(wrong)} figures moved from the reference, e.g. {wrong[:8]}"

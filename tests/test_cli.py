@@ -1,0 +1,106 @@
+"""The command line, python -m quadtank (quadtank.__main__)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import optuna
+import pytest
+
+from quadtank import (
+    cache,
+    dataset,
+    results,
+    signals,
+)
+from quadtank.__main__ import main
+
+
+def test_cli_writes_dataset(tmp_path, capsys):
+    out = tmp_path / "data.csv"
+    assert main(["data", "--out", str(out), "--seed", "3"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["samples"] == 100001 and report["seed"] == 3
+    d = dataset.IdentificationData.from_csv(out)
+    np.testing.assert_allclose(d.v_cmd[0], signals.make_rng(3).uniform(0, 6, 2), rtol=1e-9)
+
+
+
+def test_cli_rejects_bad_seed(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "quadtank", "data", "--out", str(tmp_path / "x.csv"), "--seed", "-1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "seed" in r.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+
+def test_cli_identify_prints_table_iii_json(capsys):
+    assert main(["identify", "--fast", "--json", "--seed", "3"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_observables"] == 32 and out["protocol"] == "paper"
+    assert set(out["models"]) >= {"bilinear_koopman", "linear_koopman", "linearization", "pinn"}
+    assert set(out["models"]["pinn"]) == {"h1", "h2", "h3", "h4"}
+    assert set(out["depths"]) == {"one_step", "horizon", "free_run"}
+    assert out["headline_depth"]["pinn"] == "one_step_training"
+
+
+
+def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'cli.db'}"
+    assert main(["identify", "--fast", "--json", "--seed", "3", "--filter", "rts", "--koopman-trials", "2",
+                 "--storage", storage]) == 0
+    out = json.loads(capsys.readouterr().out)
+    study = optuna.load_study(study_name=optuna.get_all_study_names(storage)[0], storage=storage)
+    assert len(study.trials) == 2 and out["filter"] == "rts"
+    assert out["koopman"]["m"] == study.best_params["m"] and out["koopman"]["alpha"] == study.best_params["alpha"]
+    assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) != 0
+    assert "koopman-trials must be non-negative" in capsys.readouterr().err
+
+
+
+def test_cli_reports_bad_arguments_cleanly():
+    proc = subprocess.run([sys.executable, "-m", "quadtank", "identify", "--protocol", "bogus"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+
+def test_cli_control_prints_table_v_metrics(capsys):
+    assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "100", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solver_failures", "steps"):
+        assert key in out
+    assert out["steps"] == 500 and out["solver_failures"] == 0
+    assert main(["control", "--controller", "dpid", "--scenario", "sine", "--duration", "-5", "--json"]) == 2
+
+
+
+def test_cli_control_with_an_identified_model_in_fast_mode(capsys, tmp_path, monkeypatch):
+    """The whole path: fast record, Optuna-tuned Koopman settings, fit, NMPC, closed loop, saved run."""
+
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+    path = tmp_path / "run.npz"
+    assert main(["control", "--controller", "bilinear_koopman", "--scenario", "sine", "--fast", "--json",
+                 "--save", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["steps"] == 300 and out["solver_failures"] == 0 and out["mode"] == "rti"
+    assert out["constraint_violation"]["bounds"] == 0.0 and out["constraint_violation"]["slew"] <= 1e-12
+    res = results.load(path)
+    assert results.performance(res)["rmse"] == pytest.approx(out["rmse"])
+
+
+
+def test_cli_batch_prints_table_v(capsys, tmp_path):
+    import json
+
+    from quadtank.__main__ import main
+
+    assert main(["batch", "--scenario", "sine", "--seeds", "3", "--controllers", "dpid", "--duration", "40",
+                 "--dir", str(tmp_path), "--jobs", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    row = out["controllers"]["dpid"]
+    for metric in ("rmse", "nrmse", "ise", "rtf"):
+        assert set(row[metric]) == {"mean", "std", "ci99", "values"} and len(row[metric]["values"]) == 3
+        assert row[metric]["ci99"][0] <= row[metric]["mean"] <= row[metric]["ci99"][1]
+    assert main(["batch", "--scenario", "sine", "--seeds", "1", "--controllers", "dpid", "--json"]) == 2

@@ -1,0 +1,35 @@
+"""Closed-loop references of Section V-G (quadtank.references)."""
+
+
+import numpy as np
+import pytest
+
+from quadtank import references
+
+
+# ----- references ---------------------------------------------------------------
+def test_step_cascade_is_section_v_g():
+    t = np.arange(5) * 200.0 + 100.0
+    np.testing.assert_array_equal(references.step_cascade(t)[:, 0], [12, 15, 10, 14, 16])
+    np.testing.assert_array_equal(references.step_cascade(t)[:, 1], [16, 14, 10, 15, 12])
+    np.testing.assert_array_equal(references.step_cascade([199.9, 200.0])[:, 0], [12, 15])
+
+
+
+def test_sinusoid_is_section_v_g():
+    t = np.linspace(0, 1500, 7)
+    np.testing.assert_allclose(references.sinusoid(t), np.column_stack([12 + 3 * np.sin(2 * np.pi * t / 400)] * 2))
+
+
+
+def test_references_are_checked():
+    with pytest.raises(ValueError, match="levels"):
+        references.Steps(levels=(12.0, 13.0))
+    with pytest.raises(ValueError, match="period"):
+        references.Sinusoid(period=0.0)
+    with pytest.raises(ValueError, match="scenario"):
+        references.scenario("ramp")
+    with pytest.raises(ValueError, match="shape"):
+        references.evaluate(lambda t: np.zeros((len(t), 3)), np.arange(4.0))
+    with pytest.raises(ValueError, match="finite"):
+        references.evaluate(lambda t: np.full((len(t), 2), np.nan), np.arange(4.0))

@@ -1,0 +1,44 @@
+"""Closed-loop results: Table V's metrics, save and load (quadtank.results)."""
+
+import os
+
+import numpy as np
+import pytest
+
+from quadtank import controllers, references, results, simulator
+
+SHORT = simulator.LoopConfig(duration=120.0)
+
+
+def test_performance_uses_table_v_arithmetic():
+    n = 100
+    t = 0.2 * np.arange(n)
+    r = np.column_stack([np.where(t < 10, 10.0, 16.0), np.full(n, 12.0)])
+    h = np.zeros((n, 4))
+    h[:, :2] = r + np.column_stack([np.full(n, 0.3), np.full(n, -0.4)])
+    res = results.ClosedLoopResult(t, r, h, h, h, np.ones((n, 2)), np.ones((n, 2)), np.full(n, 1e-3),
+                                       np.ones(n, bool), np.array(["ok"] * n), wall_time=0.5)
+    perf = results.performance(res)
+    rmse = np.sqrt((0.09 + 0.16) / 2)
+    assert perf["rmse"] == pytest.approx(rmse)
+    assert perf["nrmse"] == pytest.approx(rmse / 6.0)  # Table V: 0.4403 / 6 = 0.0734
+    assert perf["ise"] == pytest.approx(n * (0.09 + 0.16) * 0.2)
+    assert perf["rtf"] == pytest.approx(n * 0.2 / 0.5)
+    assert perf["solve_time_median_ms"] == pytest.approx(1.0)
+    assert (perf["solver_failures"], perf["steps"]) == (0, 100)
+
+
+
+def test_results_are_saved_atomically_and_load_without_pickles(tmp_path, fitted):
+    res = simulator.run(controllers.make_controller("dpid"), references.sinusoid, SHORT, seed=2, scenario="sine")
+    path = tmp_path / "run.npz"
+    results.save(res, path)
+    assert sorted(os.listdir(tmp_path)) == ["run.npz"]
+    back = results.load(path)
+    np.testing.assert_array_equal(back.h, res.h)
+    np.testing.assert_array_equal(back.status, res.status)
+    assert (back.controller, back.scenario, back.seed) == ("dpid", "sine", 2)
+    assert results.performance(back) == results.performance(res)
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a quadtank"):
+        results.load(tmp_path / "other.npz")

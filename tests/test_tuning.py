@@ -1,0 +1,40 @@
+"""Optuna studies of the Koopman and PINN settings (quadtank.tuning)."""
+
+
+import optuna
+
+from quadtank import identification, pinn, tuning
+
+TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iterations=5, learning_rate=1e-2)
+
+
+def test_koopman_study_starts_from_table_ii_and_resumes(data, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    h_est = identification.estimate(data, "random_walk")
+    study = tuning.tune_koopman(data, h_est, n_trials=3, storage=storage)
+    assert study.trials[0].params == {"m": 8, "sigma": 20.0, "alpha": 8.8e-7}
+    # an interrupted or repeated run only adds the missing trials
+    again = tuning.tune_koopman(data, h_est, n_trials=5, storage=storage)
+    assert again.study_name == study.study_name
+    complete = [t for t in again.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 5
+    same = tuning.tune_koopman(data, h_est, n_trials=5, storage=storage)
+    assert len(same.trials) == len(again.trials)
+    cfg = tuning.koopman_config(again)
+    assert cfg.m == again.best_params["m"]
+    # the objective never looks beyond the training window
+    tampered = h_est.copy()
+    tampered[data.t > data.split + 1e-9] = 0.0
+    other = tuning.tune_koopman(data, tampered, n_trials=1, storage=storage)
+    assert other.study_name == study.study_name
+
+
+
+def test_pinn_study_runs_with_a_short_schedule(data, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'pinn.db'}"
+    h_est = identification.estimate(data, "random_walk")
+    setup = identification.Setup(pinn=TINY)
+    study = tuning.tune_pinn(data, h_est, n_trials=2, setup=setup, adam_epochs=10, lbfgs_iterations=2, storage=storage)
+    assert len(study.trials) == 2 and study.trials[0].params["width"] == 16
+    cfg = tuning.pinn_config(study, TINY)
+    assert cfg.adam_epochs == TINY.adam_epochs
