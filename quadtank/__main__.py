@@ -19,15 +19,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 from dataclasses import asdict, replace
 
-from . import dataset
+from . import __version__, dataset
+from ._checks import terminate_on_sigterm, writable_path
 from .batch import BATCH_CONTROLLERS
 from .controllers import CONTROLLER_NAMES
 
 
 def _data(args) -> int:
+    writable_path(args.out, "--out")
     config = dataset.ExcitationConfig(seed=args.seed)
     data = dataset.generate(config)
     data.to_csv(args.out)
@@ -55,6 +58,21 @@ def _setup(args):
     return dataset.generate(config), (setup.fast() if args.fast else setup)
 
 
+def _diverged(headline: dict, spectra: dict) -> dict:
+    """Models whose headline prediction diverged, each with the reason."""
+    out = {}
+    for name, tanks in headline.items():
+        bad = [t for t, sc in tanks.items() if sc.get("diverged")]
+        if not bad:
+            continue
+        reason = f"the free run left the finite range on {', '.join(bad)}"
+        if name == "bilinear_koopman" and spectra.get("worst_spectral_radius", 0.0) >= 1.0:
+            reason += (f": the lifted operator is unstable (spectral radius up to {spectra['worst_spectral_radius']:.4f} "
+                       "over the input box); try --koopman-trials or --filter ekf")
+        out[name] = reason
+    return out
+
+
 def _identify(args) -> int:
     from . import identification
 
@@ -67,9 +85,9 @@ def _identify(args) -> int:
 
         # the study scores candidates on 2000-2500 s after fitting on 0-2000 s, whatever the protocol
         study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, storage=args.storage,
-                                    progress=not args.json)
+                                    progress=None)
         setup = replace(setup, koopman=tuning.koopman_config(study))
-    ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=not args.json)
+    ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=None)
     res = identification.evaluate(ident, data)
     keep = ("rmse", "mae", "nrmse", "vaf")
     pick = lambda table: {m: {t: {k: s[k] for k in keep} for t, s in tanks.items()} for m, tanks in table.items()}  # noqa: E731
@@ -85,6 +103,7 @@ def _identify(args) -> int:
         "headline_depth": res["headline_depth"],
         "depths": {d: pick(table) for d, table in res["depths"].items()},
         "fit_seconds": ident.timings,
+        "diverged": _diverged(res["headline"], spectra),
     }
     if args.json:
         print(json.dumps(_finite(out)))
@@ -104,36 +123,62 @@ def _tune(args) -> int:
     h_est = identification.estimate(data, setup.filter)
     if args.model == "koopman":
         study = tuning.tune_koopman(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                    seed=args.seed, progress=not args.json)
+                                    seed=args.seed, progress=None)
     else:
         kw = dict(adam_epochs=40, lbfgs_iterations=10) if args.fast else {}
         study = tuning.tune_pinn(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                 seed=args.seed, progress=not args.json, **kw)
+                                 seed=args.seed, progress=None, **kw)
+    from .tuning import PENALTY
+
     complete = [t for t in study.trials if t.value is not None]
-    out = {"study": study.study_name, "trials": len(complete), "best_value": study.best_value,
-           "best_params": study.best_params, "first_trial": {"params": complete[0].params, "value": complete[0].value}}
+    diverged = study.best_value >= PENALTY
+    out = {"study": study.study_name, "trials": len(complete), "best_value": None if diverged else study.best_value,
+           "best_params": None if diverged else study.best_params,
+           "first_trial": {"params": complete[0].params, "value": complete[0].value},
+           "diverged": (f"every one of the {len(complete)} trials ran away in its free run (objective at the "
+                        f"{PENALTY:g} cm penalty): no setting is usable on this record") if diverged else None}
     print(json.dumps(_finite(out)) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0
 
 
-def _control(args) -> int:
-    from . import controllers, nmpc, pipeline, references, results, simulator
+def _duration(args, simulator) -> float:
+    """``--duration``, or the default (60 s in fast mode): 0 is a value, not "unset"."""
+    if args.duration is not None:
+        return args.duration
+    return 60.0 if args.fast else simulator.LoopConfig.duration
 
-    if args.duration is not None and args.duration <= 0:
-        raise ValueError(f"duration must be positive, got {args.duration}")
-    loop = simulator.LoopConfig(estimator=args.estimator,
-                                duration=args.duration or (60.0 if args.fast else simulator.LoopConfig.duration))
+
+def _models_for(names, args):
+    """Only the models the requested controllers need, said up front (on stderr)."""
+    from . import controllers, pipeline
+
+    needed = [n for n in names if controllers.REGISTRY[n].needs_model]
+    if not needed:
+        return None
+    work = []
+    if {"bilinear_koopman", "linear_koopman"} & set(needed):
+        work.append("a Koopman study (40 trials, about a minute, read back once stored)")
+    if "pinn" in needed:
+        work.append("a PINN (about 2-4 minutes on 2 cores the first time, then cached)")
+    if work:
+        print(f"building {', '.join(needed)}: " + " and ".join(work), file=sys.stderr)
+    data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
+    return pipeline.control_models(dataset.generate(data_config), fast=args.fast, names=needed,
+                                   progress=None)
+
+
+def _control(args) -> int:
+    from . import controllers, nmpc, references, results, signals, simulator
+
+    signals.make_rng(args.seed)  # every argument is checked before any model is built
+    if args.save is not None:
+        writable_path(args.save, "--save")
+    loop = simulator.LoopConfig(estimator=args.estimator, duration=_duration(args, simulator))
     config = nmpc.NMPCConfig(mode=args.mode)
-    fitted = None
-    if controllers.REGISTRY[args.controller].needs_model:
-        data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
-        fitted = pipeline.control_models(dataset.generate(data_config), fast=args.fast,
-                                         progress=False if args.json else None)
+    fitted = _models_for([args.controller], args)
     ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt)
     result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
-                           progress=not args.json)
-    if args.save:
-        results.save(result, args.save)
+                           progress=None)
     perf = results.performance(result)
     keys = ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solve_time_p99_ms", "solver_failures", "steps")
     out = {k: perf[k] for k in keys}
@@ -144,23 +189,28 @@ def _control(args) -> int:
         print(json.dumps(_finite(out)))
     else:
         print("\n".join(f"{k}: {v}" for k, v in out.items()))
+    if args.save is not None:
+        try:  # the metrics are printed first: a failed save loses nothing but the file
+            results.save(result, args.save)
+        except OSError as exc:
+            raise ValueError(f"--save: cannot write {args.save} ({exc.strerror})") from None
     return 0
 
 
 def _batch(args) -> int:
-    from . import batch, controllers, pipeline, simulator
+    from . import batch, simulator
 
     if args.seeds < 2:
         raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
-    names = tuple(args.controllers)
-    loop = simulator.LoopConfig(duration=args.duration or (60.0 if args.fast else simulator.LoopConfig.duration))
-    fitted = None
-    if any(controllers.REGISTRY[c].needs_model for c in names):
-        data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
-        fitted = pipeline.control_models(dataset.generate(data_config), fast=args.fast,
-                                         progress=False if args.json else None)
+    if args.seeds > batch.MAX_SEEDS:
+        raise ValueError(f"seeds must be at most {batch.MAX_SEEDS}, got {args.seeds}")
+    if args.jobs is not None and not 1 <= args.jobs <= batch.MAX_JOBS:
+        raise ValueError(f"jobs must be between 1 and {batch.MAX_JOBS}, got {args.jobs}")
+    names = tuple(dict.fromkeys(args.controllers))
+    loop = simulator.LoopConfig(duration=_duration(args, simulator))
+    fitted = _models_for(names, args)
     out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          n_jobs=args.jobs, progress=not args.json)
+                          n_jobs=args.jobs, progress=None)
     table = batch.summarize(out)
     result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
               "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
@@ -190,8 +240,12 @@ def main(argv=None) -> int:
     int
         Exit status: 0, or 2 for a rejected argument.
     """
-    parser = argparse.ArgumentParser(prog="python -m quadtank", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="quadtank", description="Identification and NMPC of the quadruple-tank "
+                                     "process: the command line of the quadtank book (also python -m quadtank).",
+                                     epilog="Every command checks its arguments before it starts; a rejected one "
+                                     "ends with exit status 2 and a one-line message.")
+    parser.add_argument("--version", action="version", version=f"quadtank {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("data", help="write the identification dataset (Section V-B) as CSV")
     p.add_argument("--out", required=True, help="CSV file to write")
     p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="MT19937 seed (default 100)")
@@ -205,7 +259,8 @@ def main(argv=None) -> int:
         p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser("identify", help="fit and score the surrogates (Table III)")
-    p.add_argument("--protocol", choices=("paper", "holdout"), default="paper")
+    p.add_argument("--protocol", choices=("paper", "holdout"), default="paper",
+                   help="paper: fit on the whole record, as the paper's code; holdout: fit on 0-2500 s, score after")
     p.add_argument("--no-cache", action="store_true", help="retrain the PINN even if a cached one exists")
     p.add_argument("--koopman-trials", type=int, default=0, metavar="N",
                    help="tune the Koopman settings with an N-trial Optuna study first (default 0: Table II)")
@@ -214,16 +269,18 @@ def main(argv=None) -> int:
     p.set_defaults(func=_identify)
 
     p = sub.add_parser("tune", help="run or resume an Optuna study")
-    p.add_argument("--model", choices=("koopman", "pinn"), required=True)
+    p.add_argument("--model", choices=("koopman", "pinn"), required=True, help="which settings to tune")
     p.add_argument("--trials", type=int, default=40, help="completed trials the study should hold")
     p.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite in the cache folder)")
-    p.add_argument("--study-name", default=None)
+    p.add_argument("--study-name", default=None,
+                   help="name of the study (default: one from a hash of the model, data and settings)")
     common(p)
     p.set_defaults(func=_tune)
 
     p = sub.add_parser("control", help="run a closed-loop scenario (Table V's metrics)")
-    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES)
-    p.add_argument("--scenario", required=True, choices=("steps", "sine"))
+    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, help="the controller")
+    p.add_argument("--scenario", required=True, choices=("steps", "sine"),
+                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G)")
     p.add_argument("--seed", type=int, default=0, help="seed of the loop's noise (default 0)")
     p.add_argument("--estimator", choices=("ekf", "random_walk", "none"), default="ekf",
                    help="what the controller sees (default: the plant EKF)")
@@ -235,9 +292,11 @@ def main(argv=None) -> int:
     p.set_defaults(func=_control)
 
     p = sub.add_parser("batch", help="run or resume a multi-seed batch (Table V)")
-    p.add_argument("--scenario", required=True, choices=("steps", "sine"))
+    p.add_argument("--scenario", required=True, choices=("steps", "sine"),
+                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
-    p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES)
+    p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES,
+                   help=f"controllers to run (default: {' '.join(BATCH_CONTROLLERS)})")
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
     p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")
@@ -245,12 +304,16 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_batch)
     args = parser.parse_args(argv)
+    previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
     try:
         return args.func(args)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
-if __name__ == "__main__":
+
+if __name__ == "__main__":  # pragma: no cover - the console script and python -m both land in main()
     sys.exit(main())

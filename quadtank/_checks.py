@@ -12,12 +12,13 @@ import contextlib
 import hashlib
 import json
 import os
+import signal
 import tempfile
 
 import numpy as np
 
 __all__ = ["as_finite_array", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
-           "content_hash", "nearest_index"]
+           "sweep_temporaries", "terminate_on_sigterm", "writable_path", "content_hash", "describe", "nearest_index"]
 
 
 def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
@@ -195,9 +196,12 @@ def atomic_write(path, mode: str = "wb"):
 
     A reader never sees a partial file: the data appear under ``path`` only
     once the block has finished without an exception. On any exception
-    (``KeyboardInterrupt`` included) the temporary file is removed. The
-    folder is created if needed; the file gets the usual permissions of a
-    new file (the umask applies).
+    (``KeyboardInterrupt`` included, and SIGTERM in the command line, which
+    turns it into ``SystemExit``) the temporary file is removed. A process
+    killed outright leaves a hidden ``.<name>.<pid>.<random>.tmp`` behind;
+    :func:`sweep_temporaries` removes it on the next run. The folder is
+    created if needed; the file gets the usual permissions of a new file
+    (the umask applies).
 
     Parameters
     ----------
@@ -222,11 +226,13 @@ def atomic_write(path, mode: str = "wb"):
     """
     if mode not in ("wb", "w"):
         raise ValueError(f"mode must be 'wb' or 'w', got {mode!r}")
-    path = os.fspath(path)
+    path = writable_path(path, "path")
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
+    tmp = None
     try:
+        with _uninterrupted():  # a SIGTERM now is raised once the name below is kept, never in between
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.{os.getpid()}.", suffix=".tmp")
         with os.fdopen(fd, mode, **({"newline": ""} if mode == "w" else {})) as fh:
             yield fh
         umask = os.umask(0)
@@ -234,8 +240,119 @@ def atomic_write(path, mode: str = "wb"):
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+
+
+_CRITICAL = 0  # depth of the sections a SIGTERM must not interrupt
+_PENDING = []  # a SIGTERM that arrived inside one
+
+
+@contextlib.contextmanager
+def _uninterrupted():
+    global _CRITICAL
+    _CRITICAL += 1
+    try:
+        yield
+    finally:
+        _CRITICAL -= 1
+    if _PENDING and not _CRITICAL:
+        raise SystemExit(128 + _PENDING.pop())
+
+
+def terminate_on_sigterm():
+    """Turn SIGTERM into ``SystemExit(143)``, so every ``finally`` runs: temporary files go, workers stop.
+
+    Inside the few instructions where :func:`atomic_write` creates its
+    temporary file and keeps its name, the exit waits until the name is
+    kept. Call it from the main thread (the command line does).
+
+    Returns
+    -------
+    object
+        The previous handler, for :func:`signal.signal`.
+    """
+    def handler(signum, frame):
+        if _CRITICAL:
+            _PENDING.append(signum)
+            return
+        raise SystemExit(128 + signum)
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def sweep_temporaries(folder) -> int:
+    """Remove the temporary files :func:`atomic_write` left in ``folder`` for processes that no longer run.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        Folder to sweep (nothing happens if it does not exist).
+
+    Returns
+    -------
+    int
+        How many files were removed.
+    """
+    import re
+
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        return 0
+    removed = 0
+    for name in os.listdir(folder):
+        m = re.fullmatch(r"\..+\.(\d+)\.[^.]+\.tmp", name)
+        if not m or _alive(int(m.group(1))):
+            continue
+        try:
+            os.unlink(os.path.join(folder, name))
+            removed += 1
+        except FileNotFoundError:
+            pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def writable_path(path, name: str) -> str:
+    """Check, before any long work, that a file can be written at ``path``; ``ValueError`` naming ``name`` if not.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write later.
+    name : str
+        The option or argument that gave it.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    path = os.fspath(path)
+    if not path:
+        raise ValueError(f"{name} must be a file name, got an empty string")
+    if os.path.isdir(path) or path.endswith(os.sep):
+        raise ValueError(f"{name}: {path} is a directory, not a file")
+    folder = os.path.dirname(os.path.abspath(path))
+    existing = folder
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise ValueError(f"{name}: cannot create {folder}: {existing} is a file")
+    if not os.access(existing, os.W_OK | os.X_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise ValueError(f"{name}: {path} is not writable")
+    return path
 
 
 def content_hash(*arrays, **settings) -> str:
@@ -267,6 +384,66 @@ def content_hash(*arrays, **settings) -> str:
         digest.update(a.tobytes())
     digest.update(json.dumps(settings, sort_keys=True, default=str).encode())
     return digest.hexdigest()[:16]
+
+
+def describe(obj, _depth: int = 0):
+    """A JSON-ready description of everything an object holds, for :func:`content_hash`.
+
+    Arrays become their shape and a hash of their bytes, dataclasses and
+    plain objects their fields (private ``_`` attributes left out: caches),
+    functions their name and compiled code. A class may list attributes that
+    do not change what it computes (a training history) in ``describe_skip``.
+    Two objects that predict alike
+    but were built differently may describe differently; two that describe
+    alike hold the same numbers.
+
+    Parameters
+    ----------
+    obj : object
+        A model, a settings dataclass, an array, a number...
+    _depth : int
+        Nesting level reached (internal; deep structures are refused).
+
+    Returns
+    -------
+    object
+        Nested lists, dicts, strings and numbers.
+
+    Examples
+    --------
+    >>> describe({"a": 1.0, "b": (2, "x")})
+    {'a': '1.0', 'b': [2, 'x']}
+    """
+    import dataclasses
+    import types
+
+    if _depth > 12:
+        raise ValueError("obj: nested too deeply to describe")
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, float):
+        return repr(obj)
+    if isinstance(obj, (np.integer, np.floating)):
+        return repr(obj.item())
+    if isinstance(obj, np.ndarray):
+        a = np.ascontiguousarray(obj)
+        return {"array": list(a.shape), "dtype": str(a.dtype), "sha": hashlib.sha256(a.tobytes()).hexdigest()[:16]}
+    if isinstance(obj, (list, tuple)):
+        return [describe(v, _depth + 1) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): describe(v, _depth + 1) for k, v in sorted(obj.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(obj, (types.FunctionType, types.MethodType)):
+        code = getattr(obj, "__code__", None)
+        return {"function": getattr(obj, "__qualname__", repr(obj)),
+                "code": hashlib.sha256(code.co_code + repr(code.co_consts).encode()).hexdigest()[:16] if code else ""}
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+        return {"type": type(obj).__qualname__, "fields": describe(fields, _depth + 1)}
+    if hasattr(obj, "__dict__"):
+        skip = set(getattr(type(obj), "describe_skip", ()))
+        state = {k: v for k, v in vars(obj).items() if not k.startswith("_") and k not in skip}
+        return {"type": f"{type(obj).__module__}.{type(obj).__qualname__}", "state": describe(state, _depth + 1)}
+    return {"type": type(obj).__qualname__, "repr": repr(obj)}
 
 
 def nearest_index(t, time_s: float) -> int:

@@ -20,20 +20,24 @@ its workers).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import time
-from dataclasses import asdict
 
 import joblib
 import numpy as np
 from tqdm.auto import tqdm
 
 from . import cache, nmpc, references, results, settings, simulator, stats
+from ._checks import content_hash, describe, non_negative_int, positive_int, sweep_temporaries
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
-__all__ = ["run_batch", "summarize", "bands", "METRICS", "BATCH_CONTROLLERS", "run_name"]
+__all__ = ["run_batch", "run_key", "summarize", "bands", "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS",
+           "MAX_JOBS"]
+
+#: Most seeds one batch may run.
+MAX_SEEDS = 10_000
+#: Most parallel workers (a process each).
+MAX_JOBS = 64
 
 #: The metrics Table V reports.
 METRICS = ("rmse", "nrmse", "ise", "rtf")
@@ -62,29 +66,52 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
 
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
-         config: nmpc.NMPCConfig, path: str) -> dict:
-    """Worker: build the controller, run the loop, write the run, return its metrics."""
+         config: nmpc.NMPCConfig, path: str, request: str) -> dict:
+    """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
     ctrl = make_controller(controller, fitted, config, loop.dt)
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
+    res.request = request
     results.save(res, path)
     return results.performance(res)
 
 
+def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
+            config: nmpc.NMPCConfig) -> str:
+    """A hash of everything one run depends on: the controller, its model, scenario, seed, loop and NMPC settings.
+
+    The model is described whole (:func:`quadtank._checks.describe`): its
+    matrices or weights, its plant parameters and operating point, its
+    dictionary. A run on disk is reused only when its stored key equals the
+    requested one.
+
+    Parameters
+    ----------
+    controller : str
+        Controller name.
+    model : Model or None
+        Its model (None for the DPID).
+    scenario : str
+        Scenario name.
+    seed : int
+        Noise seed.
+    loop : LoopConfig
+        Closed-loop settings (duration, noise, estimator, bounds...).
+    config : NMPCConfig
+        NMPC settings (the DPID takes its bounds and slew limit from them).
+
+    Returns
+    -------
+    str
+        The key.
+    """
+    return content_hash(controller=controller, model=describe(model), scenario=scenario, seed=int(seed),
+                        loop=describe(loop), nmpc=describe(config), version=cache.VERSION)
+
+
 def _key(fitted: dict | None, controllers, loop, config) -> str:
-    """A short hash of everything a run depends on besides its seed (the batch directory's name)."""
-    h = hashlib.sha256()
-    h.update(json.dumps({"loop": asdict(loop), "nmpc": asdict(config), "controllers": sorted(controllers)},
-                        sort_keys=True, default=str).encode())
-    for name in sorted(fitted or {}):
-        model = fitted[name]
-        for attr in ("A", "B", "C", "D", "weights", "biases", "x_low", "x_high", "dt"):
-            value = getattr(model, attr, None)
-            if value is None:
-                continue
-            for arr in (value if isinstance(value, list) else [value]):
-                h.update(np.ascontiguousarray(np.asarray(arr, dtype=float)).tobytes())
-        h.update(name.encode())
-    return h.hexdigest()[:16]
+    """A short hash of everything the batch's runs depend on besides scenario and seed (the default folder's name)."""
+    models = {name: describe((fitted or {}).get(name)) for name in sorted(controllers)}
+    return content_hash(models=models, loop=describe(loop), nmpc=describe(config), version=cache.VERSION)
 
 
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
@@ -127,25 +154,46 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     for name in names:
         if name not in REGISTRY:
             raise ValueError(f"controllers: unknown controller {name!r}; choose from {CONTROLLER_NAMES}")
-    seeds = [int(s) for s in seeds]
+    if isinstance(seeds, range):
+        if len(seeds) > MAX_SEEDS:
+            raise ValueError(f"seeds: at most {MAX_SEEDS} per batch, got {len(seeds)}")
+    seeds = list(seeds)
+    if len(seeds) > MAX_SEEDS:
+        raise ValueError(f"seeds: at most {MAX_SEEDS} per batch, got {len(seeds)}")
+    seeds = [non_negative_int(s, "seeds") for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    if n_jobs is not None and not 1 <= positive_int(n_jobs, "n_jobs") <= MAX_JOBS:
+        raise ValueError(f"n_jobs must be at most {MAX_JOBS} (one process each), got {n_jobs}")
+    for name in names:
+        if REGISTRY[name].needs_model and name not in (fitted or {}):
+            raise ValueError(f"fitted must hold a {name!r} model for that controller")
     if directory is None:
         directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config)))
     directory = os.fspath(directory)
-    os.makedirs(directory, exist_ok=True)
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"directory: cannot create {directory} ({exc.strerror})") from None
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"directory: {directory} is not writable")
+    sweep_temporaries(directory)  # what a killed earlier batch left half-written
 
     done, todo = {}, []
     for name in names:
+        model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
             path = os.path.join(directory, run_name(scenario, name, seed))
+            key = run_key(name, model, scenario, seed, loop, config)
             if os.path.exists(path):
                 try:
-                    done[name, seed] = results.performance(results.load(path))
-                    continue
-                except (ValueError, OSError, KeyError):  # a damaged file is run again
-                    os.remove(path)
-            todo.append((name, seed, path))
+                    stored = results.load(path)
+                    if stored.request == key:
+                        done[name, seed] = results.performance(stored)
+                        continue
+                except Exception:  # a damaged or foreign file is run again, never trusted  # noqa: BLE001
+                    pass
+            todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
     if todo:
@@ -153,10 +201,11 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         runner = joblib.Parallel(n_jobs=n_jobs or os.cpu_count() or 1, return_as="generator")
         order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
         todo = [todo[i] for i in order]
-        jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop, config, path)
-                for name, seed, path in todo]
+        jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
+                                     config, path, key)
+                for name, seed, path, key in todo]
         bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
-        for (name, seed, _), perf in zip(todo, runner(jobs)):
+        for (name, seed, _, _), perf in zip(todo, runner(jobs)):
             done[name, seed] = perf
             bar.update(1)
         bar.close()

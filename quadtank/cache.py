@@ -30,7 +30,12 @@ def cache_dir() -> Path:
         ``$QUADTANK_CACHE``, or ``~/.cache/quadtank``.
     """
     folder = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "quadtank")
-    folder.mkdir(parents=True, exist_ok=True)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{CACHE_ENV}: {folder} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{CACHE_ENV}: cannot create the cache folder {folder} ({exc.strerror})") from None
     return folder
 
 

@@ -13,6 +13,7 @@ order: the step levels, then the input noise, then the sensor noise.
 from __future__ import annotations
 
 import csv
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,7 +68,18 @@ class ExcitationConfig:
 
     @classmethod
     def fast(cls, **overrides) -> ExcitationConfig:
-        """A 600 s record for the notebook tests; never used for a quoted number."""
+        """A 600 s record for the notebook tests; never used for a quoted number.
+
+        Parameters
+        ----------
+        **overrides
+            Fields to set as well.
+
+        Returns
+        -------
+        ExcitationConfig
+            The settings.
+        """
         return cls(**{"duration": 600.0, "split": 300.0, **overrides})
 
 
@@ -88,13 +100,26 @@ class IdentificationData:
     split: float  # end of the training window [s]
 
     def __post_init__(self):
-        n = np.asarray(self.t).shape[0]
+        t = as_finite_array(self.t, "t")
+        if t.ndim != 1 or t.size < 2:
+            raise ValueError(f"t must be a 1-D time axis of at least two samples, got shape {t.shape}")
+        steps = np.diff(t)
+        if not np.all(steps > 0):
+            raise ValueError("t must increase from sample to sample (is the record in reverse order?)")
+        if np.ptp(steps) > 1e-6 * steps.mean():
+            raise ValueError(f"t must be a uniform grid, got steps from {steps.min():g} to {steps.max():g} s")
+        n = t.shape[0]
         for name, cols in (("v_cmd", 2), ("v", 2), ("h_true", 4), ("h", 4)):
             arr = as_finite_array(getattr(self, name), name, last=cols)
             if arr.shape != (n, cols):
                 raise ValueError(f"{name} must have shape ({n}, {cols}), got {arr.shape}")
+            if np.any(arr < 0):
+                raise ValueError(f"{name} must be non-negative (levels and voltages), got a minimum of {arr.min():g}")
             object.__setattr__(self, name, arr)
-        object.__setattr__(self, "t", as_finite_array(self.t, "t"))
+        object.__setattr__(self, "t", t)
+        split = float(self.split)
+        if not np.isfinite(split) or not t[0] <= split <= t[-1]:
+            raise ValueError(f"split must lie inside the record [{t[0]:g}, {t[-1]:g}] s, got {self.split!r}")
 
     @property
     def dt(self) -> float:
@@ -189,12 +214,32 @@ class IdentificationData:
         IdentificationData
             The record.
         """
-        with open(path, newline="") as fh:
-            header = tuple(next(csv.reader(fh)))
-        if header != COLUMNS:
-            raise ValueError(f"path: expected columns {COLUMNS}, got {header}")
-        a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        return cls(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:9], a[:, 9:13], split)
+        try:
+            with open(path, newline="") as fh:
+                rows = list(csv.reader(fh))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"path: cannot read {path}: {exc}") from None
+        if not rows or tuple(rows[0]) != COLUMNS:
+            raise ValueError(f"path: {path} is not an identification record: expected the columns "
+                             f"{','.join(COLUMNS)}, got {','.join(rows[0]) if rows else 'an empty file'}")
+        body = rows[1:]
+        for i, row in enumerate(body, start=2):
+            if len(row) != len(COLUMNS):
+                raise ValueError(f"path: {path} line {i} has {len(row)} of {len(COLUMNS)} columns (truncated?)")
+        try:
+            a = np.array(body, dtype=float).reshape(-1, len(COLUMNS))
+        except ValueError:
+            raise ValueError(f"path: {path} holds a value that is not a number") from None
+        if a.shape[0] < 2:
+            raise ValueError(f"path: {path} holds {a.shape[0]} samples; a record needs at least two")
+        try:
+            data = cls(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:9], a[:, 9:13], a[0, 0])
+        except ValueError as exc:
+            raise ValueError(f"path: {path}: {exc}") from None
+        if not a[0, 0] < split < a[-1, 0]:
+            raise ValueError(f"split: {split:g} s must lie strictly inside the record of {path} "
+                             f"({a[0, 0]:g} to {a[-1, 0]:g} s)")
+        return dataclasses.replace(data, split=float(split))
 
 
 def generate(config: ExcitationConfig = ExcitationConfig(),

@@ -176,7 +176,13 @@ class PlantEKF(ExtendedKalmanFilter):
         self.R = np.eye(4) * r
 
     def predict_x(self, u=0):
-        """Propagate the mean through the plant model and set ``F`` to its Jacobian."""
+        """Propagate the mean through the plant model and set ``F`` to its Jacobian.
+
+        Parameters
+        ----------
+        u : array_like, shape (2,)
+            Voltages held over the last period [V].
+        """
         x = self.x[:, 0]
         x_next, jac = self._predict_fn(x, u)
         lin = self._predict_fn(np.maximum(x, JACOBIAN_FLOOR), u)[1] if np.any(x < JACOBIAN_FLOOR) else jac
@@ -187,6 +193,18 @@ class PlantEKF(ExtendedKalmanFilter):
         """Predict with the inputs ``u`` applied over the last period, then update with ``z``.
 
         Returns the posterior level estimate, shape (4,).
+
+        Parameters
+        ----------
+        z : array_like, shape (4,)
+            Measured levels [cm].
+        u : array_like, shape (2,)
+            Voltages commanded over the last period [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            The posterior estimate [cm].
         """
         z = as_finite_array(z, "z", last=4).reshape(4, 1)
         u = as_finite_array(u, "u", last=2).reshape(2)
@@ -216,8 +234,19 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
         Measured levels [cm].
     v : array_like, shape (n, 2)
         Inputs the filter believes were applied [V] (the commanded ones).
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+        The filter's plant model.
+    q, r : float
+        Process and measurement noise variances.
     progress : bool, optional
-        Show a progress bar; by default on, except in tests and fast mode.
+        Show a progress bar; by default on, unless fast mode or ``TQDM_DISABLE`` is set.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 4)
+        Filtered estimates [cm].
     """
     z = as_finite_array(z, "z", last=4)
     v = as_finite_array(v, "v", last=2)
@@ -267,6 +296,21 @@ class LoopEKF:
     (by default 0.05 s each: the model error is then below 1e-8 cm per
     sample, far below the filter's process noise).
 
+    Parameters
+    ----------
+    x0 : array_like, shape (4,)
+        Initial estimate [cm], e.g. the first measurement.
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+        The filter's plant model.
+    q, r : float
+        Process and measurement noise variances.
+    p0 : float, optional
+        Initial variance; ``r`` by default.
+    substeps : int, optional
+        RK4 substeps of the filter's model.
+
     Examples
     --------
     >>> est = LoopEKF(plant.P_MINUS.h, dt=0.2)
@@ -287,8 +331,21 @@ class LoopEKF:
         self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))
 
     def step(self, z, u) -> np.ndarray:
-        """Predict with ``u`` (held over the last period), update with ``z``; returns the estimate."""
-        packed = np.concatenate([self.x, self.P.ravel(order="F"), z, u])
+        """Predict with ``u`` (held over the last period), update with ``z``; returns the estimate.
+
+        Parameters
+        ----------
+        z : array_like, shape (4,)
+            Measured levels [cm].
+        u : array_like, shape (2,)
+            Voltages commanded over the last period [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            The estimate [cm].
+        """
+        packed = np.concatenate([self.x, self.P.ravel(order="F"), _measurement(z), _input(u)])
         out = np.asarray(self._fn.call([packed])[0]).ravel()
         self.x = out[:4]
         self.P = out[4:].reshape(4, 4, order="F")
@@ -296,7 +353,19 @@ class LoopEKF:
 
 
 class LoopRandomWalk:
-    """The paper's per-channel random-walk Kalman filter, step by step (as :func:`random_walk_filter`)."""
+    """The paper's per-channel random-walk Kalman filter, step by step (as :func:`random_walk_filter`).
+
+    Parameters
+    ----------
+    x0 : array_like, shape (4,)
+        First measurement [cm].
+    dt : float, optional
+        Sampling period [s] (unused: the filter has no model).
+    params : QuadTankParams, optional
+        Unused, for a common signature.
+    q, r : float
+        Process and measurement noise variances.
+    """
 
     name = "random_walk"
 
@@ -307,15 +376,40 @@ class LoopRandomWalk:
         self.step(self.x)  # as random_walk_filter: start at x0 with variance r, then update with x0
 
     def step(self, z, u=None) -> np.ndarray:
+        """Update with the measurement ``z`` (the input is not used).
+
+        Parameters
+        ----------
+        z : array_like, shape (4,)
+            Measured levels [cm].
+        u : array_like, optional
+            Input over the last period (unused).
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            The estimate [cm].
+        """
+        z = _measurement(z)
         P = self.P + self.q
         K = P / (P + self.r)
-        self.x = self.x + K * (np.asarray(z, dtype=float) - self.x)
+        self.x = self.x + K * (z - self.x)
         self.P = (1 - K) * P
         return self.x.copy()
 
 
 class LoopRaw:
-    """No filter: the controller sees the raw measurements."""
+    """No filter: the controller sees the raw measurements.
+
+    Parameters
+    ----------
+    x0 : array_like, shape (4,)
+        First measurement [cm].
+    dt : float, optional
+        Unused, for a common signature.
+    params : QuadTankParams, optional
+        Unused, for a common signature.
+    """
 
     name = "none"
 
@@ -323,15 +417,62 @@ class LoopRaw:
         self.x = as_finite_array(x0, "x0", last=4).reshape(4).copy()
 
     def step(self, z, u=None) -> np.ndarray:
-        self.x = np.asarray(z, dtype=float).copy()
+        """The measurement itself.
+
+        Parameters
+        ----------
+        z : array_like, shape (4,)
+            Measured levels [cm].
+        u : array_like, optional
+            Input over the last period (unused).
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            ``z``.
+        """
+        self.x = _measurement(z).copy()
         return self.x.copy()
+
+
+def _measurement(z) -> np.ndarray:
+    """Four finite levels, or a ``ValueError`` naming ``z``: a NaN reading never becomes an estimate."""
+    z = np.asarray(z, dtype=float)
+    if z.shape != (4,) or not np.all(np.isfinite(z)):
+        z = as_finite_array(z, "z", last=4).reshape(4)
+    return z
+
+
+def _input(u) -> np.ndarray:
+    """Two finite voltages, or a ``ValueError`` naming ``u``."""
+    u = np.asarray(u, dtype=float)
+    if u.shape != (2,) or not np.all(np.isfinite(u)):
+        u = as_finite_array(u, "u", last=2).reshape(2)
+    return u
 
 
 ESTIMATORS = {"ekf": LoopEKF, "random_walk": LoopRandomWalk, "none": LoopRaw}
 
 
 def make_estimator(name: str, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE):
-    """A closed-loop estimator by name: ``"ekf"``, ``"random_walk"`` or ``"none"``."""
+    """A closed-loop estimator by name: ``"ekf"``, ``"random_walk"`` or ``"none"``.
+
+    Parameters
+    ----------
+    name : {"ekf", "random_walk", "none"}
+        The estimator.
+    x0 : array_like, shape (4,)
+        First measurement [cm].
+    dt : float
+        Sampling period [s].
+    params : QuadTankParams
+        The EKF's plant model.
+
+    Returns
+    -------
+    LoopEKF, LoopRandomWalk or LoopRaw
+        The estimator.
+    """
     if name not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {tuple(ESTIMATORS)}, got {name!r}")
     return ESTIMATORS[name](x0, dt, params)

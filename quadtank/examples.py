@@ -34,13 +34,36 @@ def slow_manifold(x, mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
 
     :math:`\psi = (x_1, x_2, x_1^2)` spans a Koopman-invariant subspace:
     :math:`\psi(x^+) = K \psi(x)` exactly (:func:`slow_manifold_koopman`).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 2)
+        States.
+    mu, lam : float
+        The map's eigenvalues.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        The next states.
     """
     x = np.asarray(x, dtype=float)
     return np.stack([mu * x[..., 0], lam * x[..., 1] + (mu ** 2 - lam) * x[..., 0] ** 2], axis=-1)
 
 
 def slow_manifold_koopman(mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
-    """The exact Koopman matrix of :func:`slow_manifold` on ``(x1, x2, x1^2)``; eigenvalues mu, lam, mu^2."""
+    """The exact Koopman matrix of :func:`slow_manifold` on ``(x1, x2, x1^2)``; eigenvalues mu, lam, mu^2.
+
+    Parameters
+    ----------
+    mu, lam : float
+        The map's eigenvalues.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        The matrix.
+    """
     return np.array([[mu, 0.0, 0.0], [0.0, lam, mu ** 2 - lam], [0.0, 0.0, mu ** 2]])
 
 
@@ -51,6 +74,18 @@ def edmd(psi_x, psi_y, alpha: float = 0.0) -> np.ndarray:
     ``K`` of shape ``(p, p)``; its eigenvalues approximate Koopman
     eigenvalues, and a left eigenvector ``w`` gives the eigenfunction
     :math:`\varphi(x) = w^\top \psi(x)`.
+
+    Parameters
+    ----------
+    psi_x, psi_y : array_like, shape (n, p)
+        Lifted snapshots and their successors.
+    alpha : float
+        Ridge penalty.
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, p)
+        :math:`K`.
 
     Examples
     --------
@@ -71,6 +106,22 @@ def control_affine_toy(n: int = 400, seed: int = 0, a: float = 0.7, b: float = 0
     The input gain depends on the state, as a pump's effect on a level
     depends on the level through the outflow. Returns ``(x, u)`` with
     shapes ``(n + 1,)`` and ``(n,)``.
+
+    Parameters
+    ----------
+    n : int
+        Samples of the input.
+    seed : int
+        Seed of the input draws.
+    a, b, c : float
+        The system's coefficients.
+
+    Returns
+    -------
+    x : numpy.ndarray, shape (n + 1,)
+        States.
+    u : numpy.ndarray, shape (n,)
+        Inputs.
     """
     rng = signals.make_rng(seed)
     u = rng.uniform(0.0, 1.0, n)
@@ -112,6 +163,34 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
     automatic differentiation. Time and level are scaled by ``t_end`` and
     ``h0``. With ``w_phys = 0`` it is a plain regression and cannot
     extrapolate past the data; with the residual it can.
+
+    Parameters
+    ----------
+    w_phys : float
+        Weight of the ODE residual.
+    h0 : float
+        Initial level [cm].
+    v : float
+        Pump voltage [V].
+    t_end : float
+        End of the simulated draining [s].
+    t_data_end : float
+        End of the training data [s].
+    n_data : int
+        Training points.
+    noise : float
+        Their noise standard deviation [cm].
+    epochs : int
+        Adam iterations.
+    seed : int
+        Seed of the noise and the weights.
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    OneTankResult
+        The prediction, the data and the residual.
     """
     import torch
 

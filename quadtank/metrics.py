@@ -38,6 +38,20 @@ def _pair(y, y_hat):
 def rmse(y, y_hat, axis=0):
     """Root-mean-square error.
 
+    Parameters
+    ----------
+    y : array_like
+        Reference values.
+    y_hat : array_like
+        Predictions, same shape.
+    axis : int or None
+        Axis to average over.
+
+    Returns
+    -------
+    numpy.ndarray or float
+        The RMSE.
+
     Examples
     --------
     >>> float(rmse([0.0, 0.0, 0.0, 0.0], [1.0, -1.0, 1.0, -1.0]))
@@ -50,6 +64,20 @@ def rmse(y, y_hat, axis=0):
 def mae(y, y_hat, axis=0):
     """Mean absolute error.
 
+    Parameters
+    ----------
+    y : array_like
+        Reference values.
+    y_hat : array_like
+        Predictions, same shape.
+    axis : int or None
+        Axis to average over.
+
+    Returns
+    -------
+    numpy.ndarray or float
+        The MAE.
+
     Examples
     --------
     >>> float(mae([1.0, 2.0, 3.0], [2.0, 2.0, 1.0]))
@@ -61,6 +89,20 @@ def mae(y, y_hat, axis=0):
 
 def nrmse(y, y_hat, axis=0):
     """RMSE divided by the range ``max(y) - min(y)``.
+
+    Parameters
+    ----------
+    y : array_like
+        Reference values.
+    y_hat : array_like
+        Predictions, same shape.
+    axis : int or None
+        Axis to average over.
+
+    Returns
+    -------
+    numpy.ndarray or float
+        The NRMSE.
 
     Raises
     ------
@@ -83,6 +125,20 @@ def vaf(y, y_hat, axis=0):
     """Variance accounted for, in percent: ``(1 - var(y - y_hat) / var(y)) * 100``.
 
     A constant offset does not lower VAF; only the variance of the error does.
+
+    Parameters
+    ----------
+    y : array_like
+        Reference values.
+    y_hat : array_like
+        Predictions, same shape.
+    axis : int or None
+        Axis to average over.
+
+    Returns
+    -------
+    numpy.ndarray or float
+        The VAF [%].
 
     Examples
     --------

@@ -292,9 +292,11 @@ class PlantModel(Model):
         self.name = name
 
     def step(self, z, u):
+        """Levels after one period: :func:`quadtank.plant.rk4`."""
         return plant.rk4(check_state(z, "z", 4), check_state(u, "u", 2), self.dt, self.params, self.substeps)
 
     def casadi_step(self, z, u):
+        """Symbolic levels after one period: :func:`quadtank.plant.step_function`."""
         return plant.step_function(self.params, self.dt, self.substeps)(z, u)
 
 
@@ -324,9 +326,11 @@ class LinearizedModel(Model):
         self.name = name
 
     def step(self, z, u):
+        """Levels after one period of the linearisation."""
         return self.lin.step(check_state(z, "z", 4), check_state(u, "u", 2))
 
     def casadi_step(self, z, u):
+        """Symbolic levels after one period of the linearisation."""
         L = self.lin
         return L.h0 + ca.mtimes(L.A, z - L.h0) + ca.mtimes(L.B, u - L.v0) + L.d
 
@@ -356,23 +360,29 @@ class ComposedModel(Model):
         self.name = f"{inner.name}_x{self.n}"
 
     def lift(self, h):
+        """The inner model's lift."""
         return self.inner.lift(h)
 
     def output(self, z):
+        """The inner model's output."""
         return self.inner.output(z)
 
     def casadi_lift(self, h):
+        """The inner model's symbolic lift."""
         return self.inner.casadi_lift(h)
 
     def casadi_output(self, z):
+        """The inner model's symbolic output."""
         return self.inner.casadi_output(z)
 
     def step(self, z, u):
+        """``n`` inner steps with the input held."""
         for _ in range(self.n):
             z = self.inner.step(z, u)
         return z
 
     def casadi_step(self, z, u):
+        """``n`` symbolic inner steps with the input held."""
         F = self.inner.casadi_function()
         for _ in range(self.n):
             z = F(z, u)

@@ -54,10 +54,11 @@ from ._checks import as_finite_array, non_negative, positive, positive_int
 from .casadi_tools import jit_options, scratch_directory, silenced_stdout
 from .models import Model
 
-__all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS"]
+__all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS", "MAX_HORIZON"]
 
 MODES = ("rti", "converged")
 BOUND_TOL = 1e-8  # bound violation a returned plan may have before it is rejected [V]
+MAX_HORIZON = 600  # longest prediction horizon the NMPC builds (2 min at 0.2 s) [steps]
 HESSIANS = ("gauss-newton", "exact")
 
 
@@ -83,6 +84,9 @@ class NMPCConfig:
     def __post_init__(self):
         for name in ("horizon", "control_horizon", "max_iter"):
             positive_int(getattr(self, name), name)
+        if self.horizon > MAX_HORIZON:
+            raise ValueError(f"horizon must be at most {MAX_HORIZON} steps (the problem is built symbolically), "
+                             f"got {self.horizon}")
         if self.control_horizon > self.horizon:
             raise ValueError(f"control_horizon must not exceed horizon ({self.horizon}), got {self.control_horizon}")
         q = np.asarray(self.q, dtype=float)
@@ -131,6 +135,7 @@ class NMPC:
         Any model with the shared CasADi step; its ``dt`` is the sampling
         period.
     config : NMPCConfig
+        Horizons, weights, bounds and solver settings.
 
     Examples
     --------
@@ -227,7 +232,13 @@ class NMPC:
         self._predict = ca.Function("predict", [x, p], [H])
 
     def reset(self, u_prev=None):
-        """Forget the previous plan (and its multipliers)."""
+        """Forget the previous plan (and its multipliers).
+
+        Parameters
+        ----------
+        u_prev : array_like, shape (2,), optional
+            Input to start the plan from [V].
+        """
         self._plan = None if u_prev is None else np.tile(self._clip(as_finite_array(u_prev, "u_prev", last=2)),
                                                           (self.config.control_horizon, 1))
         self._lam_x = None
@@ -355,14 +366,48 @@ class NMPC:
         return bool(stats.get("success", False)) or status in ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small")
 
     def predict(self, h, plan, u_prev, reference=None) -> np.ndarray:
-        """Levels ``(N_p, 4)`` the model predicts for the moves ``plan`` ``(N_c, 2)``."""
+        """Levels ``(N_p, 4)`` the model predicts for the moves ``plan`` ``(N_c, 2)``.
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Level estimate [cm].
+        plan : array_like, shape (N_c, 2)
+            Free moves [V].
+        u_prev : array_like, shape (2,)
+            Input applied last [V].
+        reference : array_like, optional
+            Ignored by the prediction; zeros by default.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N_p, 4)
+            Predicted levels [cm].
+        """
         plan = as_finite_array(plan, "plan", last=2).reshape(self.config.control_horizon, 2)
         ref = np.zeros((self.config.horizon, 4)) if reference is None else reference
         p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), ref)
         return np.asarray(self._predict(plan.ravel(), p)).T
 
     def cost(self, h, plan, u_prev, reference) -> float:
-        """Objective :math:`J` of the moves ``plan`` (for tests and the chapter)."""
+        """Objective :math:`J` of the moves ``plan`` (for tests and the chapter).
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Level estimate [cm].
+        plan : array_like, shape (N_c, 2)
+            Free moves [V].
+        u_prev : array_like, shape (2,)
+            Input applied last [V].
+        reference : array_like, shape (N_p, 2)
+            References [cm].
+
+        Returns
+        -------
+        float
+            :math:`J`.
+        """
         plan = as_finite_array(plan, "plan", last=2).reshape(self.config.control_horizon, 2)
         p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), reference)
         return float(self._cost(plan.ravel(), p))

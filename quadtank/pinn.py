@@ -106,7 +106,18 @@ class PINNConfig:
 
     @classmethod
     def fast(cls, **overrides) -> PINNConfig:
-        """A short schedule for the notebook tests; never used for a quoted number."""
+        """A short schedule for the notebook tests; never used for a quoted number.
+
+        Parameters
+        ----------
+        **overrides
+            Fields to set as well.
+
+        Returns
+        -------
+        PINNConfig
+            The settings.
+        """
         return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
 
 
@@ -121,6 +132,13 @@ class TrainingHistory:
     lbfgs_iterations: int = 0
 
     def as_dict(self) -> dict:
+        """Plain dict of the history (for JSON).
+
+        Returns
+        -------
+        dict
+            The fields.
+        """
         return asdict(self)
 
 
@@ -143,9 +161,14 @@ class PINN(Model):
         RMS of the scaled training increments.
     dt : float
         Prediction period [s].
+    config : PINNConfig
+        The settings it was trained with.
+    history : TrainingHistory, optional
+        Its training losses.
     """
 
     name = "pinn"
+    describe_skip = ("history",)  # how long training took does not change the network
 
     casadi_graph = "MX"
 
@@ -167,7 +190,20 @@ class PINN(Model):
         self.history = history or TrainingHistory()
 
     def raw_step(self, z, u) -> np.ndarray:
-        """Network prediction before clipping (numpy)."""
+        """Network prediction before clipping (numpy).
+
+        Parameters
+        ----------
+        z : array_like, shape (..., 4)
+            Levels [cm].
+        u : array_like, shape (..., 2)
+            Inputs [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 4)
+            The unclipped prediction [cm].
+        """
         x = check_state(z, "z", 4)
         u = check_state(u, "u", 2)
         xs = (x - self.x_low) / (self.x_high - self.x_low)
@@ -180,9 +216,11 @@ class PINN(Model):
         return self.x_low + (xs + self.kappa * a) * (self.x_high - self.x_low)
 
     def step(self, z, u):
+        """The network's prediction, clipped to the training range."""
         return np.clip(self.raw_step(z, u), self.x_low, self.x_high)
 
     def casadi_step(self, z, u):
+        """Symbolic prediction, clipped to the training range."""
         xs = (z - self.x_low) / (self.x_high - self.x_low)
         us = (u - self.u_low) / (self.u_high - self.u_low)
         a = ca.vertcat(xs, us)
@@ -195,6 +233,7 @@ class PINN(Model):
 
     @property
     def n_parameters(self) -> int:
+        """Number of weights and biases."""
         return int(sum(w.size + b.size for w, b in zip(self.weights, self.biases)))
 
 
@@ -209,6 +248,24 @@ def physics_target(x, u, dt: float, params: plant.QuadTankParams = plant.MINIMUM
     ``"euler"``: :math:`x + \Delta t\, f(x, u)` (the paper's formula).
     ``"rk4"``: the plant's RK4 map with the substeps and clipping of
     :func:`quadtank.plant.step_function`.
+
+    Parameters
+    ----------
+    x : numpy.ndarray or torch.Tensor, shape (..., 4)
+        Levels [cm].
+    u : numpy.ndarray or torch.Tensor, shape (..., 2)
+        Inputs [V].
+    dt : float
+        Period [s].
+    params : QuadTankParams
+        The plant.
+    residual : {"rk4", "euler"}
+        The discretisation.
+
+    Returns
+    -------
+    numpy.ndarray or torch.Tensor
+        :math:`\Phi(x, u)`.
     """
     if residual not in RESIDUALS:
         raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
@@ -220,7 +277,26 @@ def physics_target(x, u, dt: float, params: plant.QuadTankParams = plant.MINIMUM
 
 def physics_residual(x, u, x_next, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
                      residual: str = "rk4") -> np.ndarray:
-    r"""Residual :math:`R_k = x_{k+1} - \Phi(x_k, u_k)` of a trajectory (numpy)."""
+    r"""Residual :math:`R_k = x_{k+1} - \Phi(x_k, u_k)` of a trajectory (numpy).
+
+    Parameters
+    ----------
+    x, x_next : array_like, shape (..., 4)
+        Levels and the levels one period later [cm].
+    u : array_like, shape (..., 2)
+        Inputs [V].
+    dt : float
+        Period [s].
+    params : QuadTankParams
+        The plant.
+    residual : {"rk4", "euler"}
+        The discretisation.
+
+    Returns
+    -------
+    numpy.ndarray
+        :math:`R_k` [cm].
+    """
     x = as_finite_array(x, "x", last=4)
     u = as_finite_array(u, "u", last=2)
     x_next = as_finite_array(x_next, "x_next", last=4)
@@ -253,6 +329,7 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
         Data samples per prediction. The training pairs are taken on the
         coarse grid ``h[0], h[stride], ...`` with block-averaged inputs.
     config : PINNConfig
+        Architecture, loss weights and schedule.
     params : QuadTankParams
         Plant parameters of the physics residual.
     progress : bool, optional
@@ -387,9 +464,15 @@ def load(path) -> PINN:
     PINN
         The network.
     """
-    payload = _torch().load(os.fspath(path), weights_only=True)
+    try:
+        payload = _torch().load(os.fspath(path), weights_only=True)
+    except Exception as exc:  # torch's own message may suggest unsafe loading: never pass it on
+        raise ValueError(f"path: {path} is not a readable quadtank PINN file ({type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != "quadtank-pinn-1":
         raise ValueError(f"path: {path} is not a quadtank PINN file")
+    missing = {"weights", "biases", "x_low", "x_high", "u_low", "u_high", "kappa", "dt", "config", "history"} - set(payload)
+    if missing:
+        raise ValueError(f"path: {path} is a damaged PINN file: it lacks {sorted(missing)}")
     history = TrainingHistory(**json.loads(payload["history"]))
     n = lambda t: t.numpy()  # noqa: E731
     return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]],

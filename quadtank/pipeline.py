@@ -75,7 +75,7 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
 
 def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
                    use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
-                   h_est=None, with_pinn: bool = True) -> dict:
+                   h_est=None, with_pinn: bool = True, names=None) -> dict:
     """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
 
     The oracle is the plant with ``oracle_substeps`` RK4 substeps per 0.2 s
@@ -100,17 +100,38 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         EKF estimates of ``data``.
     with_pinn : bool
         Train (or load) the PINN.
+    names : sequence of str, optional
+        Build only these models: the Koopman study runs only for a Koopman
+        model and the PINN trains only when asked for, so an oracle or
+        linearisation NMPC starts at once. All of them by default.
 
     Returns
     -------
     dict
         Models by name (:data:`quadtank.controllers.MODEL_NAMES`).
     """
+    from .controllers import MODEL_NAMES
+
+    wanted = set(MODEL_NAMES if names is None else names)
+    unknown = wanted - set(MODEL_NAMES)
+    if unknown:
+        raise ValueError(f"names: unknown models {sorted(unknown)}; choose from {MODEL_NAMES}")
+    if not with_pinn:
+        wanted.discard("pinn")
     data = dataset.generate() if data is None else data
-    h_est = identification.estimate(data, "ekf") if h_est is None else h_est
-    setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est) if setup is None else setup
-    ident = identification.fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None,
-                                      use_cache=use_cache, progress=progress, with_pinn=with_pinn)
-    fitted = dict(ident.models)
-    fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
+    if setup is None:
+        needs = wanted & {"bilinear_koopman", "linear_koopman", "pinn"}
+        h_est = identification.estimate(data, "ekf") if h_est is None and needs else h_est
+        if wanted & {"bilinear_koopman", "linear_koopman"}:
+            setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est)
+        else:  # no Koopman model asked for: no study
+            setup = Setup(protocol="holdout", filter="ekf")
+            setup = setup.fast() if fast else setup
+    fitted = {}
+    if wanted - {"oracle"}:
+        ident = identification.fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None,
+                                          use_cache=use_cache, progress=progress, with_pinn="pinn" in wanted)
+        fitted.update({name: m for name, m in ident.models.items() if name in wanted})
+    if "oracle" in wanted:
+        fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
     return fitted

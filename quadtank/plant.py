@@ -47,6 +47,7 @@ __all__ = [
     "dc_gain",
     "relative_gain",
     "MAX_SUBSTEP",
+    "MAX_SUBSTEPS",
     "substep_count",
     "step_function",
     "simulate",
@@ -212,7 +213,8 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
     - torch: ``h`` is a tensor ``(..., 4)`` and ``v`` ``(..., 2)``; returns a
       differentiable tensor, for the PINN physics loss.
 
-    Levels below 0 count as empty tanks (no outflow).
+    Levels below 0 count as empty tanks (no outflow). A NaN level or
+    voltage gives NaN rates in every backend: it never turns into a number.
 
     Parameters
     ----------
@@ -246,10 +248,7 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
         v = v if _is_casadi(v) else ca.DM(as_finite_array(v, "v", last=2).reshape(-1, 1))
         if h.shape != (4, 1) or v.shape != (2, 1):
             raise ValueError(f"h must be 4x1 and v 2x1, got {h.shape} and {v.shape}")
-        rates = _balances(
-            [h[i] for i in range(4)], [v[i] for i in range(2)], params,
-            ca.sqrt, lambda x: ca.fmax(x, 0),
-        )
+        rates = _balances([h[i] for i in range(4)], [v[i] for i in range(2)], params, ca.sqrt, _casadi_pos)
         return ca.vertcat(*rates)
     if _is_torch(h):
         import torch
@@ -301,6 +300,7 @@ def steady_state(v, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
     v : array_like, shape (..., 2)
         Non-negative pump voltages [V].
     params : QuadTankParams
+        The plant.
 
     Examples
     --------
@@ -335,6 +335,18 @@ def voltages_for_levels(h1: float, h2: float, params: QuadTankParams = MINIMUM_P
         = \begin{bmatrix}a_1\sqrt{2gh_1}\\ a_2\sqrt{2gh_2}\end{bmatrix},
 
     singular when :math:`\gamma_1 + \gamma_2 = 1`.
+
+    Parameters
+    ----------
+    h1, h2 : float
+        Wanted levels of the lower tanks [cm].
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    numpy.ndarray, shape (2,)
+        The voltages [V].
 
     Raises
     ------
@@ -386,6 +398,18 @@ class Linearization:
         """Discrete-time prediction of the next levels from ``h`` and ``v``.
 
         Only defined for a discretised linearisation.
+
+        Parameters
+        ----------
+        h : array_like, shape (..., 4)
+            Levels [cm].
+        v : array_like, shape (..., 2)
+            Voltages held over the step [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 4)
+            The levels one step later [cm].
         """
         if self.dt is None:
             raise ValueError("dt: step() needs a discretised linearisation; pass dt to linearize()")
@@ -413,6 +437,7 @@ def linearize(h0=P_MINUS.h, v0=None, params: QuadTankParams = MINIMUM_PHASE, dt:
     v0 : array_like, shape (2,), optional
         Operating voltages [V]; by default the ones holding ``h0[:2]``.
     params : QuadTankParams
+        The plant.
     dt : float, optional
         Sampling period [s] for the discretisation.
 
@@ -448,6 +473,16 @@ def transmission_zeros(lin: Linearization) -> np.ndarray:
     :math:`\left(\begin{smallmatrix}A & B\\ C & 0\end{smallmatrix}\right) - s
     \left(\begin{smallmatrix}I & 0\\ 0 & 0\end{smallmatrix}\right)`.
 
+    Parameters
+    ----------
+    lin : Linearization
+        A continuous-time linearisation (``dt=None``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The zeros [1/s], sorted by real part.
+
     Examples
     --------
     >>> z = transmission_zeros(linearize(P_MINUS.h, P_MINUS.v))
@@ -469,6 +504,18 @@ def zeros_closed_form(h0, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
     r"""Johansson's zeros, the roots of :math:`(1+T_3s)(1+T_4s) = \frac{(1-\gamma_1)(1-\gamma_2)}{\gamma_1\gamma_2}`.
 
     An independent check on :func:`transmission_zeros` (Johansson 2000, Eq. 4).
+
+    Parameters
+    ----------
+    h0 : array_like, shape (4,)
+        Operating levels [cm].
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    numpy.ndarray
+        The two zeros [1/s], sorted by real part.
     """
     h0 = as_finite_array(h0, "h0", last=4).reshape(4)
     p = params
@@ -480,6 +527,16 @@ def zeros_closed_form(h0, params: QuadTankParams = MINIMUM_PHASE) -> np.ndarray:
 
 def dc_gain(lin: Linearization) -> np.ndarray:
     r"""Steady-state gain :math:`G(0) = -C A^{-1} B` from v to (h1, h2) [cm/V].
+
+    Parameters
+    ----------
+    lin : Linearization
+        A continuous-time linearisation (``dt=None``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (2, 2)
+        The gain [cm/V].
 
     Examples
     --------
@@ -500,6 +557,16 @@ def relative_gain(params: QuadTankParams = MINIMUM_PHASE) -> float:
     the valves only (Johansson 2000). Negative means the diagonal pairing
     reverses sign when the other loop closes.
 
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    float
+        :math:`\lambda`.
+
     Examples
     --------
     >>> round(relative_gain(MINIMUM_PHASE), 3), round(relative_gain(NON_MINIMUM_PHASE), 3)
@@ -517,6 +584,16 @@ def is_minimum_phase(params: QuadTankParams = MINIMUM_PHASE) -> bool:
     At ``gamma1 + gamma2 = 1`` a zero sits at the origin, which is not
     minimum phase either.
 
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    bool
+        Whether both zeros lie in the open left half-plane.
+
     Examples
     --------
     >>> is_minimum_phase(MINIMUM_PHASE), is_minimum_phase(NON_MINIMUM_PHASE)
@@ -527,6 +604,8 @@ def is_minimum_phase(params: QuadTankParams = MINIMUM_PHASE) -> bool:
 
 #: Largest RK4 substep the simulator takes by default [s].
 MAX_SUBSTEP = 0.01
+#: Most RK4 substeps one step may take (each is part of one CasADi graph): 10 s at the default substep.
+MAX_SUBSTEPS = 1000
 
 
 def substep_count(dt: float, count: int | None = None) -> int:
@@ -549,9 +628,11 @@ def substep_count(dt: float, count: int | None = None) -> int:
     >>> substep_count(0.2), substep_count(0.2, 4)
     (20, 4)
     """
-    if count is None:
-        return max(1, int(np.ceil(positive(dt, "dt") / MAX_SUBSTEP - 1e-9)))
-    return positive_int(count, "substeps")
+    n = max(1, int(np.ceil(positive(dt, "dt") / MAX_SUBSTEP - 1e-9))) if count is None else positive_int(count, "substeps")
+    if n > MAX_SUBSTEPS:
+        raise ValueError(f"dt: a step of {dt:g} s would take {n} RK4 substeps; at most {MAX_SUBSTEPS} "
+                         f"(dt at most {MAX_SUBSTEPS * MAX_SUBSTEP:g} s, or fewer substeps)")
+    return n
 
 
 def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, substeps: int | None = None) -> ca.Function:
@@ -562,6 +643,20 @@ def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, subs
     substep the levels are clipped at zero, so a draining tank never goes
     negative. The result is an exact CasADi graph of :func:`derivatives`, so
     it can be differentiated, mapped (``.mapaccum``) or used inside an NMPC.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+    dt : float
+        Step length [s].
+    substeps : int, optional
+        RK4 substeps per step.
+
+    Returns
+    -------
+    casadi.Function
+        ``(h, v) -> h_next``.
 
     Examples
     --------
@@ -580,9 +675,14 @@ def _step_function(params: QuadTankParams, dt: float, substeps: int) -> ca.Funct
     return ca.Function("plant_step", [h, v], [rk4(h, v, dt, params, substeps)], ["h", "v"], ["h_next"])
 
 
+def _casadi_pos(x):
+    """``max(x, 0)`` that keeps NaN a NaN (``fmax(NaN, 0)`` is 0); the same values and derivatives elsewhere."""
+    return x - ca.fmin(x, 0)
+
+
 def _clip_at_zero(x):
     if _is_casadi(x):
-        return ca.fmax(x, 0)
+        return _casadi_pos(x)
     if _is_torch(x):
         return x.clamp(min=0.0)
     return np.maximum(x, 0.0)
@@ -623,6 +723,7 @@ def simulate(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, su
     dt : float
         Sampling period [s].
     params : QuadTankParams
+        The plant.
     substeps : int, optional
         RK4 substeps per sample (see :func:`step_function`). The default
         (0.01 s substeps) keeps the 5000 s excitation within 1e-7 cm of an

@@ -22,6 +22,18 @@ def schematic(params: plant.QuadTankParams = plant.MINIMUM_PHASE, levels=plant.P
     Tanks 3 and 4 sit above tanks 1 and 2 and drain into them. Pump 1 sends
     the share ``gamma1`` of its flow to tank 1 and the rest to tank 4; pump 2
     sends ``gamma2`` to tank 2 and the rest to tank 3.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant (its valve splits are printed).
+    levels : sequence of float
+        Levels drawn [cm].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, ax = plt.subplots(figsize=(6.4, 5.2))
     height = 20.0  # drawn tank height [cm]
@@ -77,7 +89,20 @@ def schematic(params: plant.QuadTankParams = plant.MINIMUM_PHASE, levels=plant.P
 
 
 def excitation(data, t_max: float | None = None):
-    """The identification record: commanded and applied inputs, true and measured levels."""
+    """The identification record: commanded and applied inputs, true and measured levels.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    t_max : float, optional
+        Last time shown [s].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     mask = slice(None) if t_max is None else data.t <= t_max
     t = data.t[mask]
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
@@ -99,7 +124,26 @@ def excitation(data, t_max: float | None = None):
 
 
 def filtering(t, h_true, h_meas, estimates: dict, tank: int = 0, window=None):
-    """Measured, true and filtered levels of one tank, with the estimation error below."""
+    """Measured, true and filtered levels of one tank, with the estimation error below.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times [s].
+    h_true, h_meas : array_like, shape (n, 4)
+        True and measured levels [cm].
+    estimates : dict
+        Filtered levels by name.
+    tank : int
+        Tank shown (0-based).
+    window : tuple of float, optional
+        ``(t0, t1)`` shown [s].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     mask = np.ones_like(t, dtype=bool) if window is None else (t >= window[0]) & (t <= window[1])
     fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     ax.plot(t[mask], h_meas[mask, tank], ".", ms=1.5, color="0.65", label="measured")
@@ -123,6 +167,22 @@ def step_responses(t, nonlinear: dict, linearised: dict | None = None,
 
     ``nonlinear`` maps a configuration name to its ``(n, 4)`` deviations, drawn
     solid; ``linearised``, with the same keys, is drawn dashed in the same colour.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times [s].
+    nonlinear : dict
+        Deviations ``(n, 4)`` by configuration [cm].
+    linearised : dict, optional
+        The linearised deviations, same keys.
+    tank_labels : sequence of str
+        Panel labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, axes = plt.subplots(1, 4, figsize=(11, 2.9), sharex=True)
     for k, (name, dh) in enumerate(nonlinear.items()):
@@ -145,6 +205,24 @@ def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: floa
 
     ``inset`` is a ``(t0, t1)`` window drawn magnified inside each panel.
     Diverged (non-finite) stretches are simply not drawn.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times [s].
+    h_true : array_like, shape (n, 4)
+        True levels [cm].
+    predictions : dict
+        Free runs by model name.
+    inset : tuple of float, optional
+        Window drawn magnified [s].
+    ylim_pad : float
+        Margin of the level axes [cm].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for i, ax in enumerate(axes):
@@ -175,7 +253,18 @@ def identification_runs(t, h_true, predictions: dict, inset=None, ylim_pad: floa
 
 
 def loss_curves(history):
-    """PINN training: total, data, physics and initial-condition losses over Adam then L-BFGS."""
+    """PINN training: total, data, physics and initial-condition losses over Adam then L-BFGS.
+
+    Parameters
+    ----------
+    history : TrainingHistory
+        The PINN's training history.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     fig, ax = plt.subplots(figsize=(9, 3.8))
     n_adam = len(history.adam["total"])
     for k, key in enumerate(("total", "data", "phys", "ic")):
@@ -191,7 +280,18 @@ def loss_curves(history):
 
 
 def koopman_spectra(matrices: dict):
-    """Eigenvalues of Koopman state matrices, with the unit circle and a zoom near 1."""
+    """Eigenvalues of Koopman state matrices, with the unit circle and a zoom near 1.
+
+    Parameters
+    ----------
+    matrices : dict
+        Square matrices by label.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     fig, (ax, zoom) = plt.subplots(1, 2, figsize=(10, 4.3))
     theta = np.linspace(0, 2 * np.pi, 400)
     for a in (ax, zoom):
@@ -217,6 +317,20 @@ def error_vs_depth(curves: dict, horizon: int | None = None, dt: float = 0.2):
     """Mean RMSE over the tanks against prediction depth, one line per model.
 
     ``curves`` maps a model name to ``(steps, rmse)``; ``horizon`` marks the NMPC horizon.
+
+    Parameters
+    ----------
+    curves : dict
+        ``(steps, rmse)`` by model name.
+    horizon : int, optional
+        NMPC horizon to mark [steps].
+    dt : float
+        Model period [s].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, ax = plt.subplots(figsize=(8, 4))
     for name, (steps, err) in curves.items():
@@ -239,6 +353,20 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
     ``results`` maps a controller name to a
     :class:`~quadtank.results.ClosedLoopResult`; ``inset`` is a
     ``(t0, t1)`` window drawn magnified in the h1 and h2 panels.
+
+    Parameters
+    ----------
+    results : dict
+        Runs by controller name.
+    inset : tuple of float, optional
+        Window drawn magnified [s].
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, axes = plt.subplots(5, 1, figsize=(10, 12), sharex=True)
     first = next(iter(results.values()))
@@ -292,7 +420,20 @@ def _finish(fig, axes, title, ncol):
 
 
 def dpid_sweep(sweep: dict, chosen: float | None = None):
-    """The DPID tuning sweep: the NMPC objective and the RMSE against the IMC time constant."""
+    """The DPID tuning sweep: the NMPC objective and the RMSE against the IMC time constant.
+
+    Parameters
+    ----------
+    sweep : dict
+        :func:`quadtank.pid.tune_dpid`'s result.
+    chosen : float, optional
+        The time constant to mark [s].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     a.loglog(sweep["tau_c"], sweep["objective"], "o-")
     b.loglog(sweep["tau_c"], sweep["rmse"], "o-", color="C1")
@@ -312,6 +453,20 @@ def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
     ``bands`` maps a controller name to :func:`quadtank.batch.bands` output;
     ``insets`` holds up to two ``(t0, t1)`` windows drawn magnified in the
     h1 and h2 panels.
+
+    Parameters
+    ----------
+    bands : dict
+        :func:`quadtank.batch.bands` by controller.
+    insets : sequence of tuple
+        Up to two windows drawn magnified [s].
+    title : str, optional
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
     """
     fig, axes = plt.subplots(4, 1, figsize=(10, 10.5), sharex=True)
     first = next(iter(bands.values()))

@@ -88,14 +88,38 @@ SCENARIOS = {"steps": step_cascade, "sine": sinusoid}
 
 
 def scenario(name: str):
-    """The reference of a named scenario (``"steps"`` or ``"sine"``)."""
+    """The reference of a named scenario (``"steps"`` or ``"sine"``).
+
+    Parameters
+    ----------
+    name : {"steps", "sine"}
+        Scenario name.
+
+    Returns
+    -------
+    callable
+        The reference ``r(t)``.
+    """
     if name not in SCENARIOS:
         raise ValueError(f"scenario must be one of {tuple(SCENARIOS)}, got {name!r}")
     return SCENARIOS[name]
 
 
 def evaluate(reference, t) -> np.ndarray:
-    """``reference(t)`` checked: finite, shape ``(len(t), 2)`` or ``(len(t), 4)``."""
+    """``reference(t)`` checked: finite, shape ``(len(t), 2)`` or ``(len(t), 4)``.
+
+    Parameters
+    ----------
+    reference : callable
+        ``r(t) -> (len(t), 2)`` or ``(len(t), 4)``.
+    t : array_like
+        Times [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        The checked set-points [cm].
+    """
     t = _times(t)
     try:
         r = np.asarray(reference(t), dtype=float)

@@ -10,6 +10,7 @@ r"""Results of a closed-loop run: the logged series, Table V's metrics, and save
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -46,6 +47,7 @@ class ClosedLoopResult:
     u_low: float = 0.0  # input bounds the run enforced [V]
     u_high: float = 6.0
     du_max: float = float("inf")  # slew limit the run enforced [V]; inf for none
+    request: str = ""  # key of the request the run answers (quadtank.batch.run_key); "" when not recorded
 
     @property
     def steps(self) -> int:
@@ -176,15 +178,26 @@ def load(path) -> ClosedLoopResult:
     ClosedLoopResult
         The run.
     """
+    try:
+        return _load(path)
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"path: {path} is not a readable quadtank closed-loop result "
+                         f"({type(exc).__name__}: {exc})") from None
+
+
+def _load(path) -> ClosedLoopResult:
     with np.load(os.fspath(path), allow_pickle=False) as f:
         if "format" not in f or str(f["format"]) != FORMAT:
             raise ValueError(f"path: {path} is not a quadtank closed-loop result")
         kwargs = {}
         for fl in fields(ClosedLoopResult):
+            if fl.name == "request" and fl.name not in f:
+                kwargs[fl.name] = ""  # written before requests were recorded
+                continue
             value = f[fl.name]
             if fl.name in _ARRAYS:
                 kwargs[fl.name] = value
-            elif fl.name in ("controller", "scenario"):
+            elif fl.name in ("controller", "scenario", "request"):
                 kwargs[fl.name] = str(value)
             elif fl.name == "seed":
                 kwargs[fl.name] = int(value)

@@ -16,6 +16,16 @@ __all__ = ["make_rng", "random_steps", "add_noise"]
 def make_rng(seed: int) -> np.random.Generator:
     """The paper's generator: ``Generator(MT19937(seed))``.
 
+    Parameters
+    ----------
+    seed : int
+        Non-negative seed.
+
+    Returns
+    -------
+    numpy.random.Generator
+        The generator.
+
     Examples
     --------
     >>> make_rng(100).uniform() == make_rng(100).uniform()
@@ -43,6 +53,7 @@ def random_steps(
     Parameters
     ----------
     rng : numpy.random.Generator
+        Source of the levels.
     n_samples : int
         Number of samples to return.
     dt : float
@@ -81,6 +92,22 @@ def random_steps(
 
 def add_noise(rng: np.random.Generator, x, sigma: float, low: float | None = None, high: float | None = None) -> np.ndarray:
     """Add white Gaussian noise of standard deviation ``sigma`` and clip to ``[low, high]``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the noise.
+    x : array_like
+        Clean signal.
+    sigma : float
+        Noise standard deviation, non-negative.
+    low, high : float, optional
+        Clipping range.
+
+    Returns
+    -------
+    numpy.ndarray
+        The noisy signal.
 
     Examples
     --------

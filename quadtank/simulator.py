@@ -15,6 +15,12 @@ All noise is drawn up front from one seed, so every controller meets the
 same noise sequence for the same seed (common random numbers), and the same
 seed always gives the same run.
 
+A controller's output never reaches the plant unchecked. If ``control``
+raises, reports a failure, or returns an input that is not finite, leaves
+the pump range or breaks the slew limit it promised, the sample counts as a
+failure (``success`` False, the reason in ``status``) and the pumps get the
+last input instead, which is within the range and the slew limit.
+
 The controller is anything with the members of
 :class:`quadtank.roles.Controller`; :mod:`quadtank.controllers` builds the
 book's by name. The result is a :class:`quadtank.results.ClosedLoopResult`.
@@ -31,9 +37,14 @@ from tqdm.auto import tqdm
 from . import estimation, plant, references, settings, signals
 from ._checks import as_finite_array, non_negative, positive
 from .results import ClosedLoopResult
-from .roles import Controller
+from .roles import Controller, Decision
 
-__all__ = ["LoopConfig", "run"]
+__all__ = ["LoopConfig", "run", "OUTPUT_TOL", "MAX_STEPS"]
+
+#: Slack on the bounds and the slew limit before a controller output is rejected [V].
+OUTPUT_TOL = 1e-9
+#: Most samples one run may have (ten days at 0.2 s): a longer request is refused before it starts.
+MAX_STEPS = 5_000_000
 
 
 @dataclass(frozen=True)
@@ -63,6 +74,19 @@ class LoopConfig:
             raise ValueError(f"u0 must have two entries, got {self.u0!r}")
         if self.estimator not in estimation.ESTIMATORS:
             raise ValueError(f"estimator must be one of {tuple(estimation.ESTIMATORS)}, got {self.estimator!r}")
+        non_negative(self.u_low, "u_low")
+        positive(self.u_high, "u_high")
+        if not self.u_low < self.u_high:
+            raise ValueError(f"u_low must be below u_high, got u_low={self.u_low!r}, u_high={self.u_high!r}")
+        if self.dt > 10.0:
+            raise ValueError(f"dt must be at most 10 s (a sampled controller of this plant), got {self.dt!r}")
+        steps = self.duration / self.dt
+        if steps < 2 - 1e-9:
+            raise ValueError(f"duration must cover at least two samples ({2 * self.dt:g} s at dt = {self.dt:g} s), "
+                             f"got {self.duration!r}")
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration must be at most {MAX_STEPS} samples ({MAX_STEPS * self.dt:g} s), "
+                             f"got {self.duration!r}")
 
     @property
     def n_steps(self) -> int:
@@ -115,7 +139,8 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     U = np.empty((n, 2)); V = np.empty((n, 2))  # noqa: E702
     solve_time = np.empty(n); success = np.ones(n, dtype=bool); status = []  # noqa: E702
     h = np.asarray(config.h0, dtype=float).copy()
-    u_prev = np.asarray(config.u0, dtype=float).copy()
+    u_prev = np.clip(np.asarray(config.u0, dtype=float), config.u_low, config.u_high)
+    du_max = float(getattr(controller, "du_max", float("inf")))
     controller.reset(h, u_prev)
     show = not settings.progress_disabled() if progress is None else progress
     bar = tqdm(total=n, desc=f"{controller.name} {scenario}".strip(), unit="step", disable=not show, mininterval=1.0)
@@ -127,8 +152,8 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         if k:
             y = np.maximum(h + noise_y[k], 0.0)
             x = estimator.step(y, u_prev)
-        d = controller.control(x, u_prev, r_grid[k: k + 1 + preview])
-        u = np.asarray(d.u, dtype=float).reshape(2)
+        d = _decide(controller, x, u_prev, r_grid[k: k + 1 + preview], config, du_max)
+        u = d.u
         v = np.clip(u + noise_u[k], config.u_low, config.u_high)
         H[k], Y[k], X[k], U[k], V[k] = h, y, x, u, v
         solve_time[k] = d.solve_time
@@ -141,5 +166,28 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     wall = time.perf_counter() - start
     bar.close()
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
-                            wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high,
-                            float(getattr(controller, "du_max", float("inf"))))
+                            wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max)
+
+
+def _decide(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:
+    """The controller's decision, or the held last input when it failed or broke a limit."""
+    start = time.perf_counter()
+    try:
+        d = controller.control(h_est, u_prev, window)
+        u = np.asarray(d.u, dtype=float).reshape(2)
+    except Exception as exc:  # a controller that raises must not end the run or reach the plant
+        return Decision(u_prev.copy(), False, f"controller raised {type(exc).__name__}: {exc}"[:200],
+                        time.perf_counter() - start, 0)
+    problem = None
+    if not np.all(np.isfinite(u)):
+        problem = "non-finite input"
+    elif np.any(u < config.u_low - OUTPUT_TOL) or np.any(u > config.u_high + OUTPUT_TOL):
+        problem = f"input {np.round(u, 6).tolist()} outside [{config.u_low:g}, {config.u_high:g}] V"
+    elif np.isfinite(du_max) and np.any(np.abs(u - u_prev) > du_max + OUTPUT_TOL):
+        problem = f"move {np.round(u - u_prev, 6).tolist()} beyond the slew limit {du_max:g} V"
+    if problem:
+        return Decision(u_prev.copy(), False, problem, d.solve_time, d.iterations)
+    if not d.success:
+        # the controller's own fallback (e.g. the NMPC's shifted plan) is within the limits: apply it, count it
+        return Decision(u, False, d.status, d.solve_time, d.iterations)
+    return Decision(np.clip(u, config.u_low, config.u_high), True, d.status, d.solve_time, d.iterations)

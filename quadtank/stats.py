@@ -64,7 +64,18 @@ def summary(values, confidence: float = 0.99) -> dict:
 
 
 def hedges_g(a, b) -> float:
-    """Standardised mean difference (a - b) / pooled std, with the small-sample correction J."""
+    """Standardised mean difference (a - b) / pooled std, with the small-sample correction J.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n,)
+        The two samples, at least two values each.
+
+    Returns
+    -------
+    float
+        Hedges' g.
+    """
     a, b = _sample(a, "a"), _sample(b, "b")
     na, nb = a.size, b.size
     pooled = np.sqrt(((na - 1) * np.var(a, ddof=1) + (nb - 1) * np.var(b, ddof=1)) / (na + nb - 2))
@@ -79,6 +90,16 @@ def rank_biserial(a, b) -> float:
     """Rank-biserial correlation of the Mann-Whitney U of ``a`` against ``b``: 2 U / (n_a n_b) - 1.
 
     +1 when every value of ``a`` exceeds every value of ``b``, -1 in the opposite case.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n,)
+        The two samples, at least two values each.
+
+    Returns
+    -------
+    float
+        The correlation, in [-1, 1].
     """
     a, b = _sample(a, "a"), _sample(b, "b")
     u = scipy.stats.mannwhitneyu(a, b, alternative="two-sided").statistic
@@ -96,6 +117,13 @@ def compare(a, b, alpha: float = 0.01) -> dict:
         (two-sided), ``hedges_g``, ``rank_biserial``, and ``a_lower``:
         True when a's mean is below b's and both tests reject equality at
         level ``alpha``.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n,)
+        The two samples, at least two values each.
+    alpha : float
+        Significance level of both tests.
     """
     a, b = _sample(a, "a"), _sample(b, "b")
     if not 0.0 < alpha < 1.0:

@@ -21,12 +21,14 @@ of different data never mix.
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import asdict, replace
 
 import numpy as np
 import optuna
 
-from . import cache, dataset, evaluation, koopman, pinn
+from . import cache, dataset, evaluation, koopman, pinn, settings
 from ._checks import content_hash, positive_int
 from .identification import KoopmanConfig, Setup
 
@@ -53,10 +55,54 @@ def _objective_value(model, grid: evaluation.Grid) -> float:
     return float(np.mean(values))
 
 
+#: Seconds between a running trial's heartbeats, and after which a silent one counts as failed.
+HEARTBEAT, GRACE = 20, 60
+
+
+def _storage(url: str | None):
+    """The study's storage: a URL checked up front; a damaged default cache file is set aside and rebuilt."""
+    import warnings
+
+    url = cache.optuna_storage(url)
+    default = url == cache.optuna_storage()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE)
+    except ImportError as exc:
+        raise ValueError(f"storage: the driver for {url.split(':')[0]} is not installed ({exc.name})") from None
+    except Exception as exc:  # SQLAlchemy's errors: a bad URL, an unreachable server, a damaged file
+        if default:
+            path = cache.cache_dir() / "optuna.db"
+            broken = path.with_name(f"optuna.db.damaged-{int(time.time())}")
+            path.replace(broken)
+            print(f"the study cache {path} was damaged ({type(exc).__name__}); it is kept as {broken.name} "
+                  "and a new one is started", file=sys.stderr)
+            return _storage(None)
+        raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
+
+
 def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None):
-    sampler = optuna.samplers.TPESampler(seed=seed)
-    return optuna.create_study(study_name=study_name or f"{kind}-{key}", storage=cache.optuna_storage(storage),
-                               sampler=sampler, direction="minimize", load_if_exists=True)
+    """Create or resume the study of ``kind`` on the data and settings hashed in ``key``.
+
+    A study is bound to both: resuming one of another kind, other data or
+    other settings under the same name is refused. The sampler is seeded by
+    ``seed`` and the number of trials already in the study, so a resumed
+    study continues rather than proposing the same candidates again. Trials
+    of a process that died stay RUNNING only until their heartbeat is
+    :data:`GRACE` seconds old; then Optuna marks them failed.
+    """
+    name = study_name or f"{kind}-{key}"
+    study = optuna.create_study(study_name=name, storage=_storage(storage), direction="minimize", load_if_exists=True)
+    bound = study.user_attrs
+    if not bound.get("kind"):
+        study.set_user_attr("kind", kind)
+        study.set_user_attr("key", key)
+    elif (bound.get("kind"), bound.get("key")) != (kind, key):
+        raise ValueError(f"study_name: {name!r} already holds a {bound.get('kind')} study of other data or settings; "
+                         "choose another name")
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
+    return study
 
 
 def _run(study, objective, n_trials: int, n_jobs: int, progress: bool):
@@ -64,8 +110,9 @@ def _run(study, objective, n_trials: int, n_jobs: int, progress: bool):
     done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     if done < n_trials:
         stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
+        show = not settings.progress_disabled() if progress is None else bool(progress)
         study.optimize(objective, n_trials=int(n_trials) - done, n_jobs=n_jobs, callbacks=[stop],
-                       show_progress_bar=progress)
+                       show_progress_bar=show)
     return study
 
 

@@ -7,7 +7,7 @@ export TQDM_DISABLE=1
 t0=$(date +%s)
 
 echo "== 1/4 lint (ruff), unit tests and doctests"
-ruff check quadtank tests benchmarks
+ruff check quadtank tests benchmarks scripts
 python -m pytest -q -n 2 tests --ignore=tests/browser --ignore=tests/test_book.py --doctest-modules quadtank \
   -p no:cacheprovider
 

@@ -12,6 +12,10 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("TQDM_DISABLE", "1")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one compute thread per test worker: two workers with two torch/BLAS threads each oversubscribe two cores
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from quadtank import cache, dataset, models, plant  # noqa: E402
 

@@ -153,3 +153,58 @@ def test_rbf_and_model_validation():
         models.ComposedModel(models.LinearizedModel(), 0)
     with pytest.raises(ValueError, match="z"):
         models.PlantModel().step(np.array([1.0, np.inf, 1.0, 1.0]), np.ones(2))
+
+
+# ----- composition: observables + regressor -> realisation --------------------------------------
+def test_observables_add_up_into_dictionaries():
+    h = koopman.Elementwise("h", lambda h, lib: h)
+    sq = koopman.Elementwise("sq", lambda h, lib: h ** 2)
+    rbf = koopman.RBF(np.ones((3, 4)), 10.0)
+    d = h + sq
+    assert isinstance(d, koopman.Dictionary) and d.size == 8
+    assert (d + rbf).size == 11 and (h + (sq + rbf)).size == 11
+    assert (d + d).labels == d.labels + d.labels
+    x = np.random.default_rng(0).uniform(1, 5, (7, 4))
+    np.testing.assert_allclose((d + rbf).numpy(x), np.hstack([x, x ** 2, rbf.numpy(x)]))
+    with pytest.raises(ValueError, match="other"):
+        d + koopman.Dictionary([h], n_x=2)
+    with pytest.raises(TypeError):
+        d + 3
+
+
+def test_a_custom_regressor_replaces_the_ridge(record):
+    h, u = record.h_true, record.v
+    d = koopman.paper_dictionary(h, m=2)
+
+    class Calls(koopman.Ridge):
+        calls = 0
+
+        def fit(self, X, Y):
+            Calls.calls += 1
+            return super().fit(X, Y)
+
+    a = koopman.fit_bilinear(h, u, d, alpha=1e-6, dt=record.dt, stride=4)
+    b = koopman.fit_bilinear(h, u, d, dt=record.dt, stride=4, regressor=Calls(1e-6), output_regressor=Calls(1e-6))
+    assert Calls.calls == 2
+    np.testing.assert_array_equal(a.A, b.A)
+    np.testing.assert_array_equal(a.C, b.C)
+    with pytest.raises(ValueError, match="regressor"):
+        koopman.fit_linear(h, u, d, regressor=object())
+
+
+def test_models_are_not_fixed_to_four_levels():
+    """The theory chapter's scalar toy goes through the tank's code: the bilinear fit is exact, the linear one is not."""
+    from quadtank import examples
+
+    x, u = examples.control_affine_toy()
+    bil = koopman.fit_bilinear(x[:, None], u, examples.STATE_ONLY, alpha=0.0)
+    lin = koopman.fit_linear(x[:, None], u, examples.STATE_ONLY, alpha=0.0)
+    assert bil.n_output == lin.n_output == 1 and bil.n_input == 1
+    np.testing.assert_allclose([bil.A[0, 0], bil.B[0][0, 0], bil.D[0, 0]], [0.7, 0.4, 0.1], atol=1e-10)
+    run = bil.predict([x[0]], u[:, None])[:, 0]
+    assert np.abs(run - x).max() < 1e-9
+    assert np.abs(lin.predict([x[0]], u[:, None])[:, 0] - x).max() > 1e-2
+    z = ca.SX.sym("z", 1)
+    w = ca.SX.sym("w", 1)
+    step = ca.Function("s", [z, w], [bil.casadi_output(bil.casadi_step(bil.casadi_lift(z), w))])
+    assert float(step(x[3], u[3])) == pytest.approx(float(bil.output(bil.step(bil.lift([x[3]]), [u[3]]))[0]), abs=1e-12)

@@ -1,0 +1,95 @@
+"""The package's layers point one way: no import cycle, no upward import, no private name used across modules.
+
+The layers are the ones drawn in ``quadtank/__init__.py``; a module may
+import from its own layer or any layer below. Every import counts, also one
+made inside a function.
+"""
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+import quadtank
+
+PACKAGE = Path(quadtank.__file__).parent
+LAYERS = (
+    ("utilities", {"_checks", "settings", "cache", "casadi_tools"}),
+    ("plant and signals", {"plant", "signals", "references", "metrics"}),
+    ("models and data", {"models", "dataset", "roles"}),
+    ("methods", {"estimation", "evaluation", "koopman", "pinn", "nmpc", "stats"}),
+    ("closed loop", {"results", "simulator"}),
+    ("controllers", {"pid", "controllers"}),
+    ("experiments", {"identification", "tuning", "pipeline", "batch", "examples", "grading"}),
+    ("report and CLI", {"plotting", "report", "__main__", "__init__"}),
+)
+LAYER = {module: i for i, (_, modules) in enumerate(LAYERS) for module in modules}
+MODULES = sorted(p.stem for p in PACKAGE.glob("*.py"))
+
+
+def _imports(module: str) -> set:
+    """Package modules imported by ``module`` (relative or absolute, anywhere in the file)."""
+    tree = ast.parse((PACKAGE / f"{module}.py").read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1 or (node.module or "").split(".")[0] == "quadtank":
+                target = (node.module or "").split(".")[-1] if node.module not in (None, "quadtank") else ""
+                if target in LAYER:
+                    out.add(target)
+                out |= {a.name for a in node.names if a.name in LAYER}
+        elif isinstance(node, ast.Import):
+            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("quadtank.")}
+    return out - {module}
+
+
+GRAPH = {m: _imports(m) for m in MODULES}
+
+
+def test_every_module_has_a_layer():
+    assert set(MODULES) == set(LAYER), f"modules without a layer: {set(MODULES) ^ set(LAYER)}"
+
+
+def test_the_package_docstring_draws_every_layer():
+    doc = quadtank.__doc__
+    for name, modules in LAYERS:
+        assert name in doc, name
+        for module in modules - {"__init__", "__main__"}:
+            assert module in doc, module
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_no_upward_import(module):
+    upward = {m for m in GRAPH[module] if LAYER[m] > LAYER[module]}
+    assert not upward, f"{module} ({LAYERS[LAYER[module]][0]}) imports from a higher layer: {sorted(upward)}"
+
+
+def test_no_import_cycle():
+    state = {}
+
+    def visit(m, path):
+        state[m] = "open"
+        for n in GRAPH[m]:
+            if state.get(n) == "open":
+                raise AssertionError(f"import cycle: {' -> '.join(path + [m, n])}")
+            if n not in state:
+                visit(n, path + [m])
+        state[m] = "done"
+
+    for m in MODULES:
+        if m not in state:
+            visit(m, [])
+
+
+PRIVATE = re.compile(r"\b(?!_checks\b)([a-z][a-z_]*)\.(_[a-z][A-Za-z0-9_]*)\b")
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.glob("*.py")) + sorted(Path(PACKAGE.parent, "book").rglob("*.md"))
+                         + sorted(Path(PACKAGE.parent, "benchmarks").glob("*.py")), ids=lambda p: p.name)
+def test_no_private_name_is_used_outside_its_module(path):
+    """``module._name`` of another package module is not used (``_checks`` is the package's shared private module)."""
+    text = path.read_text()
+    own = path.stem
+    hits = [f"{m}.{n}" for m, n in PRIVATE.findall(text) if m in LAYER and m != own]
+    assert not hits, f"{path.name} uses private names of other modules: {sorted(set(hits))}"

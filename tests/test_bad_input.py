@@ -1,0 +1,246 @@
+"""Off the paper's path: a bad request is refused with a clear error, and a result is never silently wrong.
+
+One test per class of defect: runs reused for a request they do not
+answer, NaN turned into a number, an invalid controller output reaching the
+plant, a record that is not a record, studies that mix, surprise work, and
+unbounded work from one argument.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from quadtank import (
+    batch,
+    controllers,
+    dataset,
+    estimation,
+    identification,
+    models,
+    nmpc,
+    plant,
+    references,
+    results,
+    roles,
+    simulator,
+    tuning,
+)
+from quadtank.__main__ import main
+
+SHORT = simulator.LoopConfig(duration=20.0)
+
+
+def _cli(*args):
+    """Run the command line in a subprocess: (return code, stdout, stderr)."""
+    proc = subprocess.run([sys.executable, "-m", "quadtank", *args], capture_output=True, text=True, timeout=600)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+# ----- batches reuse a run only for the request it answers -------------------------------------------
+def test_a_batch_reruns_runs_that_do_not_match_the_request(tmp_path, fitted):
+    lin = {"linearization": fitted["linearization"]}
+    a = batch.run_batch("sine", lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path, loop=SHORT,
+                        n_jobs=1, progress=False)
+    assert (a["ran"], a["reused"]) == (4, 0)
+    same = batch.run_batch("sine", lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path, loop=SHORT,
+                           n_jobs=1, progress=False)
+    assert (same["ran"], same["reused"]) == (0, 4) and same["metrics"] == a["metrics"]
+    longer = batch.run_batch("sine", lin, ("dpid",), seeds=(0, 1), directory=tmp_path,
+                             loop=simulator.LoopConfig(duration=30.0), n_jobs=1, progress=False)
+    assert (longer["ran"], longer["reused"]) == (2, 0)  # 20 s runs never stand in for 30 s ones
+    assert results.load(tmp_path / batch.run_name("sine", "dpid", 0)).steps == 150
+
+
+def test_the_run_key_covers_the_model_and_its_plant():
+    loop, cfg = simulator.LoopConfig(), nmpc.NMPCConfig()
+    key = lambda m, **kw: batch.run_key("oracle", m, kw.get("scenario", "steps"), kw.get("seed", 0),  # noqa: E731
+                                        kw.get("loop", loop), cfg)
+    mp = models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4)
+    nmp = models.PlantModel(plant.NON_MINIMUM_PHASE, dt=0.2, substeps=4)
+    assert key(mp) == key(models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4))
+    assert key(mp) != key(nmp)
+    lin = [models.LinearizedModel(plant.linearize(plant.steady_state(v), v, dt=0.2)) for v in ([3.0, 3.0], [2.0, 4.0])]
+    assert key(lin[0]) != key(lin[1])
+    assert key(mp) != key(mp, seed=1) and key(mp) != key(mp, scenario="sine")
+    assert key(mp) != key(mp, loop=simulator.LoopConfig(estimator="random_walk"))
+    assert key(mp) != key(mp, loop=simulator.LoopConfig(sigma_y=0.2))
+
+
+def test_a_damaged_run_file_is_run_again(tmp_path):
+    out = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=SHORT, n_jobs=1,
+                          progress=False)
+    path = tmp_path / batch.run_name("sine", "dpid", 1)
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ValueError, match="not a readable quadtank closed-loop result"):
+        results.load(path)
+    again = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=SHORT, n_jobs=1,
+                            progress=False)
+    assert (again["ran"], again["reused"]) == (1, 1)
+    assert again["metrics"]["dpid"]["rmse"] == out["metrics"]["dpid"]["rmse"]
+
+
+@pytest.mark.parametrize("kwargs, field", [(dict(seeds=[0.5, 1.7]), "seeds"), (dict(seeds=[-1, 2]), "seeds"),
+                                           (dict(seeds=range(10**9)), "seeds"), (dict(n_jobs=1000), "n_jobs"),
+                                           (dict(controllers=("pinn",)), "fitted")])
+def test_batch_arguments_are_checked_before_any_run(tmp_path, kwargs, field):
+    args = {"controllers": ("dpid",), "seeds": (0, 1), **kwargs}
+    with pytest.raises(ValueError, match=field):
+        batch.run_batch("sine", None, args.pop("controllers"), directory=tmp_path, loop=SHORT, **args)
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----- NaN never turns into a number ----------------------------------------------------------------
+def test_the_plant_keeps_nan_a_nan():
+    step = plant.step_function(dt=0.2)
+    assert np.all(np.isnan(np.array(step([12.0, 12.0, 2.0, 2.0], [np.nan, np.nan]))))
+    assert np.isnan(np.array(step([12.0, np.nan, 2.0, 2.0], [3.0, 3.0]))[1])
+    with pytest.raises(ValueError, match="finite"):  # the numpy backend refuses NaN outright
+        plant.rk4(np.array([np.nan, 1.0, 1.0, 1.0]), np.array([3.0, 3.0]), 0.2)
+    # the numbers are unchanged where they are numbers: an empty tank stays empty, a full one drains
+    out = np.array(step([0.0, 12.0, 0.0, 2.0], [0.0, 0.0])).ravel()
+    assert out[0] == 0.0 and out[2] == 0.0 and 0.0 < out[1] < 12.0 and np.all(np.isfinite(out))
+
+
+@pytest.mark.parametrize("make", [lambda: estimation.LoopEKF(plant.P_MINUS.h, 0.2),
+                                  lambda: estimation.LoopRandomWalk(plant.P_MINUS.h),
+                                  lambda: estimation.LoopRaw(plant.P_MINUS.h)])
+def test_estimators_reject_a_nan_measurement(make):
+    est = make()
+    with pytest.raises(ValueError, match="z must be finite"):
+        est.step([np.nan, 12.0, 2.0, 2.0], [3.0, 3.0])
+    assert np.all(np.isfinite(est.x))
+
+
+@pytest.mark.parametrize("kwargs, field", [(dict(u_low=6.0, u_high=1.0), "u_low"), (dict(u_low=np.nan), "u_low"),
+                                           (dict(u_high=np.inf), "u_high"), (dict(duration=0.2), "duration"),
+                                           (dict(duration=1e9), "duration"), (dict(dt=100.0), "dt")])
+def test_loop_settings_are_checked(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        simulator.LoopConfig(**kwargs)
+
+
+class _Bad:
+    """A controller that returns what a broken solver might."""
+
+    name, dt, preview, du_max = "bad", 0.2, 0, 0.5
+
+    def __init__(self, output):
+        self.output = output
+
+    def reset(self, h, u):
+        self.k = 0
+
+    def control(self, h_est, u_prev, r_window):
+        self.k += 1
+        if self.k % 2 == 0:
+            return roles.Decision(u_prev.copy())  # every other sample a valid decision
+        if self.output == "raise":
+            raise RuntimeError("solver exploded")
+        u = {"nan": [np.nan, 3.0], "box": [7.0, 3.0], "slew": u_prev + 1.0}[self.output]
+        return roles.Decision(np.asarray(u, dtype=float))
+
+
+@pytest.mark.parametrize("output, status", [("nan", "non-finite"), ("box", "outside"), ("slew", "slew"),
+                                            ("raise", "raised RuntimeError")])
+def test_an_invalid_controller_output_never_reaches_the_plant(output, status):
+    res = simulator.run(_Bad(output), references.step_cascade, SHORT)
+    assert res.failures == 50 and all(status in s for s in res.status[::2])
+    assert np.all(np.isfinite(res.u)) and np.all(np.isfinite(res.h))
+    np.testing.assert_array_equal(res.u, np.tile(plant.P_MINUS.v, (100, 1)))  # held, within every limit
+    assert results.constraint_violation(res) == {"bounds": 0.0, "slew": 0.0}
+
+
+# ----- a record is a record -------------------------------------------------------------------------
+def _record(tmp_path, edit):
+    data = dataset.generate(dataset.ExcitationConfig(duration=20.0, split=10.0))
+    a = edit(data.to_array())
+    path = tmp_path / "r.csv"
+    path.write_text(",".join(dataset.COLUMNS) + "\n" + "\n".join(",".join(f"{x:.10g}" for x in row) for row in a))
+    return path
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda a: a[::-1], "increase"),
+    (lambda a: np.vstack([a[:5], a[6:]]), "uniform"),
+    (lambda a: np.where(np.arange(a.shape[1]) == 9, -1.0, a), "non-negative"),
+    (lambda a: a[:50], "split"),
+])
+def test_a_csv_that_is_not_a_record_is_refused(tmp_path, edit, message):
+    with pytest.raises(ValueError, match=message):
+        dataset.IdentificationData.from_csv(_record(tmp_path, edit), split=10.0)
+
+
+def test_empty_and_truncated_csv_files_get_one_clear_message(tmp_path):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(ValueError, match="empty file"):
+        dataset.IdentificationData.from_csv(empty)
+    path = _record(tmp_path, lambda a: a)
+    path.write_text(path.read_text()[:-20])
+    with pytest.raises(ValueError, match="truncated"):
+        dataset.IdentificationData.from_csv(path, split=10.0)
+
+
+# ----- studies do not mix, and a resumed study continues ---------------------------------------------
+def test_a_study_name_is_bound_to_its_kind_data_and_settings(data, tmp_path):
+    storage = f"sqlite:///{tmp_path / 's.db'}"
+    h_est = identification.estimate(data, "random_walk")
+    tuning.tune_koopman(data, h_est, n_trials=2, storage=storage, study_name="mine")
+    with pytest.raises(ValueError, match="study_name: 'mine' already holds a koopman study"):
+        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=2, storage=storage,
+                            study_name="mine")
+    with pytest.raises(ValueError, match="study_name"):
+        tuning.tune_pinn(data, h_est, n_trials=1, storage=storage, study_name="mine", adam_epochs=1,
+                         lbfgs_iterations=0)
+
+
+def test_a_resumed_study_proposes_new_candidates(data, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'r.db'}"
+    h_est = identification.estimate(data, "random_walk")
+    tuning.tune_koopman(data, h_est, n_trials=4, storage=storage)
+    study = tuning.tune_koopman(data, h_est, n_trials=8, storage=storage)
+    params = [tuple(sorted(t.params.items())) for t in study.trials]
+    assert len(params) == 8 and len(set(params)) == 8
+
+
+@pytest.mark.parametrize("url", ["postgresql://nobody@127.0.0.1:1/none", "notadb://x", "sqlite:////no/such/dir/x.db"])
+def test_a_bad_storage_url_is_one_clear_error(data, url):
+    with pytest.raises(ValueError, match="^storage: "):
+        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=1, storage=url)
+
+
+# ----- no surprise work; bounded work ---------------------------------------------------------------
+def test_an_oracle_nmpc_builds_no_study_and_no_pinn(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("QUADTANK_CACHE", str(tmp_path / "cache"))
+    assert main(["control", "--controller", "oracle", "--scenario", "steps", "--fast", "--duration", "10",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["steps"] == 50
+    assert not (tmp_path / "cache" / "pinn").exists() and not (tmp_path / "cache" / "optuna.db").exists()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["control", "--controller", "pinn", "--scenario", "steps", "--seed", "-1"], "seed"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--duration", "0.05"], "duration"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--duration", "0"], "duration"),
+    (["batch", "--scenario", "steps", "--controllers", "dpid", "--duration", "0"], "duration"),
+    (["batch", "--scenario", "steps", "--controllers", "dpid", "--seeds", "1000000000"], "seeds"),
+    (["batch", "--scenario", "steps", "--controllers", "dpid", "--jobs", "1000"], "jobs"),
+])
+def test_bad_arguments_end_with_rc_2_and_one_line(args, field):
+    rc, out, err = _cli(*args)
+    assert rc == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and field in lines[0], err
+
+
+def test_unbounded_work_is_refused_with_the_limit():
+    with pytest.raises(ValueError, match=f"at most {nmpc.MAX_HORIZON}"):
+        nmpc.NMPCConfig(horizon=2000)
+    with pytest.raises(ValueError, match="substeps"):
+        estimation.LoopEKF(plant.P_MINUS.h, dt=1e9)
+    with pytest.raises(ValueError, match="dt"):
+        plant.simulate(plant.P_MINUS.h, [[3.0, 3.0]], dt=100.0)
+    assert controllers.make_controller("dpid").name == "dpid"

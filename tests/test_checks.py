@@ -1,0 +1,76 @@
+"""The shared validators, the atomic writer and the content hash (quadtank._checks), property-based."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from quadtank import _checks
+
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6))
+
+
+@given(numbers)
+def test_positive_accepts_exactly_the_positive_finite_numbers(x):
+    ok = math.isfinite(x) and x > 0
+    if ok:
+        assert _checks.positive(x, "f") == float(x)
+    else:
+        with pytest.raises(ValueError, match="^f must be positive"):
+            _checks.positive(x, "f")
+
+
+@given(numbers)
+def test_non_negative_accepts_exactly_the_non_negative_finite_numbers(x):
+    if math.isfinite(x) and x >= 0:
+        assert _checks.non_negative(x, "f") == float(x)
+    else:
+        with pytest.raises(ValueError, match="^f must be non-negative"):
+            _checks.non_negative(x, "f")
+
+
+@given(st.one_of(numbers, st.booleans(), st.text(max_size=3), st.none()))
+def test_positive_int_accepts_exactly_the_whole_positive_numbers(x):
+    ok = (not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) and x == int(x) and x >= 1)
+    if ok:
+        assert _checks.positive_int(x, "n") == int(x)
+    else:
+        with pytest.raises(ValueError, match="^n must be a positive integer"):
+            _checks.positive_int(x, "n")
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=6))
+def test_as_finite_array_never_lets_nan_through(values):
+    if all(math.isfinite(v) for v in values):
+        np.testing.assert_array_equal(_checks.as_finite_array(values, "x"), values)
+    else:
+        with pytest.raises(ValueError, match="x must be finite"):
+            _checks.as_finite_array(values, "x")
+
+
+def test_atomic_write_leaves_nothing_behind_on_failure(tmp_path):
+    target = tmp_path / "out.bin"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with _checks.atomic_write(target) as fh:
+            fh.write(b"partial")
+            raise RuntimeError("interrupted")
+    assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["out.bin"]
+    with _checks.atomic_write(target) as fh:
+        fh.write(b"new")
+    assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["out.bin"]
+    with pytest.raises(ValueError, match="mode"):
+        with _checks.atomic_write(target, "a"):
+            pass
+
+
+def test_content_hash_depends_on_values_shape_and_settings():
+    a = np.arange(6.0)
+    key = _checks.content_hash(a, x=1)
+    assert key == _checks.content_hash(a.copy(), x=1) and len(key) == 16
+    assert key != _checks.content_hash(a.reshape(2, 3), x=1)
+    assert key != _checks.content_hash(a, x=2)
+    assert key != _checks.content_hash(a + 1e-12, x=1)

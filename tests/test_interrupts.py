@@ -1,0 +1,68 @@
+"""SIGTERM leaves nothing behind: no half-written file, no orphaned worker, and a resumed batch equals a clean one."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+
+def _start(*args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "quadtank", *args], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(predicate, timeout=120.0, step=0.002):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(step)
+    return False
+
+
+def test_sigterm_during_a_write_leaves_no_temporary_file(tmp_path):
+    target = tmp_path / "record.csv"
+    proc = _start("data", "--out", str(target), cwd=tmp_path)
+    temporary = lambda: [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]  # noqa: E731
+    assert _wait_for(lambda: temporary() or proc.poll() is not None), "the writer never started"
+    assert temporary(), "the write finished before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    assert os.listdir(tmp_path) == [], "a killed write left files behind"
+
+
+def _batch(directory, cwd, seeds=6):
+    return ("batch", "--scenario", "sine", "--controllers", "dpid", "--seeds", str(seeds), "--duration", "1500",
+            "--jobs", "2", "--dir", str(directory), "--json")
+
+
+def test_sigterm_stops_a_batch_and_its_workers_and_the_batch_resumes(tmp_path):
+    runs = tmp_path / "runs"
+    proc = _start(*_batch(runs, tmp_path), cwd=tmp_path)
+    parent = psutil.Process(proc.pid)
+    workers = []
+    done = lambda: runs.is_dir() and any(p.endswith(".npz") for p in os.listdir(runs))  # noqa: E731
+    assert _wait_for(lambda: done() or proc.poll() is not None, step=0.01)
+    workers = parent.children(recursive=True) if proc.poll() is None else []
+    if proc.poll() is not None:
+        pytest.fail("the batch finished before it could be interrupted")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    gone, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive, f"workers outlived their parent: {alive}"
+    assert not [p for p in os.listdir(runs) if not p.endswith(".npz")], "temporary files were left behind"
+    finished = len(os.listdir(runs))
+    assert 1 <= finished < 6
+    resumed = subprocess.run([sys.executable, "-m", "quadtank", *_batch(runs, tmp_path)], capture_output=True,
+                             text=True, timeout=600)
+    clean = subprocess.run([sys.executable, "-m", "quadtank", *_batch(tmp_path / "clean", tmp_path)],
+                           capture_output=True, text=True, timeout=600)
+    a, b = json.loads(resumed.stdout), json.loads(clean.stdout)
+    assert a["reused"] == finished and a["ran"] == 6 - finished
+    for metric in ("rmse", "nrmse", "ise"):
+        assert a["controllers"]["dpid"][metric]["values"] == b["controllers"]["dpid"][metric]["values"]
