@@ -307,7 +307,7 @@ def main(argv=None) -> int:
     previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, ImportError) as exc:
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     finally:

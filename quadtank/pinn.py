@@ -64,8 +64,11 @@ __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "
 
 def _torch():
     """torch, imported on first use: a trained PINN evaluates in numpy and CasADi without it."""
-    import torch
-
+    try:
+        import torch
+    except ImportError:
+        raise ImportError("training, saving or loading a PINN needs torch: pip install torch "
+                          "(the Koopman models, the NMPC and the DPID do not)") from None
     return torch
 
 RESIDUALS = ("rk4", "euler")

@@ -244,3 +244,54 @@ def test_unbounded_work_is_refused_with_the_limit():
     with pytest.raises(ValueError, match="dt"):
         plant.simulate(plant.P_MINUS.h, [[3.0, 3.0]], dt=100.0)
     assert controllers.make_controller("dpid").name == "dpid"
+
+
+# ----- output paths, damaged caches and files -------------------------------------------------------
+@pytest.mark.parametrize("option", ["--out", "--save", "--dir"])
+def test_an_unusable_output_path_is_refused_before_the_work(tmp_path, option):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    target = {"--out": str(blocker / "r.csv"), "--save": str(tmp_path), "--dir": str(blocker)}[option]
+    args = {"--out": ["data", "--out", target],
+            "--save": ["control", "--controller", "dpid", "--scenario", "steps", "--save", target],
+            "--dir": ["batch", "--scenario", "steps", "--controllers", "dpid", "--seeds", "2", "--dir", target]}[option]
+    rc, out, err = _cli(*args)
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert option.strip("-") in err and ".tmp" not in err
+
+
+def test_a_cache_folder_that_is_a_file_is_named(tmp_path, monkeypatch):
+    from quadtank import cache
+
+    bad = tmp_path / "file"
+    bad.write_text("")
+    monkeypatch.setenv(cache.CACHE_ENV, str(bad))
+    with pytest.raises(ValueError, match="QUADTANK_CACHE: .* is a file"):
+        cache.cache_dir()
+
+
+def test_a_damaged_study_cache_is_set_aside_and_rebuilt(data, tmp_path, monkeypatch, capsys):
+    from quadtank import cache
+
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "optuna.db").write_bytes(b"not a database" * 100)
+    study = tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=1)
+    assert len(study.trials) == 1
+    assert any(p.name.startswith("optuna.db.damaged-") for p in (tmp_path / "c").iterdir())
+    assert "was damaged" in capsys.readouterr().err
+
+
+def test_a_damaged_pinn_file_is_one_clear_error(tmp_path):
+    import torch
+
+    from quadtank import pinn
+
+    path = tmp_path / "net.pt"
+    torch.save({"format": "quadtank-pinn-1", "weights": []}, path)
+    with pytest.raises(ValueError, match="damaged PINN file: it lacks"):
+        pinn.load(path)
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="not a readable quadtank PINN file") as err:
+        pinn.load(path)
+    assert "weights_only=False" not in str(err.value) and "pickle" not in str(err.value)

@@ -1,7 +1,9 @@
 """Optuna studies of the Koopman and PINN settings (quadtank.tuning)."""
 
+import time
 
 import optuna
+import pytest
 
 from quadtank import identification, pinn, tuning
 
@@ -38,3 +40,20 @@ def test_pinn_study_runs_with_a_short_schedule(data, tmp_path):
     assert len(study.trials) == 2 and study.trials[0].params["width"] == 16
     cfg = tuning.pinn_config(study, TINY)
     assert cfg.adam_epochs == TINY.adam_epochs
+
+
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning", "ignore::optuna.exceptions.ExperimentalWarning")
+def test_a_trial_whose_worker_died_is_failed_and_the_study_still_reaches_its_count(data, tmp_path, monkeypatch):
+    storage = f"sqlite:///{tmp_path / 'dead.db'}"
+    h_est = identification.estimate(data, "random_walk")
+    study = tuning.tune_koopman(data, h_est, n_trials=2, storage=storage)
+    # a worker that started a trial, beat once and was killed
+    rdb = optuna.storages.RDBStorage(storage, heartbeat_interval=1, grace_period=1)
+    dead = optuna.load_study(study_name=study.study_name, storage=rdb).ask()
+    rdb.record_heartbeat(dead._trial_id)
+    time.sleep(2.5)
+    monkeypatch.setattr(tuning, "GRACE", 1)
+    resumed = tuning.tune_koopman(data, h_est, n_trials=4, storage=storage)
+    states = {t.number: t.state for t in resumed.trials}
+    assert states[dead.number] == optuna.trial.TrialState.FAIL
+    assert sum(s == optuna.trial.TrialState.COMPLETE for s in states.values()) == 4
