@@ -123,10 +123,6 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
     return Grade(ok, msgs, figures)
 
 
-def _input_variation(result: results.ClosedLoopResult) -> float:
-    return float(np.abs(np.diff(result.u, axis=0)).sum())
-
-
 def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
                      loop: simulator.LoopConfig = simulator.LoopConfig()) -> dict:
     """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat).
@@ -149,7 +145,7 @@ def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
     """
     ctrl = NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
-    return {"rmse": results.performance(res)["rmse"], "variation": _input_variation(res)}
+    return {"rmse": results.performance(res)["rmse"], "variation": results.input_variation(res)}
 
 
 def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed: int = 0,
@@ -195,7 +191,7 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
     ctrl = NMPCController(nmpc.NMPC(model, config))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
     perf = results.performance(res)
-    variation = _input_variation(res)
+    variation = results.input_variation(res)
     viol = results.constraint_violation(res)
     figures = {"rmse": perf["rmse"], "baseline_rmse": base["rmse"], "variation": variation,
                "baseline_variation": base["variation"], "solver_failures": perf["solver_failures"],

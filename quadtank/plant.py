@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ._checks import as_finite_array, positive, positive_int
+from ._checks import as_finite_array, non_negative, positive, positive_int
 
 __all__ = [
     "QuadTankParams",
@@ -361,8 +361,7 @@ def voltages_for_levels(h1: float, h2: float, params: QuadTankParams = MINIMUM_P
     True
     """
     for name, value in (("h1", h1), ("h2", h2)):
-        if not np.isfinite(value) or value < 0:
-            raise ValueError(f"{name} must be a finite non-negative level, got {value!r}")
+        non_negative(value, name)
     p = params
     M = np.array([[p.gamma1 * p.k1, (1 - p.gamma2) * p.k2], [(1 - p.gamma1) * p.k1, p.gamma2 * p.k2]])
     if abs(np.linalg.det(M)) < 1e-12:

@@ -37,7 +37,7 @@ __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "worst_vaf", "tanks_
            "table_iii", "table_iii_findings", "depth_table", "depth_findings", "depth_curves", "study_findings",
            "identification_checks", "nmpc_settings_findings", "horizon_errors", "dpid_findings", "table_v_seed0",
            "table_v_seed0_findings", "converged_findings", "estimator_table", "estimator_findings",
-           "horizon_findings", "input_variation", "batch_findings", "table_v", "table_v_findings", "claims",
+           "horizon_findings", "batch_findings", "table_v", "table_v_findings", "claims",
            "claims_table", "claims_findings", "band_findings", "params_table", "plant_findings", "step_responses",
            "filter_findings", "edmd_findings", "toy_findings", "one_tank_findings", "receding_findings"]
 
@@ -752,22 +752,6 @@ def estimator_table(findings: dict, names=("bilinear_koopman", "linearization", 
     return pd.DataFrame(rows)
 
 
-def input_variation(result: results.ClosedLoopResult) -> float:
-    """Total input variation :math:`\\sum_k |\\Delta u_k|` of a run [V].
-
-    Parameters
-    ----------
-    result : ClosedLoopResult
-        The run.
-
-    Returns
-    -------
-    float
-        The variation.
-    """
-    return float(np.abs(np.diff(result.u, axis=0)).sum())
-
-
 def horizon_findings(horizon_perf: dict, sine10: results.ClosedLoopResult, sine25: results.ClosedLoopResult,
                      dt: float) -> dict:
     """RMSE and solve time per (N_p, N_c), and the sinusoid with a 2 s horizon.
@@ -793,7 +777,7 @@ def horizon_findings(horizon_perf: dict, sine10: results.ClosedLoopResult, sine2
         out[f"hor-{n_p}-{n_c}-rmse"] = f"{p['rmse']:.4f}"
         out[f"hor-{n_p}-{n_c}-med"] = f"{p['solve_time_median_ms']:.3f}"
     out["hor-sine-10-rmse"] = f"{results.performance(sine10)['rmse']:.4f}"
-    out["hor-sine-10-var"] = f"{input_variation(sine10) / input_variation(sine25):.1f}"
+    out["hor-sine-10-var"] = f"{results.input_variation(sine10) / results.input_variation(sine25):.1f}"
     out["hor-50-s"] = 50 * dt
     out["hor-10-s"] = 10 * dt
     return out

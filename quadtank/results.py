@@ -19,7 +19,8 @@ from . import metrics as _metrics
 from . import nmpc
 from ._checks import atomic_write
 
-__all__ = ["ClosedLoopResult", "performance", "constraint_violation", "objective", "save", "load", "FORMAT"]
+__all__ = ["ClosedLoopResult", "performance", "constraint_violation", "input_variation", "objective", "save", "load",
+           "FORMAT"]
 
 #: Format tag of a saved run.
 FORMAT = "quadtank-closed-loop-1"
@@ -118,6 +119,22 @@ def constraint_violation(result: ClosedLoopResult) -> dict:
         "bounds": float(max(0.0, np.max(result.u_low - u), np.max(u - result.u_high))),
         "slew": float(max(0.0, np.max(moves) - result.du_max)) if np.isfinite(result.du_max) else 0.0,
     }
+
+
+def input_variation(result: ClosedLoopResult) -> float:
+    """Total input variation :math:`\\sum_k |\\Delta u_k|` of a run, over both pumps [V].
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+
+    Returns
+    -------
+    float
+        The variation.
+    """
+    return float(np.abs(np.diff(result.u, axis=0)).sum())
 
 
 def objective(result: ClosedLoopResult, config: nmpc.NMPCConfig = nmpc.NMPCConfig()) -> float:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, non_negative, positive
 
 __all__ = ["make_rng", "random_steps", "add_noise"]
 
@@ -116,8 +116,7 @@ def add_noise(rng: np.random.Generator, x, sigma: float, low: float | None = Non
     True
     """
     x = as_finite_array(x, "x")
-    if not np.isfinite(sigma) or sigma < 0:
-        raise ValueError(f"sigma must be non-negative and finite, got {sigma!r}")
+    non_negative(sigma, "sigma")
     y = x + rng.normal(0.0, sigma, size=x.shape)
     if low is not None or high is not None:
         y = np.clip(y, low, high)

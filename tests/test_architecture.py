@@ -93,3 +93,10 @@ def test_no_private_name_is_used_outside_its_module(path):
     own = path.stem
     hits = [f"{m}.{n}" for m, n in PRIVATE.findall(text) if m in LAYER and m != own]
     assert not hits, f"{path.name} uses private names of other modules: {sorted(set(hits))}"
+
+
+@pytest.mark.parametrize("module", [m for m in MODULES if m != "__init__"])
+def test_every_module_has_its_own_test_file(module):
+    """Tests mirror modules: ``test_<module>.py`` (``test_cli.py`` for ``__main__``)."""
+    name = "cli" if module == "__main__" else module.lstrip("_")
+    assert (Path(__file__).parent / f"test_{name}.py").exists(), f"no tests/test_{name}.py for quadtank.{module}"

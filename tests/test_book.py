@@ -26,6 +26,8 @@ if not FOLDER:
     pytest.skip("QUADTANK_FINDINGS is not set: build the book (scripts/book.sh) and point it at _build/findings",
                 allow_module_level=True)
 
+pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a full build's findings
+
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics")
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.

@@ -72,4 +72,4 @@ def test_seed_0_table_v_reads_its_cells_from_the_findings():
     table = report.table_v_seed0(f, names=("oracle", "dpid"))
     assert table["Controller"].tolist() == ["Oracle", "DPID", "Oracle", "DPID"]
     assert table.iloc[1]["paper RMSE"] == str(pipeline.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
-    assert math.isclose(report.input_variation(run), 0.0)
+    assert math.isclose(results.input_variation(run), 0.0)
