@@ -23,7 +23,7 @@ in layers; a module imports only from its own layer or the ones below it
 - utilities: :mod:`quadtank._checks` (shared validators, the atomic writer,
   the content hash), :mod:`quadtank.settings` (the test-only fast mode),
   :mod:`quadtank.cache` (where trained models live),
-  :mod:`quadtank.casadi_tools` (qpOASES's banner, JIT builds);
+  :mod:`quadtank.casadi_tools` (qpOASES's banner, JIT builds, cached compiled libraries);
 - plant and signals: :mod:`quadtank.plant` (Section III-A, Table I; one ODE
   definition evaluated from numpy, CasADi and torch),
   :mod:`quadtank.signals`, :mod:`quadtank.references` (the closed-loop

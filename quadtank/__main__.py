@@ -26,6 +26,7 @@ from dataclasses import asdict, replace
 from . import __version__, dataset
 from ._checks import terminate_on_sigterm, writable_path
 from .batch import BATCH_CONTROLLERS
+from .casadi_tools import compiler
 from .controllers import CONTROLLER_NAMES
 
 
@@ -174,7 +175,9 @@ def _control(args) -> int:
     if args.save is not None:
         writable_path(args.save, "--save")
     loop = simulator.LoopConfig(estimator=args.estimator, duration=_duration(args, simulator))
-    config = nmpc.NMPCConfig(mode=args.mode)
+    config = nmpc.NMPCConfig(mode=args.mode, rti=args.rti, jit=args.jit)
+    if args.jit:
+        compiler()  # named before any model is built
     fitted = _models_for([args.controller], args)
     ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt)
     result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
@@ -184,6 +187,8 @@ def _control(args) -> int:
     out = {k: perf[k] for k in keys}
     out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
                 "estimator": args.estimator, "mode": args.mode if args.controller != "dpid" else None,
+                "rti": (args.rti if args.mode == "rti" else None) if args.controller != "dpid" else None,
+                "jit": args.jit if args.controller != "dpid" else None,
                 "constraint_violation": results.constraint_violation(result)})
     if args.json:
         print(json.dumps(_finite(out)))
@@ -198,7 +203,7 @@ def _control(args) -> int:
 
 
 def _batch(args) -> int:
-    from . import batch, simulator
+    from . import batch, nmpc, simulator
 
     if args.seeds < 2:
         raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
@@ -208,9 +213,12 @@ def _batch(args) -> int:
         raise ValueError(f"jobs must be between 1 and {batch.MAX_JOBS}, got {args.jobs}")
     names = tuple(dict.fromkeys(args.controllers))
     loop = simulator.LoopConfig(duration=_duration(args, simulator))
+    config = nmpc.NMPCConfig(rti=args.rti, jit=args.jit)
+    if args.jit:
+        compiler()  # named before any model is built
     fitted = _models_for(names, args)
     out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          n_jobs=args.jobs, progress=None)
+                          config=config, n_jobs=args.jobs, progress=None)
     table = batch.summarize(out)
     result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
               "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
@@ -225,6 +233,15 @@ def _batch(args) -> int:
             cells = "  ".join(f"{m} {v['mean']:.4g} ± {v['std']:.2g}" for m, v in per.items())
             print(f"{name:17s} {cells}")
     return 0
+
+
+def _add_solver_options(p):
+    p.add_argument("--rti", choices=("fused", "sqpmethod"), default="fused",
+                   help="real-time iteration: one fused CasADi call per sample (default) or CasADi's sqpmethod "
+                        "(the reference)")
+    p.add_argument("--jit", action="store_true",
+                   help="compile the fused step, estimator and plant with the system C compiler (cached; the "
+                        "first build of a model takes seconds to half a minute)")
 
 
 def main(argv=None) -> int:
@@ -285,6 +302,7 @@ def main(argv=None) -> int:
     p.add_argument("--estimator", choices=("ekf", "random_walk", "none"), default="ekf",
                    help="what the controller sees (default: the plant EKF)")
     p.add_argument("--mode", choices=("rti", "converged"), default="rti", help="NMPC iterations per sample")
+    _add_solver_options(p)
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default 1500; 60 with --fast)")
     p.add_argument("--save", default=None, help="write the logged run to this .npz file")
     p.add_argument("--fast", action="store_true", help="short record, schedule and run (for tests only)")
@@ -300,6 +318,7 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
     p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")
+    _add_solver_options(p)
     p.add_argument("--fast", action="store_true", help="short record, schedule and runs (for tests only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_batch)

@@ -20,6 +20,7 @@ its workers).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -196,6 +197,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
+    if todo and config.jit:
+        _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config)
     if todo:
         # the slowest runs first, so the pool stays busy to the end
         runner = joblib.Parallel(n_jobs=n_jobs or os.cpu_count() or 1, return_as="generator")
@@ -213,6 +216,15 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
                for name in names}
     return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
             "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+
+
+def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig):
+    """Compile every library the runs need here, once, so that the workers only load them from the cache."""
+    short = dataclasses.replace(loop, duration=2 * loop.dt)
+    for name in sorted(names):
+        if REGISTRY[name].needs_model:
+            simulator.run(make_controller(name, fitted, config, loop.dt), references.scenario(scenario), short,
+                          progress=False)
 
 
 def _cost(controller: str) -> float:

@@ -5,19 +5,37 @@
 - :func:`scratch_directory` works in a temporary folder while CasADi JIT
   writes its C sources (it writes them to the working directory);
 - :func:`jit_options` are CasADi's options for a JIT build through the
-  system compiler.
+  system compiler;
+- :func:`compiled` turns a :class:`casadi.Function` into C, compiles it
+  once with the system compiler and loads the shared library; the library
+  is cached under the content hash of its C source and the compiler, so a
+  later process loads it in milliseconds. The generated C and the library
+  live in the cache folder only, never in the source tree.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
+import hashlib
 import io
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
-__all__ = ["silenced_stdout", "scratch_directory", "jit_options"]
+import casadi as ca
+
+from ._checks import atomic_write
+
+__all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "COMPILE_FLAGS"]
+
+#: Flags of :func:`compiled`: optimised, IEEE arithmetic kept (no -ffast-math, no -march), so the
+#: compiled function computes bit for bit what CasADi's virtual machine computes.
+COMPILE_FLAGS = ("-O2", "-funroll-loops", "-fPIC", "-shared")
 
 
 @contextlib.contextmanager
@@ -86,4 +104,77 @@ def jit_options(name: str) -> dict:
         Options for :class:`casadi.Function`.
     """
     return {"jit": True, "compiler": "shell", "jit_name": f"quadtank_jit_{''.join(ch for ch in name if ch.isalnum())}",
-            "jit_temp_suffix": True, "jit_cleanup": False, "jit_options": {"flags": ["-O2"], "verbose": False}}
+            "jit_temp_suffix": True, "jit_cleanup": False,
+            "jit_options": {"flags": ["-O2"], "verbose": False, "cleanup": False}}
+
+
+def compiler() -> str:
+    """The system C compiler :func:`compiled` uses.
+
+    Returns
+    -------
+    str
+        Path of ``$CC``, ``gcc`` or ``cc``.
+
+    Raises
+    ------
+    ValueError
+        When none is on ``PATH`` (naming ``jit``, the setting that asks for it).
+    """
+    for name in (os.environ.get("CC"), "gcc", "cc"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    raise ValueError("jit: compiling needs a C compiler (gcc or cc on PATH, or $CC); none was found")
+
+
+@functools.lru_cache(maxsize=4)
+def _compiler_version(path: str) -> str:
+    out = subprocess.run([path, "--version"], capture_output=True, text=True, check=False)
+    return out.stdout.splitlines()[0] if out.stdout else path
+
+
+def compiled(fun: ca.Function, folder) -> ca.Function:
+    """``fun`` compiled to a shared library once, and loaded from ``folder`` after that.
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        Any CasADi function (SX or MX graph) that code generation supports.
+    folder : str or os.PathLike
+        Where the libraries live (the package's cache folder).
+
+    Returns
+    -------
+    casadi.Function
+        The compiled function, same name, inputs and outputs; keep it alive
+        as long as it is used.
+
+    Raises
+    ------
+    ValueError
+        Without a C compiler, or when compiling fails (the compiler's first
+        line of error is given).
+    """
+    cc = compiler()
+    name = fun.name()
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        gen.add(fun)
+        gen.generate(tmp + os.sep)
+        source = Path(tmp, f"{name}.c").read_text()
+    key = hashlib.sha256("\0".join([source, _compiler_version(cc), *COMPILE_FLAGS]).encode()).hexdigest()[:20]
+    target = Path(folder) / f"{name}-{key}.so"
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            src = Path(tmp, f"{name}.c")
+            src.write_text(source)
+            out = Path(tmp, f"{name}.so")
+            run = subprocess.run([cc, *COMPILE_FLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True,
+                                 check=False)
+            if run.returncode != 0:
+                first = (run.stderr.strip().splitlines() or ["no output"])[0][:200]
+                raise ValueError(f"jit: compiling {name} failed: {first}")
+            with atomic_write(target) as fh:  # another process may compile the same library: either copy is whole
+                fh.write(out.read_bytes())
+    return ca.external(name, str(target))

@@ -17,10 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from . import nmpc, pid
-from .roles import Decision
+from .roles import Decision, Policy
 
 __all__ = ["Entry", "REGISTRY", "MODEL_NAMES", "CONTROLLER_NAMES", "NMPCController",
            "make_controller", "label", "short_label", "style"]
@@ -75,6 +76,42 @@ class NMPCController:
         """
         sol = self.mpc.solve(h_est, u_prev, r_window[1:])
         return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
+
+    def policy(self, width: int) -> Policy | None:
+        """The fused real-time iteration as a :class:`~quadtank.roles.Policy`, for a fused closed loop.
+
+        Parameters
+        ----------
+        width : int
+            Columns of the reference window (2, or 4 with h3 and h4).
+
+        Returns
+        -------
+        Policy or None
+            ``None`` when the NMPC runs ``sqpmethod`` (converged mode, the
+            exact Hessian or ``rti="sqpmethod"``), or when ``width`` lacks a
+            tracked tank.
+        """
+        fused = self.mpc.fused_function()
+        tracked = self.mpc.config.tracked
+        if fused is None or max(tracked) >= width:
+            return None
+        Np, Nc = self.preview, self.mpc.config.control_horizon
+        n_window = (Np + 1) * width
+        a = ca.MX.sym("a", 6 + n_window + 2 * Nc)
+        window, memory = a[6:6 + n_window], a[6 + n_window:]
+        # the NMPC's r is (n_tracked, N_p) column-major: r_{k+1} .. r_{k+N_p}, tracked tanks only
+        r = ca.vertcat(*[window[i * width + j] for i in range(1, Np + 1) for j in tracked])
+        out = fused(ca.vertcat(a[:6], r, memory))
+        plan = out[:2 * Nc]
+        function = ca.Function(f"{self.name}_policy", [a], [ca.vertcat(plan[:2], out[2 * Nc], plan)])
+        start = self.mpc.plan
+        if start is None:  # no plan to warm-start from before reset(h, u)
+            return None
+        return Policy(function, start.ravel(), nmpc.STATUS, self._finish, self.mpc.config.jit)
+
+    def _finish(self, memory):
+        self.mpc.plan = np.asarray(memory).reshape(-1, 2)
 
 
 def _build_nmpc(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):

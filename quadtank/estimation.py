@@ -351,6 +351,21 @@ class LoopEKF:
         self.P = out[4:].reshape(4, 4, order="F")
         return self.x.copy()
 
+    def casadi_update(self) -> tuple:
+        """The step as a CasADi function, for a closed loop fused in one graph.
+
+        Returns
+        -------
+        tuple
+            ``(function, state)``: ``function(state, z, u) -> (state, x)``
+            with the state ``[x (4), P (16, column-major)]``, and the current
+            state. The same arithmetic as :meth:`step`.
+        """
+        state, z, u = ca.SX.sym("state", 20), ca.SX.sym("z", 4), ca.SX.sym("u", 2)
+        out = self._fn(ca.vertcat(state, z, u))
+        fun = ca.Function("ekf_update", [state, z, u], [out, out[:4]])
+        return fun, np.concatenate([self.x, self.P.ravel(order="F")])
+
 
 class LoopRandomWalk:
     """The paper's per-channel random-walk Kalman filter, step by step (as :func:`random_walk_filter`).
@@ -397,6 +412,23 @@ class LoopRandomWalk:
         self.P = (1 - K) * P
         return self.x.copy()
 
+    def casadi_update(self) -> tuple:
+        """The step as a CasADi function, for a closed loop fused in one graph.
+
+        Returns
+        -------
+        tuple
+            ``(function, state)``: ``function(state, z, u) -> (state, x)``
+            with the state ``[x (4), P (4)]``, and the current state. The
+            same arithmetic as :meth:`step`.
+        """
+        state, z, u = ca.SX.sym("state", 8), ca.SX.sym("z", 4), ca.SX.sym("u", 2)
+        x, P = state[:4], state[4:] + self.q
+        K = P / (P + self.r)
+        x = x + K * (z - x)
+        fun = ca.Function("random_walk_update", [state, z, u], [ca.vertcat(x, (1 - K) * P), x])
+        return fun, np.concatenate([self.x, self.P])
+
 
 class LoopRaw:
     """No filter: the controller sees the raw measurements.
@@ -433,6 +465,18 @@ class LoopRaw:
         """
         self.x = _measurement(z).copy()
         return self.x.copy()
+
+    def casadi_update(self) -> tuple:
+        """The step as a CasADi function, for a closed loop fused in one graph.
+
+        Returns
+        -------
+        tuple
+            ``(function, state)``: ``function(state, z, u) -> (state, x)``
+            with the state the last reading, and the current state.
+        """
+        state, z, u = ca.SX.sym("state", 4), ca.SX.sym("z", 4), ca.SX.sym("u", 2)
+        return ca.Function("raw_update", [state, z, u], [z, z]), self.x.copy()
 
 
 def _measurement(z) -> np.ndarray:

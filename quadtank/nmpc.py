@@ -36,27 +36,55 @@ Two iteration modes:
   This is what the book uses.
 - ``"converged"``: SQP iterations until CasADi's tolerances are met.
 
+Two implementations of the real-time iteration (``NMPCConfig.rti``):
+
+- ``"fused"`` (the default), built like acados's SQP-RTI: the whole
+  iteration is **one** :class:`casadi.Function` called through
+  :meth:`casadi.Function.buffer`, with no per-call argument conversion. In
+  one graph it clips the last input, folds the first slew limit into the
+  bounds, shifts and projects the previous plan (the warm start), rolls the
+  model out, carries the tangents forward (forward mode, two directions per
+  free move), forms the condensed Gauss-Newton QP
+  :math:`H = 2 J_e^\top J_e`, :math:`g = 2 J_e^\top e`, solves it and
+  checks the result. With :math:`N_c = 1` the QP has two variables and box
+  bounds, and is solved exactly in closed form (the unconstrained minimiser
+  when it is feasible, else the best of the four edge minimisers); with
+  :math:`N_c > 1` qpOASES is called inside the graph, and its answer is
+  accepted only when it meets the QP's optimality conditions.
+- ``"sqpmethod"``: the same iteration through CasADi's ``sqpmethod`` (one
+  iteration, full step). It is the reference the fused step is tested
+  against, to 1e-9 on recorded closed-loop states.
+
+``mode="converged"`` and ``hessian="exact"`` always use ``sqpmethod``.
+
 A solve that fails (QP failure, non-finite result, or a converged-mode solve
-that stops short) never reaches the plant: :meth:`NMPC.step` falls back to
+that stops short) never reaches the plant: :meth:`NMPC.solve` falls back to
 the previous plan shifted by one sample, projected onto the bounds, and
-counts the failure.
+counts the failure. The fused step makes the same choice inside its graph,
+so a closed loop fused around it (:func:`quadtank.simulator.run`) keeps the
+guarantee.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from . import cache
 from ._checks import as_finite_array, non_negative, positive, positive_int
-from .casadi_tools import jit_options, scratch_directory, silenced_stdout
+from .casadi_tools import compiled, compiler, jit_options, scratch_directory, silenced_stdout
 from .models import Model
 
-__all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS", "MAX_HORIZON"]
+__all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS", "RTI_SOLVERS", "MAX_HORIZON", "STATUS"]
 
 MODES = ("rti", "converged")
+RTI_SOLVERS = ("fused", "sqpmethod")
+#: Status of a fused step by its code (the step returns the code; 0 is success).
+STATUS = ("rti_step", "non-finite plan", "QP failed", "plan violates bounds", "evaluation failed")
+KKT_TOL = 1e-7  # relative optimality residual a fused qpOASES answer may have before it is rejected [-]
 BOUND_TOL = 1e-8  # bound violation a returned plan may have before it is rejected [V]
 MAX_HORIZON = 600  # longest prediction horizon the NMPC builds (2 min at 0.2 s) [steps]
 HESSIANS = ("gauss-newton", "exact")
@@ -79,7 +107,8 @@ class NMPCConfig:
     tol: float = 1e-8  # primal and dual tolerances in "converged" mode [-]
     hessian: str = "gauss-newton"  # "gauss-newton" or "exact"
     graph: str | None = None  # "SX", "MX", or None for the model's own hint
-    jit: bool = False  # compile the derivative functions with the system C compiler (CasADi JIT)
+    jit: bool = False  # compile with the system C compiler: the fused step (cached), or sqpmethod's derivatives
+    rti: str = "fused"  # RTI implementation: "fused" (one CasADi call per sample) or "sqpmethod" (the reference)
 
     def __post_init__(self):
         for name in ("horizon", "control_horizon", "max_iter"):
@@ -102,10 +131,17 @@ class NMPCConfig:
         positive(self.tol, "tol")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.rti not in RTI_SOLVERS:
+            raise ValueError(f"rti must be one of {RTI_SOLVERS}, got {self.rti!r}")
         if self.hessian not in HESSIANS:
             raise ValueError(f"hessian must be one of {HESSIANS}, got {self.hessian!r}")
         if self.graph not in (None, "SX", "MX"):
             raise ValueError(f"graph must be 'SX', 'MX' or None, got {self.graph!r}")
+
+    @property
+    def fused(self) -> bool:
+        """True when the real-time iteration runs as one fused CasADi call (Gauss-Newton RTI only)."""
+        return self.mode == "rti" and self.rti == "fused" and self.hessian == "gauss-newton"
 
     @property
     def tracked(self) -> tuple:
@@ -115,7 +151,12 @@ class NMPCConfig:
 
 @dataclass
 class Solution:
-    """One NMPC solve."""
+    """One NMPC solve.
+
+    ``cost`` is the objective at the returned plan (NaN after a fallback).
+    The fused step does not need it, so it is computed on first access (one
+    more rollout) and kept.
+    """
 
     u: np.ndarray  # input to apply now [V]
     plan: np.ndarray  # free moves, shape (N_c, 2) [V]
@@ -123,7 +164,14 @@ class Solution:
     status: str  # CasADi's return status, or the reason of a fallback
     iterations: int  # SQP iterations [-]
     solve_time: float  # wall-clock time of the solver call [s]
-    cost: float  # objective at the returned plan (NaN after a fallback) [-]
+    objective: object = field(default=float("nan"), repr=False)  # the cost, or a function computing it [-]
+
+    @property
+    def cost(self) -> float:
+        """Objective :math:`J` at the returned plan (NaN after a fallback)."""
+        if callable(self.objective):
+            self.objective = float(self.objective())
+        return float(self.objective)
 
 
 class NMPC:
@@ -151,6 +199,8 @@ class NMPC:
             raise ValueError(f"model must be a quadtank.models.Model, got {type(model).__name__}")
         self.model = model
         self.config = config
+        if config.jit:
+            compiler()  # a missing compiler is named before anything is built
         self.dt = float(model.dt)
         self._tracked = list(config.tracked)
         with silenced_stdout(), scratch_directory(config.jit):
@@ -186,8 +236,23 @@ class NMPC:
         x = ca.vec(U)
         p = ca.vertcat(h0, u_prev, ca.vec(R))
         g = ca.vec(U[:, 1:] - U[:, :-1]) if Nc > 1 else T(0, 1)
-        nlp = {"x": x, "p": p, "f": ca.sumsqr(e), "g": g}
         # [nlp-end]
+        # The residual Jacobian J_e has two columns per free move: forward mode
+        # gives it cheaply, and with it the exact gradient 2 J_e' e.
+        J = ca.jacobian(e, x)
+        self._n_par = p.shape[0]
+        self._cost = ca.Function("cost", [x, p], [ca.sumsqr(e)])
+        self._predict = ca.Function("predict", [x, p], [H])
+        self._fused = self._packed = None
+        if c.fused:
+            self._build_fused(T, ca.Function("residual", [x, p], [e, J]))
+        else:
+            self._build_sqp(T, x, p, e, J, g)
+
+    def _build_sqp(self, T, x, p, e, J, g):
+        """The reference: CasADi's ``sqpmethod`` with qpOASES, behind one packed argument."""
+        c = self.config
+        nlp = {"x": x, "p": p, "f": ca.sumsqr(e), "g": g}
         opts = {
             "qpsol": "qpoases",
             "qpsol_options": {"printLevel": "none", "error_on_fail": False, "sparse": False},
@@ -203,9 +268,6 @@ class NMPC:
         }
         if c.mode == "rti":
             opts["max_iter_ls"] = 0  # the full step, as real-time iterations take it
-        # The residual Jacobian J_e has two columns per free move: forward mode
-        # gives it cheaply, and with it the exact gradient 2 J_e' e.
-        J = ca.jacobian(e, x)
         f = ca.sumsqr(e)
         fopts = jit_options(self.model.name) if c.jit else {}
         opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, 2 * ca.mtimes(J.T, e), g, ca.jacobian(g, x)],
@@ -228,8 +290,79 @@ class NMPC:
         self._packed = ca.Function("nmpc_packed", [a], [ca.vertcat(r["x"], r["f"], r["lam_x"], r["lam_g"])])
         self._zeros_x = np.zeros(nx)
         self._zeros_g = np.zeros(ng)
-        self._cost = ca.Function("cost", [x, p], [ca.sumsqr(e)])
-        self._predict = ca.Function("predict", [x, p], [H])
+
+    def _build_fused(self, T, residual: ca.Function):
+        """The fused real-time iteration: ``[h, u_prev, r, previous plan] -> [plan, status code]``."""
+        c = self.config
+        Nc, nx = c.control_horizon, 2 * c.control_horizon
+        n_in = self._n_par + nx
+        # N_c = 1 stays in the model's own graph type; qpOASES needs an MX graph
+        S = T if Nc == 1 else ca.MX
+        a = S.sym("a", n_in)
+        h0, u_prev, r, previous = a[:4], a[4:6], a[6:self._n_par], a[self._n_par:]
+        u_prev = ca.fmin(ca.fmax(u_prev, c.u_low), c.u_high)
+        # bounds of the stacked moves (move i, input j at 2 i + j): the first slew limit folded into u_0's
+        lo = [ca.fmax(c.u_low, u_prev[j] - c.du_max) for j in range(2)] + [S(c.u_low)] * (nx - 2)
+        hi = [ca.fmin(c.u_high, u_prev[j] + c.du_max) for j in range(2)] + [S(c.u_high)] * (nx - 2)
+        # warm start: the previous plan shifted by one sample, projected move by move (as _fallback)
+        shifted = [previous[2 * min(i + 1, Nc - 1) + j] for i in range(Nc) for j in range(2)]
+        guess = []
+        for i in range(Nc):
+            for j in range(2):
+                if i == 0:
+                    low, high = lo[j], hi[j]
+                else:
+                    low = ca.fmax(c.u_low, guess[2 * (i - 1) + j] - c.du_max)
+                    high = ca.fmin(c.u_high, guess[2 * (i - 1) + j] + c.du_max)
+                guess.append(ca.fmin(ca.fmax(shifted[2 * i + j], low), high))
+        guess, lo, hi = ca.vertcat(*guess), ca.vertcat(*lo), ca.vertcat(*hi)
+        p = ca.vertcat(h0, u_prev, r)
+        e, J = residual(guess, p)
+        Hq = 2 * ca.mtimes(J.T, J)
+        gq = 2 * ca.mtimes(J.T, e)
+        lbd, ubd = lo - guess, hi - guess
+        if Nc == 1:
+            d, qp_ok = _box_qp_2(Hq, gq, lbd, ubd), S(1)
+        else:
+            d, qp_ok = self._qpoases_step(Hq, gq, guess, lbd, ubd)
+        plan = guess + d
+        # fmin/fmax drop a NaN, so the QP data are checked themselves: a NaN never becomes a bound
+        finite = ca.logic_and(ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf), ca.mmin(ca.fabs(plan) < ca.inf))
+        inside = ca.logic_and(ca.mmin(plan >= lo - BOUND_TOL), ca.mmin(plan <= hi + BOUND_TOL))
+        code = ca.if_else(finite, ca.if_else(qp_ok, ca.if_else(inside, 0, 3), 2), 1)
+        out = ca.if_else(code == 0, ca.fmin(ca.fmax(plan, lo), hi), guess)
+        self._fused = ca.Function(f"{_c_name(self.model.name)}_rti", [a], [ca.vertcat(out, code)], ["a"], ["plan_code"])
+        if c.jit:  # compiled once per content, then loaded from the cache
+            self._fused = compiled(self._fused, cache.cache_dir() / "compiled")
+        self._fused_in = np.zeros(n_in)
+        self._fused_out = np.zeros(nx + 1)
+        # the buffer and its evaluator must live as long as the arrays they point to: keep all four
+        self._buffer, self._evaluate = self._fused.buffer()
+        self._buffer.set_arg(0, memoryview(self._fused_in))
+        self._buffer.set_res(0, memoryview(self._fused_out))
+
+    def _qpoases_step(self, Hq, gq, guess, lbd, ubd):
+        """The condensed QP with the slew rows, solved by qpOASES inside the graph, and its optimality check."""
+        c, Nc = self.config, self.config.control_horizon
+        nx = 2 * Nc
+        A = np.zeros((nx - 2, nx))
+        for k in range(nx - 2):  # u_{i+1, j} - u_{i, j}
+            A[k, k], A[k, k + 2] = -1.0, 1.0
+        Ag = ca.mtimes(A, guess)
+        lba, uba = -c.du_max - Ag, c.du_max - Ag
+        # qpOASES refuses NaN data (the evaluation would fail): give it a harmless QP, the caller rejects the step
+        usable = ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf)
+        Hq, gq = ca.if_else(usable, Hq, ca.DM.eye(nx)), ca.if_else(usable, gq, ca.DM.zeros(nx))
+        qp = ca.conic("rti_qp", "qpoases", {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nx - 2, nx)},
+                      {"printLevel": "none", "error_on_fail": False, "sparse": False})
+        sol = qp(h=Hq, g=gq, a=A, lbx=lbd, ubx=ubd, lba=lba, uba=uba)
+        d = sol["x"]
+        # accepted only at a KKT point: stationarity and feasibility to a relative tolerance
+        scale = 1 + ca.mmax(ca.fabs(gq)) + ca.mmax(ca.fabs(Hq))
+        stationarity = ca.mmax(ca.fabs(ca.mtimes(Hq, d) + gq + ca.mtimes(A.T, sol["lam_a"]) + sol["lam_x"]))
+        Ad = ca.mtimes(A, d)
+        feasible = ca.logic_and(ca.mmin(Ad >= lba - BOUND_TOL), ca.mmin(Ad <= uba + BOUND_TOL))
+        return d, ca.logic_and(stationarity <= KKT_TOL * scale, feasible)
 
     def reset(self, u_prev=None):
         """Forget the previous plan (and its multipliers).
@@ -310,6 +443,8 @@ class NMPC:
             as_finite_array(u_prev, "u_prev")
         u_prev = self._clip(u_prev)
         p = self._parameters(h, u_prev, reference)
+        if self._fused is not None:
+            return self._solve_fused(p)
         lo, hi = self._bounds(u_prev)
         guess = self._fallback(u_prev, lo, hi)
         lam_x = self._lam_x if self._lam_x is not None else self._zeros_x
@@ -358,6 +493,58 @@ class NMPC:
             self._lam_x = self._lam_g = None
             cost = float("nan")
         return Solution(plan[0].copy(), plan.copy(), ok, status, iterations, elapsed, cost)
+
+    def _solve_fused(self, p) -> Solution:
+        """One fused real-time iteration through the function buffer (no argument conversion)."""
+        Nc = self.config.control_horizon
+        n = self._n_par
+        self._fused_in[:n] = p
+        self._fused_in[n:] = self._plan.ravel() if self._plan is not None else np.tile(p[4:6], Nc)
+        start = time.perf_counter()
+        try:
+            if self._first:  # qpOASES prints its banner on its first solve
+                self._first = False
+                with silenced_stdout():
+                    self._evaluate()
+            else:
+                self._evaluate()
+            failed = self._buffer.ret() != 0
+        except RuntimeError:
+            failed = True
+        elapsed = time.perf_counter() - start
+        if not failed:
+            plan = self._fused_out[:2 * Nc].reshape(Nc, 2).copy()
+            code = int(self._fused_out[-1])
+        else:  # the output is not to be trusted: the shifted plan, computed here
+            plan, code = self._fallback(p[4:6], *self._bounds(p[4:6])), STATUS.index("evaluation failed")
+        self._plan = plan
+        ok = code == 0
+        objective = (lambda: self._cost(plan.ravel(), p)) if ok else float("nan")
+        return Solution(plan[0].copy(), plan.copy(), ok, STATUS[code], 1, elapsed, objective)
+
+    @property
+    def plan(self):
+        """The plan of the last solve (``None`` before the first or after :meth:`reset` without an input)."""
+        return None if self._plan is None else self._plan.copy()
+
+    @plan.setter
+    def plan(self, value):
+        value = as_finite_array(value, "plan", last=2).reshape(self.config.control_horizon, 2)
+        self._plan = self._clip(value)
+        self._lam_x = self._lam_g = None
+
+    def fused_function(self) -> ca.Function | None:
+        """The fused real-time iteration as a CasADi function, for fusing into a larger graph.
+
+        Returns
+        -------
+        casadi.Function or None
+            ``[h (4), u_prev (2), r (n_tracked N_p, column-major), previous
+            plan (2 N_c)] -> [plan (2 N_c), status code]`` packed into one
+            input and one output, the code indexing :data:`STATUS`; ``None``
+            when the configuration uses ``sqpmethod``.
+        """
+        return self._fused
 
     def _accepted(self, stats, status) -> bool:
         if self.config.mode == "rti":
@@ -411,3 +598,43 @@ class NMPC:
         plan = as_finite_array(plan, "plan", last=2).reshape(self.config.control_horizon, 2)
         p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), reference)
         return float(self._cost(plan.ravel(), p))
+
+
+def _c_name(name: str) -> str:
+    """A CasADi function name (letters, digits, single underscores) made from a model name."""
+    cleaned = "".join(ch if ch.isalnum() else "_" for ch in name).strip("_")
+    while "__" in cleaned:
+        cleaned = cleaned.replace("__", "_")
+    return cleaned if cleaned[:1].isalpha() else f"model_{cleaned}"
+
+
+def _box_qp_2(H, g, lo, hi):
+    r"""Exact minimiser of :math:`\tfrac12 d^\top H d + g^\top d` over the box ``lo <= d <= hi`` (2 variables).
+
+    For a positive-definite ``H`` the minimiser is the unconstrained one
+    when that is inside the box; otherwise it lies on the boundary, and the
+    boundary's four edges each have a one-dimensional minimiser (clipped to
+    the edge). The best of those four is the answer. A singular ``H`` gives
+    a non-finite result, which the caller rejects.
+    """
+    a, b, c = H[0, 0], H[0, 1], H[1, 1]
+    det = a * c - b * b
+    free = ca.vertcat((b * g[1] - c * g[0]) / det, (b * g[0] - a * g[1]) / det)
+    inside = ca.logic_and(ca.mmin(free >= lo), ca.mmin(free <= hi))
+
+    def value(d):
+        return 0.5 * (a * d[0] * d[0] + 2 * b * d[0] * d[1] + c * d[1] * d[1]) + g[0] * d[0] + g[1] * d[1]
+
+    best, best_value = None, None
+    for fixed, bound in ((0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1])):
+        other = 1 - fixed
+        curvature = a if other == 0 else c
+        t = ca.fmin(ca.fmax(-(g[other] + b * bound) / curvature, lo[other]), hi[other])
+        d = ca.vertcat(bound, t) if fixed == 0 else ca.vertcat(t, bound)
+        v = value(d)
+        if best is None:
+            best, best_value = d, v
+        else:
+            better = v < best_value
+            best, best_value = ca.if_else(better, d, best), ca.if_else(better, v, best_value)
+    return ca.if_else(inside, free, best)

@@ -4,19 +4,31 @@
 controllers (hold-out protocol, plant EKF, Koopman settings from the
 chapter's Optuna study) and :func:`control_models` fits every model at the
 controller's 0.2 s period. The command line, :mod:`quadtank.batch` and the
-chapters take their models from here. :data:`PAPER_TABLE_III` and
+chapters take their models from here. :func:`rti_speed` measures the
+NMPC chapter's speed table. :data:`PAPER_TABLE_III` and
 :data:`PAPER_TABLE_V` are the paper's published figures the book compares
 against.
 """
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
-from . import dataset, identification, models, tuning
+import numpy as np
+
+from . import controllers, dataset, identification, models, nmpc, references, simulator, tuning
 from .identification import Setup
 
-__all__ = ["control_setup", "control_models", "PAPER_TABLE_III", "PAPER_TABLE_V"]
+__all__ = ["control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V"]
+
+#: The implementations :func:`rti_speed` compares: (label, NMPC settings, fused closed loop).
+SPEED_VARIANTS = (
+    ("sqpmethod", {"rti": "sqpmethod"}, False),
+    ("fused step", {}, False),
+    ("fused sample", {}, True),
+    ("fused sample, compiled", {"jit": True}, True),
+)
 
 #: The paper's Table III: RMSE [cm] and VAF [%] per tank.
 PAPER_TABLE_III = {
@@ -135,3 +147,54 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
     if "oracle" in wanted:
         fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
     return fitted
+
+
+def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.LoopConfig = simulator.LoopConfig(),
+              reference=references.sinusoid, seed: int = 0) -> dict:
+    """Time every real-time-iteration implementation of :data:`SPEED_VARIANTS` in the same closed loop.
+
+    - ``sqpmethod``: CasADi's ``sqpmethod`` (one iteration), one Python call
+      per role and sample (the reference);
+    - ``fused step``: the fused real-time iteration, one Python call per role;
+    - ``fused sample``: the whole sample (noise, estimator, the fused step,
+      plant) in one CasADi call;
+    - ``fused sample, compiled``: the same, compiled to C (skipped without a
+      C compiler).
+
+    Each variant first runs two samples, so that what is built or compiled
+    once (and cached) is not timed.
+
+    Parameters
+    ----------
+    fitted : dict
+        Models by name (:func:`control_models`).
+    names : sequence of str
+        NMPC controllers to time.
+    loop : LoopConfig
+        The closed loop (the full 1500 s by default).
+    reference : callable
+        The reference (the sinusoid by default).
+    seed : int
+        Noise seed.
+
+    Returns
+    -------
+    dict
+        ``{(name, variant): {"step": per-sample step times [s], "per_sample":
+        loop wall time per sample [s], "rtf", "u": inputs, "dt": period [s]}}``. ``step`` is the
+        NMPC call in the first two variants and the whole sample's call in
+        the fused loops.
+    """
+    out = {}
+    warm = replace(loop, duration=2 * loop.dt)
+    for name in names:
+        for label, settings, fused in SPEED_VARIANTS:
+            if settings.get("jit") and shutil.which("gcc") is None and shutil.which("cc") is None:
+                continue
+            config = nmpc.NMPCConfig(**settings)
+            ctrl = controllers.make_controller(name, fitted, config, loop.dt)
+            simulator.run(ctrl, reference, warm, seed=seed, progress=False, fused=fused)
+            res = simulator.run(ctrl, reference, loop, seed=seed, progress=False, fused=fused)
+            out[name, label] = {"step": np.asarray(res.solve_time), "per_sample": res.wall_time / res.steps,
+                                "rtf": loop.duration / res.wall_time, "u": res.u, "dt": loop.dt}
+    return out

@@ -39,7 +39,8 @@ __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "worst_vaf", "tanks_
            "table_v_seed0_findings", "converged_findings", "estimator_table", "estimator_findings",
            "horizon_findings", "batch_findings", "table_v", "table_v_findings", "claims",
            "claims_table", "claims_findings", "band_findings", "params_table", "plant_findings", "step_responses",
-           "filter_findings", "edmd_findings", "toy_findings", "one_tank_findings", "receding_findings"]
+           "filter_findings", "edmd_findings", "toy_findings", "one_tank_findings", "receding_findings",
+           "rti_speed_table", "rti_speed_findings"]
 
 #: Folder the chapters' findings are written to (unset: nothing is written).
 FINDINGS_ENV = "QUADTANK_FINDINGS"
@@ -709,6 +710,62 @@ def converged_findings(conv: results.ClosedLoopResult, rti: results.ClosedLoopRe
             "conv-rtf": f"{p['rtf']:.0f}", "conv-fail": p["solver_failures"],
             "conv-du": f"{np.abs(conv.u - rti.u).max():.3f}",
             "conv-rmse-gap": abs(p["rmse"] - results.performance(rti)["rmse"])}
+
+
+def rti_speed_table(speed: dict) -> pd.DataFrame:
+    """The real-time iteration's cost per sample, by implementation (:func:`quadtank.pipeline.rti_speed`).
+
+    Parameters
+    ----------
+    speed : dict
+        :func:`quadtank.pipeline.rti_speed`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells: the step's median, p99 and worst time, the rest of
+        the loop per sample, the whole sample and the RTF.
+    """
+    rows = []
+    for (name, variant), v in speed.items():
+        step = 1e6 * v["step"]
+        fused_loop = variant.startswith("fused sample")
+        rows.append({"Model": short_label(name), "Implementation": variant,
+                     "timed call": "whole sample" if fused_loop else "NMPC step",
+                     "median [µs]": f"{np.median(step):.0f}", "p99 [µs]": f"{np.percentile(step, 99):.0f}",
+                     "worst [µs]": f"{step.max():.0f}",
+                     "rest of the loop [µs]": f"{1e6 * v['per_sample'] - np.mean(step):.0f}",
+                     "per sample [µs]": f"{1e6 * v['per_sample']:.0f}", "RTF": f"{v['rtf']:.0f}"})
+    return pd.DataFrame(rows)
+
+
+def rti_speed_findings(speed: dict) -> dict:
+    """What the chapter quotes from :func:`rti_speed_table`, as ``speed-<model>-<variant>-<figure>``.
+
+    Parameters
+    ----------
+    speed : dict
+        :func:`quadtank.pipeline.rti_speed`.
+
+    Returns
+    -------
+    dict
+        Median, p99 and worst step time [ms], RTF, the speed-up of each
+        implementation over ``sqpmethod``, the worst step as a share of the
+        sampling period, and the largest input difference to ``sqpmethod``.
+    """
+    out = {}
+    for (name, variant), v in speed.items():
+        key = f"speed-{name}-{variant.replace(',', '').replace(' ', '-')}"
+        base = speed[name, "sqpmethod"]
+        out.update({f"{key}-p50": f"{1e3 * np.median(v['step']):.3f}",
+                    f"{key}-p99": f"{1e3 * np.percentile(v['step'], 99):.3f}",
+                    f"{key}-worst": f"{1e3 * v['step'].max():.3f}",
+                    f"{key}-rtf": f"{v['rtf']:.0f}",
+                    f"{key}-gain": f"{base['per_sample'] / v['per_sample']:.1f}",
+                    f"{key}-share": f"{100 * v['step'].max() / v['dt']:.2f}",
+                    f"{key}-du": f"{np.abs(v['u'] - base['u']).max():.1e}"})
+    return out
 
 
 def estimator_findings(rmse: dict) -> dict:

@@ -14,6 +14,11 @@ The protocols are structural (:class:`typing.Protocol`): a student's own
 controller needs only the members, not a base class. ``isinstance`` checks
 the members' presence, and :func:`quadtank.simulator.run` checks it before
 a run starts.
+
+A controller may also offer its decision as one CasADi function, a
+:class:`Policy` (the book's NMPCs do): the simulator then fuses the whole
+sample (sensor noise, estimator, decision, actuator noise and plant step)
+into one call. A controller written in Python takes the general path.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Decision", "Controller", "Estimator"]
+__all__ = ["Decision", "Controller", "Estimator", "Policy"]
 
 
 @dataclass
@@ -35,6 +40,27 @@ class Decision:
     status: str = "ok"  # solver status or fallback reason
     solve_time: float = 0.0  # wall-clock time of the decision [s]
     iterations: int = 0  # solver iterations [-]
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A controller's decision as one CasADi function, offered by ``controller.policy(width)``.
+
+    ``function`` maps one packed input ``[h_est (4), u_prev (2), r_window
+    ((preview + 1) * width, row by row), memory (n)]`` to one packed output
+    ``[u (2), code (1), memory (n)]``. ``code`` indexes ``status``; 0 is
+    success, and any other code means the controller fell back to an input
+    within its limits. ``memory`` is what the controller carries from one
+    sample to the next (the NMPC's plan); ``finish`` receives the last one.
+    When ``compiled`` is set, the simulator compiles the estimator and the
+    plant step as well (see :func:`quadtank.casadi_tools.compiled`).
+    """
+
+    function: object  # casadi.Function, one packed input and one packed output
+    memory: np.ndarray  # memory at the start of the run
+    status: tuple  # status text of each code
+    finish: object  # callable taking the memory after the last sample
+    compiled: bool = False  # the function is compiled C: the simulator then compiles its own parts too
 
 
 @runtime_checkable

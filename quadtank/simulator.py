@@ -31,11 +31,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import estimation, plant, references, settings, signals
+from . import cache, estimation, plant, references, settings, signals
 from ._checks import as_finite_array, non_negative, positive
+from .casadi_tools import compiled, silenced_stdout
 from .results import ClosedLoopResult
 from .roles import Controller, Decision
 
@@ -96,7 +98,7 @@ class LoopConfig:
 
 def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
         params: plant.QuadTankParams = plant.MINIMUM_PHASE, scenario: str = "", progress: bool | None = None,
-        ) -> ClosedLoopResult:
+        fused: bool = True) -> ClosedLoopResult:
     """Simulate ``controller`` against the nonlinear plant.
 
     Parameters
@@ -115,6 +117,11 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         Name recorded with the result.
     progress : bool, optional
         Progress bar; on by default unless ``TQDM_DISABLE`` or fast mode is set.
+    fused : bool
+        Fuse each sample into one CasADi call when the controller offers a
+        :class:`~quadtank.roles.Policy` and the estimator a CasADi update
+        (the default); ``False`` takes the general path, one Python call
+        per role.
 
     Returns
     -------
@@ -148,7 +155,12 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     y = np.maximum(h + noise_y[0], 0.0)
     estimator = estimation.make_estimator(config.estimator, y, dt, params)  # starts at the first reading
     x = estimator.x.copy()
-    for k in range(n):
+    policy = controller.policy(r_grid.shape[1]) if fused and hasattr(controller, "policy") else None
+    policy = policy if hasattr(estimator, "casadi_update") else None
+    if policy is not None:
+        solve_time, success, status = _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u,
+                                                 preview, config, du_max, (H, Y, X, U, V), bar)
+    for k in range(n if policy is None else 0):
         if k:
             y = np.maximum(h + noise_y[k], 0.0)
             x = estimator.step(y, u_prev)
@@ -167,6 +179,100 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     bar.close()
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
                             wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max)
+
+
+#: Status of a fused sample whose controller output broke a limit (codes after the policy's own).
+LOOP_STATUS = ("non-finite input", "input outside the pump range", "move beyond the slew limit",
+               "controller evaluation failed")
+
+
+def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, preview, config, du_max, logs, bar):
+    """Every sample as one CasADi call: sensor noise, estimator, policy, limit checks, actuator noise, plant.
+
+    The same arithmetic as the general loop, in the same order, with the
+    same checks: an output that is not finite, leaves the pump range or
+    breaks the slew limit is counted and replaced by the last input.
+    ``solve_time`` is the time of the whole sample's call, an upper bound on
+    the controller's.
+    """
+    n = noise_y.shape[0]
+    update, state = estimator.casadi_update()
+    if policy.compiled:
+        folder = cache.cache_dir() / "compiled"
+        update, step = compiled(update, folder), compiled(step, folder)
+    ne, nm = state.size, policy.memory.size
+    width = r_grid.shape[1]
+    n_window = (preview + 1) * width
+    carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
+    per = ca.MX.sym("sample", 6 + n_window + 1)
+    hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
+    ny, nu, window, first = per[:4], per[4:6], per[6:6 + n_window], per[-1]
+    y = ca.fmax(hk + ny, 0.0)
+    s_new, x_new = update(s, y, up)
+    x = ca.if_else(first, s[:4], x_new)
+    s_new = ca.if_else(first, s, s_new)
+    n_codes = len(policy.status)
+
+    def sample(decide: bool, name: str):
+        if decide:
+            out = policy.function(ca.vertcat(x, up, window, mem))
+            u, code, mem_new = out[:2], out[2], out[3:]
+            finite = ca.mmin(ca.fabs(u) < ca.inf)
+            in_range = ca.logic_and(ca.mmin(u >= config.u_low - OUTPUT_TOL), ca.mmin(u <= config.u_high + OUTPUT_TOL))
+            slew = ca.mmin(ca.fabs(u - up) <= du_max + OUTPUT_TOL) if np.isfinite(du_max) else ca.MX(1)
+            code = ca.if_else(finite, ca.if_else(in_range, ca.if_else(slew, code, n_codes + 2), n_codes + 1), n_codes)
+            u = ca.if_else(code >= n_codes, up,
+                           ca.if_else(code == 0, ca.fmin(ca.fmax(u, config.u_low), config.u_high), u))
+        else:  # the policy's evaluation failed: hold the last input, keep its memory
+            u, code, mem_new = up, ca.MX(n_codes + 3), mem
+        v = ca.fmin(ca.fmax(u + nu, config.u_low), config.u_high)
+        return ca.Function(name, [ca.vertcat(carry, per)],
+                           [ca.vertcat(step(hk, v), s_new, u, mem_new, hk, y, x, u, v, code)])
+
+    nc = carry.shape[0]
+    inp = np.zeros(nc + per.shape[0])
+    res = np.zeros(nc + 17)  # the carry, then h, y, x, u, v (16) and the code
+    buffers = []  # each buffer and its evaluator stay alive while the arrays are in use
+    for fun in (sample(True, "fused_sample"), sample(False, "fused_hold")):
+        buffer, evaluate = fun.buffer()
+        buffer.set_arg(0, memoryview(inp))
+        buffer.set_res(0, memoryview(res))
+        buffers.append((buffer, evaluate))
+    (buffer, evaluate), (_, hold) = buffers
+    inp[:nc] = np.concatenate([h, state, u_prev, policy.memory])
+    noise = np.hstack([noise_y, noise_u])
+    flat = np.ascontiguousarray(r_grid).ravel()
+    log = np.empty((n, 17))
+    solve_time = np.empty(n)
+    w0, w1 = nc + 6, nc + 6 + n_window
+    inp[-1] = 1.0
+    for k in range(n):
+        inp[nc:w0] = noise[k]
+        inp[w0:w1] = flat[k * width: k * width + n_window]
+        start = time.perf_counter()
+        try:
+            if k == 0:
+                with silenced_stdout():  # a QP solver's banner on its first solve
+                    evaluate()
+            else:
+                evaluate()
+            failed = buffer.ret() != 0
+        except RuntimeError:  # a Python callback inside the graph raised
+            failed = True
+        if failed:  # the controller's output is not used
+            hold()
+        solve_time[k] = time.perf_counter() - start
+        inp[-1] = 0.0
+        log[k] = res[nc:]
+        inp[:nc] = res[:nc]
+        if (k + 1) % 250 == 0 or k == n - 1:
+            bar.update(k + 1 - bar.n)
+    H, Y, X, U, V = logs
+    H[:], Y[:], X[:], U[:], V[:] = log[:, :4], log[:, 4:8], log[:, 8:12], log[:, 12:14], log[:, 14:16]
+    codes = log[:, 16].astype(int)
+    texts = np.array(tuple(policy.status) + LOOP_STATUS)
+    policy.finish(res[6 + ne: 6 + ne + nm].copy())
+    return solve_time, codes == 0, list(texts[codes])
 
 
 def _decide(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:

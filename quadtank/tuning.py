@@ -21,6 +21,9 @@ of different data never mix.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import os
 import sys
 import time
 from dataclasses import asdict, replace
@@ -82,6 +85,30 @@ def _storage(url: str | None):
         raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
 
 
+@contextlib.contextmanager
+def _creation_lock(url: str):
+    """Hold an exclusive lock beside a SQLite study file while its schema and the study are created.
+
+    Optuna creates its tables on first use; two processes doing so at once
+    on one SQLite file fail ("table alembic_version already exists"). Server
+    databases (PostgreSQL, MySQL) handle this themselves: no lock there.
+    """
+    prefix = "sqlite:///"
+    if not url.startswith(prefix) or url == prefix + ":memory:":
+        yield
+        return
+    path = url[len(prefix):]
+    if not os.path.isdir(os.path.dirname(os.path.abspath(path))):  # the storage itself reports the bad folder
+        yield
+        return
+    with open(path + ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None):
     """Create or resume the study of ``kind`` on the data and settings hashed in ``key``.
 
@@ -93,12 +120,15 @@ def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str 
     :data:`GRACE` seconds old; then Optuna marks them failed.
     """
     name = study_name or f"{kind}-{key}"
-    study = optuna.create_study(study_name=name, storage=_storage(storage), direction="minimize", load_if_exists=True)
-    bound = study.user_attrs
-    if not bound.get("kind"):
-        study.set_user_attr("kind", kind)
-        study.set_user_attr("key", key)
-    elif (bound.get("kind"), bound.get("key")) != (kind, key):
+    with _creation_lock(cache.optuna_storage(storage)):  # two processes creating one SQLite file would collide
+        study = optuna.create_study(study_name=name, storage=_storage(storage), direction="minimize",
+                                    load_if_exists=True)
+        bound = study.user_attrs
+        if not bound.get("kind"):
+            study.set_user_attr("kind", kind)
+            study.set_user_attr("key", key)
+            bound = study.user_attrs
+    if (bound.get("kind"), bound.get("key")) != (kind, key):
         raise ValueError(f"study_name: {name!r} already holds a {bound.get('kind')} study of other data or settings; "
                          "choose another name")
     study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))

@@ -122,6 +122,13 @@ def test_converged_solves_and_estimators(book):
     assert e("none", "sine", "dpid") > 3 * e("ekf", "sine", "dpid")
 
 
+def test_every_real_time_iteration_gives_the_same_inputs(book):
+    """The cost table's implementations differ in speed only: inputs equal to sqpmethod's to 1e-9 V."""
+    f = book["nmpc"]
+    du = {k: num(v) for k, v in f.items() if k.startswith("speed-") and k.endswith("-du")}
+    assert len(du) >= 6 and max(du.values()) < 1e-9, du
+
+
 def test_horizon_statements(book):
     f = book["nmpc"]
     h = lambda n_p, n_c: num(f[f"hor-{n_p}-{n_c}-rmse"])  # noqa: E731

@@ -104,3 +104,23 @@ def test_cli_batch_prints_table_v(capsys, tmp_path):
         assert set(row[metric]) == {"mean", "std", "ci99", "values"} and len(row[metric]["values"]) == 3
         assert row[metric]["ci99"][0] <= row[metric]["mean"] <= row[metric]["ci99"][1]
     assert main(["batch", "--scenario", "sine", "--seeds", "1", "--controllers", "dpid", "--json"]) == 2
+
+
+def test_cli_control_runs_either_real_time_iteration_with_the_same_result(capsys):
+    args = ["control", "--controller", "linearization", "--scenario", "steps", "--duration", "30", "--json"]
+    assert main(args) == 0
+    fused = json.loads(capsys.readouterr().out)
+    assert main(args + ["--rti", "sqpmethod"]) == 0
+    reference = json.loads(capsys.readouterr().out)
+    assert (fused["rti"], reference["rti"], fused["jit"]) == ("fused", "sqpmethod", False)
+    assert fused["rmse"] == pytest.approx(reference["rmse"], rel=1e-9)
+    assert fused["solver_failures"] == reference["solver_failures"] == 0
+
+
+def test_cli_jit_without_a_compiler_is_one_clear_error(tmp_path):
+    import os
+
+    env = {**os.environ, "PATH": str(tmp_path), "CC": ""}
+    r = subprocess.run([sys.executable, "-m", "quadtank", "control", "--controller", "oracle", "--scenario", "sine",
+                        "--jit", "--duration", "4"], capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and r.stderr.startswith("error: jit") and len(r.stderr.strip().splitlines()) == 1

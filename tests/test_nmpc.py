@@ -157,7 +157,7 @@ def test_a_failed_solve_falls_back_to_the_shifted_plan_within_bounds(oracle, mod
 
 
 def test_a_plan_outside_the_bounds_is_rejected(oracle):
-    mpc = nmpc.NMPC(oracle)
+    mpc = nmpc.NMPC(oracle, nmpc.NMPCConfig(rti="sqpmethod"))
 
     class Outside(_Broken):
         def call(self, args):
@@ -200,3 +200,154 @@ def test_jit_compiled_derivatives_give_the_same_solution(oracle, tmp_path, monke
     jitted = nmpc.NMPC(lin, nmpc.NMPCConfig(mode="converged", jit=True)).solve(H0, U0, ref)
     np.testing.assert_allclose(jitted.u, plain.u, atol=1e-10)
     assert list(tmp_path.iterdir()) == []
+
+
+# ----- the fused real-time iteration ---------------------------------------------------
+@pytest.fixture(scope="module")
+def surrogates():
+    """Every model kind at 0.2 s: the oracle, the linearisation, a bilinear Koopman model and a small PINN."""
+    from quadtank import koopman, pinn
+
+    rng = np.random.default_rng(0)
+    u = rng.uniform(0, 6, (400, 2)).repeat(20, axis=0)
+    h = plant.simulate(H0, u, dt=0.05)
+    d = koopman.paper_dictionary(h, 2, 20.0, 0)
+    bk = koopman.fit_bilinear(h, u, d, 1e-6, None, 0.2, 4)
+    net = pinn.train(h[:2001], u[:2000], 0.2, 4, pinn.PINNConfig(hidden_layers=1, width=8, adam_epochs=5,
+                                                                  lbfgs_iterations=2), progress=False)
+    return {"oracle": models.PlantModel(dt=0.2, substeps=4),
+            "linearization": models.LinearizedModel(plant.linearize(plant.steady_state(U0), U0, dt=0.2)),
+            "bilinear_koopman": bk, "pinn": net}
+
+
+def _recorded_states(model, config, n=160, seed=0):
+    """Closed-loop samples of the sqpmethod RTI on large set-point steps: (h, u_prev, reference, previous plan)."""
+    rng = np.random.default_rng(seed)
+    mpc = nmpc.NMPC(model, nmpc.NMPCConfig(**{**config, "rti": "sqpmethod"}))
+    h, u_prev, states = H0.copy(), U0.copy(), []
+    mpc.reset(u_prev)
+    for k in range(n):
+        level = (20.0, 6.0) if (k // 40) % 2 == 0 else (6.0, 20.0)
+        ref = np.tile(level, (25, 1))
+        states.append((h.copy(), u_prev.copy(), ref, mpc.plan))
+        sol = mpc.solve(h, u_prev, ref)
+        u_prev = sol.u
+        h = np.asarray(plant.step_function(dt=0.2)(h, u_prev)).ravel() + rng.normal(0, 0.05, 4)
+        h = np.maximum(h, 0.0)
+    return states
+
+
+@pytest.mark.parametrize("name", ["oracle", "linearization", "bilinear_koopman", "pinn"])
+@pytest.mark.parametrize("control_horizon", [1, 3])
+def test_the_fused_step_gives_the_sqpmethod_rti_input_on_recorded_states(surrogates, name, control_horizon):
+    """Active bounds and active slew limits included: the fused step equals the reference to 1e-9."""
+    config = {"control_horizon": control_horizon}
+    model = surrogates[name]
+    fused = nmpc.NMPC(model, nmpc.NMPCConfig(**config))
+    reference = nmpc.NMPC(model, nmpc.NMPCConfig(**config, rti="sqpmethod"))
+    assert fused.config.fused and fused.fused_function() is not None and reference.fused_function() is None
+    bound = slew = 0
+    for h, u_prev, ref, plan in _recorded_states(model, config):
+        for mpc in (fused, reference):
+            if plan is None:
+                mpc.reset(u_prev)
+            else:
+                mpc.plan = plan
+        a, b = fused.solve(h, u_prev, ref), reference.solve(h, u_prev, ref)
+        assert a.success and b.success, (a.status, b.status)
+        np.testing.assert_allclose(a.plan, b.plan, atol=1e-9, rtol=0)
+        bound += bool(np.any(np.isclose(a.u, 0.0) | np.isclose(a.u, 6.0)))
+        slew += bool(np.any(np.isclose(np.abs(a.u - u_prev), 0.5)) and np.all(a.u > 1e-6) and np.all(a.u < 6 - 1e-6))
+    assert bound >= 5 and slew >= 5, (bound, slew)
+
+
+def test_the_fused_step_reports_the_cost_at_its_plan_on_demand(oracle):
+    ref = np.full((25, 2), 14.0)
+    sol = nmpc.NMPC(oracle).solve(H0, U0, ref)
+    reference = nmpc.NMPC(oracle, nmpc.NMPCConfig(rti="sqpmethod")).solve(H0, U0, ref)
+    assert callable(sol.objective)  # not computed until asked for
+    assert sol.cost == pytest.approx(nmpc.NMPC(oracle).cost(H0, sol.plan, U0, ref), rel=1e-12)
+    assert sol.cost == pytest.approx(reference.cost, rel=1e-9)
+    assert sol.iterations == 1 and sol.status == "rti_step"
+
+
+@pytest.mark.parametrize("setting, control_horizon, status", [("KKT_TOL", 2, "QP failed"),
+                                                              ("BOUND_TOL", 1, "plan violates bounds")])
+def test_a_failed_fused_step_falls_back_to_the_shifted_plan(oracle, monkeypatch, setting, control_horizon, status):
+    """Force the fused step's own checks to reject every answer: the shifted plan is applied and counted."""
+    ref = np.full((25, 2), 15.0)
+    config = nmpc.NMPCConfig(control_horizon=control_horizon)
+    good = nmpc.NMPC(oracle, config).solve(H0, U0, ref)
+    monkeypatch.setattr(nmpc, setting, -1.0)  # no answer can meet a negative tolerance
+    mpc = nmpc.NMPC(oracle, config)
+    mpc.plan = good.plan
+    bad = mpc.solve(H0, good.u, ref)
+    assert not bad.success and bad.status == status and np.isnan(bad.cost)
+    expected = np.clip(good.plan[control_horizon - 1], np.maximum(0, good.u - 0.5), np.minimum(6, good.u + 0.5))
+    np.testing.assert_allclose(bad.u, expected)
+
+
+def test_a_non_finite_prediction_is_a_failed_fused_step_not_a_bound(oracle):
+    """``fmax`` drops a NaN; the fused step checks its QP data, so a NaN model never yields a clipped input."""
+
+    class NaNModel(models.Model):
+        name = "nan"
+        dt = 0.2
+
+        def step(self, z, u):
+            return np.asarray(z, float)
+
+        def casadi_step(self, z, u):
+            return z * np.nan + u[0]
+
+    for control_horizon in (1, 2):
+        sol = nmpc.NMPC(NaNModel(), nmpc.NMPCConfig(control_horizon=control_horizon)).solve(H0, U0, np.full((25, 2), 13))
+        assert not sol.success and sol.status == "non-finite plan"
+        np.testing.assert_allclose(sol.u, U0)
+
+
+def test_rti_setting_is_checked():
+    with pytest.raises(ValueError, match="rti"):
+        nmpc.NMPCConfig(rti="acados")
+    assert not nmpc.NMPCConfig(mode="converged").fused and not nmpc.NMPCConfig(hessian="exact").fused
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="compiling needs a C compiler")
+def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates, tmp_path, monkeypatch):
+    from quadtank import cache
+
+    monkeypatch.chdir(tmp_path)
+    model = surrogates["bilinear_koopman"]
+    ref = np.full((25, 2), 14.0)
+    plain = nmpc.NMPC(model).solve(H0, U0, ref)
+    jitted = nmpc.NMPC(model, nmpc.NMPCConfig(jit=True)).solve(H0, U0, ref)
+    np.testing.assert_array_equal(jitted.plan, plain.plan)
+    libraries = sorted((cache.cache_dir() / "compiled").glob("*.so"))
+    assert len(libraries) == 1
+    stamp = libraries[0].stat().st_mtime_ns
+    nmpc.NMPC(model, nmpc.NMPCConfig(jit=True))  # the same content: loaded, not compiled again
+    assert sorted((cache.cache_dir() / "compiled").glob("*")) == libraries
+    assert libraries[0].stat().st_mtime_ns == stamp
+    assert [p for p in tmp_path.iterdir() if p.name != "cache"] == []  # no C source or library in the working folder
+
+
+def test_a_missing_compiler_is_named_before_anything_is_built(oracle, monkeypatch):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    with pytest.raises(ValueError, match="jit"):
+        nmpc.NMPC(oracle, nmpc.NMPCConfig(jit=True))
+
+
+def test_a_fused_step_whose_evaluation_fails_falls_back(oracle):
+    """The buffer's return code is read: an evaluation that fails never leaves its output to be used."""
+    mpc = nmpc.NMPC(oracle)
+
+    class Failed:
+        def ret(self):
+            return 1
+
+    mpc._buffer, mpc._evaluate = Failed(), lambda: None
+    mpc._fused_out[:] = 99.0  # what a failed evaluation might leave behind
+    sol = mpc.solve(H0, U0, np.full((25, 2), 14.0))
+    assert not sol.success and sol.status == "evaluation failed"
+    np.testing.assert_allclose(sol.u, U0)

@@ -1,10 +1,11 @@
 """The closed loop of Sections V-F/V-G (quadtank.simulator)."""
 
 
+import casadi as ca
 import numpy as np
 import pytest
 
-from quadtank import controllers, plant, references, results, simulator
+from quadtank import controllers, models, nmpc, plant, references, results, simulator
 
 SHORT = simulator.LoopConfig(duration=120.0)
 
@@ -52,7 +53,7 @@ def test_nmpc_tracks_the_step_cascade_far_better_than_dpid(fitted):
 
 
 def test_forced_solver_failures_never_crash_the_loop_and_are_counted(fitted):
-    ctrl = controllers.make_controller("oracle", fitted)
+    ctrl = controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(rti="sqpmethod"))
 
     class Failing:
         def call(self, args):
@@ -82,3 +83,129 @@ def test_loop_checks_its_inputs(fitted):
         controllers.make_controller("pinn", fitted)
     with pytest.raises(ValueError, match="dt"):
         simulator.run(controllers.make_controller("dpid", dt=0.5), references.sinusoid, SHORT)
+
+
+# ----- the fused loop ----------------------------------------------------------------
+STEPS = references.Steps(levels=((20.0, 6.0), (6.0, 20.0), (14.0, 13.0), (9.0, 9.0)), hold=40.0)
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "random_walk", "none"])
+@pytest.mark.parametrize("control_horizon", [1, 2])
+def test_the_fused_loop_logs_exactly_what_the_general_loop_logs(fitted, estimator, control_horizon):
+    """One CasADi call per sample computes the same numbers as one Python call per role, bit for bit."""
+    cfg = simulator.LoopConfig(duration=160.0, estimator=estimator)
+    mpc = nmpc.NMPCConfig(control_horizon=control_horizon)
+    fused = simulator.run(controllers.make_controller("linearization", fitted, mpc), STEPS, cfg, seed=4)
+    general = simulator.run(controllers.make_controller("linearization", fitted, mpc), STEPS, cfg, seed=4,
+                            fused=False)
+    for name in ("h", "y", "h_est", "u", "v", "success", "status", "r", "t"):
+        np.testing.assert_array_equal(getattr(fused, name), getattr(general, name), err_msg=name)
+    # the steps drive the pumps to their bounds and their slew limit: the checks were exercised
+    assert np.any(fused.u == 0.0) or np.any(fused.u == 6.0)
+    assert np.any(np.isclose(np.abs(np.diff(fused.u, axis=0)), 0.5))
+
+
+def test_the_fused_loop_matches_the_sqpmethod_reference(fitted):
+    cfg = simulator.LoopConfig(duration=160.0)
+    fast = simulator.run(controllers.make_controller("oracle", fitted), STEPS, cfg, seed=2)
+    ref = simulator.run(controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(rti="sqpmethod")), STEPS, cfg,
+                        seed=2)
+    np.testing.assert_allclose(fast.u, ref.u, atol=1e-9)
+    np.testing.assert_allclose(fast.h, ref.h, atol=1e-9)
+    assert fast.failures == ref.failures == 0
+
+
+def test_the_fused_loop_continues_the_controllers_plan(fitted):
+    """After a fused run the NMPC holds the plan of the last sample, as after the general loop."""
+    cfg = simulator.LoopConfig(duration=20.0)
+    a = controllers.make_controller("linearization", fitted, nmpc.NMPCConfig(control_horizon=2))
+    b = controllers.make_controller("linearization", fitted, nmpc.NMPCConfig(control_horizon=2))
+    simulator.run(a, references.sinusoid, cfg, seed=1)
+    simulator.run(b, references.sinusoid, cfg, seed=1, fused=False)
+    np.testing.assert_array_equal(a.mpc.plan, b.mpc.plan)
+
+
+class _NaNAbove(models.Model):
+    """The plant, with a NaN prediction once pump 1 runs above 3.3 V: the NMPC's plan turns non-finite there."""
+
+    name = "nan_above"
+    dt = 0.2
+
+    def step(self, z, u):
+        return np.asarray(z, float)
+
+    def casadi_step(self, z, u):
+        return plant.rk4(z, u, 0.2, substeps=4) + 1e-9 * ca.sqrt(3.3 - u[0])
+
+
+def test_a_non_finite_plan_in_the_fused_loop_is_counted_and_never_reaches_the_plant():
+    ctrl = controllers.NMPCController(nmpc.NMPC(_NaNAbove()))
+    res = simulator.run(ctrl, references.sinusoid, simulator.LoopConfig(duration=40.0), seed=0)
+    assert res.failures > 0 and res.failures < res.steps  # fine until the first move above 3.3 V
+    assert set(res.status[~res.success]) == {"non-finite plan"}
+    assert np.all(np.isfinite(res.u)) and np.all(np.isfinite(res.h))
+    assert results.constraint_violation(res) == {"bounds": 0.0, "slew": pytest.approx(0.0, abs=1e-12)}
+    general = simulator.run(controllers.NMPCController(nmpc.NMPC(_NaNAbove())), references.sinusoid,
+                            simulator.LoopConfig(duration=40.0), seed=0, fused=False)
+    np.testing.assert_array_equal(res.u, general.u)
+    np.testing.assert_array_equal(res.success, general.success)
+
+
+def test_a_python_controller_takes_the_general_path(fitted):
+    """A controller without a CasADi policy (the DPID, a student's own) runs as before."""
+    res = simulator.run(controllers.make_controller("dpid"), STEPS, simulator.LoopConfig(duration=60.0), seed=0)
+    general = simulator.run(controllers.make_controller("dpid"), STEPS, simulator.LoopConfig(duration=60.0), seed=0,
+                            fused=False)
+    np.testing.assert_array_equal(res.u, general.u)
+
+
+class _Raising(ca.Callback):
+    """A CasADi callback that holds the last input, and raises while the estimate of tank 1 is above 12.5 cm."""
+
+    def __init__(self, n_in):
+        ca.Callback.__init__(self)
+        self.n_in = n_in
+        self.construct("raising", {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_in, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(3, 1)
+
+    def eval(self, arg):
+        a = np.asarray(arg[0]).ravel()
+        if a[0] > 12.5:
+            raise RuntimeError("forced by the test")
+        return [np.r_[a[4:6] + 0.1, 0.0]]
+
+
+class _CallbackController:
+    """A controller whose policy is a CasADi graph that sometimes fails to evaluate."""
+
+    name, dt, preview, du_max = "raising", 0.2, 0, 0.5
+
+    def reset(self, h, u):
+        pass
+
+    def control(self, h_est, u_prev, r_window):
+        raise AssertionError("the fused loop must not call control")
+
+    def policy(self, width):
+        from quadtank.roles import Policy
+
+        self.callback = _Raising(6 + width + 0)
+        return Policy(self.callback, np.zeros(0), ("ok",), lambda memory: None)
+
+
+def test_a_policy_that_fails_to_evaluate_holds_the_last_input_and_is_counted():
+    res = simulator.run(_CallbackController(), references.sinusoid, simulator.LoopConfig(duration=20.0), seed=0)
+    failed = ~res.success
+    assert failed.any() and (~failed).any()
+    assert set(res.status[failed]) == {"controller evaluation failed"}
+    np.testing.assert_allclose(res.u[1:][failed[1:]], res.u[:-1][failed[1:]])  # held
+    assert np.all(np.isfinite(res.h))
+    assert results.constraint_violation(res)["bounds"] == 0.0

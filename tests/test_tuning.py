@@ -57,3 +57,34 @@ def test_a_trial_whose_worker_died_is_failed_and_the_study_still_reaches_its_cou
     states = {t.number: t.state for t in resumed.trials}
     assert states[dead.number] == optuna.trial.TrialState.FAIL
     assert sum(s == optuna.trial.TrialState.COMPLETE for s in states.values()) == 4
+
+
+_RACE = """
+import sys, time
+from quadtank import dataset, identification, tuning
+data = dataset.generate(dataset.ExcitationConfig.fast(seed=7))
+h_est = identification.estimate(data, "random_walk")
+start = float(sys.argv[1])
+while time.time() < start:  # both processes open the new file at the same moment
+    time.sleep(0.001)
+tuning.tune_koopman(data, h_est, n_trials=2, progress=False)
+"""
+
+
+def test_two_processes_creating_the_study_cache_at_once_both_finish(tmp_path):
+    """Optuna's first use of a SQLite file creates its tables; two processes doing it at once must not collide."""
+    import os
+    import subprocess
+    import sys
+
+    from quadtank import cache
+
+    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "shared")}
+    start = time.time() + 8.0
+    procs = [subprocess.Popen([sys.executable, "-c", _RACE, str(start)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    assert not list((tmp_path / "shared").glob("optuna.db.damaged-*"))
+    studies = optuna.get_all_study_summaries(f"sqlite:///{tmp_path / 'shared' / 'optuna.db'}")
+    assert len(studies) == 1 and studies[0].n_trials >= 2
