@@ -19,12 +19,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 from dataclasses import asdict, replace
 
 from . import __version__, dataset
-from ._checks import terminate_on_sigterm, writable_path
+from ._checks import terminate_on_sigterm, terminated, writable_path
 from .batch import BATCH_CONTROLLERS
 from .casadi_tools import compiler
 from .controllers import CONTROLLER_NAMES
@@ -214,11 +215,13 @@ def _batch(args) -> int:
     names = tuple(dict.fromkeys(args.controllers))
     loop = simulator.LoopConfig(duration=_duration(args, simulator))
     config = nmpc.NMPCConfig(rti=args.rti, jit=args.jit)
+    if args.scheduler is not None:
+        batch.connect(args.scheduler).close()  # an unreachable scheduler is named before any model is built
     if args.jit:
         compiler()  # named before any model is built
     fitted = _models_for(names, args)
     out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          config=config, n_jobs=args.jobs, progress=None)
+                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler)
     table = batch.summarize(out)
     result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
               "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
@@ -316,6 +319,9 @@ def main(argv=None) -> int:
     p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES,
                    help=f"controllers to run (default: {' '.join(BATCH_CONTROLLERS)})")
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
+    p.add_argument("--scheduler", default=None,
+                   help="address of a dask.distributed scheduler (tcp://HOST:8786): run on its workers instead of "
+                        "the local pool; they need the package and access to --dir")
     p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")
     _add_solver_options(p)
@@ -327,10 +333,29 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except (ValueError, ImportError) as exc:
+        if terminated():
+            raise SystemExit(143) from None
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    except Exception:
+        if terminated():  # a library that turned the SIGTERM into an error of its own: still just a SIGTERM
+            raise SystemExit(143) from None
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if terminated() and _stranded_heartbeats():
+            # everything has unwound (temporary files removed, workers stopped), but the signal cut an Optuna
+            # trial off while its heartbeat thread was starting: that thread would keep the process alive
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(143)
+
+
+def _stranded_heartbeats() -> list:
+    """Optuna heartbeat threads still running once the command has unwound (never joined: a SIGTERM cut in)."""
+    import threading
+
+    return [t for t in threading.enumerate() if t.is_alive() and not t.daemon and "_record_heartbeat" in t.name]
 
 
 

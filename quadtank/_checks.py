@@ -18,7 +18,8 @@ import tempfile
 import numpy as np
 
 __all__ = ["as_finite_array", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
-           "sweep_temporaries", "terminate_on_sigterm", "writable_path", "content_hash", "describe", "nearest_index"]
+           "sweep_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred", "sigterm_allowed",
+           "writable_path", "content_hash", "describe", "nearest_index"]
 
 
 def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
@@ -246,6 +247,44 @@ def atomic_write(path, mode: str = "wb"):
 
 _CRITICAL = 0  # depth of the sections a SIGTERM must not interrupt
 _PENDING = []  # a SIGTERM that arrived inside one
+_RECEIVED = []  # signals the SIGTERM handler has received
+
+
+@contextlib.contextmanager
+def sigterm_deferred():
+    """Hold a SIGTERM (of :func:`terminate_on_sigterm`) back inside this block, except in :func:`sigterm_allowed`.
+
+    For code that calls a library whose bookkeeping a SIGTERM must not cut
+    in two (an Optuna trial between its creation and its first heartbeat):
+    the signal then lands only where the caller allows it, or when the block
+    ends.
+
+    Yields
+    ------
+    None
+        Nothing.
+    """
+    with _uninterrupted():
+        yield
+
+
+@contextlib.contextmanager
+def sigterm_allowed():
+    """Inside :func:`sigterm_deferred`, let a SIGTERM through again (one held back lands at once).
+
+    Yields
+    ------
+    None
+        Nothing.
+    """
+    global _CRITICAL
+    saved, _CRITICAL = _CRITICAL, 0
+    try:
+        if _PENDING:
+            raise SystemExit(128 + _PENDING.pop())
+        yield
+    finally:
+        _CRITICAL = saved
 
 
 @contextlib.contextmanager
@@ -273,12 +312,25 @@ def terminate_on_sigterm():
         The previous handler, for :func:`signal.signal`.
     """
     def handler(signum, frame):
+        _RECEIVED.append(signum)
         if _CRITICAL:
             _PENDING.append(signum)
             return
         raise SystemExit(128 + signum)
 
+    _RECEIVED.clear()  # counted from this installation on
     return signal.signal(signal.SIGTERM, handler)
+
+
+def terminated() -> bool:
+    """Whether the handler of :func:`terminate_on_sigterm` has received a SIGTERM since it was installed.
+
+    Returns
+    -------
+    bool
+        True once a SIGTERM arrived.
+    """
+    return bool(_RECEIVED)
 
 
 def sweep_temporaries(folder) -> int:

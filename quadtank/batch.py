@@ -7,33 +7,43 @@ A batch that is interrupted resumes where it stopped: runs already on disk
 are read back, not repeated.
 
 The parallel engine is joblib's. By default a local process pool (``loky``)
-with ``n_jobs`` workers; any other joblib backend is used by wrapping the
-call, without changing code::
+with ``n_jobs`` workers. With ``scheduler="tcp://HOST:8786"`` the runs go to
+the workers of a dask.distributed cluster instead (joblib's dask backend);
+the results are the same numbers, bit for bit. A cluster is two commands::
 
-    with joblib.parallel_config(backend="dask"):   # e.g. a dask.distributed cluster
-        batch.run_batch(...)
+    dask scheduler --host HOST                     # prints its address
+    dask worker tcp://HOST:8786 --nthreads 1       # on every machine, once per core
 
-Each worker runs one loop on one core, so the real-time factors it reports
-are single-core figures (joblib's loky backend limits the BLAS threads of
-its workers).
+The workers need the package installed and ``directory`` reachable under
+the same path (a shared folder); nothing else. Progress advances as runs
+finish, in whatever order they do.
+
+Each run is one loop on one compute thread (``threadpoolctl`` limits the
+BLAS threads inside every run), so the real-time factors it reports are
+single-core figures.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
 
 import joblib
 import numpy as np
+import threadpoolctl
 from tqdm.auto import tqdm
 
 from . import cache, nmpc, references, results, settings, simulator, stats
 from ._checks import content_hash, describe, non_negative_int, positive_int, sweep_temporaries
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
-__all__ = ["run_batch", "run_key", "summarize", "bands", "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS",
-           "MAX_JOBS"]
+#: Seconds to wait for a dask scheduler to answer.
+CONNECT_TIMEOUT = 10
+
+__all__ = ["connect", "cluster_speedup", "run_batch", "run_key", "summarize", "bands",
+           "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS", "MAX_JOBS"]
 
 #: Most seeds one batch may run.
 MAX_SEEDS = 10_000
@@ -67,13 +77,14 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
 
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
-         config: nmpc.NMPCConfig, path: str, request: str) -> dict:
+         config: nmpc.NMPCConfig, path: str, request: str) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
-    ctrl = make_controller(controller, fitted, config, loop.dt)
-    res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
+    with threadpoolctl.threadpool_limits(1):  # one compute thread per worker, whatever the worker's settings
+        ctrl = make_controller(controller, fitted, config, loop.dt)
+        res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
     res.request = request
     results.save(res, path)
-    return results.performance(res)
+    return controller, seed, results.performance(res)
 
 
 def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
@@ -118,7 +129,7 @@ def _key(fitted: dict | None, controllers, loop, config) -> str:
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
               directory=None, loop: simulator.LoopConfig = simulator.LoopConfig(),
               config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
-              progress: bool | None = None) -> dict:
+              progress: bool | None = None, scheduler: str | None = None) -> dict:
     """Run (or resume) a batch of closed loops: every controller on every seed.
 
     Parameters
@@ -142,7 +153,12 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     n_jobs : int, optional
         Parallel workers (joblib); by default one per core.
     progress : bool, optional
-        Progress bar over the runs.
+        Progress bar over the runs, advanced as each run finishes.
+    scheduler : str, optional
+        Address of a dask.distributed scheduler (``tcp://host:8786``): the
+        runs go to its workers instead of the local process pool. The
+        workers need the package and access to ``directory``; start them
+        with one thread each (``dask worker ADDRESS --nthreads 1``).
 
     Returns
     -------
@@ -178,6 +194,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         raise ValueError(f"directory: cannot create {directory} ({exc.strerror})") from None
     if not os.access(directory, os.W_OK | os.X_OK):
         raise ValueError(f"directory: {directory} is not writable")
+    client = connect(scheduler) if scheduler is not None else None
     sweep_temporaries(directory)  # what a killed earlier batch left half-written
 
     done, todo = {}, []
@@ -197,25 +214,107 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
-    if todo and config.jit:
-        _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config)
-    if todo:
-        # the slowest runs first, so the pool stays busy to the end
-        runner = joblib.Parallel(n_jobs=n_jobs or os.cpu_count() or 1, return_as="generator")
-        order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
-        todo = [todo[i] for i in order]
-        jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
-                                     config, path, key)
-                for name, seed, path, key in todo]
-        bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
-        for (name, seed, _, _), perf in zip(todo, runner(jobs)):
-            done[name, seed] = perf
-            bar.update(1)
-        bar.close()
+    try:
+        if todo and config.jit:
+            _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config)
+        if todo:
+            # the slowest runs first, so the pool stays busy to the end
+            order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
+            todo = [todo[i] for i in order]
+            jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
+                                         config, path, key)
+                    for name, seed, path, key in todo]
+            bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
+            backend = joblib.parallel_config(backend="dask", client=client) if client is not None \
+                else contextlib.nullcontext()
+            with backend:
+                runner = joblib.Parallel(n_jobs=-1 if client is not None else n_jobs or os.cpu_count() or 1,
+                                         return_as="generator_unordered")
+                for name, seed, perf in runner(jobs):
+                    done[name, seed] = perf
+                    bar.update(1)
+            bar.close()
+    finally:
+        if client is not None:
+            client.close()
     metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
                for name in names}
     return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
             "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+
+
+def connect(address: str):
+    """A dask.distributed client of the scheduler at ``address``, or a ``ValueError`` naming ``scheduler``.
+
+    Parameters
+    ----------
+    address : str
+        Scheduler address, e.g. ``tcp://127.0.0.1:8786``.
+
+    Returns
+    -------
+    distributed.Client
+        A connected client (not the default one); close it when done.
+    """
+    if not isinstance(address, str) or not address.strip():
+        raise ValueError(f"scheduler must be a scheduler address such as tcp://127.0.0.1:8786, got {address!r}")
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise ValueError(f"scheduler: dask.distributed is not installed ({exc.name})") from None
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ValueError(f"scheduler: cannot connect to {address} ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:160] if str(exc) else 'no answer'})") from None
+
+
+def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("bilinear_koopman", "dpid"),
+                    seeds=range(4), loop: simulator.LoopConfig = simulator.LoopConfig(), workers=(1, 2)) -> dict:
+    """Time one batch on local dask.distributed clusters of 1 and 2 worker processes (one thread each).
+
+    Each cluster is started on 127.0.0.1, runs the batch into a fresh
+    temporary folder through ``run_batch(..., scheduler=...)``, and is shut
+    down, whatever happens.
+
+    Parameters
+    ----------
+    fitted : dict or None
+        Models by name.
+    scenario : str
+        The reference.
+    controllers : sequence of str
+        Controllers of the batch.
+    seeds : iterable of int
+        Seeds of the batch.
+    loop : LoopConfig
+        Closed-loop settings.
+    workers : sequence of int
+        Worker counts to time.
+
+    Returns
+    -------
+    dict
+        ``{"workers": [...], "wall_time": [s per cluster], "runs": n, "identical": bool}``;
+        ``identical`` is True when every cluster gave the same metrics (timings aside).
+    """
+    import tempfile
+
+    from distributed import LocalCluster
+
+    seeds = list(seeds)
+    times, metrics = [], []
+    for n in workers:
+        with tempfile.TemporaryDirectory() as tmp, \
+                LocalCluster(n_workers=positive_int(n, "workers"), threads_per_worker=1, processes=True,
+                             host="127.0.0.1", dashboard_address=None) as cluster:
+            start = time.perf_counter()
+            out = run_batch(scenario, fitted, controllers, seeds, directory=tmp, loop=loop, progress=False,
+                            scheduler=cluster.scheduler_address)
+            times.append(time.perf_counter() - start)
+            metrics.append({name: {m: v for m, v in per.items() if m != "rtf"} for name, per in out["metrics"].items()})
+    return {"workers": list(workers), "wall_time": times, "runs": len(seeds) * len(controllers),
+            "identical": all(m == metrics[0] for m in metrics)}
 
 
 def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig):

@@ -40,7 +40,7 @@ __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "worst_vaf", "tanks_
            "horizon_findings", "batch_findings", "table_v", "table_v_findings", "claims",
            "claims_table", "claims_findings", "band_findings", "params_table", "plant_findings", "step_responses",
            "filter_findings", "edmd_findings", "toy_findings", "one_tank_findings", "receding_findings",
-           "rti_speed_table", "rti_speed_findings"]
+           "rti_speed_table", "rti_speed_findings", "cluster_findings"]
 
 #: Folder the chapters' findings are written to (unset: nothing is written).
 FINDINGS_ENV = "QUADTANK_FINDINGS"
@@ -862,6 +862,27 @@ def batch_findings(batches: dict, controllers, seeds) -> dict:
     return {"n-runs": len(controllers) * len(seeds) * len(batches), "n-seeds": len(seeds),
             "batch-minutes": f"{sum(b['wall_time'] for b in batches.values()) / 60:.1f}",
             "batch-ran": sum(b["ran"] for b in batches.values()), "n-cores": os.cpu_count(), "failures": failures}
+
+
+def cluster_findings(timing: dict) -> dict:
+    """What the statistics chapter quotes from :func:`quadtank.batch.cluster_speedup`.
+
+    Parameters
+    ----------
+    timing : dict
+        :func:`quadtank.batch.cluster_speedup`.
+
+    Returns
+    -------
+    dict
+        Wall time per worker count [s], the speed-up of the largest cluster
+        over one worker, the batch's size, and whether the clusters agreed.
+    """
+    out = {f"speed-dask-{n}": f"{t:.1f}" for n, t in zip(timing["workers"], timing["wall_time"])}
+    out["speed-dask-gain"] = f"{timing['wall_time'][0] / timing['wall_time'][-1]:.2f}"
+    out["dask-runs"] = timing["runs"]
+    out["dask-identical"] = "yes" if timing["identical"] else "no"
+    return out
 
 
 _DIGITS = {"rmse": 4, "nrmse": 4, "ise": 1, "rtf": 0}

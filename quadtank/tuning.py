@@ -26,13 +26,14 @@ import fcntl
 import os
 import sys
 import time
+import warnings
 from dataclasses import asdict, replace
 
 import numpy as np
 import optuna
 
 from . import cache, dataset, evaluation, koopman, pinn, settings
-from ._checks import content_hash, positive_int
+from ._checks import content_hash, positive_int, sigterm_allowed, sigterm_deferred
 from .identification import KoopmanConfig, Setup
 
 __all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY"]
@@ -60,20 +61,26 @@ def _objective_value(model, grid: evaluation.Grid) -> float:
 
 #: Seconds between a running trial's heartbeats, and after which a silent one counts as failed.
 HEARTBEAT, GRACE = 20, 60
+#: Prefix of a file-based study storage (Optuna's journal): ``journal:/path/to/study.log``.
+JOURNAL = "journal:"
 
 
 def _storage(url: str | None):
     """The study's storage: a URL checked up front; a damaged default cache file is set aside and rebuilt."""
-    import warnings
 
     url = cache.optuna_storage(url)
     default = url == cache.optuna_storage()
+    if url.startswith(JOURNAL):
+        path = url[len(JOURNAL):]
+        folder = os.path.dirname(os.path.abspath(path))
+        if not path or not os.path.isdir(folder):
+            raise ValueError(f"storage: {url!r} needs a file in an existing folder (journal:PATH)")
+        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE)
+        return _open_rdb(url)
     except ImportError as exc:
-        raise ValueError(f"storage: the driver for {url.split(':')[0]} is not installed ({exc.name})") from None
+        missing = exc.name or getattr(exc.__cause__, "name", None) or "a database driver"
+        raise ValueError(f"storage: the driver for {url.split(':')[0]} is not installed ({missing})") from None
     except Exception as exc:  # SQLAlchemy's errors: a bad URL, an unreachable server, a damaged file
         if default:
             path = cache.cache_dir() / "optuna.db"
@@ -83,6 +90,23 @@ def _storage(url: str | None):
                   "and a new one is started", file=sys.stderr)
             return _storage(None)
         raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
+
+
+def _open_rdb(url: str):
+    """Optuna's RDB storage with heartbeats; tried again while another process creates the same tables."""
+    for attempt in range(6):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                # a trial whose process died is failed once its heartbeat is GRACE s old, and run again once
+                retry = optuna.storages.RetryHeartbeatStaleTrialCallback(1)
+                return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE,
+                                                  heartbeat_stale_trial_callback=retry)
+        except Exception as exc:
+            racing = "already exists" in str(exc) or "UniqueViolation" in str(exc)
+            if not racing or attempt == 5:
+                raise
+            time.sleep(0.2 * (attempt + 1))
 
 
 @contextlib.contextmanager
@@ -109,41 +133,103 @@ def _creation_lock(url: str):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None):
+def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None, first: dict):
     """Create or resume the study of ``kind`` on the data and settings hashed in ``key``.
 
     A study is bound to both: resuming one of another kind, other data or
-    other settings under the same name is refused. The sampler is seeded by
-    ``seed`` and the number of trials already in the study, so a resumed
+    other settings under the same name is refused. Only the process that
+    creates the study binds it and queues its first trial ``first``, so
+    processes that start together never duplicate it. The sampler is seeded
+    by ``seed`` and the number of trials already in the study, so a resumed
     study continues rather than proposing the same candidates again. Trials
     of a process that died stay RUNNING only until their heartbeat is
-    :data:`GRACE` seconds old; then Optuna marks them failed.
+    :data:`GRACE` seconds old; then Optuna marks them failed and queues them
+    again (RDB storages; Optuna's journal storage has no heartbeat).
     """
     name = study_name or f"{kind}-{key}"
-    with _creation_lock(cache.optuna_storage(storage)):  # two processes creating one SQLite file would collide
-        study = optuna.create_study(study_name=name, storage=_storage(storage), direction="minimize",
-                                    load_if_exists=True)
-        bound = study.user_attrs
-        if not bound.get("kind"):
+    url = cache.optuna_storage(storage)
+    with _creation_lock(url):  # two processes creating one SQLite file would collide
+        store = _storage(storage)
+        try:
+            store.create_new_study([optuna.study.StudyDirection.MINIMIZE], name)
+            created = True
+        except optuna.exceptions.DuplicatedStudyError:
+            created = False
+        study = optuna.load_study(study_name=name, storage=store)
+        if created:
             study.set_user_attr("kind", kind)
             study.set_user_attr("key", key)
-            bound = study.user_attrs
+            study.enqueue_trial(first)
+    bound = study.user_attrs
+    for _ in range(100):  # another process created it a moment ago and is binding it
+        if bound.get("kind"):
+            break
+        time.sleep(0.05)
+        bound = study.user_attrs
     if (bound.get("kind"), bound.get("key")) != (kind, key):
         raise ValueError(f"study_name: {name!r} already holds a {bound.get('kind')} study of other data or settings; "
                          "choose another name")
     study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
-    return study
+    return study, isinstance(store, optuna.storages.RDBStorage)
 
 
-def _run(study, objective, n_trials: int, n_jobs: int, progress: bool):
+def _unique(study, trial, seed: int):
+    """Prune ``trial`` when another trial of the study already has (or is running) its parameters.
+
+    Two processes that open a study at the same moment seed their samplers
+    alike and would propose the same candidates; the one that finds its
+    candidate taken reseeds its sampler from its own trial number, so the
+    processes part ways. A single process never meets this (its sampler
+    does not repeat itself), so its study is the same as before.
+    """
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING)
+    for other in study.get_trials(deepcopy=False, states=states):
+        if other.number != trial.number and other.params == trial.params:
+            study.sampler = optuna.samplers.TPESampler(seed=seed + trial.number)
+            raise optuna.TrialPruned(f"trial {other.number} has the same parameters")
+
+
+def _run(study, heartbeat: bool, objective, n_trials: int, n_jobs: int, progress: bool):
+    """Run trials until the study holds ``n_trials`` complete ones, shared with any other process on it.
+
+    Each trial takes a slot when it starts: if the complete and running
+    trials numbered before it already fill ``n_trials``, it is pruned
+    without work. So processes that share a study split the trials, and
+    the count of complete trials is exact (with an RDB storage; the journal
+    storage has no heartbeat, so there only complete trials are counted and
+    a race may add one trial per extra process).
+    """
     n_trials = positive_int(n_trials, "n_trials")
-    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
-    if done < n_trials:
-        stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
-        show = not settings.progress_disabled() if progress is None else bool(progress)
-        study.optimize(objective, n_trials=int(n_trials) - done, n_jobs=n_jobs, callbacks=[stop],
-                       show_progress_bar=show)
-    return study
+    show = not settings.progress_disabled() if progress is None else bool(progress)
+    counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING) if heartbeat else \
+        (optuna.trial.TrialState.COMPLETE,)
+
+    def slotted(trial):
+        # a SIGTERM lands only here, inside the trial's heartbeat: never between Optuna's creation of the trial
+        # and its first heartbeat (such a trial would look alive forever), nor in the middle of its bookkeeping
+        with sigterm_allowed():
+            taken = sum(t.number < trial.number for t in study.get_trials(deepcopy=False, states=counted))
+            if taken >= n_trials:
+                raise optuna.TrialPruned("the study already has its trials")
+            return objective(trial)
+
+    stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
+    with sigterm_deferred():
+        while True:
+            trials = study.get_trials(deepcopy=False)
+            complete = sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+            if complete >= n_trials:
+                return study
+            running = sum(t.state == optuna.trial.TrialState.RUNNING for t in trials) if heartbeat else 0
+            free = n_trials - complete - running
+            if free <= 0:  # other processes hold the last slots: wait for them (or for their heartbeats to lapse)
+                with sigterm_allowed():
+                    time.sleep(1.0)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    optuna.storages.fail_stale_trials(study)
+                continue
+            study.optimize(slotted, n_trials=free, n_jobs=n_jobs, callbacks=[stop], show_progress_bar=show)
 
 
 def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, setup: Setup = Setup(),
@@ -183,19 +269,19 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride,
                        seed=setup.koopman.centres_seed, version=cache.VERSION)
-    study = _study("koopman", key, storage, seed, study_name)
-    if not study.trials:
-        study.enqueue_trial({"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA})
+    study, heartbeat = _study("koopman", key, storage, seed, study_name,
+                   {"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA})
 
     def objective(trial):
         cfg = KoopmanConfig(m=trial.suggest_int("m", 2, 16), sigma=trial.suggest_float("sigma", 1.0, 200.0, log=True),
                             alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
                             centres_seed=setup.koopman.centres_seed)
+        _unique(study, trial, seed)
         model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, data.dt, setup.stride)
         trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
         return _objective_value(model, grid)
 
-    return _run(study, objective, n_trials, n_jobs, progress)
+    return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
 
 def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup: Setup = Setup(),
@@ -237,11 +323,10 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
                        lbfgs=lbfgs_iterations, base=asdict(setup.pinn), version=cache.VERSION)
-    study = _study("pinn", key, storage, seed, study_name)
     base = setup.pinn
-    if not study.trials:
-        study.enqueue_trial({"hidden_layers": base.hidden_layers, "width": base.width,
-                             "learning_rate": base.learning_rate, "w_phys": base.w_phys, "w_ic": base.w_ic})
+    study, heartbeat = _study("pinn", key, storage, seed, study_name,
+                   {"hidden_layers": base.hidden_layers, "width": base.width, "learning_rate": base.learning_rate,
+                    "w_phys": base.w_phys, "w_ic": base.w_ic})
 
     def objective(trial):
         cfg = replace(base, hidden_layers=trial.suggest_int("hidden_layers", 2, 5),
@@ -250,10 +335,11 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
                       w_phys=trial.suggest_float("w_phys", 1e-2, 1e2, log=True),
                       w_ic=trial.suggest_float("w_ic", 1e-3, 1.0, log=True),
                       adam_epochs=adam_epochs, lbfgs_iterations=lbfgs_iterations)
+        _unique(study, trial, seed)
         model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
         return _objective_value(model, grid)
 
-    return _run(study, objective, n_trials, n_jobs, progress)
+    return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
 
 def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -> KoopmanConfig:

@@ -6,6 +6,17 @@ source "$(dirname "$0")/setup.sh"
 export TQDM_DISABLE=1
 t0=$(date +%s)
 
+if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+  # the shared-study tests start a PostgreSQL server of their own in a temporary folder
+  if [ "$(id -u)" = 0 ]; then
+    mkdir -p /etc/postgresql-common/createcluster.d  # no system cluster: nothing is left running
+    echo "create_main_cluster = false" > /etc/postgresql-common/createcluster.d/quadtank-no-main.conf
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null
+  else
+    echo "note: PostgreSQL is missing, so its test is skipped (sudo apt-get install postgresql)" >&2
+  fi
+fi
+
 echo "== 1/4 lint (ruff), unit tests and doctests"
 ruff check quadtank tests benchmarks scripts
 python -m pytest -q -n 2 tests --ignore=tests/browser --ignore=tests/test_book.py --doctest-modules quadtank \

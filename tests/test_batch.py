@@ -55,3 +55,47 @@ def test_batch_checks_its_arguments(tmp_path):
         batch.run_batch("ramp", None, ("dpid",), seeds=(0,), directory=tmp_path, loop=LOOP)
 
 
+
+
+def test_a_batch_on_a_dask_cluster_equals_the_local_batch_bit_for_bit(tmp_path, fitted, dask_scheduler):
+    """A real scheduler and two worker processes on 127.0.0.1; every stored series equals the local run's."""
+    loop = simulator.LoopConfig(duration=30.0)
+    names = ("linearization", "dpid")
+    local = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "local", loop=loop, n_jobs=2)
+    remote = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "dask", loop=loop,
+                             scheduler=dask_scheduler)
+    assert local["ran"] == remote["ran"] == 6
+    for name in names:  # every metric but the timings (real-time factor) is the same number
+        for metric in ("rmse", "nrmse", "ise", "solver_failures"):
+            assert remote["metrics"][name][metric] == local["metrics"][name][metric], (name, metric)
+    for name in names:
+        for seed in range(3):
+            a = results.load(tmp_path / "local" / batch.run_name("steps", name, seed))
+            b = results.load(tmp_path / "dask" / batch.run_name("steps", name, seed))
+            for field in ("h", "y", "h_est", "u", "v", "success"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    # the same request on the cluster again: every run is read back
+    again = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "dask", loop=loop,
+                            scheduler=dask_scheduler)
+    assert again["ran"] == 0 and again["reused"] == 6
+
+
+def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(batch, "CONNECT_TIMEOUT", 2)
+    with pytest.raises(ValueError, match="scheduler"):
+        batch.run_batch("steps", None, ("dpid",), range(2), directory=tmp_path, scheduler=f"tcp://127.0.0.1:{port}")
+    with pytest.raises(ValueError, match="scheduler"):
+        batch.run_batch("steps", None, ("dpid",), range(2), directory=tmp_path, scheduler="  ")
+    assert not list(tmp_path.glob("*.npz"))
+
+
+def test_cluster_speedup_times_local_clusters_that_agree(fitted):
+    timing = batch.cluster_speedup(fitted, "steps", ("linearization", "dpid"), range(2),
+                                   simulator.LoopConfig(duration=20.0), workers=(1, 2))
+    assert timing["workers"] == [1, 2] and len(timing["wall_time"]) == 2 and all(t > 0 for t in timing["wall_time"])
+    assert timing["identical"] and timing["runs"] == 4

@@ -154,6 +154,11 @@ def test_statistics_statements(book):
     assert f["failures"] == 0
 
 
+def test_the_cluster_gives_the_same_batch(book):
+    f = book["statistics"]
+    assert f["dask-identical"] == "yes" and f["dask-runs"] >= 8
+
+
 # ----- every figure against the stored reference ---------------------------------------------------
 def _close(a, b) -> bool:
     try:

@@ -74,3 +74,22 @@ def test_content_hash_depends_on_values_shape_and_settings():
     assert key != _checks.content_hash(a.reshape(2, 3), x=1)
     assert key != _checks.content_hash(a, x=2)
     assert key != _checks.content_hash(a + 1e-12, x=1)
+
+
+def test_a_deferred_sigterm_lands_where_it_is_allowed():
+    import os
+    import signal
+
+    previous = _checks.terminate_on_sigterm()
+    try:
+        reached = []
+        with pytest.raises(SystemExit) as exit_info:
+            with _checks.sigterm_deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                reached.append("deferred")  # held back: the block goes on
+                with _checks.sigterm_allowed():
+                    reached.append("never")
+        assert reached == ["deferred"] and exit_info.value.code == 143
+        assert _checks.terminated()
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -66,3 +66,24 @@ def test_sigterm_stops_a_batch_and_its_workers_and_the_batch_resumes(tmp_path):
     assert a["reused"] == finished and a["ran"] == 6 - finished
     for metric in ("rmse", "nrmse", "ise"):
         assert a["controllers"]["dpid"][metric]["values"] == b["controllers"]["dpid"][metric]["values"]
+
+
+_STRANDED = """
+import os, signal, sys, threading, time
+from quadtank.__main__ import main
+
+def _record_heartbeat():  # what Optuna's heartbeat thread looks like when a SIGTERM cut its trial off mid-start
+    time.sleep(3600)
+
+threading.Thread(target=_record_heartbeat).start()
+threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+sys.exit(main(["data", "--out", sys.argv[1]]))
+"""
+
+
+def test_sigterm_ends_the_command_even_when_a_heartbeat_thread_was_stranded(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-c", _STRANDED, str(tmp_path / "record.csv")], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-500:]
+    assert os.listdir(tmp_path) == []

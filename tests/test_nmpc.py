@@ -213,11 +213,12 @@ def surrogates():
     h = plant.simulate(H0, u, dt=0.05)
     d = koopman.paper_dictionary(h, 2, 20.0, 0)
     bk = koopman.fit_bilinear(h, u, d, 1e-6, None, 0.2, 4)
+    lk = koopman.fit_linear(h, u, d, 1e-6, None, 0.2, 4)
     net = pinn.train(h[:2001], u[:2000], 0.2, 4, pinn.PINNConfig(hidden_layers=1, width=8, adam_epochs=5,
                                                                   lbfgs_iterations=2), progress=False)
     return {"oracle": models.PlantModel(dt=0.2, substeps=4),
             "linearization": models.LinearizedModel(plant.linearize(plant.steady_state(U0), U0, dt=0.2)),
-            "bilinear_koopman": bk, "pinn": net}
+            "bilinear_koopman": bk, "linear_koopman": lk, "pinn": net}
 
 
 def _recorded_states(model, config, n=160, seed=0):
@@ -237,7 +238,7 @@ def _recorded_states(model, config, n=160, seed=0):
     return states
 
 
-@pytest.mark.parametrize("name", ["oracle", "linearization", "bilinear_koopman", "pinn"])
+@pytest.mark.parametrize("name", ["oracle", "linearization", "bilinear_koopman", "linear_koopman", "pinn"])
 @pytest.mark.parametrize("control_horizon", [1, 3])
 def test_the_fused_step_gives_the_sqpmethod_rti_input_on_recorded_states(surrogates, name, control_horizon):
     """Active bounds and active slew limits included: the fused step equals the reference to 1e-9."""
