@@ -605,6 +605,8 @@ def _c_name(name: str) -> str:
     cleaned = "".join(ch if ch.isalnum() else "_" for ch in name).strip("_")
     while "__" in cleaned:
         cleaned = cleaned.replace("__", "_")
+    if not cleaned:
+        return "model"
     return cleaned if cleaned[:1].isalpha() else f"model_{cleaned}"
 
 

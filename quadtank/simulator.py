@@ -200,9 +200,14 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
     if policy.compiled:
         folder = cache.cache_dir() / "compiled"
         update, step = compiled(update, folder), compiled(step, folder)
-    ne, nm = state.size, policy.memory.size
+    ne, nm = state.size, np.asarray(policy.memory).size
     width = r_grid.shape[1]
     n_window = (preview + 1) * width
+    fun = policy.function
+    if not isinstance(fun, ca.Function) or fun.n_in() != 1 or fun.n_out() != 1 \
+            or fun.numel_in(0) != 6 + n_window + nm or fun.numel_out(0) != 3 + nm:
+        raise ValueError(f"policy: its function must map one input of {6 + n_window + nm} entries (estimate, last "
+                         f"input, reference window, memory) to one output of {3 + nm} (input, code, memory)")
     carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
     per = ca.MX.sym("sample", 6 + n_window + 1)
     hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
@@ -269,10 +274,12 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
             bar.update(k + 1 - bar.n)
     H, Y, X, U, V = logs
     H[:], Y[:], X[:], U[:], V[:] = log[:, :4], log[:, 4:8], log[:, 8:12], log[:, 12:14], log[:, 14:16]
-    codes = log[:, 16].astype(int)
-    texts = np.array(tuple(policy.status) + LOOP_STATUS)
+    raw = log[:, 16]
+    texts = tuple(policy.status) + LOOP_STATUS
+    known = np.isfinite(raw) & (raw == np.round(raw)) & (raw >= 0) & (raw < len(texts))
+    status = [texts[int(c)] if ok else "controller returned an unknown status code" for c, ok in zip(raw, known)]
     policy.finish(res[6 + ne: 6 + ne + nm].copy())
-    return solve_time, codes == 0, list(texts[codes])
+    return solve_time, raw == 0, status
 
 
 def _decide(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:

@@ -169,7 +169,8 @@ def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str 
     if (bound.get("kind"), bound.get("key")) != (kind, key):
         raise ValueError(f"study_name: {name!r} already holds a {bound.get('kind')} study of other data or settings; "
                          "choose another name")
-    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
+    # seeded by the trials there were before this call (the first trial queued just now is not one of them)
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials) - (1 if created else 0))
     return study, isinstance(store, optuna.storages.RDBStorage)
 
 

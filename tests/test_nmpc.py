@@ -352,3 +352,13 @@ def test_a_fused_step_whose_evaluation_fails_falls_back(oracle):
     sol = mpc.solve(H0, U0, np.full((25, 2), 14.0))
     assert not sol.success and sol.status == "evaluation failed"
     np.testing.assert_allclose(sol.u, U0)
+
+
+@pytest.mark.parametrize("name", ["", "__", "1st model", "my-model (v2)"])
+def test_any_model_name_gives_a_valid_fused_function(oracle, name):
+    class Named(models.PlantModel):
+        pass
+
+    model = Named(dt=0.2, substeps=4)
+    model.name = name
+    assert nmpc.NMPC(model).solve(H0, U0, np.full((25, 2), 13.0)).success

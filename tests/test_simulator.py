@@ -162,16 +162,16 @@ def test_a_python_controller_takes_the_general_path(fitted):
 class _Raising(ca.Callback):
     """A CasADi callback that holds the last input, and raises while the estimate of tank 1 is above 12.5 cm."""
 
-    def __init__(self, n_in):
+    def __init__(self, size):
         ca.Callback.__init__(self)
-        self.n_in = n_in
+        self.size = size
         self.construct("raising", {})
 
     def get_n_in(self):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n_in, 1)
+        return ca.Sparsity.dense(self.size, 1)
 
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(3, 1)
@@ -209,3 +209,30 @@ def test_a_policy_that_fails_to_evaluate_holds_the_last_input_and_is_counted():
     np.testing.assert_allclose(res.u[1:][failed[1:]], res.u[:-1][failed[1:]])  # held
     assert np.all(np.isfinite(res.h))
     assert results.constraint_violation(res)["bounds"] == 0.0
+
+
+def test_a_policy_of_the_wrong_size_is_refused_before_the_run(fitted):
+    from quadtank.roles import Policy
+
+    class Wrong(_CallbackController):
+        def policy(self, width):
+            x = ca.MX.sym("x", 3)
+            return Policy(ca.Function("wrong", [x], [x]), np.zeros(0), ("ok",), lambda memory: None)
+
+    with pytest.raises(ValueError, match="policy"):
+        simulator.run(Wrong(), references.sinusoid, simulator.LoopConfig(duration=4.0))
+
+
+def test_a_policy_status_code_it_did_not_declare_is_a_failure():
+    from quadtank.roles import Policy
+
+    class OddCodes(_CallbackController):
+        def policy(self, width):
+            a = ca.MX.sym("a", 6 + (self.preview + 1) * width)
+            code = ca.if_else(a[0] > 12.4, 0.5, 0.0)  # 0.5 is no code of its status list
+            return Policy(ca.Function("odd", [a], [ca.vertcat(a[4:6], code)]), np.zeros(0), ("ok",),
+                          lambda memory: None)
+
+    res = simulator.run(OddCodes(), references.sinusoid, simulator.LoopConfig(duration=20.0), seed=0)
+    odd = res.status == "controller returned an unknown status code"
+    assert odd.any() and not res.success[odd].any() and res.success[~odd].all()
