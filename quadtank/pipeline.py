@@ -12,12 +12,12 @@ against.
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import replace
 
 import numpy as np
 
 from . import controllers, dataset, identification, models, nmpc, references, simulator, tuning
+from .casadi_tools import compiler
 from .identification import Setup
 
 __all__ = ["control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V"]
@@ -185,11 +185,16 @@ def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.
         NMPC call in the first two variants and the whole sample's call in
         the fused loops.
     """
+    try:
+        compiler()
+        can_compile = True
+    except ValueError:  # no C compiler: the compiled variant is left out
+        can_compile = False
     out = {}
     warm = replace(loop, duration=2 * loop.dt)
     for name in names:
         for label, settings, fused in SPEED_VARIANTS:
-            if settings.get("jit") and shutil.which("gcc") is None and shutil.which("cc") is None:
+            if settings.get("jit") and not can_compile:
                 continue
             config = nmpc.NMPCConfig(**settings)
             ctrl = controllers.make_controller(name, fitted, config, loop.dt)
