@@ -120,16 +120,18 @@ def _identify(args) -> int:
 
 def _tune(args) -> int:
     from . import identification, tuning
+    from ._checks import check_jobs
 
+    check_jobs(args.jobs, "jobs")
     data, setup = _setup(args)
     h_est = identification.estimate(data, setup.filter)
     if args.model == "koopman":
         study = tuning.tune_koopman(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                    seed=args.seed, progress=None)
+                                    seed=args.seed, n_jobs=args.jobs, progress=None)
     else:
         kw = dict(adam_epochs=40, lbfgs_iterations=10) if args.fast else {}
         study = tuning.tune_pinn(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                 seed=args.seed, progress=None, **kw)
+                                 seed=args.seed, n_jobs=args.jobs, progress=None, **kw)
     from .tuning import PENALTY
 
     complete = [t for t in study.trials if t.value is not None]
@@ -294,6 +296,8 @@ def main(argv=None) -> int:
     p.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite in the cache folder)")
     p.add_argument("--study-name", default=None,
                    help="name of the study (default: one from a hash of the model, data and settings)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="parallel trials, threads of this process that share its cores (default: 1)")
     common(p)
     p.set_defaults(func=_tune)
 

@@ -14,12 +14,17 @@ import json
 import os
 import signal
 import tempfile
+import threading
 
 import numpy as np
 
 __all__ = ["as_finite_array", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
            "sweep_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred", "sigterm_allowed",
-           "writable_path", "content_hash", "describe", "nearest_index"]
+           "writable_path", "content_hash", "describe", "nearest_index", "THREADS_ENV", "MAX_JOBS", "compute_threads",
+           "thread_limit", "check_jobs"]
+
+THREADS_ENV = "QUADTANK_THREADS"  # compute threads of this process (default: the cores it may run on)
+MAX_JOBS = 64  # most parallel workers one call may start
 
 
 def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
@@ -245,9 +250,17 @@ def atomic_write(path, mode: str = "wb"):
             os.unlink(tmp)
 
 
-_CRITICAL = 0  # depth of the sections a SIGTERM must not interrupt
+_STATE = threading.local()  # per thread: depth of the sections a SIGTERM must not interrupt
 _PENDING = []  # a SIGTERM that arrived inside one
 _RECEIVED = []  # signals the SIGTERM handler has received
+
+
+def _depth() -> int:
+    return getattr(_STATE, "depth", 0)
+
+
+def _main() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 @contextlib.contextmanager
@@ -257,7 +270,8 @@ def sigterm_deferred():
     For code that calls a library whose bookkeeping a SIGTERM must not cut
     in two (an Optuna trial between its creation and its first heartbeat):
     the signal then lands only where the caller allows it, or when the block
-    ends.
+    ends. Python runs signal handlers in the main thread, so only the main
+    thread's sections count; in other threads the block changes nothing.
 
     Yields
     ------
@@ -277,25 +291,23 @@ def sigterm_allowed():
     None
         Nothing.
     """
-    global _CRITICAL
-    saved, _CRITICAL = _CRITICAL, 0
+    saved, _STATE.depth = _depth(), 0
     try:
-        if _PENDING:
+        if _PENDING and _main():
             raise SystemExit(128 + _PENDING.pop())
         yield
     finally:
-        _CRITICAL = saved
+        _STATE.depth = saved
 
 
 @contextlib.contextmanager
 def _uninterrupted():
-    global _CRITICAL
-    _CRITICAL += 1
+    _STATE.depth = _depth() + 1
     try:
         yield
     finally:
-        _CRITICAL -= 1
-    if _PENDING and not _CRITICAL:
+        _STATE.depth = _depth() - 1
+    if _PENDING and not _depth() and _main():
         raise SystemExit(128 + _PENDING.pop())
 
 
@@ -313,7 +325,7 @@ def terminate_on_sigterm():
     """
     def handler(signum, frame):
         _RECEIVED.append(signum)
-        if _CRITICAL:
+        if _depth():  # the handler runs in the main thread: its sections count
             _PENDING.append(signum)
             return
         raise SystemExit(128 + signum)
@@ -519,3 +531,95 @@ def nearest_index(t, time_s: float) -> int:
     1
     """
     return int(np.argmin(np.abs(np.asarray(t, dtype=float) - time_s)))
+
+
+def check_jobs(n_jobs, name: str = "n_jobs") -> int:
+    """Validate a count of parallel workers: an integer in ``[1, MAX_JOBS]``.
+
+    Parameters
+    ----------
+    n_jobs : int
+        The count.
+    name : str
+        Field name in the error message.
+
+    Returns
+    -------
+    int
+        The count.
+    """
+    n = positive_int(n_jobs, name)
+    if n > MAX_JOBS:
+        raise ValueError(f"{name} must be at most {MAX_JOBS} (one worker each), got {n}")
+    return n
+
+
+def compute_threads(workers: int = 1) -> int:
+    """Compute threads for each of ``workers`` concurrent workers of this process.
+
+    The budget is ``$QUADTANK_THREADS`` when set, else ``$OMP_NUM_THREADS``,
+    else the cores this process may run on (its CPU affinity). It is split
+    evenly between the workers, at least one thread each. The count never
+    depends on the machine's momentary load, so a training gives the same
+    weights however busy the machine is.
+
+    Parameters
+    ----------
+    workers : int
+        Workers that compute at the same time (Optuna's ``n_jobs``, for example).
+
+    Returns
+    -------
+    int
+        Threads per worker.
+    """
+    workers = positive_int(workers, "workers")
+    for env in (THREADS_ENV, "OMP_NUM_THREADS"):
+        value = os.environ.get(env, "").strip()
+        if value:
+            try:
+                budget = int(value)
+            except ValueError:
+                raise ValueError(f"${env} must be a positive integer, got {value!r}") from None
+            if budget < 1:
+                raise ValueError(f"${env} must be a positive integer, got {value!r}")
+            break
+    else:
+        budget = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, budget // workers)
+
+
+_LIMITS = []  # thread limits of the enclosing thread_limit sections, innermost last
+
+
+@contextlib.contextmanager
+def thread_limit(threads: int):
+    """Run a section with at most ``threads`` BLAS, OpenMP and torch threads; restore them afterwards.
+
+    Nested sections keep the smaller limit, so a pool that gives each of
+    its workers one thread is not overridden by a training inside it.
+
+    Parameters
+    ----------
+    threads : int
+        Thread limit of the section.
+    """
+    import sys
+
+    import threadpoolctl
+
+    n = positive_int(threads, "threads")
+    if _LIMITS:
+        n = min(n, _LIMITS[-1])
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else None
+    _LIMITS.append(n)
+    try:
+        with threadpoolctl.threadpool_limits(n):
+            if torch is not None:
+                torch.set_num_threads(n)
+            yield n
+    finally:
+        _LIMITS.pop()
+        if torch is not None:
+            torch.set_num_threads(before)

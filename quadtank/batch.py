@@ -18,8 +18,8 @@ The workers need the package installed and ``directory`` reachable under
 the same path (a shared folder); nothing else. Progress advances as runs
 finish, in whatever order they do.
 
-Each run is one loop on one compute thread (``threadpoolctl`` limits the
-BLAS threads inside every run), so the real-time factors it reports are
+Each run is one loop on one compute thread (``threadpoolctl`` and torch
+limit the BLAS, OpenMP and torch threads inside every run), so the real-time factors it reports are
 single-core figures.
 """
 
@@ -32,11 +32,10 @@ import time
 
 import joblib
 import numpy as np
-import threadpoolctl
 from tqdm.auto import tqdm
 
 from . import cache, nmpc, references, results, settings, simulator, stats
-from ._checks import content_hash, describe, non_negative_int, positive_int, sweep_temporaries
+from ._checks import MAX_JOBS, check_jobs, content_hash, describe, non_negative_int, positive_int, sweep_temporaries, thread_limit
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
 #: Seconds to wait for a dask scheduler to answer.
@@ -47,9 +46,6 @@ __all__ = ["connect", "cluster_speedup", "run_batch", "run_key", "summarize", "b
 
 #: Most seeds one batch may run.
 MAX_SEEDS = 10_000
-#: Most parallel workers (a process each).
-MAX_JOBS = 64
-
 #: The metrics Table V reports.
 METRICS = ("rmse", "nrmse", "ise", "rtf")
 #: Controllers of the statistics chapter: the paper's three plus two yardsticks.
@@ -79,7 +75,7 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
          config: nmpc.NMPCConfig, path: str, request: str) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
-    with threadpoolctl.threadpool_limits(1):  # one compute thread per worker, whatever the worker's settings
+    with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
         ctrl = make_controller(controller, fitted, config, loop.dt)
         res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
     res.request = request
@@ -180,8 +176,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     seeds = [non_negative_int(s, "seeds") for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
-    if n_jobs is not None and not 1 <= positive_int(n_jobs, "n_jobs") <= MAX_JOBS:
-        raise ValueError(f"n_jobs must be at most {MAX_JOBS} (one process each), got {n_jobs}")
+    if n_jobs is not None:
+        check_jobs(n_jobs)
     for name in names:
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")

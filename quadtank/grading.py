@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import dataset, evaluation, identification, koopman, models, nmpc, references, results, simulator
+from ._checks import as_finite_array, non_negative_int, positive
 from .controllers import NMPCController
 
 __all__ = ["Grade", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "weights_baseline"]
@@ -33,6 +34,30 @@ class Grade:
     def _repr_markdown_(self) -> str:
         head = "**Passed.**" if self.passed else "**Not yet passed.**"
         return "\n".join([head, ""] + [f"- {m}" for m in self.messages])
+
+
+def _record(data, h_est) -> np.ndarray:
+    """The instructor's record and level estimates, checked before any fit."""
+    if not isinstance(data, dataset.IdentificationData):
+        raise ValueError(f"data must be a quadtank.dataset.IdentificationData, got {type(data).__name__}")
+    h_est = as_finite_array(h_est, "h_est", last=4)
+    if h_est.shape != data.h.shape:
+        raise ValueError(f"h_est must have the record's shape {data.h.shape}, got {h_est.shape}")
+    return h_est
+
+
+def _baseline(baseline, keys: tuple) -> dict | None:
+    """A stored baseline: ``None`` (compute it), or a dict whose ``keys`` hold finite numbers."""
+    if baseline is None:
+        return None
+    if not isinstance(baseline, dict):
+        raise ValueError(f"baseline must be a dict, got {type(baseline).__name__}")
+    for key in keys:
+        entries = [baseline] if key in ("rmse", "variation") else list(baseline.values())
+        for entry in entries:
+            if not isinstance(entry, dict) or key not in entry or not np.isfinite(float(entry[key])):
+                raise ValueError(f"baseline: every entry needs a finite {key!r}")
+    return baseline
 
 
 def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, stride: int = 4):
@@ -58,6 +83,7 @@ def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
     dict
         Per-tank scores of :func:`quadtank.evaluation.score`.
     """
+    h_est = _record(data, h_est)
     cfg = identification.KoopmanConfig()
     _, score = _holdout(data, h_est, cfg.dictionary(h_est[: data.n_train]), cfg.alpha)
     return score
@@ -93,6 +119,11 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
         The verdict and its figures.
     """
     msgs = []
+    h_est = _record(data, h_est)
+    alpha = positive(alpha, "alpha")
+    if not 0.0 < float(target_vaf) <= 100.0:
+        raise ValueError(f"target_vaf must be in (0, 100] %, got {target_vaf!r}")
+    baseline = _baseline(baseline, ("vaf",))
     if not isinstance(dictionary, koopman.Dictionary):
         return Grade(False, [f"`dictionary` must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}."])
     if dictionary.n_x != 4:
@@ -123,6 +154,16 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
     return Grade(ok, msgs, figures)
 
 
+def _experiment(model, scenario: str, seed: int, loop) -> None:
+    """The instructor's model, scenario, seed and loop, checked before any run."""
+    if not isinstance(model, models.Model):
+        raise ValueError(f"model must be a quadtank.models.Model, got {type(model).__name__}")
+    references.scenario(scenario)
+    non_negative_int(seed, "seed")
+    if not isinstance(loop, simulator.LoopConfig):
+        raise ValueError(f"loop must be a quadtank.simulator.LoopConfig, got {type(loop).__name__}")
+
+
 def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
                      loop: simulator.LoopConfig = simulator.LoopConfig()) -> dict:
     """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat).
@@ -143,6 +184,7 @@ def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
     dict
         ``{"rmse", "variation"}``.
     """
+    _experiment(model, scenario, seed, loop)
     ctrl = NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
     return {"rmse": results.performance(res)["rmse"], "variation": results.input_variation(res)}
@@ -182,6 +224,9 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
     Grade
         The verdict and its figures.
     """
+    _experiment(model, scenario, seed, loop)
+    improvement, max_variation = positive(improvement, "improvement"), positive(max_variation, "max_variation")
+    baseline = _baseline(baseline, ("rmse", "variation"))
     if not isinstance(config, nmpc.NMPCConfig):
         return Grade(False, [f"`config` must be a quadtank.nmpc.NMPCConfig, got {type(config).__name__}."])
     if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):

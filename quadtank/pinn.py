@@ -55,7 +55,16 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import dataset, plant, settings
-from ._checks import as_finite_array, atomic_write, non_negative, non_negative_int, positive, positive_int
+from ._checks import (
+    as_finite_array,
+    atomic_write,
+    compute_threads,
+    non_negative,
+    non_negative_int,
+    positive,
+    positive_int,
+    thread_limit,
+)
 from .models import Model, check_state
 
 __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
@@ -337,7 +346,20 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
         Plant parameters of the physics residual.
     progress : bool, optional
         Show a progress bar (off in tests and fast mode by default).
+
+    Notes
+    -----
+    Training runs on :func:`quadtank._checks.compute_threads` torch threads
+    (``$QUADTANK_THREADS``, else ``$OMP_NUM_THREADS``, else the cores the
+    process may use), or fewer inside a pool that limits them. The weights
+    depend on the thread count in the last bits, never on the machine's load.
     """
+    _torch()
+    with thread_limit(compute_threads()):
+        return _train(h, u, dt, stride, config, params, progress)
+
+
+def _train(h, u, dt, stride, config, params, progress) -> PINN:
     torch = _torch()
     h = as_finite_array(h, "h", last=4)
     u = as_finite_array(u, "u", last=2)

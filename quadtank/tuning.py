@@ -33,7 +33,7 @@ import numpy as np
 import optuna
 
 from . import cache, dataset, evaluation, koopman, pinn, settings
-from ._checks import content_hash, positive_int, sigterm_allowed, sigterm_deferred
+from ._checks import check_jobs, compute_threads, content_hash, positive_int, sigterm_allowed, sigterm_deferred, thread_limit
 from .identification import KoopmanConfig, Setup
 
 __all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY"]
@@ -92,6 +92,28 @@ def _storage(url: str | None):
         raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
 
 
+def _serialise_transactions(engine) -> None:
+    """Start every SQLite transaction with ``BEGIN IMMEDIATE``, which takes the file's write lock.
+
+    SQLite has no ``SELECT ... FOR UPDATE``: two threads or processes that
+    both read a queued trial as waiting would both claim it and run it, and
+    the second to finish fails ("Cannot tell a COMPLETE trial"). Taking the
+    write lock when a transaction begins makes the read and the claim one
+    step; the other waits (up to the 60 s timeout) and sees the trial taken.
+    """
+    import sqlalchemy
+
+    def connect(dbapi_connection, record):
+        dbapi_connection.isolation_level = None  # the driver starts no transaction of its own: "begin" below does
+
+    def begin(connection):
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    sqlalchemy.event.listen(engine, "connect", connect)
+    sqlalchemy.event.listen(engine, "begin", begin)
+    engine.dispose()  # connections opened while the schema was made were opened without the hooks
+
+
 def _open_rdb(url: str):
     """Optuna's RDB storage with heartbeats; tried again while another process creates the same tables."""
     for attempt in range(6):
@@ -100,8 +122,13 @@ def _open_rdb(url: str):
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 # a trial whose process died is failed once its heartbeat is GRACE s old, and run again once
                 retry = optuna.storages.RetryHeartbeatStaleTrialCallback(1)
-                return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE,
-                                                  heartbeat_stale_trial_callback=retry)
+                sqlite = url.startswith("sqlite:")
+                storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE,
+                                                     heartbeat_stale_trial_callback=retry,
+                                                     engine_kwargs={"connect_args": {"timeout": 60}} if sqlite else None)
+                if sqlite:
+                    _serialise_transactions(storage.engine)
+                return storage
         except Exception as exc:
             racing = "already exists" in str(exc) or "UniqueViolation" in str(exc)
             if not racing or attempt == 5:
@@ -201,6 +228,7 @@ def _run(study, heartbeat: bool, objective, n_trials: int, n_jobs: int, progress
     a race may add one trial per extra process).
     """
     n_trials = positive_int(n_trials, "n_trials")
+    n_jobs = check_jobs(n_jobs)
     show = not settings.progress_disabled() if progress is None else bool(progress)
     counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING) if heartbeat else \
         (optuna.trial.TrialState.COMPLETE,)
@@ -215,7 +243,10 @@ def _run(study, heartbeat: bool, objective, n_trials: int, n_jobs: int, progress
             return objective(trial)
 
     stop = optuna.study.MaxTrialsCallback(int(n_trials), states=(optuna.trial.TrialState.COMPLETE,))
-    with sigterm_deferred():
+    # Optuna's n_jobs trials are threads of this process: they share its cores, one share each. With one job the
+    # trial runs in the main thread, where a SIGTERM must wait for its heartbeat; other threads never see signals
+    deferred = sigterm_deferred() if n_jobs == 1 else contextlib.nullcontext()
+    with deferred, thread_limit(compute_threads(n_jobs)):
         while True:
             trials = study.get_trials(deepcopy=False)
             complete = sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
@@ -258,7 +289,9 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
     seed : int
         Seed of the TPE sampler.
     n_jobs : int
-        Parallel trials (Optuna threads).
+        Parallel trials (Optuna threads), at most ``MAX_JOBS``. They share the
+        process's compute threads (``$QUADTANK_THREADS``, else its cores)
+        evenly, at least one each.
     progress : bool
         Optuna's progress bar.
 
@@ -267,6 +300,7 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
     optuna.Study
         The study.
     """
+    check_jobs(n_jobs)
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride,
                        seed=setup.koopman.centres_seed, version=cache.VERSION)
@@ -312,7 +346,9 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     seed : int
         Seed of the TPE sampler.
     n_jobs : int
-        Parallel trials (Optuna threads).
+        Parallel trials (Optuna threads), at most ``MAX_JOBS``. They share the
+        process's compute threads (``$QUADTANK_THREADS``, else its cores)
+        evenly, at least one each.
     progress : bool
         Optuna's progress bar.
 
@@ -321,6 +357,7 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     optuna.Study
         The study.
     """
+    check_jobs(n_jobs)
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
                        lbfgs=lbfgs_iterations, base=asdict(setup.pinn), version=cache.VERSION)

@@ -93,3 +93,45 @@ def test_a_deferred_sigterm_lands_where_it_is_allowed():
         assert _checks.terminated()
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_compute_threads_splits_the_budget_between_workers(monkeypatch):
+    monkeypatch.setenv(_checks.THREADS_ENV, "6")
+    assert _checks.compute_threads() == 6
+    assert _checks.compute_threads(2) == 3
+    assert _checks.compute_threads(4) == 1
+    assert _checks.compute_threads(50) == 1
+    monkeypatch.delenv(_checks.THREADS_ENV)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    assert _checks.compute_threads() == 3
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert _checks.compute_threads() == len(os.sched_getaffinity(0))
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_compute_threads_rejects_a_bad_budget_naming_the_variable(monkeypatch, value):
+    monkeypatch.setenv(_checks.THREADS_ENV, value)
+    with pytest.raises(ValueError, match="QUADTANK_THREADS"):
+        _checks.compute_threads()
+
+
+def test_thread_limit_limits_torch_and_blas_and_restores_them():
+    torch = pytest.importorskip("torch")
+    import threadpoolctl
+
+    before = torch.get_num_threads()
+    with _checks.thread_limit(1) as n:
+        assert n == 1 and torch.get_num_threads() == 1
+        assert all(p["num_threads"] == 1 for p in threadpoolctl.threadpool_info())
+        with _checks.thread_limit(8) as inner:  # a section inside keeps the smaller limit
+            assert inner == 1 and torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == before
+
+
+def test_check_jobs_bounds_the_worker_count():
+    assert _checks.check_jobs(1) == 1
+    assert _checks.check_jobs(_checks.MAX_JOBS) == _checks.MAX_JOBS
+    for bad in (0, -1, _checks.MAX_JOBS + 1, 2.5, True):
+        with pytest.raises(ValueError, match="n_jobs"):
+            _checks.check_jobs(bad)

@@ -87,3 +87,45 @@ def test_assignment_2_wrong_answers_fail_with_a_reason(bilinear, weights_base, c
 def test_assignment_2_rejects_a_non_config(bilinear, weights_base):
     grade = grading.check_nmpc_weights({"horizon": 10}, bilinear, baseline=weights_base)
     assert not grade.passed and "NMPCConfig" in str(grade)
+
+
+@pytest.mark.parametrize("field, kwargs", [
+    ("alpha", {"alpha": -1.0}),
+    ("alpha", {"alpha": float("nan")}),
+    ("target_vaf", {"target_vaf": 120.0}),
+    ("target_vaf", {"target_vaf": 0.0}),
+    ("baseline", {"baseline": {"h1": {"vaf": float("nan")}}}),
+    ("baseline", {"baseline": [1, 2]}),
+])
+def test_assignment_1_refuses_bad_instructor_settings_naming_the_field(record, field, kwargs):
+    data, h_est = record
+    with pytest.raises(ValueError, match=field):
+        grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, **kwargs)
+
+
+def test_the_checks_refuse_a_record_that_is_not_one(record):
+    data, h_est = record
+    bad = h_est.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="h_est"):
+        grading.dictionary_baseline(data, bad)
+    with pytest.raises(ValueError, match="h_est"):
+        grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est[:-5])
+    with pytest.raises(ValueError, match="data"):
+        grading.dictionary_baseline({"t": data.t}, h_est)
+
+
+@pytest.mark.parametrize("field, kwargs", [
+    ("improvement", {"improvement": 0.0}),
+    ("max_variation", {"max_variation": -1.0}),
+    ("seed", {"seed": -3}),
+    ("scenario", {"scenario": "ramp"}),
+    ("baseline", {"baseline": {"rmse": 0.3}}),
+    ("loop", {"loop": {"dt": 0.2}}),
+])
+def test_assignment_2_refuses_bad_instructor_settings_before_any_run(bilinear, field, kwargs, monkeypatch):
+    monkeypatch.setattr(grading.simulator, "run", lambda *a, **k: pytest.fail("a run started"))
+    with pytest.raises(ValueError, match=field):
+        grading.check_nmpc_weights(nmpc.NMPCConfig(), bilinear, **kwargs)
+    with pytest.raises(ValueError, match="model"):
+        grading.weights_baseline("bilinear")

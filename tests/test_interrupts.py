@@ -87,3 +87,36 @@ def test_sigterm_ends_the_command_even_when_a_heartbeat_thread_was_stranded(tmp_
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, err[-500:]
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.filterwarnings("ignore::optuna.exceptions.ExperimentalWarning")
+def test_sigterm_stops_a_study_with_parallel_trials_and_leaves_none_running(tmp_path):
+    import optuna
+
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    args = ("tune", "--model", "koopman", "--fast", "--trials", "40", "--jobs", "2", "--storage", storage,
+            "--study-name", "s", "--json")
+
+    def complete():
+        try:
+            trials = optuna.load_study(study_name="s", storage=storage).get_trials(deepcopy=False)
+        except Exception:  # not created yet
+            return 0
+        return sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+
+    proc = _start(*args, cwd=tmp_path)
+    assert _wait_for(lambda: complete() >= 2, timeout=300, step=0.2), proc.stderr.read()[-2000:] if proc.poll() else ""
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-1000:]
+    trials = optuna.load_study(study_name="s", storage=storage).get_trials(deepcopy=False)
+    assert not any(t.state == optuna.trial.TrialState.RUNNING for t in trials)
+    assert complete() < 40
+    again = subprocess.run([sys.executable, "-m", "quadtank", *args], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0, again.stderr[-1000:]
+    assert json.loads(again.stdout)["trials"] == 40 == complete()
+    params = [tuple(sorted(t.params.items())) for t in optuna.load_study(study_name="s", storage=storage).trials
+              if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(set(params)) == len(params)  # no trial ran twice
+    assert not [f for f in os.listdir(tmp_path) if f.startswith(".")]

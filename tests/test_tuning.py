@@ -42,6 +42,33 @@ def test_pinn_study_runs_with_a_short_schedule(data, tmp_path):
     assert cfg.adam_epochs == TINY.adam_epochs
 
 
+def test_parallel_trials_share_the_cores_one_thread_each(data, tmp_path, monkeypatch):
+    torch = pytest.importorskip("torch")
+    monkeypatch.setenv("QUADTANK_THREADS", "2")
+    seen = []
+    train = pinn.train
+
+    def spy(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return train(*args, **kwargs)
+
+    monkeypatch.setattr(pinn, "train", spy)
+    h_est = identification.estimate(data, "random_walk")
+    study = tuning.tune_pinn(data, h_est, n_trials=2, setup=identification.Setup(pinn=TINY), adam_epochs=5,
+                             lbfgs_iterations=1, storage=f"sqlite:///{tmp_path / 'pinn.db'}", n_jobs=2)
+    assert sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials) == 2
+    assert seen == [1, 1]  # two trials at once on a budget of two threads: one each
+
+
+@pytest.mark.parametrize("n_jobs", [0, -1, 65, 1.5])
+def test_a_bad_trial_count_in_parallel_is_refused_before_any_work(data, n_jobs, monkeypatch):
+    monkeypatch.setattr(tuning, "_windows", lambda *a: pytest.fail("work started"))
+    h_est = identification.estimate(data, "random_walk")
+    for tune in (tuning.tune_koopman, tuning.tune_pinn):
+        with pytest.raises(ValueError, match="n_jobs"):
+            tune(data, h_est, n_trials=2, n_jobs=n_jobs)
+
+
 @pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning", "ignore::optuna.exceptions.ExperimentalWarning")
 def test_a_trial_whose_worker_died_is_failed_and_the_study_still_reaches_its_count(data, tmp_path, monkeypatch):
     storage = f"sqlite:///{tmp_path / 'dead.db'}"
