@@ -177,19 +177,23 @@ def _control(args) -> int:
     signals.make_rng(args.seed)  # every argument is checked before any model is built
     if args.save is not None:
         writable_path(args.save, "--save")
-    loop = simulator.LoopConfig(estimator=args.estimator, duration=_duration(args, simulator))
-    config = nmpc.NMPCConfig(mode=args.mode, rti=args.rti, jit=args.jit)
+    params = _plant(args)
+    estimator = args.estimator or ("ekf_disturbance" if args.offset_free else "ekf")
+    loop = simulator.LoopConfig(estimator=estimator, duration=_duration(args, simulator))
+    config = nmpc.NMPCConfig(mode=args.mode, rti=args.rti, jit=args.jit, offset_free=args.offset_free)
     if args.jit:
         compiler()  # named before any model is built
     fitted = _models_for([args.controller], args)
     ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt)
     result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
-                           progress=None)
+                           progress=None, params=params)
     perf = results.performance(result)
     keys = ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solve_time_p99_ms", "solver_failures", "steps")
     out = {k: perf[k] for k in keys}
     out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
-                "estimator": args.estimator, "mode": args.mode if args.controller != "dpid" else None,
+                "estimator": estimator, "mode": args.mode if args.controller != "dpid" else None,
+                "offset_free": args.offset_free if args.controller != "dpid" else None,
+                "plant_params": json.loads(args.plant_params) if args.plant_params else {},
                 "rti": (args.rti if args.mode == "rti" else None) if args.controller != "dpid" else None,
                 "jit": args.jit if args.controller != "dpid" else None,
                 "constraint_violation": results.constraint_violation(result)})
@@ -215,17 +219,21 @@ def _batch(args) -> int:
     if args.jobs is not None and not 1 <= args.jobs <= batch.MAX_JOBS:
         raise ValueError(f"jobs must be between 1 and {batch.MAX_JOBS}, got {args.jobs}")
     names = tuple(dict.fromkeys(args.controllers))
-    loop = simulator.LoopConfig(duration=_duration(args, simulator))
-    config = nmpc.NMPCConfig(rti=args.rti, jit=args.jit)
+    params = _plant(args)
+    loop = simulator.LoopConfig(duration=_duration(args, simulator),
+                                estimator="ekf_disturbance" if args.offset_free else "ekf")
+    config = nmpc.NMPCConfig(rti=args.rti, jit=args.jit, offset_free=args.offset_free)
     if args.scheduler is not None:
         batch.connect(args.scheduler).close()  # an unreachable scheduler is named before any model is built
     if args.jit:
         compiler()  # named before any model is built
     fitted = _models_for(names, args)
     out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler)
+                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler, params=params)
     table = batch.summarize(out)
-    result = {"scenario": args.scenario, "seeds": out["seeds"], "directory": out["directory"],
+    result = {"scenario": args.scenario, "offset_free": args.offset_free,
+              "plant_params": json.loads(args.plant_params) if args.plant_params else {},
+              "seeds": out["seeds"], "directory": out["directory"],
               "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
               "controllers": {name: {m: {"mean": s["mean"], "std": s["std"], "ci99": list(s["ci"]),
                                          "values": s["values"]} for m, s in per.items()}
@@ -238,6 +246,40 @@ def _batch(args) -> int:
             cells = "  ".join(f"{m} {v['mean']:.4g} ± {v['std']:.2g}" for m, v in per.items())
             print(f"{name:17s} {cells}")
     return 0
+
+
+def _plant(args):
+    """The simulated plant: the nominal one with the ``--plant-params`` overrides (checked field by field)."""
+    import dataclasses
+
+    from . import plant
+
+    text = getattr(args, "plant_params", None)
+    if text is None:
+        return plant.MINIMUM_PHASE
+    try:
+        overrides = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--plant-params must be a JSON object such as '{{\"a1\": 0.0781}}' ({exc.msg})") from None
+    if not isinstance(overrides, dict):
+        raise ValueError(f"--plant-params must be a JSON object of QuadTankParams fields, got {text!r}")
+    fields = {f.name for f in dataclasses.fields(plant.QuadTankParams)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"--plant-params: unknown field {unknown[0]!r}; choose from {', '.join(sorted(fields))}")
+    try:
+        return dataclasses.replace(plant.MINIMUM_PHASE, **overrides)
+    except ValueError as exc:
+        raise ValueError(f"--plant-params: {exc}") from None
+
+
+def _add_plant_options(p):
+    p.add_argument("--plant-params", default=None, metavar="JSON",
+                   help="overrides of QuadTankParams fields for the simulated plant only, e.g. "
+                        "'{\"a1\": 0.0781, \"k1\": 2.83}' (the models and the estimator keep the nominal plant)")
+    p.add_argument("--offset-free", action="store_true",
+                   help="offset-free NMPC: a disturbance observer on each model and the EKF with integrating "
+                        "disturbances (estimator ekf_disturbance unless --estimator says otherwise)")
 
 
 def _add_solver_options(p):
@@ -303,13 +345,16 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("control", help="run a closed-loop scenario (Table V's metrics)")
     p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, help="the controller")
-    p.add_argument("--scenario", required=True, choices=("steps", "sine"),
-                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G)")
+    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus"),
+                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G); plateaus: ten set-point "
+                        "pairs held 150 s each (the robustness chapter)")
     p.add_argument("--seed", type=int, default=0, help="seed of the loop's noise (default 0)")
-    p.add_argument("--estimator", choices=("ekf", "random_walk", "none"), default="ekf",
-                   help="what the controller sees (default: the plant EKF)")
+    p.add_argument("--estimator", choices=("ekf", "ekf_disturbance", "random_walk", "none"), default=None,
+                   help="what the controller sees (default: the plant EKF; with --offset-free, the EKF with "
+                        "integrating disturbances)")
     p.add_argument("--mode", choices=("rti", "converged"), default="rti", help="NMPC iterations per sample")
     _add_solver_options(p)
+    _add_plant_options(p)
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default 1500; 60 with --fast)")
     p.add_argument("--save", default=None, help="write the logged run to this .npz file")
     p.add_argument("--fast", action="store_true", help="short record, schedule and run (for tests only)")
@@ -317,8 +362,9 @@ def main(argv=None) -> int:
     p.set_defaults(func=_control)
 
     p = sub.add_parser("batch", help="run or resume a multi-seed batch (Table V)")
-    p.add_argument("--scenario", required=True, choices=("steps", "sine"),
-                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G)")
+    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus"),
+                   help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G); plateaus: ten set-point "
+                        "pairs held 150 s each (the robustness chapter)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
     p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES,
                    help=f"controllers to run (default: {' '.join(BATCH_CONTROLLERS)})")
@@ -329,6 +375,7 @@ def main(argv=None) -> int:
     p.add_argument("--dir", default=None, help="where runs are stored (default: the cache); reruns resume")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 1500)")
     _add_solver_options(p)
+    _add_plant_options(p)
     p.add_argument("--fast", action="store_true", help="short record, schedule and runs (for tests only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_batch)

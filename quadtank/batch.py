@@ -34,7 +34,7 @@ import joblib
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import cache, nmpc, references, results, settings, simulator, stats
+from . import cache, nmpc, plant, references, results, settings, simulator, stats
 from ._checks import MAX_JOBS, check_jobs, content_hash, describe, non_negative_int, positive_int, sweep_temporaries, thread_limit
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
@@ -73,18 +73,21 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
 
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
-         config: nmpc.NMPCConfig, path: str, request: str) -> tuple:
+         config: nmpc.NMPCConfig, path: str, request: str, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+         change: simulator.PlantChange | None = None) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
     with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
         ctrl = make_controller(controller, fitted, config, loop.dt)
-        res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False)
+        res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False,
+                            params=params, change=change)
     res.request = request
     results.save(res, path)
     return controller, seed, results.performance(res)
 
 
 def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
-            config: nmpc.NMPCConfig) -> str:
+            config: nmpc.NMPCConfig, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
+            change: simulator.PlantChange | None = None) -> str:
     """A hash of everything one run depends on: the controller, its model, scenario, seed, loop and NMPC settings.
 
     The model is described whole (:func:`quadtank._checks.describe`): its
@@ -106,6 +109,10 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         Closed-loop settings (duration, noise, estimator, bounds...).
     config : NMPCConfig
         NMPC settings (the DPID takes its bounds and slew limit from them).
+    params : QuadTankParams
+        The simulated plant.
+    change : PlantChange, optional
+        A step in the plant during the run.
 
     Returns
     -------
@@ -113,24 +120,27 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         The key.
     """
     return content_hash(controller=controller, model=describe(model), scenario=scenario, seed=int(seed),
-                        loop=describe(loop), nmpc=describe(config), version=cache.VERSION)
+                        loop=describe(loop), nmpc=describe(config), plant=describe(params), change=describe(change),
+                        version=cache.VERSION)
 
 
-def _key(fitted: dict | None, controllers, loop, config) -> str:
+def _key(fitted: dict | None, controllers, loop, config, params, change) -> str:
     """A short hash of everything the batch's runs depend on besides scenario and seed (the default folder's name)."""
     models = {name: describe((fitted or {}).get(name)) for name in sorted(controllers)}
-    return content_hash(models=models, loop=describe(loop), nmpc=describe(config), version=cache.VERSION)
+    return content_hash(models=models, loop=describe(loop), nmpc=describe(config), plant=describe(params),
+                        change=describe(change), version=cache.VERSION)
 
 
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
               directory=None, loop: simulator.LoopConfig = simulator.LoopConfig(),
               config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
-              progress: bool | None = None, scheduler: str | None = None) -> dict:
+              progress: bool | None = None, scheduler: str | None = None,
+              params: plant.QuadTankParams = plant.MINIMUM_PHASE, change: simulator.PlantChange | None = None) -> dict:
     """Run (or resume) a batch of closed loops: every controller on every seed.
 
     Parameters
     ----------
-    scenario : {"steps", "sine"}
+    scenario : {"steps", "sine", "plateaus"}
         The reference of every run.
     fitted : dict
         Models by name (:func:`quadtank.pipeline.control_models`);
@@ -155,6 +165,11 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         runs go to its workers instead of the local process pool. The
         workers need the package and access to ``directory``; start them
         with one thread each (``dask worker ADDRESS --nthreads 1``).
+    params : QuadTankParams
+        The simulated plant (a mismatch when not the models' own); the
+        estimator keeps the nominal one. It is part of every run's key.
+    change : PlantChange, optional
+        A step in the plant during every run (an unmeasured disturbance); part of the key.
 
     Returns
     -------
@@ -162,6 +177,10 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         ``{"directory": str, "metrics": {controller: {metric: [value per seed]}},
         "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s}``.
     """
+    if not isinstance(params, plant.QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
+    if change is not None and not isinstance(change, simulator.PlantChange):
+        raise ValueError(f"change must be a quadtank.simulator.PlantChange, got {type(change).__name__}")
     references.scenario(scenario)
     names = tuple(controllers)
     for name in names:
@@ -182,7 +201,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")
     if directory is None:
-        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config)))
+        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config, params, change)))
     directory = os.fspath(directory)
     try:
         os.makedirs(directory, exist_ok=True)
@@ -198,7 +217,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
             path = os.path.join(directory, run_name(scenario, name, seed))
-            key = run_key(name, model, scenario, seed, loop, config)
+            key = run_key(name, model, scenario, seed, loop, config, params, change)
             if os.path.exists(path):
                 try:
                     stored = results.load(path)
@@ -218,7 +237,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
             todo = [todo[i] for i in order]
             jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
-                                         config, path, key)
+                                         config, path, key, params, change)
                     for name, seed, path, key in todo]
             bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
             backend = joblib.parallel_config(backend="dask", client=client) if client is not None \

@@ -28,7 +28,21 @@ __all__ = ["Entry", "REGISTRY", "MODEL_NAMES", "CONTROLLER_NAMES", "NMPCControll
 
 
 class NMPCController:
-    """An :class:`~quadtank.nmpc.NMPC` as a closed-loop controller.
+    r"""An :class:`~quadtank.nmpc.NMPC` as a closed-loop controller.
+
+    An offset-free NMPC (``offset_free=True`` in its settings) carries a
+    disturbance observer on its own model: with :math:`G` the model's
+    one-step map in level coordinates,
+
+    .. math::
+
+        \hat d_k = \hat d_{k-1} + L\,igl(\hat h_k - G(\hat h_{k-1}, u_{k-1}) - \hat d_{k-1}igr),
+
+    an integrating disturbance estimated from the one-step prediction error,
+    with ``L = disturbance_gain``. At a steady state the error vanishes, so
+    the prediction :math:`G(\hat h, u) + \hat d` from the estimate stays
+    where the plant is, and the only rest point of the loop is on the
+    set-point whenever it is reachable.
 
     Parameters
     ----------
@@ -44,6 +58,8 @@ class NMPCController:
         self.dt = mpc.dt
         self.preview = mpc.config.horizon
         self.du_max = mpc.config.du_max
+        self._h_prev = None
+        self.disturbance = np.zeros(4)  # the observer's estimate [cm per sample] (offset-free NMPC)
 
     def reset(self, h, u):
         """Start a new run from input ``u`` (the NMPC's warm start).
@@ -56,6 +72,8 @@ class NMPCController:
             Input applied before the start [V].
         """
         self.mpc.reset(u)
+        self._h_prev = None
+        self.disturbance = np.zeros(4)
 
     def control(self, h_est, u_prev, r_window) -> Decision:
         """One NMPC solve; the reference window's first row is the current sample's.
@@ -74,7 +92,17 @@ class NMPCController:
         Decision
             The input, or the counted fallback.
         """
-        sol = self.mpc.solve(h_est, u_prev, r_window[1:])
+        ahead = r_window[1:] if self.mpc.config.preview else np.repeat(np.asarray(r_window)[:1], self.preview, axis=0)
+        if not self.mpc.config.offset_free:
+            sol = self.mpc.solve(h_est, u_prev, ahead)
+        else:
+            h_est = np.asarray(h_est, dtype=float)
+            if self._h_prev is not None and np.all(np.isfinite(h_est)):
+                u_last = np.clip(np.asarray(u_prev, dtype=float), self.mpc.config.u_low, self.mpc.config.u_high)
+                error = h_est - self.mpc.one_step(self._h_prev, u_last) - self.disturbance
+                self.disturbance = self.disturbance + self.mpc.config.disturbance_gain * error
+            self._h_prev = h_est.copy()
+            sol = self.mpc.solve(h_est, u_prev, ahead, self.disturbance)
         return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
 
     def policy(self, width: int) -> Policy | None:
@@ -97,21 +125,43 @@ class NMPCController:
         if fused is None or max(tracked) >= width:
             return None
         Np, Nc = self.preview, self.mpc.config.control_horizon
+        c = self.mpc.config
         n_window = (Np + 1) * width
-        a = ca.MX.sym("a", 6 + n_window + 2 * Nc)
+        # memory: the plan, and offset-free also the last estimate, the disturbance and a started flag
+        n_memory = 2 * Nc + (9 if c.offset_free else 0)
+        a = ca.MX.sym("a", 6 + n_window + n_memory)
         window, memory = a[6:6 + n_window], a[6 + n_window:]
         # the NMPC's r is (n_tracked, N_p) column-major: r_{k+1} .. r_{k+N_p}, tracked tanks only
-        r = ca.vertcat(*[window[i * width + j] for i in range(1, Np + 1) for j in tracked])
-        out = fused(ca.vertcat(a[:6], r, memory))
+        rows = range(1, Np + 1) if c.preview else [0] * Np  # without preview the current set-point is held
+        r = ca.vertcat(*[window[i * width + j] for i in rows for j in tracked])
+        previous = memory[:2 * Nc]
+        if c.offset_free:
+            x, u_last = a[:4], ca.fmin(ca.fmax(a[4:6], c.u_low), c.u_high)
+            h_prev, d, started = memory[2 * Nc:2 * Nc + 4], memory[2 * Nc + 4:2 * Nc + 8], memory[-1]
+            error = x - self.mpc.one_step_function()(h_prev, u_last) - d
+            d = ca.if_else(started, d + c.disturbance_gain * error, d)
+            out = fused(ca.vertcat(a[:6], r, d, previous))
+            rest = ca.vertcat(x, d, 1)
+        else:
+            out = fused(ca.vertcat(a[:6], r, previous))
+            rest = ca.MX(0, 1)
         plan = out[:2 * Nc]
-        function = ca.Function(f"{self.name}_policy", [a], [ca.vertcat(plan[:2], out[2 * Nc], plan)])
+        function = ca.Function(f"{self.name}_policy", [a], [ca.vertcat(plan[:2], out[2 * Nc], plan, rest)])
         start = self.mpc.plan
         if start is None:  # no plan to warm-start from before reset(h, u)
             return None
-        return Policy(function, start.ravel(), nmpc.STATUS, self._finish, self.mpc.config.jit)
+        if c.offset_free:
+            started = self._h_prev is not None
+            start = np.concatenate([start.ravel(), self._h_prev if started else np.zeros(4), self.disturbance,
+                                    [float(started)]])
+        return Policy(function, start.ravel(), nmpc.STATUS, self._finish, c.jit)
 
     def _finish(self, memory):
-        self.mpc.plan = np.asarray(memory).reshape(-1, 2)
+        memory = np.asarray(memory, dtype=float).ravel()
+        n = 2 * self.mpc.config.control_horizon
+        self.mpc.plan = memory[:n].reshape(-1, 2)
+        if self.mpc.config.offset_free and memory[-1]:
+            self._h_prev, self.disturbance = memory[n:n + 4].copy(), memory[n + 4:n + 8].copy()
 
 
 def _build_nmpc(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):

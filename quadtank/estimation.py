@@ -27,7 +27,7 @@ from . import plant, settings
 from ._checks import as_finite_array, positive
 
 __all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter",
-           "LoopEKF", "LoopRandomWalk", "LoopRaw", "ESTIMATORS", "make_estimator"]
+           "LoopEKF", "LoopRandomWalk", "LoopRaw", "ESTIMATORS", "DISTURBANCE_Q", "make_estimator"]
 
 PAPER_Q = 1e-5  # process noise variance of Section V-C [cm^2]
 PAPER_R = 1e-2  # measurement noise variance of Section V-C [cm^2]
@@ -270,27 +270,42 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
 
 
 @functools.lru_cache(maxsize=16)
-def _ekf_step(params: plant.QuadTankParams, dt: float, q: float, r: float, substeps: int | None) -> ca.Function:
-    x = ca.SX.sym("x", 4)
-    P = ca.SX.sym("P", 4, 4)
+def _ekf_step(params: plant.QuadTankParams, dt: float, q: float, r: float, substeps: int | None,
+              q_d: float | None = None) -> ca.Function:
+    """The loop EKF's step; with ``q_d`` it also estimates a constant disturbance ``d`` of every level's update."""
+    nd = 0 if q_d is None else 4
+    n = 4 + nd
+    x = ca.SX.sym("x", n)
+    P = ca.SX.sym("P", n, n)
     z = ca.SX.sym("z", 4)
     u = ca.SX.sym("u", 2)
     F = plant.step_function(params, dt, substeps)
-    xp = F(x, u)
-    jac = ca.Function("ekf_jacobian", [x, u], [ca.jacobian(F(x, u), x)])
-    Fx = jac(ca.fmax(x, JACOBIAN_FLOOR), u)  # the EKF's Jacobian floor, as in PlantEKF
-    Pp = ca.mtimes([Fx, P, Fx.T]) + q * ca.DM.eye(4)
-    S = Pp + r * ca.DM.eye(4)
-    K = ca.mtimes(Pp, ca.inv(S))
-    x_new = xp + ca.mtimes(K, z - xp)
-    I_K = ca.DM.eye(4) - K
+    h, d = x[:4], x[4:]
+    xp = F(h, u) if not nd else ca.vertcat(F(h, u) + d, d)
+    y = ca.SX.sym("y", n)
+    model = F(y[:4], u) if not nd else ca.vertcat(F(y[:4], u) + y[4:], y[4:])
+    jac = ca.Function("ekf_jacobian", [y, u], [ca.jacobian(model, y)])
+    floor = ca.vertcat(ca.fmax(h, JACOBIAN_FLOOR), d)
+    Fx = jac(floor, u)  # the EKF's Jacobian floor, as in PlantEKF
+    Qn = ca.diag(ca.DM([q] * 4 + [q_d] * nd)) if nd else q * ca.DM.eye(4)
+    Pp = ca.mtimes([Fx, P, Fx.T]) + Qn
+    if nd:
+        C = ca.horzcat(ca.DM.eye(4), ca.DM.zeros(4, nd))
+        S = Pp[:4, :4] + r * ca.DM.eye(4)
+        K = ca.mtimes(Pp[:, :4], ca.inv(S))
+        I_K = ca.DM.eye(n) - ca.mtimes(K, C)
+    else:  # the paper's filter, expression for expression
+        S = Pp + r * ca.DM.eye(4)
+        K = ca.mtimes(Pp, ca.inv(S))
+        I_K = ca.DM.eye(4) - K
+    x_new = xp + ca.mtimes(K, z - xp[:4])
     # Joseph form, as filterpy's update
     P_new = ca.mtimes([I_K, Pp, I_K.T]) + r * ca.mtimes(K, K.T)
     return ca.Function("ekf_step", [ca.vertcat(x, ca.vec(P), z, u)], [ca.vertcat(x_new, ca.vec(P_new))])
 
 
 class LoopEKF:
-    """The plant EKF of :class:`PlantEKF` as one CasADi step, for the closed loop.
+    r"""The plant EKF of :class:`PlantEKF` as one CasADi step, for the closed loop.
 
     ``substeps`` sets the RK4 substeps of the filter's model over ``dt``
     (by default 0.05 s each: the model error is then below 1e-8 cm per
@@ -310,6 +325,14 @@ class LoopEKF:
         Initial variance; ``r`` by default.
     substeps : int, optional
         RK4 substeps of the filter's model.
+    q_d : float, optional
+        With a value, the filter is augmented with four integrating
+        disturbance states, one per level: :math:`x_{k+1} = F(x_k, v_k) + d_k`,
+        :math:`d_{k+1} = d_k + w^d_k` with :math:`\operatorname{var} w^d = q_d`
+        [cm^2]. All four levels are measured, so the augmented system is
+        detectable, and at a steady state the innovation averages to zero: a
+        filter on wrong plant parameters no longer carries a bias. ``None``
+        (the default) is the paper's filter.
 
     Examples
     --------
@@ -321,14 +344,28 @@ class LoopEKF:
     name = "ekf"
 
     def __init__(self, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None, substeps: int | None = None):
+                 q: float = PAPER_Q, r: float = PAPER_R, p0: float | None = None, substeps: int | None = None,
+                 q_d: float | None = None):
         x0 = as_finite_array(x0, "x0", last=4).reshape(4)
         dt = positive(dt, "dt")
         substeps = max(1, int(np.ceil(dt / 0.05 - 1e-9))) if substeps is None else substeps
         self.substeps = plant.substep_count(dt, substeps)
-        self._fn = _ekf_step(params, dt, positive(q, "q"), positive(r, "r"), self.substeps)
-        self.x = x0.copy()
-        self.P = np.eye(4) * (r if p0 is None else positive(p0, "p0"))
+        self.q_d = None if q_d is None else positive(q_d, "q_d")
+        self._fn = _ekf_step(params, dt, positive(q, "q"), positive(r, "r"), self.substeps, self.q_d)
+        nd = 0 if q_d is None else 4
+        self._state = np.concatenate([x0, np.zeros(nd)])
+        p0 = r if p0 is None else positive(p0, "p0")
+        self.P = np.diag([p0] * 4 + [self.q_d * 100.0] * nd) if nd else np.eye(4) * p0
+
+    @property
+    def x(self) -> np.ndarray:
+        """The level estimate [cm], shape (4,)."""
+        return self._state[:4]
+
+    @property
+    def d(self) -> np.ndarray:
+        """The disturbance estimate [cm per sample], shape (4,); zeros without ``q_d``."""
+        return self._state[4:] if self.q_d is not None else np.zeros(4)
 
     def step(self, z, u) -> np.ndarray:
         """Predict with ``u`` (held over the last period), update with ``z``; returns the estimate.
@@ -345,10 +382,11 @@ class LoopEKF:
         numpy.ndarray, shape (4,)
             The estimate [cm].
         """
-        packed = np.concatenate([self.x, self.P.ravel(order="F"), _measurement(z), _input(u)])
+        n = self._state.size
+        packed = np.concatenate([self._state, self.P.ravel(order="F"), _measurement(z), _input(u)])
         out = np.asarray(self._fn.call([packed])[0]).ravel()
-        self.x = out[:4]
-        self.P = out[4:].reshape(4, 4, order="F")
+        self._state = out[:n]
+        self.P = out[n:].reshape(n, n, order="F")
         return self.x.copy()
 
     def casadi_update(self) -> tuple:
@@ -358,13 +396,15 @@ class LoopEKF:
         -------
         tuple
             ``(function, state)``: ``function(state, z, u) -> (state, x)``
-            with the state ``[x (4), P (16, column-major)]``, and the current
-            state. The same arithmetic as :meth:`step`.
+            with the state ``[x (4), P (16, column-major)]`` (with ``q_d``:
+            ``[x (4), d (4), P (64)]``), and the current state. The same
+            arithmetic as :meth:`step`.
         """
-        state, z, u = ca.SX.sym("state", 20), ca.SX.sym("z", 4), ca.SX.sym("u", 2)
+        n = self._state.size
+        state, z, u = ca.SX.sym("state", n + n * n), ca.SX.sym("z", 4), ca.SX.sym("u", 2)
         out = self._fn(ca.vertcat(state, z, u))
         fun = ca.Function("ekf_update", [state, z, u], [out, out[:4]])
-        return fun, np.concatenate([self.x, self.P.ravel(order="F")])
+        return fun, np.concatenate([self._state, self.P.ravel(order="F")])
 
 
 class LoopRandomWalk:
@@ -495,15 +535,30 @@ def _input(u) -> np.ndarray:
     return u
 
 
-ESTIMATORS = {"ekf": LoopEKF, "random_walk": LoopRandomWalk, "none": LoopRaw}
+#: Disturbance variance of the augmented loop EKF ("ekf_disturbance") [cm^2 per sample^2]: small enough that the
+#: sensor noise barely reaches the estimate, large enough that a 10 % pump-gain step is absorbed in about 20 s.
+DISTURBANCE_Q = 1e-8
+
+
+def _ekf_disturbance(x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> LoopEKF:
+    est = LoopEKF(x0, dt, params, q_d=DISTURBANCE_Q)
+    est.name = "ekf_disturbance"
+    return est
+
+
+ESTIMATORS = {"ekf": LoopEKF, "ekf_disturbance": _ekf_disturbance, "random_walk": LoopRandomWalk, "none": LoopRaw}
 
 
 def make_estimator(name: str, x0, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHASE):
-    """A closed-loop estimator by name: ``"ekf"``, ``"random_walk"`` or ``"none"``.
+    """A closed-loop estimator by name: ``"ekf"``, ``"ekf_disturbance"``, ``"random_walk"`` or ``"none"``.
+
+    ``"ekf_disturbance"`` is the plant EKF augmented with four integrating
+    disturbance states (:class:`LoopEKF` with ``q_d =`` :data:`DISTURBANCE_Q`),
+    the estimator of the offset-free NMPC.
 
     Parameters
     ----------
-    name : {"ekf", "random_walk", "none"}
+    name : {"ekf", "ekf_disturbance", "random_walk", "none"}
         The estimator.
     x0 : array_like, shape (4,)
         First measurement [cm].

@@ -15,6 +15,18 @@ horizon: :math:`u_i = u_{N_c - 1}` for :math:`i \ge N_c`, so
 :math:`\Delta u_i = 0` there and the effort term counts the held move once
 per step.
 
+The offset-free formulation (``offset_free=True``) predicts in level
+coordinates with an estimated disturbance,
+:math:`\hat h_{i+1} = G(\hat h_i, u_i) + \hat d` with :math:`G` the model's
+one-step map (lift, step, output), and penalises
+:math:`\|u_i - u_{-1}\|_R^2` instead of :math:`\|u_i\|_R^2`. The
+disturbance observer lives in :class:`quadtank.controllers.NMPCController`;
+the estimator to pair it with is the plant EKF augmented with integrating
+disturbances (``"ekf_disturbance"``). At a steady state the observer's
+prediction error vanishes, so the loop can rest only on the set-point,
+whatever the model's error, as long as the set-point is reachable within
+the input bounds.
+
 The states are eliminated (single shooting): the decision vector is the
 :math:`2 N_c` free moves, the model's CasADi step is rolled over the horizon
 with ``mapaccum``, and the problem goes to CasADi's ``sqpmethod`` with
@@ -109,6 +121,9 @@ class NMPCConfig:
     graph: str | None = None  # "SX", "MX", or None for the model's own hint
     jit: bool = False  # compile with the system C compiler: the fused step (cached), or sqpmethod's derivatives
     rti: str = "fused"  # RTI implementation: "fused" (one CasADi call per sample) or "sqpmethod" (the reference)
+    preview: bool = True  # see the reference N_p samples ahead; False holds the current set-point over the horizon
+    offset_free: bool = False  # predict with an estimated level disturbance d, penalise u - u_prev instead of u
+    disturbance_gain: float = 0.02  # gain L of the disturbance observer of the offset-free NMPC, in (0, 1] [-]
 
     def __post_init__(self):
         for name in ("horizon", "control_horizon", "max_iter"):
@@ -129,6 +144,11 @@ class NMPCConfig:
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {self.u_low!r}, {self.u_high!r}")
         positive(self.du_max, "du_max")
         positive(self.tol, "tol")
+        for name in ("offset_free", "preview"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if not 0.0 < positive(self.disturbance_gain, "disturbance_gain") <= 1.0:
+            raise ValueError(f"disturbance_gain must be in (0, 1], got {self.disturbance_gain!r}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.rti not in RTI_SOLVERS:
@@ -223,18 +243,33 @@ class NMPC:
         R = T.sym("r", nt, Np)
         # move blocking: moves 0..Nc-2 once each, the last one held to the end
         moves = [(U[:, i], 1) for i in range(Nc - 1)] + [(U[:, Nc - 1], Np - Nc + 1)]
-        Z = m.casadi_rollout(z0, moves)  # z_1 .. z_Np
-        H = ca.horzcat(*[m.casadi_output(z) for z in Z])  # (4, Np)
+        dist = T.sym("d", 4 if c.offset_free else 0)
+        hs, us = T.sym("h", 4), T.sym("u", nu)
+        # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing)
+        self._one_step = ca.Function("one_step", [hs, us], [m.casadi_output(m.casadi_step(m.casadi_lift(hs), us))])
+        if c.offset_free:
+            # h_{i+1} = G(h_i, u_i) + d: the estimated disturbance acts on every predicted step
+            levels, hk = [], h0
+            for u_i, count in moves:
+                for _ in range(count):
+                    hk = self._one_step(hk, u_i) + dist
+                    levels.append(hk)
+            H = ca.horzcat(*levels)
+        else:
+            Z = m.casadi_rollout(z0, moves)  # z_1 .. z_Np
+            H = ca.horzcat(*[m.casadi_output(z) for z in Z])  # (4, Np)
         w = np.sqrt(np.asarray(c.q, dtype=float)[self._tracked]).reshape(-1, 1)
         e_track = ca.vec(ca.repmat(w, 1, Np) * (H[self._tracked, :] - R))
-        # effort: the held last move counts once per remaining step
+        # effort: the held last move counts once per remaining step; offset-free, it is the departure from u_prev
         counts = np.array([1.0] * (Nc - 1) + [float(Np - Nc + 1)])
-        e_effort = ca.vec(U * np.tile(np.sqrt(c.r * counts), (nu, 1)))
+        base = ca.repmat(u_prev, 1, Nc) if c.offset_free else 0
+        e_effort = ca.vec((U - base) * np.tile(np.sqrt(c.r * counts), (nu, 1)))
         steps = ca.horzcat(u_prev, U)
         e_slew = np.sqrt(c.rd) * ca.vec(steps[:, 1:] - steps[:, :-1])
         e = ca.vertcat(e_track, e_effort, e_slew)
         x = ca.vec(U)
-        p = ca.vertcat(h0, u_prev, ca.vec(R))
+        p = ca.vertcat(h0, u_prev, ca.vec(R), dist)
+        self._n_ref = nt * Np
         g = ca.vec(U[:, 1:] - U[:, :-1]) if Nc > 1 else T(0, 1)
         # [nlp-end]
         # The residual Jacobian J_e has two columns per free move: forward mode
@@ -299,7 +334,8 @@ class NMPC:
         # N_c = 1 stays in the model's own graph type; qpOASES needs an MX graph
         S = T if Nc == 1 else ca.MX
         a = S.sym("a", n_in)
-        h0, u_prev, r, previous = a[:4], a[4:6], a[6:self._n_par], a[self._n_par:]
+        h0, u_prev, previous = a[:4], a[4:6], a[self._n_par:]
+        r, dist = a[6:6 + self._n_ref], a[6 + self._n_ref:self._n_par]
         u_prev = ca.fmin(ca.fmax(u_prev, c.u_low), c.u_high)
         # bounds of the stacked moves (move i, input j at 2 i + j): the first slew limit folded into u_0's
         lo = [ca.fmax(c.u_low, u_prev[j] - c.du_max) for j in range(2)] + [S(c.u_low)] * (nx - 2)
@@ -316,7 +352,7 @@ class NMPC:
                     high = ca.fmin(c.u_high, guess[2 * (i - 1) + j] + c.du_max)
                 guess.append(ca.fmin(ca.fmax(shifted[2 * i + j], low), high))
         guess, lo, hi = ca.vertcat(*guess), ca.vertcat(*lo), ca.vertcat(*hi)
-        p = ca.vertcat(h0, u_prev, r)
+        p = ca.vertcat(h0, u_prev, r, dist)
         e, J = residual(guess, p)
         Hq = 2 * ca.mtimes(J.T, J)
         gq = 2 * ca.mtimes(J.T, e)
@@ -402,21 +438,28 @@ class NMPC:
                               np.minimum(self.config.u_high, plan[i - 1] + self.config.du_max))
         return plan
 
-    def _parameters(self, h, u_prev, reference):
+    def _parameters(self, h, u_prev, reference, disturbance=None):
         ref = np.asarray(reference, dtype=float)
         Np = self.config.horizon
         if ref.ndim != 2 or ref.shape[0] != Np or ref.shape[1] not in (2, 4):
             raise ValueError(f"reference must have shape ({Np}, 2) or ({Np}, 4), got {ref.shape}")
         if max(self._tracked) >= ref.shape[1]:
             raise ValueError(f"reference must give h3 and h4 when q weights them (q = {self.config.q})")
-        p = np.concatenate([h, u_prev, ref[:, self._tracked].ravel()])  # r is (nt, Np), column-major
+        d = np.zeros(0)
+        if self.config.offset_free:
+            d = np.zeros(4) if disturbance is None else np.asarray(disturbance, dtype=float)
+            if d.shape != (4,):
+                d = as_finite_array(d, "disturbance", last=4).reshape(4)
+        elif disturbance is not None:
+            raise ValueError("disturbance: only an offset-free NMPC (offset_free=True) takes one")
+        p = np.concatenate([h, u_prev, ref[:, self._tracked].ravel(), d])  # r is (nt, Np), column-major
         if not np.isfinite(p).all():
-            for name, value in (("h", h), ("u_prev", u_prev), ("reference", ref)):
+            for name, value in (("h", h), ("u_prev", u_prev), ("reference", ref), ("disturbance", d)):
                 as_finite_array(value, name)
         return p
 
     # ----- public --------------------------------------------------------
-    def solve(self, h, u_prev, reference) -> Solution:
+    def solve(self, h, u_prev, reference, disturbance=None) -> Solution:
         """One NMPC solve from the level estimate ``h``.
 
         Parameters
@@ -427,6 +470,9 @@ class NMPC:
             Input applied over the last sample [V].
         reference : array_like, shape (N_p, 2) or (N_p, 4)
             ``reference[i]`` is :math:`r_{k+i+1}` [cm].
+        disturbance : array_like, shape (4,), optional
+            The level disturbance :math:`d` per sample [cm] of an offset-free
+            NMPC (zeros by default); refused by the paper's NMPC.
 
         Returns
         -------
@@ -442,7 +488,7 @@ class NMPC:
         if not np.isfinite(u_prev).all():
             as_finite_array(u_prev, "u_prev")
         u_prev = self._clip(u_prev)
-        p = self._parameters(h, u_prev, reference)
+        p = self._parameters(h, u_prev, reference, disturbance)
         if self._fused is not None:
             return self._solve_fused(p)
         lo, hi = self._bounds(u_prev)
@@ -539,8 +585,8 @@ class NMPC:
         Returns
         -------
         casadi.Function or None
-            ``[h (4), u_prev (2), r (n_tracked N_p, column-major), previous
-            plan (2 N_c)] -> [plan (2 N_c), status code]`` packed into one
+            ``[h (4), u_prev (2), r (n_tracked N_p, column-major), d (4, offset-free
+            only), previous plan (2 N_c)] -> [plan (2 N_c), status code]`` packed into one
             input and one output, the code indexing :data:`STATUS`; ``None``
             when the configuration uses ``sqpmethod``.
         """
@@ -552,7 +598,7 @@ class NMPC:
             return status in ("Solve_Succeeded", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small")
         return bool(stats.get("success", False)) or status in ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small")
 
-    def predict(self, h, plan, u_prev, reference=None) -> np.ndarray:
+    def predict(self, h, plan, u_prev, reference=None, disturbance=None) -> np.ndarray:
         """Levels ``(N_p, 4)`` the model predicts for the moves ``plan`` ``(N_c, 2)``.
 
         Parameters
@@ -565,6 +611,8 @@ class NMPC:
             Input applied last [V].
         reference : array_like, optional
             Ignored by the prediction; zeros by default.
+        disturbance : array_like, shape (4,), optional
+            Level disturbance of an offset-free NMPC [cm per sample].
 
         Returns
         -------
@@ -573,10 +621,39 @@ class NMPC:
         """
         plan = as_finite_array(plan, "plan", last=2).reshape(self.config.control_horizon, 2)
         ref = np.zeros((self.config.horizon, 4)) if reference is None else reference
-        p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), ref)
+        p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), ref,
+                             disturbance)
         return np.asarray(self._predict(plan.ravel(), p)).T
 
-    def cost(self, h, plan, u_prev, reference) -> float:
+    def one_step(self, h, u) -> np.ndarray:
+        """The model's one-step map in level coordinates, :math:`G(h, u)` = output(step(lift(h), u)).
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Levels [cm].
+        u : array_like, shape (2,)
+            Input held over the sample [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            Levels one sample later [cm].
+        """
+        h = as_finite_array(h, "h", last=4).reshape(4)
+        return np.asarray(self._one_step(h, as_finite_array(u, "u", last=2).reshape(2))).ravel()
+
+    def one_step_function(self) -> ca.Function:
+        """:meth:`one_step` as a CasADi function ``(h, u) -> G(h, u)``, for a fused closed loop.
+
+        Returns
+        -------
+        casadi.Function
+            The map.
+        """
+        return self._one_step
+
+    def cost(self, h, plan, u_prev, reference, disturbance=None) -> float:
         """Objective :math:`J` of the moves ``plan`` (for tests and the chapter).
 
         Parameters
@@ -589,6 +666,8 @@ class NMPC:
             Input applied last [V].
         reference : array_like, shape (N_p, 2)
             References [cm].
+        disturbance : array_like, shape (4,), optional
+            Level disturbance of an offset-free NMPC [cm per sample].
 
         Returns
         -------
@@ -596,7 +675,8 @@ class NMPC:
             :math:`J`.
         """
         plan = as_finite_array(plan, "plan", last=2).reshape(self.config.control_horizon, 2)
-        p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), reference)
+        p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), reference,
+                             disturbance)
         return float(self._cost(plan.ravel(), p))
 
 

@@ -252,7 +252,8 @@ def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, se
     for tau in taus:
         ctrl = DecentralizedPID(imc_tuning(tau, params=params), config.dt, nmpc_config.u_low, nmpc_config.u_high,
                                 nmpc_config.du_max)
-        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False) for s in seeds]
+        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False, estimator_params=params)
+                for s in seeds]
         scores.append(float(np.mean([results.objective(r, nmpc_config) for r in runs])))
         rmses.append(float(np.mean([results.performance(r)["rmse"] for r in runs])))
     return {"tau_c": taus, "objective": scores, "rmse": rmses, "best": taus[int(np.argmin(scores))]}

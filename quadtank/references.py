@@ -30,7 +30,7 @@ import numpy as np
 
 from ._checks import as_finite_array, positive
 
-__all__ = ["Steps", "Sinusoid", "step_cascade", "sinusoid", "SCENARIOS", "scenario", "evaluate"]
+__all__ = ["Steps", "Sinusoid", "step_cascade", "sinusoid", "plateaus", "SCENARIOS", "scenario", "evaluate"]
 
 
 def _times(t) -> np.ndarray:
@@ -83,16 +83,21 @@ step_cascade = Steps(levels=((12.0, 16.0), (15.0, 14.0), (10.0, 10.0), (14.0, 15
 #: The MIMO sinusoid of Section V-G.
 sinusoid = Sinusoid()
 
-#: The paper's scenarios by their command-line names.
-SCENARIOS = {"steps": step_cascade, "sine": sinusoid}
+#: Ten set-point pairs in [6, 18] cm, each held 150 s: the robustness chapter's reference (every pair is a
+#: steady state of the nominal plant with both pumps between 1 and 4.7 V).
+plateaus = Steps(levels=((9.0, 13.0), (14.0, 10.0), (7.0, 8.0), (16.0, 15.0), (11.0, 17.0), (17.0, 12.0), (8.0, 11.0),
+                         (13.0, 16.0), (15.0, 7.0), (12.0, 12.0)), hold=150.0)
+
+#: The scenarios by their command-line names: the paper's two, and the robustness chapter's plateaus.
+SCENARIOS = {"steps": step_cascade, "sine": sinusoid, "plateaus": plateaus}
 
 
 def scenario(name: str):
-    """The reference of a named scenario (``"steps"`` or ``"sine"``).
+    """The reference of a named scenario (``"steps"``, ``"sine"`` or ``"plateaus"``).
 
     Parameters
     ----------
-    name : {"steps", "sine"}
+    name : {"steps", "sine", "plateaus"}
         Scenario name.
 
     Returns

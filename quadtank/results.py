@@ -17,10 +17,10 @@ import numpy as np
 
 from . import metrics as _metrics
 from . import nmpc
-from ._checks import atomic_write
+from ._checks import atomic_write, non_negative, positive
 
-__all__ = ["ClosedLoopResult", "performance", "constraint_violation", "input_variation", "objective", "save", "load",
-           "FORMAT"]
+__all__ = ["ClosedLoopResult", "performance", "steady_offset", "constraint_violation", "input_variation", "objective",
+           "save", "load", "FORMAT"]
 
 #: Format tag of a saved run.
 FORMAT = "quadtank-closed-loop-1"
@@ -98,6 +98,48 @@ def performance(result: ClosedLoopResult, start: float = 0.0) -> dict:
         "solver_failures": result.failures,
         "steps": result.steps,
     }
+
+
+def steady_offset(result: ClosedLoopResult, hold: float, tail: float = 50.0, before: float = 0.0) -> dict:
+    r"""Steady-state offset of a run on piecewise-constant set-points held ``hold`` seconds each.
+
+    For every segment, the mean of :math:`|r - h|` (true levels, :math:`h_1`
+    and :math:`h_2`) over the ``tail`` seconds that end ``before`` seconds
+    ahead of the segment's end; the offset is the mean over segments and
+    tanks. ``before = 0`` is the last ``tail`` seconds of each segment. A
+    controller that sees the reference :math:`N_p` samples ahead starts on
+    the next step that long before it: ``before =`` :math:`N_p \Delta t`
+    measures the offset before that anticipation begins.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+    hold : float
+        Segment length [s].
+    tail : float
+        Window per segment [s].
+    before : float
+        Gap between the window's end and the segment's end [s].
+
+    Returns
+    -------
+    dict
+        ``offset`` [cm], ``per_segment`` (one value per complete segment, the
+        mean of the two tanks) [cm] and ``segments``.
+    """
+    hold, tail, before = positive(hold, "hold"), positive(tail, "tail"), non_negative(before, "before")
+    if tail + before > hold:
+        raise ValueError(f"tail + before ({tail + before:g} s) must not exceed hold ({hold:g} s)")
+    n = int(np.floor((result.t[-1] + result.dt) / hold + 1e-9))
+    if n < 1:
+        raise ValueError(f"hold: the run ({result.t[-1] + result.dt:g} s) holds no complete segment of {hold:g} s")
+    per = []
+    for j in range(n):
+        end = (j + 1) * hold - before
+        window = (result.t >= end - tail - 1e-9) & (result.t < end - 1e-9)
+        per.append(float(np.mean(np.abs(result.r[window, :2] - result.h[window, :2]))))
+    return {"offset": float(np.mean(per)), "per_segment": per, "segments": n}
 
 
 def constraint_violation(result: ClosedLoopResult) -> dict:

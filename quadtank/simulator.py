@@ -41,7 +41,7 @@ from .casadi_tools import compiled, silenced_stdout
 from .results import ClosedLoopResult
 from .roles import Controller, Decision
 
-__all__ = ["LoopConfig", "run", "OUTPUT_TOL", "MAX_STEPS"]
+__all__ = ["LoopConfig", "PlantChange", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS"]
 
 #: Slack on the bounds and the slew limit before a controller output is rejected [V].
 OUTPUT_TOL = 1e-9
@@ -59,7 +59,7 @@ class LoopConfig:
     sigma_u: float = 0.15  # actuator noise standard deviation [V]
     h0: tuple = plant.P_MINUS.h  # initial levels [cm]
     u0: tuple = plant.P_MINUS.v  # input applied before t = 0 [V]
-    estimator: str = "ekf"  # "ekf" (plant EKF), "random_walk" (the paper's filter) or "none"
+    estimator: str = "ekf"  # "ekf" (plant EKF), "ekf_disturbance" (with integrating disturbances), "random_walk" or "none"
     u_low: float = 0.0  # pump voltage range [V]
     u_high: float = 6.0  # pump voltage range [V]
 
@@ -96,9 +96,41 @@ class LoopConfig:
         return int(round(self.duration / self.dt))
 
 
+@dataclass(frozen=True)
+class PlantChange:
+    """An unmeasured disturbance: from ``time`` on, the plant runs on ``params`` (a pump gain steps down, say)."""
+
+    time: float  # when the plant changes [s]
+    params: plant.QuadTankParams  # the plant from then on
+
+    def __post_init__(self):
+        non_negative(self.time, "time")
+        if not isinstance(self.params, plant.QuadTankParams):
+            raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(self.params).__name__}")
+
+
+def nominal_params(params: plant.QuadTankParams) -> plant.QuadTankParams:
+    r"""The nominal parameters of the setting ``params`` belongs to: what an estimator assumes of that plant.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        A plant, perhaps with changed parameters.
+
+    Returns
+    -------
+    QuadTankParams
+        :data:`quadtank.plant.MINIMUM_PHASE` when ``params`` is minimum-phase
+        (:math:`\gamma_1 + \gamma_2 > 1`), else
+        :data:`quadtank.plant.NON_MINIMUM_PHASE`.
+    """
+    return plant.MINIMUM_PHASE if plant.is_minimum_phase(params) else plant.NON_MINIMUM_PHASE
+
+
 def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
         params: plant.QuadTankParams = plant.MINIMUM_PHASE, scenario: str = "", progress: bool | None = None,
-        fused: bool = True) -> ClosedLoopResult:
+        fused: bool = True, estimator_params: plant.QuadTankParams | None = None,
+        change: PlantChange | None = None) -> ClosedLoopResult:
     """Simulate ``controller`` against the nonlinear plant.
 
     Parameters
@@ -112,7 +144,8 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     seed : int
         Seed of every noise draw of the run.
     params : QuadTankParams
-        The plant.
+        The simulated plant. The controller and the estimator keep their own
+        models: a plant that is not the nominal one is a model mismatch.
     scenario : str
         Name recorded with the result.
     progress : bool, optional
@@ -122,6 +155,11 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         :class:`~quadtank.roles.Policy` and the estimator a CasADi update
         (the default); ``False`` takes the general path, one Python call
         per role.
+    estimator_params : QuadTankParams, optional
+        The estimator's plant model; by default :func:`nominal_params` of
+        ``params`` (the EKF never sees the true plant unless asked to).
+    change : PlantChange, optional
+        An unmeasured step in the plant's parameters during the run.
 
     Returns
     -------
@@ -133,6 +171,12 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
                          f"(name, dt, preview, du_max, reset, control), got {type(controller).__name__}")
     if not np.isclose(controller.dt, config.dt):
         raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
+    for name, value in (("params", params), ("estimator_params", estimator_params)):
+        if value is not None and not isinstance(value, plant.QuadTankParams):
+            raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
+    if change is not None and not isinstance(change, PlantChange):
+        raise ValueError(f"change must be a quadtank.simulator.PlantChange, got {type(change).__name__}")
+    estimator_params = nominal_params(params) if estimator_params is None else estimator_params
     n, dt = config.n_steps, config.dt
     rng = signals.make_rng(seed)
     noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
@@ -140,6 +184,8 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     preview = int(controller.preview)
     r_grid = references.evaluate(reference, dt * np.arange(n + preview + 1))
     step = plant.step_function(params, dt)
+    step_after = plant.step_function(change.params, dt) if change is not None else None
+    k_change = int(np.ceil(change.time / dt - 1e-9)) if change is not None else n  # first sample on the new plant
 
     t = dt * np.arange(n)
     H = np.empty((n, 4)); Y = np.empty((n, 4)); X = np.empty((n, 4))  # noqa: E702
@@ -153,13 +199,13 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     bar = tqdm(total=n, desc=f"{controller.name} {scenario}".strip(), unit="step", disable=not show, mininterval=1.0)
     start = time.perf_counter()
     y = np.maximum(h + noise_y[0], 0.0)
-    estimator = estimation.make_estimator(config.estimator, y, dt, params)  # starts at the first reading
+    estimator = estimation.make_estimator(config.estimator, y, dt, estimator_params)  # starts at the first reading
     x = estimator.x.copy()
     policy = controller.policy(r_grid.shape[1]) if fused and hasattr(controller, "policy") else None
     policy = policy if hasattr(estimator, "casadi_update") else None
     if policy is not None:
-        solve_time, success, status = _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u,
-                                                 preview, config, du_max, (H, Y, X, U, V), bar)
+        solve_time, success, status = _run_fused(policy, estimator, (step, step_after, k_change), h, u_prev, r_grid,
+                                                 noise_y, noise_u, preview, config, du_max, (H, Y, X, U, V), bar)
     for k in range(n if policy is None else 0):
         if k:
             y = np.maximum(h + noise_y[k], 0.0)
@@ -171,7 +217,7 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         solve_time[k] = d.solve_time
         success[k] = d.success
         status.append(d.status)
-        h = np.asarray(step(h, v)).ravel()
+        h = np.asarray((step if k < k_change else step_after)(h, v)).ravel()
         u_prev = u
         if (k + 1) % 250 == 0 or k == n - 1:
             bar.update(k + 1 - bar.n)
@@ -186,7 +232,7 @@ LOOP_STATUS = ("non-finite input", "input outside the pump range", "move beyond 
                "controller evaluation failed")
 
 
-def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, preview, config, du_max, logs, bar):
+def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, preview, config, du_max, logs, bar):
     """Every sample as one CasADi call: sensor noise, estimator, policy, limit checks, actuator noise, plant.
 
     The same arithmetic as the general loop, in the same order, with the
@@ -196,10 +242,12 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
     the controller's.
     """
     n = noise_y.shape[0]
+    step, step_after, k_change = plants
     update, state = estimator.casadi_update()
     if policy.compiled:
         folder = cache.cache_dir() / "compiled"
         update, step = compiled(update, folder), compiled(step, folder)
+        step_after = compiled(step_after, folder) if step_after is not None else None
     ne, nm = state.size, np.asarray(policy.memory).size
     width = r_grid.shape[1]
     n_window = (preview + 1) * width
@@ -209,9 +257,9 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
         raise ValueError(f"policy: its function must map one input of {6 + n_window + nm} entries (estimate, last "
                          f"input, reference window, memory) to one output of {3 + nm} (input, code, memory)")
     carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
-    per = ca.MX.sym("sample", 6 + n_window + 1)
+    per = ca.MX.sym("sample", 6 + n_window + 2)
     hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
-    ny, nu, window, first = per[:4], per[4:6], per[6:6 + n_window], per[-1]
+    ny, nu, window, changed, first = per[:4], per[4:6], per[6:6 + n_window], per[-2], per[-1]
     y = ca.fmax(hk + ny, 0.0)
     s_new, x_new = update(s, y, up)
     x = ca.if_else(first, s[:4], x_new)
@@ -231,8 +279,9 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
         else:  # the policy's evaluation failed: hold the last input, keep its memory
             u, code, mem_new = up, ca.MX(n_codes + 3), mem
         v = ca.fmin(ca.fmax(u + nu, config.u_low), config.u_high)
+        h_next = step(hk, v) if step_after is None else ca.if_else(changed, step_after(hk, v), step(hk, v))
         return ca.Function(name, [ca.vertcat(carry, per)],
-                           [ca.vertcat(step(hk, v), s_new, u, mem_new, hk, y, x, u, v, code)])
+                           [ca.vertcat(h_next, s_new, u, mem_new, hk, y, x, u, v, code)])
 
     nc = carry.shape[0]
     inp = np.zeros(nc + per.shape[0])
@@ -254,6 +303,7 @@ def _run_fused(policy, estimator, step, h, u_prev, r_grid, noise_y, noise_u, pre
     for k in range(n):
         inp[nc:w0] = noise[k]
         inp[w0:w1] = flat[k * width: k * width + n_window]
+        inp[w1] = float(k >= k_change)
         start = time.perf_counter()
         try:
             if k == 0:

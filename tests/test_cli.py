@@ -124,3 +124,48 @@ def test_cli_jit_without_a_compiler_is_one_clear_error(tmp_path):
     r = subprocess.run([sys.executable, "-m", "quadtank", "control", "--controller", "oracle", "--scenario", "sine",
                         "--jit", "--duration", "4"], capture_output=True, text=True, env=env)
     assert r.returncode == 2 and r.stderr.startswith("error: jit") and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_control_on_a_changed_plant_with_the_offset_free_nmpc(capsys):
+    args = ["control", "--controller", "linearization", "--scenario", "steps", "--duration", "300", "--json",
+            "--plant-params", '{"k1": 3.0, "k2": 3.0}']
+    assert main(args) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(args + ["--offset-free"]) == 0
+    free = json.loads(capsys.readouterr().out)
+    assert paper["plant_params"] == free["plant_params"] == {"k1": 3.0, "k2": 3.0}
+    assert (paper["offset_free"], paper["estimator"]) == (False, "ekf")
+    assert (free["offset_free"], free["estimator"]) == (True, "ekf_disturbance")
+    assert free["solver_failures"] == 0 and free["rmse"] < paper["rmse"]
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ('{"k9": 3.0}', "unknown field 'k9'"),
+    ('{"k1": -3.0}', "k1 must be positive"),
+    ('{"gamma1": 1.5}', "gamma1 must lie in"),
+    ('{"a1": NaN}', "a1 must be positive and finite"),
+    ("[1, 2]", "must be a JSON object"),
+    ("{a1: 1}", "must be a JSON object"),
+])
+def test_cli_refuses_bad_plant_overrides_in_one_line(overrides, message):
+    for command in (["control", "--controller", "dpid", "--scenario", "steps"],
+                    ["batch", "--scenario", "steps", "--controllers", "dpid", "--seeds", "2"]):
+        proc = subprocess.run([sys.executable, "-m", "quadtank", *command, "--plant-params", overrides],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and message in proc.stderr, proc.stderr
+        assert proc.stderr.startswith("error: --plant-params")
+
+
+def test_cli_batch_keys_its_runs_by_the_plant_and_the_formulation(capsys, tmp_path):
+    base = ["batch", "--scenario", "steps", "--seeds", "2", "--controllers", "dpid", "--duration", "30",
+            "--dir", str(tmp_path), "--jobs", "1", "--json"]
+    assert main(base) == 0
+    assert json.loads(capsys.readouterr().out)["ran"] == 2
+    changed = base + ["--plant-params", '{"a1": 0.08}']
+    assert main(changed) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["ran"], out["reused"]) == (2, 0)  # another plant: the nominal runs are not reused
+    assert main(changed) == 0
+    assert json.loads(capsys.readouterr().out)["reused"] == 2
+    assert main(changed + ["--offset-free"]) == 0
+    assert json.loads(capsys.readouterr().out)["ran"] == 2

@@ -132,3 +132,46 @@ def test_estimator_names_are_checked():
         estimation.make_estimator("ukf", np.ones(4), 0.2)
     with pytest.raises(ValueError, match="estimator"):
         simulator.LoopConfig(estimator="ukf")
+
+
+def test_the_augmented_ekf_has_no_bias_on_a_plant_it_does_not_know():
+    import dataclasses
+
+    from quadtank import simulator
+
+    truth = dataclasses.replace(plant.MINIMUM_PHASE, k1=plant.MINIMUM_PHASE.k1 * 0.9, a2=plant.MINIMUM_PHASE.a2 * 1.1)
+    v = plant.voltages_for_levels(12.0, 13.0)
+    h = plant.steady_state(v, truth)
+    rng = np.random.default_rng(0)
+    plain = estimation.LoopEKF(h, dt=0.2)
+    augmented = estimation.make_estimator("ekf_disturbance", h, 0.2)
+    assert augmented.q_d == estimation.DISTURBANCE_Q and augmented.name == "ekf_disturbance"
+    errors = {"plain": [], "augmented": []}
+    for k in range(4000):
+        z = h + rng.normal(0.0, 0.1, 4)
+        for name, est in (("plain", plain), ("augmented", augmented)):
+            x = est.step(z, v)
+            if k >= 2000:
+                errors[name].append(x - h)
+    bias = {name: np.abs(np.mean(e, axis=0)).max() for name, e in errors.items()}
+    assert bias["plain"] > 0.05  # the paper's filter on the nominal model sits off the true levels
+    assert bias["augmented"] < 0.01  # the integrating disturbances take the model error
+    # the disturbance estimate is the model's one-sample error at the steady state
+    one_step = np.asarray(plant.step_function(plant.MINIMUM_PHASE, 0.2)(h, v)).ravel()
+    assert np.allclose(augmented.d, h - one_step, atol=2e-3)
+    assert simulator.nominal_params(truth) is plant.MINIMUM_PHASE
+
+
+def test_the_augmented_ekf_in_one_graph_is_the_step_by_step_filter():
+    est = estimation.LoopEKF(plant.P_MINUS.h, dt=0.2, q_d=1e-8)
+    twin = estimation.LoopEKF(plant.P_MINUS.h, dt=0.2, q_d=1e-8)
+    fun, state = twin.casadi_update()
+    assert state.size == 8 + 64
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        z, u = plant.P_MINUS.h + rng.normal(0, 0.1, 4), np.asarray(plant.P_MINUS.v) + rng.normal(0, 0.2, 2)
+        x = est.step(z, u)
+        state, x_graph = (np.asarray(a).ravel() for a in fun(state, z, u))
+        assert np.array_equal(x, x_graph)
+    with pytest.raises(ValueError, match="q_d"):
+        estimation.LoopEKF(plant.P_MINUS.h, dt=0.2, q_d=-1.0)

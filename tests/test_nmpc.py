@@ -1,5 +1,6 @@
 """The NMPC of Sections II-A and IV-C with Table IV's settings (quadtank.nmpc)."""
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -362,3 +363,47 @@ def test_any_model_name_gives_a_valid_fused_function(oracle, name):
     model = Named(dt=0.2, substeps=4)
     model.name = name
     assert nmpc.NMPC(model).solve(H0, U0, np.full((25, 2), 13.0)).success
+
+
+def test_the_offset_free_prediction_rests_where_the_observer_says_the_plant_rests(fitted):
+    # a plant at rest that the model thinks drifts: the disturbance is exactly that drift
+    model = fitted["linearization"]
+    v = plant.voltages_for_levels(11.0, 14.0)
+    h = plant.steady_state(v, dataclasses.replace(plant.MINIMUM_PHASE, k1=plant.MINIMUM_PHASE.k1 * 0.9))
+    mpc = nmpc.NMPC(model, nmpc.NMPCConfig(offset_free=True))
+    d = h - mpc.one_step(h, v)
+    assert np.abs(d).max() > 1e-3
+    levels = mpc.predict(h, np.tile(v, (1, 1)), v, disturbance=d)
+    assert np.allclose(levels, np.tile(h, (25, 1)), atol=1e-9)
+    # the effort term penalises the departure from the last input: a plan that keeps it costs only its error
+    ref = np.tile(h[:2], (25, 1))
+    assert mpc.cost(h, np.tile(v, (1, 1)), v, ref, disturbance=d) < 1e-12
+    assert nmpc.NMPC(model).cost(h, np.tile(v, (1, 1)), v, ref) > 0.01 * 25 * float(v @ v) - 1e-9
+
+
+@pytest.mark.parametrize("control_horizon", [1, 3])
+def test_the_fused_offset_free_step_is_the_sqpmethod_step(fitted, control_horizon):
+    rng = np.random.default_rng(4)
+    cfgs = [nmpc.NMPCConfig(offset_free=True, control_horizon=control_horizon, rti=rti) for rti in ("fused", "sqpmethod")]
+    fused, ref = (nmpc.NMPC(fitted["oracle"], c) for c in cfgs)
+    for _ in range(8):
+        h = np.asarray(plant.P_MINUS.h) + rng.normal(0, 1.0, 4)
+        u_prev = rng.uniform(0.5, 5.5, 2)
+        d = rng.normal(0, 0.01, 4)
+        r = np.tile(rng.uniform(8, 16, 2), (25, 1))
+        a, b = fused.solve(h, u_prev, r, d), ref.solve(h, u_prev, r, d)
+        assert a.success and b.success
+        assert np.allclose(a.plan, b.plan, atol=1e-9)
+
+
+def test_only_an_offset_free_nmpc_takes_a_disturbance(fitted):
+    r = np.full((25, 2), 12.0)
+    with pytest.raises(ValueError, match="disturbance"):
+        nmpc.NMPC(fitted["oracle"]).solve(plant.P_MINUS.h, plant.P_MINUS.v, r, disturbance=np.zeros(4))
+    mpc = nmpc.NMPC(fitted["oracle"], nmpc.NMPCConfig(offset_free=True))
+    with pytest.raises(ValueError, match="disturbance"):
+        mpc.solve(plant.P_MINUS.h, plant.P_MINUS.v, r, disturbance=[0.0, np.nan, 0.0, 0.0])
+    for field, value in (("disturbance_gain", 0.0), ("disturbance_gain", 1.5), ("offset_free", "yes"),
+                         ("preview", 1)):
+        with pytest.raises(ValueError, match=field):
+            nmpc.NMPCConfig(**{field: value})

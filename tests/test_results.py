@@ -42,3 +42,19 @@ def test_results_are_saved_atomically_and_load_without_pickles(tmp_path, fitted)
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="not a quadtank"):
         results.load(tmp_path / "other.npz")
+
+
+def test_steady_offset_averages_each_segments_window():
+    t = 0.2 * np.arange(1500)  # 300 s: two segments of 150 s
+    r = np.where(t[:, None] < 150.0, 10.0, 12.0) * np.ones((1, 2))
+    h = np.zeros((t.size, 4))
+    h[:, :2] = r + np.where(t[:, None] % 150.0 >= 145.0, 1.0, 0.02)  # settled at 0.02 cm, then 1 cm in the last 5 s
+    res = results.ClosedLoopResult(t, r, h, h, h, np.zeros((t.size, 2)), np.zeros((t.size, 2)), np.zeros(t.size),
+                                   np.ones(t.size, bool), np.array(["ok"] * t.size), 1.0)
+    assert results.steady_offset(res, 150.0, 50.0, before=5.0)["offset"] == pytest.approx(0.02)
+    whole = results.steady_offset(res, 150.0, 50.0)
+    assert whole["offset"] == pytest.approx((45 * 0.02 + 5 * 1.0) / 50) and whole["segments"] == 2
+    for kwargs, field in (({"hold": 0.0}, "hold"), ({"hold": 150.0, "tail": 160.0}, "tail"),
+                          ({"hold": 150.0, "before": -1.0}, "before"), ({"hold": 400.0}, "hold")):
+        with pytest.raises(ValueError, match=field):
+            results.steady_offset(res, **kwargs)

@@ -236,3 +236,82 @@ def test_a_policy_status_code_it_did_not_declare_is_a_failure():
     res = simulator.run(OddCodes(), references.sinusoid, simulator.LoopConfig(duration=20.0), seed=0)
     odd = res.status == "controller returned an unknown status code"
     assert odd.any() and not res.success[odd].any() and res.success[~odd].all()
+
+
+def _plateaus():
+    return references.Steps(levels=((12.0, 13.0), (10.0, 11.0)), hold=150.0)
+
+
+def test_the_offset_free_nmpc_removes_the_offset_of_a_plant_that_is_not_the_model(fitted):
+    import dataclasses
+
+    P = plant.MINIMUM_PHASE
+    truth = dataclasses.replace(P, k1=P.k1 * 0.9, k2=P.k2 * 0.9)
+    loop = simulator.LoopConfig(duration=300.0)
+    offsets = {}
+    for name, cfg, estimator in (("paper", nmpc.NMPCConfig(), "ekf"),
+                                 ("offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance")):
+        ctrl = controllers.make_controller("linearization", fitted, cfg)
+        res = simulator.run(ctrl, _plateaus(), dataclasses.replace(loop, estimator=estimator), seed=0, params=truth,
+                            progress=False)
+        assert res.failures == 0
+        offsets[name] = results.steady_offset(res, 150.0, 50.0, before=5.0)["offset"]
+    assert offsets["paper"] > 0.15
+    assert offsets["offset-free"] < 0.03
+
+
+@pytest.mark.parametrize("estimator", ["ekf_disturbance", "random_walk"])
+def test_the_fused_offset_free_loop_logs_exactly_what_the_general_loop_logs(fitted, estimator):
+    import dataclasses
+
+    P = plant.MINIMUM_PHASE
+    loop = simulator.LoopConfig(duration=40.0, estimator=estimator)
+    change = simulator.PlantChange(20.0, dataclasses.replace(P, k1=P.k1 * 0.9))
+    runs = []
+    for fused in (True, False):
+        ctrl = controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(offset_free=True, control_horizon=2))
+        runs.append((simulator.run(ctrl, references.step_cascade, loop, seed=3, change=change, fused=fused,
+                                   progress=False), ctrl.disturbance.copy()))
+    (a, da), (b, db) = runs
+    for field in ("h", "y", "h_est", "u", "v"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    assert np.array_equal(da, db) and np.any(da != 0)
+
+
+def test_a_plant_change_acts_from_its_time_on_and_is_checked(fitted):
+    import dataclasses
+
+    P = plant.MINIMUM_PHASE
+    loop = simulator.LoopConfig(duration=20.0, sigma_y=0.0, sigma_u=0.0)
+    ctrl = controllers.make_controller("dpid", fitted)
+    base = simulator.run(ctrl, references.step_cascade, loop, seed=0, progress=False)
+    changed = simulator.run(ctrl, references.step_cascade, loop, seed=0, progress=False,
+                            change=simulator.PlantChange(10.0, dataclasses.replace(P, k1=P.k1 * 0.5)))
+    k = int(round(10.0 / 0.2))
+    assert np.array_equal(base.h[:k + 1], changed.h[:k + 1])  # h_k is logged before the step from k to k+1
+    assert not np.allclose(base.h[k + 2:], changed.h[k + 2:])
+    with pytest.raises(ValueError, match="time"):
+        simulator.PlantChange(-1.0, P)
+    with pytest.raises(ValueError, match="params"):
+        simulator.PlantChange(1.0, {"k1": 3.0})
+    with pytest.raises(ValueError, match="change"):
+        simulator.run(ctrl, references.step_cascade, loop, change=(10.0, P))
+    with pytest.raises(ValueError, match="estimator_params"):
+        simulator.run(ctrl, references.step_cascade, loop, estimator_params="nominal")
+
+
+def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):
+    import dataclasses
+
+    P = plant.MINIMUM_PHASE
+    truth = dataclasses.replace(P, a1=P.a1 * 1.1)
+    loop = simulator.LoopConfig(duration=20.0)
+    ctrl = controllers.make_controller("dpid", fitted)
+    default = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, progress=False)
+    nominal = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, estimator_params=P,
+                            progress=False)
+    told = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, estimator_params=truth,
+                         progress=False)
+    assert np.array_equal(default.h_est, nominal.h_est)
+    assert not np.array_equal(default.h_est, told.h_est)
+    assert simulator.nominal_params(plant.NON_MINIMUM_PHASE) is plant.NON_MINIMUM_PHASE
