@@ -6,8 +6,10 @@ chapters:
   - file: book/identification
   - file: book/nmpc
   - file: book/statistics
+  - file: book/robustness
   - file: book/assignments/index
     sections:
       - file: book/assignments/dictionary
       - file: book/assignments/nmpc_tuning
+  - file: book/execution
   - file: book/bibliography

@@ -6,13 +6,13 @@ in layers; a module imports only from its own layer or the ones below it
 
     report and CLI    plotting  report  __main__
                           |        |       |
-    experiments       identification  tuning  pipeline  batch  stats  examples  grading
+    experiments       identification  tuning  pipeline  batch  robustness  examples  grading
                           |
     controllers       pid  controllers (registry, adapters, make_controller)
                           |
     closed loop       results  simulator
                           |
-    methods           estimation  evaluation  koopman  pinn  nmpc
+    methods           estimation  evaluation  koopman  pinn  nmpc  stats
                           |
     models and data   models  dataset  roles
                           |
@@ -34,7 +34,8 @@ in layers; a module imports only from its own layer or the ones below it
 - methods: :mod:`quadtank.estimation` (Kalman filters),
   :mod:`quadtank.evaluation` (scoring, the hold-out scorer),
   :mod:`quadtank.koopman` (observables + regressor -> realisation),
-  :mod:`quadtank.pinn`, :mod:`quadtank.nmpc` (Table IV);
+  :mod:`quadtank.pinn`, :mod:`quadtank.nmpc` (Table IV), :mod:`quadtank.stats`
+  (Table V's statistics);
 - closed loop: :mod:`quadtank.results` (the result type, Table V's
   metrics, save/load), :mod:`quadtank.simulator` (Sections V-F, V-G);
 - controllers: :mod:`quadtank.pid` (the decentralised PI and its tuning),
@@ -43,7 +44,8 @@ in layers; a module imports only from its own layer or the ones below it
 - experiments: :mod:`quadtank.identification` (Sections V-C to V-E),
   :mod:`quadtank.tuning` (Optuna), :mod:`quadtank.pipeline` (the book's
   models and the paper's tables), :mod:`quadtank.batch` (multi-seed runs),
-  :mod:`quadtank.stats` (Table V's statistics), :mod:`quadtank.examples`
+  :mod:`quadtank.robustness` (plants that are not the model, offset-free
+  control), :mod:`quadtank.examples`
   (the theory chapter's small systems), :mod:`quadtank.grading` (the
   assignments' checks);
 - report and CLI: :mod:`quadtank.plotting` (figures), :mod:`quadtank.report`

@@ -61,6 +61,11 @@ class NMPCController:
         self._h_prev = None
         self.disturbance = np.zeros(4)  # the observer's estimate [cm per sample] (offset-free NMPC)
 
+    @property
+    def formulation(self) -> str:
+        """``"offset_free"`` or ``"paper"``: the NMPC's formulation, recorded with every run."""
+        return "offset_free" if self.mpc.config.offset_free else "paper"
+
     def reset(self, h, u):
         """Start a new run from input ``u`` (the NMPC's warm start).
 

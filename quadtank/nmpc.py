@@ -27,6 +27,20 @@ prediction error vanishes, so the loop can rest only on the set-point,
 whatever the model's error, as long as the set-point is reachable within
 the input bounds.
 
+With ``steady_weight`` the cost also weighs the tracking error at the
+levels the held last move would settle at (found by Newton's method on the
+model's one-step map inside the problem): the long run a short horizon
+cannot see. On the non-minimum-phase plant, where a 5 s horizon sees only
+the direct paths and pushes the inputs the wrong way, it turns the loop
+around.
+
+With ``level_max`` the NMPC keeps every predicted level below a soft
+limit: the excess :math:`\max(\hat h - h_{\max}, 0)` of each level at each
+step joins the residuals with the weight ``level_weight``, a quadratic
+slack penalty. It costs nothing while the prediction stays below the limit,
+and the limit gives way (rather than the problem becoming infeasible) when
+a set-point or a disturbance leaves no input that respects it.
+
 The states are eliminated (single shooting): the decision vector is the
 :math:`2 N_c` free moves, the model's CasADi step is rolled over the horizon
 with ``mapaccum``, and the problem goes to CasADi's ``sqpmethod`` with
@@ -123,6 +137,10 @@ class NMPCConfig:
     rti: str = "fused"  # RTI implementation: "fused" (one CasADi call per sample) or "sqpmethod" (the reference)
     preview: bool = True  # see the reference N_p samples ahead; False holds the current set-point over the horizon
     offset_free: bool = False  # predict with an estimated level disturbance d, penalise u - u_prev instead of u
+    steady_weight: float = 0.0  # weight of the tracking error at the held last move's steady state [1/cm^2]; 0: off
+    steady_iterations: int = 8  # Newton iterations that find that steady state inside the problem [-]
+    level_max: float | None = None  # soft upper limit on every predicted level [cm]; None: no limit (the paper's)
+    level_weight: float = 1e5  # weight of the squared excess over level_max, 200 times the tracking weight [1/cm^2]
     disturbance_gain: float = 0.02  # gain L of the disturbance observer of the offset-free NMPC, in (0, 1] [-]
 
     def __post_init__(self):
@@ -144,6 +162,11 @@ class NMPCConfig:
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {self.u_low!r}, {self.u_high!r}")
         positive(self.du_max, "du_max")
         positive(self.tol, "tol")
+        non_negative(self.steady_weight, "steady_weight")
+        positive_int(self.steady_iterations, "steady_iterations")
+        if self.level_max is not None:
+            positive(self.level_max, "level_max")
+        positive(self.level_weight, "level_weight")
         for name in ("offset_free", "preview"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
@@ -267,6 +290,21 @@ class NMPC:
         steps = ca.horzcat(u_prev, U)
         e_slew = np.sqrt(c.rd) * ca.vec(steps[:, 1:] - steps[:, :-1])
         e = ca.vertcat(e_track, e_effort, e_slew)
+        if c.steady_weight > 0:
+            # the levels the held last move would settle at, G(h_s, u) + d = h_s, by Newton's method from h0
+            # (unrolled in the graph): their error weighs the long run a short horizon cannot see
+            hn, un, dn = T.sym("h", 4), T.sym("u", nu), T.sym("d", dist.shape[0])
+            resid = self._one_step(hn, un) - hn + (dn if c.offset_free else 0)
+            newton = ca.Function("newton", [hn, un, dn], [ca.fmax(hn - ca.solve(ca.jacobian(resid, hn), resid), 1e-3)])
+            hs = h0
+            for _ in range(c.steady_iterations):
+                hs = newton(hs, U[:, Nc - 1], dist)
+            self._steady = ca.Function("steady", [h0, U[:, Nc - 1], dist], [hs])
+            e = ca.vertcat(e, np.sqrt(c.steady_weight) * (hs[self._tracked] - R[:, -1]))
+        if c.level_max is not None:
+            # soft upper-level limits: the excess over the limit is a residual (a quadratic slack penalty)
+            excess = H - c.level_max
+            e = ca.vertcat(e, np.sqrt(c.level_weight) * ca.vec(excess - ca.fmin(excess, 0)))
         x = ca.vec(U)
         p = ca.vertcat(h0, u_prev, ca.vec(R), dist)
         self._n_ref = nt * Np
@@ -642,6 +680,34 @@ class NMPC:
         """
         h = as_finite_array(h, "h", last=4).reshape(4)
         return np.asarray(self._one_step(h, as_finite_array(u, "u", last=2).reshape(2))).ravel()
+
+    def rest_point(self, h, u, disturbance=None) -> np.ndarray:
+        """The levels the model settles at under the constant input ``u``, as the steady-state term finds them.
+
+        ``steady_iterations`` Newton iterations on :math:`G(h_s, u) + d = h_s`
+        from ``h``, the computation inside the problem when
+        ``steady_weight > 0``.
+
+        Parameters
+        ----------
+        h : array_like, shape (4,)
+            Start of the iteration [cm].
+        u : array_like, shape (2,)
+            The held input [V].
+        disturbance : array_like, shape (4,), optional
+            Level disturbance of an offset-free NMPC [cm per sample].
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            The rest point [cm].
+        """
+        if self.config.steady_weight <= 0:
+            raise ValueError("steady_weight: the NMPC has no steady-state term (steady_weight = 0)")
+        h = as_finite_array(h, "h", last=4).reshape(4)
+        u = as_finite_array(u, "u", last=2).reshape(2)
+        d = self._parameters(h, u, np.zeros((self.config.horizon, 4)), disturbance)[6 + self._n_ref:]
+        return np.asarray(self._steady(h, u, d)).ravel()
 
     def one_step_function(self) -> ca.Function:
         """:meth:`one_step` as a CasADi function ``(h, u) -> G(h, u)``, for a fused closed loop.

@@ -33,6 +33,7 @@ __all__ = [
     "QuadTankParams",
     "MINIMUM_PHASE",
     "NON_MINIMUM_PHASE",
+    "RIG_HEIGHT",
     "OperatingPoint",
     "P_MINUS",
     "P_PLUS",
@@ -60,7 +61,10 @@ class QuadTankParams:
     """Physical parameters of the quadruple-tank process (Table I).
 
     The defaults are Table I of the paper, which are Johansson's
-    minimum-phase setting :math:`P_-`.
+    minimum-phase setting :math:`P_-`. ``height`` is off by default, as in
+    the paper's model; :data:`RIG_HEIGHT` is the height of Johansson's
+    tanks. With a height, :func:`rk4` (and so the simulator) lets a tank
+    spill over at its rim: its level never exceeds the height.
 
     Raises
     ------
@@ -92,10 +96,13 @@ class QuadTankParams:
     gamma1: float = 0.70  # share of pump 1 sent to tank 1 [-]
     gamma2: float = 0.60  # share of pump 2 sent to tank 2 [-]
     g: float = 981.0  # gravitational acceleration [cm/s^2]
+    height: float | None = None  # tank height [cm]: a level above it spills over; None: no rim (the paper's model)
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if f.name == "height" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise ValueError(f"{f.name} must be a real number, got {value!r}")
             if f.name.startswith("gamma"):
@@ -136,6 +143,8 @@ MINIMUM_PHASE = QuadTankParams()
 
 #: Johansson's non-minimum-phase setting P+ (Johansson 2000, Table II).
 NON_MINIMUM_PHASE = QuadTankParams(k1=3.14, k2=3.29, gamma1=0.43, gamma2=0.34)
+#: Height of the tanks of Johansson's rig [cm] (the plant drawing's 20 cm): ``QuadTankParams(height=RIG_HEIGHT)``.
+RIG_HEIGHT = 20.0
 
 
 @dataclass(frozen=True)
@@ -687,11 +696,21 @@ def _clip_at_zero(x):
     return np.maximum(x, 0.0)
 
 
+def _clip_at(x, top: float):
+    if _is_casadi(x):
+        return x - _casadi_pos(x - top)
+    if _is_torch(x):
+        return x.clamp(max=top)
+    return np.minimum(x, top)
+
+
 def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int | None = None):
     """One zero-order-hold step of ``dt`` seconds: RK4 substeps of :func:`derivatives`, clipped at zero.
 
     Works on whatever backend :func:`derivatives` accepts (numpy, CasADi,
-    torch); :func:`step_function` is this map as a CasADi function.
+    torch); :func:`step_function` is this map as a CasADi function. With a
+    ``params.height``, every substep also clips the levels at the rim (the
+    water spills over).
     """
     n = substep_count(dt, substeps)
     s = dt / n
@@ -702,6 +721,8 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
         k3 = derivatives(x + s / 2 * k2, v, params)
         k4 = derivatives(x + s * k3, v, params)
         x = _clip_at_zero(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        if params.height is not None:  # the tank spills over its rim
+            x = _clip_at(x, params.height)
     return x
 
 

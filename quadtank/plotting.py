@@ -11,7 +11,7 @@ from .controllers import style
 
 __all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
            "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep", "closed_loop_bands", "study_histories",
-           "study_slice", "receding_horizon", "toy_free_runs", "one_tank"]
+           "study_slice", "receding_horizon", "toy_free_runs", "one_tank", "disturbance_response"]
 
 _WATER = "#6baed6"
 
@@ -641,5 +641,42 @@ def one_tank(pinns: dict, data_end: float = 60.0):
     ax.set_xlabel("time [s]")
     ax.set_ylabel("$h_1$ [cm]")
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def disturbance_response(runs: dict, start: float, before: float = 30.0, after: float = 65.0,
+                         tolerance: float = 0.05):
+    """The tracking errors around an unmeasured disturbance, one line per run, with the tolerance band.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{label: (ClosedLoopResult, controller name, dashed)}``; the name sets the colour, ``dashed`` the line.
+    start : float
+        When the disturbance happened [s].
+    before, after : float
+        Window drawn around it [s].
+    tolerance : float
+        Half-width of the band drawn [cm].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for label, (res, name, dashed) in runs.items():
+        keep = (res.t >= start - before) & (res.t <= start + after)
+        _, color, _ = style(name)
+        for i, ax in enumerate(axes):
+            ax.plot(res.t[keep] - start, res.h[keep, i] - res.r[keep, i], color=color, ls="--" if dashed else "-",
+                    lw=1.0, label=label)
+    for i, ax in enumerate(axes):
+        ax.axhspan(-tolerance, tolerance, color="0.85", zorder=0)
+        ax.axvline(0.0, color="k", lw=0.8, ls=":")
+        ax.set_ylabel(f"$h_{i + 1} - r_{i + 1}$ [cm]")
+    axes[-1].set_xlabel("time since pump 1 lost 10 % of its gain [s]")
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
     fig.tight_layout()
     return fig

@@ -49,6 +49,9 @@ class ClosedLoopResult:
     u_high: float = 6.0
     du_max: float = float("inf")  # slew limit the run enforced [V]; inf for none
     request: str = ""  # key of the request the run answers (quadtank.batch.run_key); "" when not recorded
+    plant: str = ""  # the simulated plant as JSON: its parameters and any mid-run change; "" when not recorded
+    estimator: str = ""  # the loop's estimator; "" when not recorded
+    formulation: str = ""  # the controller's formulation ("paper", "offset_free"); "" when it has none
 
     @property
     def steps(self) -> int:
@@ -244,19 +247,23 @@ def load(path) -> ClosedLoopResult:
                          f"({type(exc).__name__}: {exc})") from None
 
 
+#: Text fields added to the format later: absent from older files, read back as "".
+_LATER = ("request", "plant", "estimator", "formulation")
+
+
 def _load(path) -> ClosedLoopResult:
     with np.load(os.fspath(path), allow_pickle=False) as f:
         if "format" not in f or str(f["format"]) != FORMAT:
             raise ValueError(f"path: {path} is not a quadtank closed-loop result")
         kwargs = {}
         for fl in fields(ClosedLoopResult):
-            if fl.name == "request" and fl.name not in f:
-                kwargs[fl.name] = ""  # written before requests were recorded
+            if fl.name in _LATER and fl.name not in f:
+                kwargs[fl.name] = ""  # written before these were recorded
                 continue
             value = f[fl.name]
             if fl.name in _ARRAYS:
                 kwargs[fl.name] = value
-            elif fl.name in ("controller", "scenario", "request"):
+            elif fl.name in ("controller", "scenario") + _LATER:
                 kwargs[fl.name] = str(value)
             elif fl.name == "seed":
                 kwargs[fl.name] = int(value)

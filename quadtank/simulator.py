@@ -28,6 +28,8 @@ book's by name. The result is a :class:`quadtank.results.ClosedLoopResult`.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 from dataclasses import dataclass
 
@@ -223,8 +225,13 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
             bar.update(k + 1 - bar.n)
     wall = time.perf_counter() - start
     bar.close()
+    record = {"params": dataclasses.asdict(params)}
+    if change is not None:
+        record["change"] = {"time": change.time, "params": dataclasses.asdict(change.params)}
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
-                            wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max)
+                            wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max,
+                            plant=json.dumps(record, sort_keys=True), estimator=config.estimator,
+                            formulation=str(getattr(controller, "formulation", "")))
 
 
 #: Status of a fused sample whose controller output broke a limit (codes after the policy's own).

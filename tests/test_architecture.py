@@ -21,7 +21,7 @@ LAYERS = (
     ("methods", {"estimation", "evaluation", "koopman", "pinn", "nmpc", "stats"}),
     ("closed loop", {"results", "simulator"}),
     ("controllers", {"pid", "controllers"}),
-    ("experiments", {"identification", "tuning", "pipeline", "batch", "examples", "grading"}),
+    ("experiments", {"identification", "tuning", "pipeline", "batch", "robustness", "examples", "grading"}),
     ("report and CLI", {"plotting", "report", "__main__", "__init__"}),
 )
 LAYER = {module: i for i, (_, modules) in enumerate(LAYERS) for module in modules}

@@ -29,9 +29,9 @@ if not FOLDER:
 pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a full build's findings
 
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
-CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics")
+CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness")
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.
-TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|speedup|speed-|vs-paper|n-cores|batch-ran)")
+TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
 #: Table columns that measure this machine's speed.
 TIMING_COLUMNS = re.compile(r"RTF|solve")
 RTOL = 0.02  # relative tolerance of a reproduced figure
@@ -139,6 +139,28 @@ def test_horizon_statements(book):
 
 
 # ----- statistics ---------------------------------------------------------------------------------
+def test_robustness_statements(book):
+    f = book["robustness"]
+    assert num(f["rb-paper-mismatch-min"]) > 0.1  # every NMPC of the paper stays off on every changed plant
+    assert num(f["rb-dpid-mismatch-max"]) > 0.05  # and so does the DPID, behind the nominal EKF
+    assert num(f["rb-free-max"]) <= 0.02  # offset-free: bilinear Koopman and oracle, every plant
+    assert num(f["rb-free-pinn-others"]) <= 0.02  # the PINN on every plant but its worst one
+    assert num(f["rb-free-pinn-typical"]) <= 0.02 and 0 < f["rb-free-pinn-outliers"] <= 3
+    assert num(f["rb-free-pinn-worst"]) > 0.02 and num(f["rb-free-all-max"]) == num(f["rb-free-pinn-worst"])
+    assert num(f["rb-recovery-max"]) <= 60.0 and f["rb-recovery-paper"] == "never"
+    assert num(f["rb-steps-ratio-max"]) <= 1.05  # no worse on the nominal step cascade
+    assert num(f["rb-steps-offset_free-bilinear_koopman"]) <= 1.05 * 0.3537
+    assert f["rb-failures"] == 0 and num(f["rb-violation"]) <= 1e-9
+    assert num(f["rb-effort-offset"]) < 1e-4
+    assert f["rb-n-seeds"] == 10 and f["rb-n-cases"] == 7
+    assert f["rb-tests-changed-all"] == "yes"  # significantly lower on every changed plant and the disturbance
+    assert num(f["rb-tests-nominal-ratio-min"]) < 1.0 < num(f["rb-tests-nominal-ratio-max"])  # "both ways"
+    # the record would spill over a 20 cm rig; the soft limit keeps the NMPC off the rim
+    assert num(f["rim-record-max"]) > 20.0 and num(f["rim-record-share"]) > 1.0
+    assert f["rim-nolimit-spill"] > 0 and f["rim-limit-spill"] == 0 and num(f["rim-limit-max"]) < 20.0
+    assert f["rim-limit-failures"] == 0
+
+
 def test_statistics_statements(book):
     f = book["statistics"]
     assert f["steps-koopman-dpid-verdict"] == "yes" and f["steps-pinn-dpid-verdict"] == "yes"

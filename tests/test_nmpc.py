@@ -407,3 +407,44 @@ def test_only_an_offset_free_nmpc_takes_a_disturbance(fitted):
                          ("preview", 1)):
         with pytest.raises(ValueError, match=field):
             nmpc.NMPCConfig(**{field: value})
+
+
+def test_the_soft_level_limit_costs_nothing_below_it_and_keeps_the_prediction_down(fitted):
+    u_prev = plant.voltages_for_levels(18.5, 14.0)
+    h = plant.steady_state(u_prev)  # at rest below the limit: the predictions stay there
+    ref = np.tile([21.0, 14.0], (25, 1))
+    plain, limited = nmpc.NMPC(fitted["oracle"]), nmpc.NMPC(fitted["oracle"], nmpc.NMPCConfig(level_max=18.6))
+    low = np.tile(u_prev, (1, 1))
+    assert plain.cost(h, low, u_prev, ref) == pytest.approx(limited.cost(h, low, u_prev, ref), rel=1e-12)
+    for _ in range(30):  # real-time iterations from the same state converge to each problem's solution
+        a, b = plain.solve(h, u_prev, ref), limited.solve(h, u_prev, ref)
+    top = lambda mpc, sol: mpc.predict(h, sol.plan, u_prev)[:, 0].max()  # noqa: E731
+    assert top(limited, b) < 18.65 < 18.7 < top(plain, a)  # soft: a few hundredths over, against 0.1 without
+    for field, value in (("level_max", 0.0), ("level_max", float("nan")), ("level_weight", -1.0)):
+        with pytest.raises(ValueError, match=field):
+            nmpc.NMPCConfig(**{field: value})
+
+
+def test_the_steady_state_term_finds_the_model_s_rest_point_and_turns_a_non_minimum_phase_loop_around():
+    from quadtank import controllers, references, simulator
+
+    NMP = plant.NON_MINIMUM_PHASE
+    oracle = models.PlantModel(params=NMP, dt=0.2, substeps=4)
+    mpc = nmpc.NMPC(oracle, nmpc.NMPCConfig(steady_weight=12500.0))
+    u = np.array([[2.9, 3.8]])
+    h0 = np.array([12.0, 16.0, 3.0, 8.0])
+    assert np.allclose(mpc.rest_point(h0, u[0]), plant.steady_state(u[0], NMP), atol=1e-6)
+    v0 = plant.voltages_for_levels(12.0, 16.0, NMP)
+    loop = simulator.LoopConfig(duration=1000.0, h0=tuple(plant.steady_state(v0, NMP)), u0=tuple(v0))
+    ends = {}
+    for weight in (0.0, 12500.0):
+        ctrl = controllers.NMPCController(nmpc.NMPC(oracle, nmpc.NMPCConfig(steady_weight=weight)), "oracle")
+        res = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=NMP, progress=False)
+        ends[weight] = res.u[-1]
+    # the short horizon alone pushes the inputs to a corner; the rest-point term finds the last set-point's inputs
+    target = plant.voltages_for_levels(16.0, 12.0, NMP)
+    assert ends[0.0].max() > 5.5 and np.abs(ends[0.0] - target).max() > 1.5
+    assert np.allclose(ends[12500.0], target, atol=0.1)
+    for field, value in (("steady_weight", -1.0), ("steady_iterations", 0)):
+        with pytest.raises(ValueError, match=field):
+            nmpc.NMPCConfig(**{field: value})

@@ -311,3 +311,25 @@ def test_relative_gain_equals_rga_of_dc_gain(params, op):
     np.testing.assert_allclose(G0, fd, rtol=1e-7)
     rga = G0 * np.linalg.inv(G0).T
     assert rga[0, 0] == pytest.approx(plant.relative_gain(params), rel=1e-12)
+
+
+def test_a_tank_with_a_rim_spills_over_in_every_backend():
+    import dataclasses
+
+    import casadi as ca
+
+    rig = dataclasses.replace(plant.MINIMUM_PHASE, height=plant.RIG_HEIGHT)
+    h = plant.simulate([19.5, 19.8, 10.0, 10.0], np.tile([6.0, 6.0], (500, 1)), dt=0.2, params=rig)
+    assert h[:, :2].max() == plant.RIG_HEIGHT and np.all(h <= plant.RIG_HEIGHT)
+    free = plant.simulate([19.5, 19.8, 10.0, 10.0], np.tile([6.0, 6.0], (500, 1)), dt=0.2)
+    assert free[:, :2].max() > 30.0
+    x = ca.SX.sym("x", 4)
+    step = ca.Function("f", [x], [plant.rk4(x, [6.0, 6.0], 0.2, rig)])
+    assert np.allclose(np.asarray(step([19.99, 12.0, 5.0, 5.0])).ravel(),
+                       plant.rk4(np.array([19.99, 12.0, 5.0, 5.0]), np.array([6.0, 6.0]), 0.2, rig))
+    assert plant.rk4(np.array([12.0, 12.0, 5.0, 5.0]), np.array([3.0, 3.0]), 0.2, rig) == pytest.approx(
+        plant.rk4(np.array([12.0, 12.0, 5.0, 5.0]), np.array([3.0, 3.0]), 0.2))  # below the rim nothing changes
+    for bad in (0.0, -20.0, float("nan"), True):
+        with pytest.raises(ValueError, match="height"):
+            plant.QuadTankParams(height=bad)
+    assert plant.MINIMUM_PHASE.height is None and plant.NON_MINIMUM_PHASE.height is None

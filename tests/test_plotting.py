@@ -63,3 +63,15 @@ def test_theory_figures(run):
     _ok(plotting.receding_horizon(run, 0.2 * np.arange(1, 26), np.ones((25, 4)), [3.0, 3.0]), 2)
     x, u = examples.control_affine_toy(n=50)
     _ok(plotting.toy_free_runs(x, {"linear": x, "bilinear": x}))
+
+
+def test_disturbance_response_draws_each_run_and_the_band(fitted):
+    from quadtank import controllers, robustness
+
+    change = robustness.disturbance(20.0)
+    loop = simulator.LoopConfig(duration=60.0)
+    run = simulator.run(controllers.make_controller("dpid", fitted), references.plateaus, loop, change=change,
+                        progress=False)
+    fig = plotting.disturbance_response({"DPID": (run, "dpid", False), "again": (run, "dpid", True)}, 20.0)
+    assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 3  # two runs and the marker of the change
+    plt.close(fig)

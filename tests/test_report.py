@@ -73,3 +73,67 @@ def test_seed_0_table_v_reads_its_cells_from_the_findings():
     assert table["Controller"].tolist() == ["Oracle", "DPID", "Oracle", "DPID"]
     assert table.iloc[1]["paper RMSE"] == str(pipeline.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
     assert math.isclose(results.input_variation(run), 0.0)
+
+
+def _study():
+    """A study as run_study returns it: two controllers, three seeds, two plants and the disturbance."""
+    cell_ = lambda off, rec=None: dict(offset=off, offset_last=[o + 0.04 for o in off], failures=[0, 0, 0],  # noqa: E731
+                                       violation=[0.0, 1e-16, 0.0], **({} if rec is None else {"recovery": rec}))
+    runs = {"paper": {"nominal": {"oracle": cell_([0.013, 0.014, 0.012]), "dpid": cell_([0.012, 0.013, 0.011])},
+                      "pumps-": {"oracle": cell_([0.23, 0.22, 0.24]), "dpid": cell_([0.15, 0.16, 0.14])},
+                      "disturbance": {"oracle": cell_([0.08, 0.09, 0.08], [math.inf] * 3),
+                                      "dpid": cell_([0.06, 0.05, 0.06], [math.inf, 40.0, math.inf])}},
+            "offset_free": {"nominal": {"oracle": cell_([0.016, 0.015, 0.017]), "dpid": cell_([0.016, 0.017, 0.016])},
+                            "pumps-": {"oracle": cell_([0.015, 0.016, 0.015]), "dpid": cell_([0.015, 0.016, 0.016])},
+                            "disturbance": {"oracle": cell_([0.016, 0.016, 0.015], [20.0, 22.0, 21.0]),
+                                            "dpid": cell_([0.016, 0.017, 0.016], [13.0, 14.0, 15.0])}}}
+    from quadtank import robustness
+
+    return {"cases": {"nominal": "nominal plant", "pumps-": "pump gains -10%"}, "change": robustness.disturbance(),
+            "runs": runs, "directories": {}, "ran": 36, "reused": 0, "wall_time": 90.0, "seeds": [0, 1, 2],
+            "controllers": ("oracle", "dpid")}
+
+
+def test_the_robustness_tables_give_mean_and_interval_per_plant_and_controller():
+    study = _study()
+    table = report.robustness_table(study, "paper")
+    assert list(table.columns) == ["Plant", "Oracle (true plant)", "DPID"]
+    assert table.iloc[1, 1].startswith("0.2300 (") and len(table) == 2
+    rec = report.recovery_table(study)
+    assert rec.iloc[0, 1] == "not back (3 of 3 seeds)" and rec.iloc[1, 1] == "not back (2 of 3 seeds)"
+    assert rec.iloc[0, 3].startswith("21.0 (")
+
+
+def test_the_robustness_findings_quote_the_worst_cases():
+    study = _study()
+    metrics = lambda v: {"metrics": {"oracle": {"rmse": v}, "dpid": {"rmse": [0.46, 0.47]}}}  # noqa: E731
+    f = report.robustness_findings(study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])},
+                                   models=("oracle",))
+    assert f["rb-paper-mismatch-min"] == "0.23" and f["rb-free-max"] == "0.0160"
+    assert f["rb-recovery-max"] == "22.0" and f["rb-recovery-paper"] == "never"
+    assert f["rb-steps-ratio-max"] == f"{0.365 / 0.355:.3f}" and f["rb-failures"] == 0
+    assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and f["rb-dpid-mismatch-max"] == "0.15"
+
+
+def test_the_effort_term_alone_leaves_a_tiny_offset():
+    from quadtank import nmpc
+
+    small = report.effort_offset()
+    assert 0 < small < 1e-4
+    assert report.effort_offset(nmpc.NMPCConfig(r=1.0)) == pytest.approx(100 * small, rel=1e-9)
+
+
+def test_the_robustness_tests_compare_the_formulations_per_plant():
+    study = _study()
+    # three seeds: Mann-Whitney cannot reject at 1 % (its smallest two-sided p is 0.1), so nothing is "lower"
+    assert not any(t["a_lower"] for t in report.robustness_tests(study).values())
+    for per in study["runs"].values():  # ten seeds: the same means, spread a little
+        for cell_ in (c for case in per.values() for c in case.values()):
+            cell_["offset"] = [cell_["offset"][i % 3] * (1 + 0.01 * i) for i in range(10)]
+    tests = report.robustness_tests(study)
+    assert set(tests) == {(c, n) for c in ("nominal", "pumps-", "disturbance") for n in ("oracle", "dpid")}
+    assert tests["pumps-", "oracle"]["a_lower"] and not tests["nominal", "oracle"]["a_lower"]
+    table = report.robustness_tests_table(study, tests)
+    assert table.iloc[1, 1].endswith("(lower)") and table.iloc[2, 0] == "pump 1 gain step"
+    f = report.robustness_tests_findings(study, tests)
+    assert f["rb-tests-changed"] == "4 of 4" and f["rb-tests-changed-all"] == "yes"

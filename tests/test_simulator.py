@@ -315,3 +315,30 @@ def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):
     assert np.array_equal(default.h_est, nominal.h_est)
     assert not np.array_equal(default.h_est, told.h_est)
     assert simulator.nominal_params(plant.NON_MINIMUM_PHASE) is plant.NON_MINIMUM_PHASE
+
+
+def test_a_run_records_its_plant_estimator_and_formulation_and_keeps_them_on_disk(fitted, tmp_path):
+    import dataclasses
+    import json
+
+    P = plant.MINIMUM_PHASE
+    truth = dataclasses.replace(P, a1=P.a1 * 1.1)
+    change = simulator.PlantChange(10.0, dataclasses.replace(truth, k1=P.k1 * 0.9))
+    ctrl = controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(offset_free=True))
+    loop = simulator.LoopConfig(duration=20.0, estimator="ekf_disturbance")
+    res = simulator.run(ctrl, references.step_cascade, loop, params=truth, change=change, progress=False)
+    record = json.loads(res.plant)
+    assert record["params"]["a1"] == truth.a1 and record["change"]["time"] == 10.0
+    assert record["change"]["params"]["k1"] == pytest.approx(0.9 * P.k1)
+    assert (res.estimator, res.formulation) == ("ekf_disturbance", "offset_free")
+    results.save(res, tmp_path / "run.npz")
+    back = results.load(tmp_path / "run.npz")
+    assert (back.plant, back.estimator, back.formulation) == (res.plant, res.estimator, res.formulation)
+    assert np.array_equal(back.t, res.t) and np.array_equal(back.r, res.r) and np.array_equal(back.h, res.h)
+    dpid = simulator.run(controllers.make_controller("dpid", fitted), references.step_cascade, loop, progress=False)
+    assert dpid.formulation == "" and json.loads(dpid.plant)["params"]["a1"] == P.a1
+    # a file written before these fields existed still loads
+    with np.load(tmp_path / "run.npz") as f:
+        old = {k: f[k] for k in f.files if k not in ("plant", "estimator", "formulation")}
+    np.savez(tmp_path / "old.npz", **old)
+    assert results.load(tmp_path / "old.npz").plant == ""

@@ -15,7 +15,7 @@ STUDENT = os.environ.get("QUADTANK_STUDENT_HTML")
 if not (MAIN and STUDENT):
     pytest.skip("QUADTANK_HTML and QUADTANK_STUDENT_HTML must point at the two builds", allow_module_level=True)
 
-PAGES = ["book/theory.html", "book/identification.html", "book/nmpc.html", "book/statistics.html",
+PAGES = ["book/theory.html", "book/identification.html", "book/nmpc.html", "book/statistics.html", "book/robustness.html",
          "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html"]
 SOLUTION = re.compile(r'<div[^>]*class="[^"]*\bsolution\b')
 EXERCISE = re.compile(r'<div[^>]*class="[^"]*\bexercise\b')

@@ -1,0 +1,313 @@
+"""The book's controllers on plants that are not their models: the robustness chapter's study.
+
+The models were identified on the nominal plant; here the loop runs them on
+a changed one, as a real rig differs from its data sheet:
+
+- :func:`mismatch_cases`: the outlet areas, the pump gains or the valve
+  splits changed, each way (plus the nominal plant);
+- :func:`disturbance`: an unmeasured step in pump 1's gain during the run;
+- :func:`rim_runs`: a rig whose tanks spill over at their rim, without and
+  with the NMPC's soft upper-level limit.
+
+:func:`run_study` runs every case for every controller and seed, with the
+paper's formulation and with the offset-free one (:data:`FORMULATIONS`), as
+:func:`quadtank.batch.run_batch` batches (resumable, keyed by the plant and
+the formulation), and measures each run's steady-state offset
+(:func:`quadtank.results.steady_offset`) and, after the disturbance, its
+recovery time (:func:`recovery_time`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import batch, nmpc, plant, references, results, simulator
+from ._checks import non_negative, positive
+from .controllers import make_controller
+
+__all__ = ["FORMULATIONS", "Formulation", "mismatch_cases", "disturbance", "recovery_time", "run_study", "load_run", "rim_runs",
+           "SCENARIO", "TAIL", "TOLERANCE"]
+
+#: The reference of the study: ten set-point pairs held 150 s each.
+SCENARIO = "plateaus"
+#: Window of the steady-state offset, per plateau [s].
+TAIL = 50.0
+#: Band the levels must return to after the disturbance [cm].
+TOLERANCE = 0.05
+
+
+@dataclass(frozen=True)
+class Formulation:
+    """An NMPC formulation and the estimator it is paired with."""
+
+    name: str  # key in tables and findings
+    label: str  # row label
+    config: nmpc.NMPCConfig  # NMPC settings (the DPID takes only its bounds and slew limit)
+    estimator: str  # the loop's estimator
+
+
+#: The paper's NMPC with the plant EKF, and the offset-free NMPC with the EKF of integrating disturbances.
+FORMULATIONS = (
+    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), "ekf"),
+    Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance"),
+)
+
+
+def mismatch_cases(size: float = 0.10, gamma: float = 0.05) -> dict:
+    """The nominal plant and six changed ones: outlets, pump gains and valve splits, each way.
+
+    Parameters
+    ----------
+    size : float
+        Relative change of the outlet areas a1..a4 and of the pump gains k1, k2 [-].
+    gamma : float
+        Change of both valve splits [-].
+
+    Returns
+    -------
+    dict
+        ``{name: (label, QuadTankParams)}``, the nominal plant first.
+    """
+    size, gamma = positive(size, "size"), positive(gamma, "gamma")
+    if size >= 1.0:
+        raise ValueError(f"size must be below 1 (a relative change), got {size!r}")
+    P = plant.MINIMUM_PHASE
+    cases = {"nominal": ("nominal plant", P)}
+    for sign, word in ((1, "+"), (-1, "-")):
+        f = 1.0 + sign * size
+        cases[f"outlets{word}"] = (f"outlets a1..a4 {word}{size:.0%}",
+                                   replace(P, a1=P.a1 * f, a2=P.a2 * f, a3=P.a3 * f, a4=P.a4 * f))
+        cases[f"pumps{word}"] = (f"pump gains k1, k2 {word}{size:.0%}", replace(P, k1=P.k1 * f, k2=P.k2 * f))
+        cases[f"valves{word}"] = (f"valve splits {word}{gamma:g}",
+                                  replace(P, gamma1=P.gamma1 + sign * gamma, gamma2=P.gamma2 + sign * gamma))
+    order = ("nominal", "outlets+", "outlets-", "pumps+", "pumps-", "valves+", "valves-")
+    return {k: cases[k] for k in order}
+
+
+def disturbance(time: float = 675.0, size: float = 0.10) -> simulator.PlantChange:
+    """Pump 1 loses ``size`` of its gain at ``time``: an unmeasured input disturbance.
+
+    Parameters
+    ----------
+    time : float
+        When it happens [s]; by default the middle of the fifth plateau.
+    size : float
+        Relative loss of k1 [-].
+
+    Returns
+    -------
+    PlantChange
+        The change.
+    """
+    size = positive(size, "size")
+    if size >= 1.0:
+        raise ValueError(f"size must be below 1 (a relative change), got {size!r}")
+    P = plant.MINIMUM_PHASE
+    return simulator.PlantChange(non_negative(time, "time"), replace(P, k1=P.k1 * (1.0 - size)))
+
+
+def recovery_time(result: results.ClosedLoopResult, start: float, until: float, tolerance: float = TOLERANCE,
+                  smooth: float = 10.0, settle: float = 20.0) -> float:
+    """Seconds from ``start`` until both levels are back within ``tolerance`` of the set-point and stay there.
+
+    The error :math:`|r - h|` of each tank is averaged over a trailing
+    window of ``smooth`` seconds (the sensor and actuator noise alone move
+    the levels by a few hundredths). Once the larger of the two has left the
+    band, the recovery time is when it is back inside and then stays there
+    for ``settle`` seconds (a later excursion of the noise does not undo it);
+    if it never leaves the band, the recovery time is 0.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run.
+    start : float
+        When the disturbance happened [s].
+    until : float
+        End of the stretch looked at [s] (before the set-point changes).
+    tolerance : float
+        Band [cm].
+    smooth : float
+        Averaging window [s].
+    settle : float
+        How long the error must stay in the band [s].
+
+    Returns
+    -------
+    float
+        The recovery time [s]; ``inf`` if the levels do not settle in the band before ``until``.
+    """
+    tolerance, smooth, settle = positive(tolerance, "tolerance"), positive(smooth, "smooth"), positive(settle, "settle")
+    if not until > start:
+        raise ValueError(f"until must come after start, got {until!r} <= {start!r}")
+    k = max(1, int(round(smooth / result.dt)))
+    err = np.abs(result.r[:, :2] - result.h[:, :2])
+    csum = np.vstack([np.zeros((1, 2)), np.cumsum(err, axis=0)])
+    mean = np.full(err.shape, np.inf)
+    mean[k - 1:] = (csum[k:] - csum[:-k]) / k  # trailing means
+    keep = (result.t >= start - 1e-9) & (result.t < until - 1e-9)
+    t, worst = result.t[keep], mean[keep].max(axis=1)
+    if worst.size == 0:
+        return float("inf")
+    if np.all(worst <= tolerance):
+        return 0.0
+    m = max(1, int(round(settle / result.dt)))
+    inside = worst <= tolerance
+    run = np.convolve(inside.astype(int), np.ones(m, dtype=int), mode="valid") == m  # run[i]: inside for m samples
+    first_out = int(np.argmax(~inside))  # the disturbance's excursion begins here
+    candidates = np.flatnonzero(run[first_out:]) + first_out
+    return float(t[candidates[0]] - start) if candidates.size else float("inf")
+
+
+def _measure(directory: str, controllers, seeds, before: float, change: simulator.PlantChange | None,
+             hold: float) -> dict:
+    """Offsets (and recovery times) of the stored runs of one batch."""
+    out = {}
+    for name in controllers:
+        offset, literal, recovery, failures, violation = [], [], [], [], []
+        for seed in seeds:
+            res = results.load(os.path.join(directory, batch.run_name(SCENARIO, name, seed)))
+            offset.append(results.steady_offset(res, hold, TAIL, before=before)["offset"])
+            literal.append(results.steady_offset(res, hold, TAIL)["offset"])
+            failures.append(res.failures)
+            violation.append(max(results.constraint_violation(res).values()))
+            if change is not None:
+                end = (np.floor(change.time / hold) + 1) * hold - before
+                recovery.append(recovery_time(res, change.time, end))
+        out[name] = {"offset": offset, "offset_last": literal, "failures": failures, "violation": violation}
+        if change is not None:
+            out[name]["recovery"] = recovery
+    return out
+
+
+def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig = simulator.LoopConfig(),
+              cases: dict | None = None, change: simulator.PlantChange | None = None, n_jobs: int | None = None,
+              progress: bool | None = None) -> dict:
+    """Every case, formulation, controller and seed on the plateaus: offsets, recovery times and run counts.
+
+    The offset of a run is :func:`quadtank.results.steady_offset` over the
+    last 50 s of each plateau that end before the NMPC sees the next
+    set-point (its horizon, 5 s with Table IV's), so that the anticipation
+    of the next step is not counted as offset; ``offset_last`` is the same
+    over the plateau's very last 50 s.
+
+    Parameters
+    ----------
+    fitted : dict or None
+        Models by name (for the NMPCs).
+    controllers : sequence of str
+        Controller names.
+    seeds : iterable of int
+        Noise seeds.
+    loop : LoopConfig
+        Closed-loop settings; the estimator is each formulation's.
+    cases : dict, optional
+        ``{name: (label, QuadTankParams)}``; :func:`mismatch_cases` by default.
+    change : PlantChange, optional
+        The disturbance case (on the nominal plant); :func:`disturbance` by default.
+    n_jobs : int, optional
+        Parallel workers of every batch.
+    progress : bool, optional
+        Progress bars.
+
+    Returns
+    -------
+    dict
+        ``{"cases": {name: label}, "change": PlantChange, "runs": {formulation: {case or "disturbance":
+        {controller: {"offset": [...], "offset_last": [...], "failures": [...], "violation": [...],
+        ["recovery": [...]]}}}}, "directories": {formulation: {case: folder}}, "ran", "reused", "wall_time",
+        "seeds", "controllers"}``; one value per seed in every list.
+    """
+    cases = mismatch_cases() if cases is None else cases
+    change = disturbance() if change is None else change
+    seeds = list(seeds)
+    controllers = tuple(controllers)
+    hold = references.plateaus.hold
+    if loop.duration < hold:
+        raise ValueError(f"loop: the run must cover at least one plateau ({hold:g} s), got {loop.duration:g} s")
+    runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
+    for form in FORMULATIONS:
+        lp = replace(loop, estimator=form.estimator)
+        before = form.config.horizon * lp.dt
+        per, folders[form.name] = {}, {}
+        jobs = [(case, params, None) for case, (_, params) in cases.items()]
+        jobs.append(("disturbance", plant.MINIMUM_PHASE, change))
+        for case, params, step in jobs:
+            out = batch.run_batch(SCENARIO, fitted, controllers, seeds, loop=lp, config=form.config, n_jobs=n_jobs,
+                                  progress=progress, params=params, change=step)
+            ran, reused, wall = ran + out["ran"], reused + out["reused"], wall + out["wall_time"]
+            per[case] = _measure(out["directory"], controllers, seeds, before, step, hold)
+            folders[form.name][case] = out["directory"]
+        runs[form.name] = per
+    return {"cases": {k: label for k, (label, _) in cases.items()}, "change": change, "runs": runs,
+            "directories": folders, "ran": ran, "reused": reused, "wall_time": wall, "seeds": seeds, "controllers": controllers}
+
+
+def load_run(study: dict, formulation: str, case: str, controller: str, seed: int = 0) -> results.ClosedLoopResult:
+    """One stored run of a study, read back from its batch folder.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`run_study`.
+    formulation : str
+        ``"paper"`` or ``"offset_free"``.
+    case : str
+        A plant of the study, or ``"disturbance"``.
+    controller : str
+        A controller of the study.
+    seed : int
+        One of the study's seeds.
+
+    Returns
+    -------
+    ClosedLoopResult
+        The run.
+    """
+    folders = study["directories"]
+    if formulation not in folders:
+        raise ValueError(f"formulation must be one of {tuple(folders)}, got {formulation!r}")
+    if case not in folders[formulation]:
+        raise ValueError(f"case must be one of {tuple(folders[formulation])}, got {case!r}")
+    if controller not in study["controllers"]:
+        raise ValueError(f"controller must be one of {study['controllers']}, got {controller!r}")
+    if seed not in study["seeds"]:
+        raise ValueError(f"seed must be one of the study's seeds {study['seeds']}, got {seed!r}")
+    return results.load(os.path.join(folders[formulation][case], batch.run_name(SCENARIO, controller, seed)))
+
+
+def rim_runs(fitted: dict, controller: str, reference, params: plant.QuadTankParams, level_max: float,
+             loop: simulator.LoopConfig = simulator.LoopConfig(), seed: int = 0) -> dict:
+    """One NMPC on a rig with a rim, without and with the soft upper-level limit.
+
+    Parameters
+    ----------
+    fitted : dict
+        Models by name.
+    controller : str
+        An NMPC's name.
+    reference : callable
+        Set-points (one above the rim, to see what happens).
+    params : QuadTankParams
+        The rig; its ``height`` must be set.
+    level_max : float
+        The NMPC's soft limit [cm].
+    loop : LoopConfig
+        Closed-loop settings (the duration should cover the reference).
+    seed : int
+        Noise seed.
+
+    Returns
+    -------
+    dict
+        ``{"no limit": ClosedLoopResult, "soft limit": ClosedLoopResult}``.
+    """
+    if params.height is None:
+        raise ValueError("params: the rig needs a height (QuadTankParams(height=...)) for a rim to spill over")
+    limited = nmpc.NMPCConfig(level_max=positive(level_max, "level_max"))
+    return {label: simulator.run(make_controller(controller, fitted, config, loop.dt), reference, loop, seed=seed,
+                                 params=params, progress=False)
+            for label, config in (("no limit", nmpc.NMPCConfig()), ("soft limit", limited))}
