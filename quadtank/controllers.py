@@ -36,7 +36,7 @@ class NMPCController:
 
     .. math::
 
-        \hat d_k = \hat d_{k-1} + L\,igl(\hat h_k - G(\hat h_{k-1}, u_{k-1}) - \hat d_{k-1}igr),
+        \hat d_k = \hat d_{k-1} + L\,\bigl(\hat h_k - G(\hat h_{k-1}, u_{k-1}) - \hat d_{k-1}\bigr),
 
     an integrating disturbance estimated from the one-step prediction error,
     with ``L = disturbance_gain``. At a steady state the error vanishes, so
@@ -102,11 +102,12 @@ class NMPCController:
             sol = self.mpc.solve(h_est, u_prev, ahead)
         else:
             h_est = np.asarray(h_est, dtype=float)
-            if self._h_prev is not None and np.all(np.isfinite(h_est)):
-                u_last = np.clip(np.asarray(u_prev, dtype=float), self.mpc.config.u_low, self.mpc.config.u_high)
-                error = h_est - self.mpc.one_step(self._h_prev, u_last) - self.disturbance
-                self.disturbance = self.disturbance + self.mpc.config.disturbance_gain * error
-            self._h_prev = h_est.copy()
+            if h_est.shape == (4,) and np.all(np.isfinite(h_est)):  # a bad estimate is refused by solve below
+                if self._h_prev is not None:
+                    u_last = np.clip(np.asarray(u_prev, dtype=float), self.mpc.config.u_low, self.mpc.config.u_high)
+                    error = h_est - self.mpc.one_step(self._h_prev, u_last) - self.disturbance
+                    self.disturbance = self.disturbance + self.mpc.config.disturbance_gain * error
+                self._h_prev = h_est.copy()
             sol = self.mpc.solve(h_est, u_prev, ahead, self.disturbance)
         return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
 
