@@ -47,7 +47,11 @@ def _record(data, h_est) -> np.ndarray:
 
 
 def _baseline(baseline, keys: tuple) -> dict | None:
-    """A stored baseline: ``None`` (compute it), or a dict whose ``keys`` hold finite numbers."""
+    """A stored baseline: ``None`` (compute it), or a dict whose ``keys`` hold numbers.
+
+    A dictionary baseline's VAF may be NaN (its free run diverged, as the
+    default's does on a short record); RMSE and input variation must be finite.
+    """
     if baseline is None:
         return None
     if not isinstance(baseline, dict):
@@ -55,8 +59,11 @@ def _baseline(baseline, keys: tuple) -> dict | None:
     for key in keys:
         entries = [baseline] if key in ("rmse", "variation") else list(baseline.values())
         for entry in entries:
-            if not isinstance(entry, dict) or key not in entry or not np.isfinite(float(entry[key])):
-                raise ValueError(f"baseline: every entry needs a finite {key!r}")
+            value = entry.get(key) if isinstance(entry, dict) else None
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f"baseline: every entry needs a number {key!r}, got {value!r}")
+            if key != "vaf" and not np.isfinite(value):
+                raise ValueError(f"baseline: {key!r} must be finite, got {value!r}")
     return baseline
 
 

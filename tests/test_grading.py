@@ -94,13 +94,22 @@ def test_assignment_2_rejects_a_non_config(bilinear, weights_base):
     ("alpha", {"alpha": float("nan")}),
     ("target_vaf", {"target_vaf": 120.0}),
     ("target_vaf", {"target_vaf": 0.0}),
-    ("baseline", {"baseline": {"h1": {"vaf": float("nan")}}}),
+    ("baseline", {"baseline": {"h1": {"vaf": "high"}}}),
+    ("baseline", {"baseline": {"h1": {"rmse": 0.1}}}),
     ("baseline", {"baseline": [1, 2]}),
 ])
 def test_assignment_1_refuses_bad_instructor_settings_naming_the_field(record, field, kwargs):
     data, h_est = record
     with pytest.raises(ValueError, match=field):
         grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, **kwargs)
+
+
+def test_a_diverged_baseline_still_grades(record):
+    data, h_est = record
+    diverged = {t: {"vaf": float("nan"), "rmse": float("nan")} for t in ("h1", "h2", "h3", "h4")}
+    grade = grading.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
+                                     baseline=diverged)
+    assert isinstance(grade, grading.Grade) and grade.messages
 
 
 def test_the_checks_refuse_a_record_that_is_not_one(record):
@@ -121,6 +130,7 @@ def test_the_checks_refuse_a_record_that_is_not_one(record):
     ("seed", {"seed": -3}),
     ("scenario", {"scenario": "ramp"}),
     ("baseline", {"baseline": {"rmse": 0.3}}),
+    ("baseline", {"baseline": {"rmse": float("nan"), "variation": 1.0}}),
     ("loop", {"loop": {"dt": 0.2}}),
 ])
 def test_assignment_2_refuses_bad_instructor_settings_before_any_run(bilinear, field, kwargs, monkeypatch):
