@@ -174,7 +174,7 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     if not np.isclose(controller.dt, config.dt):
         raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
     for name, value in (("params", params), ("estimator_params", estimator_params)):
-        if value is not None and not isinstance(value, plant.QuadTankParams):
+        if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
             raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
     if change is not None and not isinstance(change, PlantChange):
         raise ValueError(f"change must be a quadtank.simulator.PlantChange, got {type(change).__name__}")

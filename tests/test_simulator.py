@@ -298,6 +298,8 @@ def test_a_plant_change_acts_from_its_time_on_and_is_checked(fitted):
         simulator.run(ctrl, references.step_cascade, loop, change=(10.0, P))
     with pytest.raises(ValueError, match="estimator_params"):
         simulator.run(ctrl, references.step_cascade, loop, estimator_params="nominal")
+    with pytest.raises(ValueError, match="params"):
+        simulator.run(ctrl, references.step_cascade, loop, params=None)
 
 
 def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):
