@@ -104,9 +104,9 @@ class NMPCController:
             h_est = np.asarray(h_est, dtype=float)
             if h_est.shape == (4,) and np.all(np.isfinite(h_est)):  # a bad estimate is refused by solve below
                 if self._h_prev is not None:
-                    u_last = np.clip(np.asarray(u_prev, dtype=float), self.mpc.config.u_low, self.mpc.config.u_high)
-                    error = h_est - self.mpc.one_step(self._h_prev, u_last) - self.disturbance
-                    self.disturbance = self.disturbance + self.mpc.config.disturbance_gain * error
+                    observe = self.mpc.observer_function()
+                    self.disturbance = np.asarray(observe(self._h_prev, np.asarray(u_prev, dtype=float),
+                                                          self.disturbance, h_est)).ravel()
                 self._h_prev = h_est.copy()
             sol = self.mpc.solve(h_est, u_prev, ahead, self.disturbance)
         return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
@@ -142,10 +142,9 @@ class NMPCController:
         r = ca.vertcat(*[window[i * width + j] for i in rows for j in tracked])
         previous = memory[:2 * Nc]
         if c.offset_free:
-            x, u_last = a[:4], ca.fmin(ca.fmax(a[4:6], c.u_low), c.u_high)
+            x = a[:4]
             h_prev, d, started = memory[2 * Nc:2 * Nc + 4], memory[2 * Nc + 4:2 * Nc + 8], memory[-1]
-            error = x - self.mpc.one_step_function()(h_prev, u_last) - d
-            d = ca.if_else(started, d + c.disturbance_gain * error, d)
+            d = ca.if_else(started, self.mpc.observer_function()(h_prev, a[4:6], d, x), d)
             out = fused(ca.vertcat(a[:6], r, d, previous))
             rest = ca.vertcat(x, d, 1)
         else:

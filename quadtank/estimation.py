@@ -280,13 +280,11 @@ def _ekf_step(params: plant.QuadTankParams, dt: float, q: float, r: float, subst
     z = ca.SX.sym("z", 4)
     u = ca.SX.sym("u", 2)
     F = plant.step_function(params, dt, substeps)
-    h, d = x[:4], x[4:]
-    xp = F(h, u) if not nd else ca.vertcat(F(h, u) + d, d)
     y = ca.SX.sym("y", n)
     model = F(y[:4], u) if not nd else ca.vertcat(F(y[:4], u) + y[4:], y[4:])
+    xp = ca.substitute(model, y, x)
     jac = ca.Function("ekf_jacobian", [y, u], [ca.jacobian(model, y)])
-    floor = ca.vertcat(ca.fmax(h, JACOBIAN_FLOOR), d)
-    Fx = jac(floor, u)  # the EKF's Jacobian floor, as in PlantEKF
+    Fx = jac(ca.vertcat(ca.fmax(x[:4], JACOBIAN_FLOOR), x[4:]), u)  # the EKF's Jacobian floor, as in PlantEKF
     Qn = ca.diag(ca.DM([q] * 4 + [q_d] * nd)) if nd else q * ca.DM.eye(4)
     Pp = ca.mtimes([Fx, P, Fx.T]) + Qn
     if nd:

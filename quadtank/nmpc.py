@@ -270,6 +270,10 @@ class NMPC:
         hs, us = T.sym("h", 4), T.sym("u", nu)
         # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing)
         self._one_step = ca.Function("one_step", [hs, us], [m.casadi_output(m.casadi_step(m.casadi_lift(hs), us))])
+        # the offset-free NMPC's disturbance observer: d + L (h - G(h_prev, u_prev) - d), u_prev clipped to the bounds
+        ho, do = T.sym("h", 4), T.sym("d", 4)
+        error = ho - self._one_step(hs, ca.fmin(ca.fmax(us, c.u_low), c.u_high)) - do
+        self._observe = ca.Function("observe", [hs, us, do, ho], [do + c.disturbance_gain * error])
         if c.offset_free:
             # h_{i+1} = G(h_i, u_i) + d: the estimated disturbance acts on every predicted step
             levels, hk = [], h0
@@ -285,8 +289,8 @@ class NMPC:
         e_track = ca.vec(ca.repmat(w, 1, Np) * (H[self._tracked, :] - R))
         # effort: the held last move counts once per remaining step; offset-free, it is the departure from u_prev
         counts = np.array([1.0] * (Nc - 1) + [float(Np - Nc + 1)])
-        base = ca.repmat(u_prev, 1, Nc) if c.offset_free else 0
-        e_effort = ca.vec((U - base) * np.tile(np.sqrt(c.r * counts), (nu, 1)))
+        effort = U - ca.repmat(u_prev, 1, Nc) if c.offset_free else U
+        e_effort = ca.vec(effort * np.tile(np.sqrt(c.r * counts), (nu, 1)))
         steps = ca.horzcat(u_prev, U)
         e_slew = np.sqrt(c.rd) * ca.vec(steps[:, 1:] - steps[:, :-1])
         e = ca.vertcat(e_track, e_effort, e_slew)
@@ -476,6 +480,15 @@ class NMPC:
                               np.minimum(self.config.u_high, plan[i - 1] + self.config.du_max))
         return plan
 
+    def _disturbance(self, disturbance) -> np.ndarray:
+        """The disturbance parameter: four values for an offset-free NMPC (zeros by default), none otherwise."""
+        if not self.config.offset_free:
+            if disturbance is not None:
+                raise ValueError("disturbance: only an offset-free NMPC (offset_free=True) takes one")
+            return np.zeros(0)
+        d = np.zeros(4) if disturbance is None else np.asarray(disturbance, dtype=float)
+        return d if d.shape == (4,) else as_finite_array(d, "disturbance", last=4).reshape(4)
+
     def _parameters(self, h, u_prev, reference, disturbance=None):
         ref = np.asarray(reference, dtype=float)
         Np = self.config.horizon
@@ -483,13 +496,7 @@ class NMPC:
             raise ValueError(f"reference must have shape ({Np}, 2) or ({Np}, 4), got {ref.shape}")
         if max(self._tracked) >= ref.shape[1]:
             raise ValueError(f"reference must give h3 and h4 when q weights them (q = {self.config.q})")
-        d = np.zeros(0)
-        if self.config.offset_free:
-            d = np.zeros(4) if disturbance is None else np.asarray(disturbance, dtype=float)
-            if d.shape != (4,):
-                d = as_finite_array(d, "disturbance", last=4).reshape(4)
-        elif disturbance is not None:
-            raise ValueError("disturbance: only an offset-free NMPC (offset_free=True) takes one")
+        d = self._disturbance(disturbance)
         p = np.concatenate([h, u_prev, ref[:, self._tracked].ravel(), d])  # r is (nt, Np), column-major
         if not np.isfinite(p).all():
             for name, value in (("h", h), ("u_prev", u_prev), ("reference", ref), ("disturbance", d)):
@@ -706,8 +713,24 @@ class NMPC:
             raise ValueError("steady_weight: the NMPC has no steady-state term (steady_weight = 0)")
         h = as_finite_array(h, "h", last=4).reshape(4)
         u = as_finite_array(u, "u", last=2).reshape(2)
-        d = self._parameters(h, u, np.zeros((self.config.horizon, 4)), disturbance)[6 + self._n_ref:]
+        d = self._disturbance(disturbance)
+        if not np.isfinite(d).all():
+            as_finite_array(d, "disturbance")
         return np.asarray(self._steady(h, u, d)).ravel()
+
+    def observer_function(self) -> ca.Function:
+        r"""The offset-free NMPC's disturbance observer, ``(h_prev, u_prev, d, h) -> d_new``.
+
+        :math:`d + L\,(h - G(h_{prev}, u_{prev}) - d)` with :math:`L` =
+        ``disturbance_gain`` and ``u_prev`` clipped to the input bounds; the
+        general and the fused loop both call it, so they agree bit for bit.
+
+        Returns
+        -------
+        casadi.Function
+            The observer step.
+        """
+        return self._observe
 
     def one_step_function(self) -> ca.Function:
         """:meth:`one_step` as a CasADi function ``(h, u) -> G(h, u)``, for a fused closed loop.
