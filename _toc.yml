@@ -7,6 +7,7 @@ chapters:
   - file: book/nmpc
   - file: book/statistics
   - file: book/robustness
+  - file: book/nonminimum
   - file: book/assignments/index
     sections:
       - file: book/assignments/dictionary

@@ -53,11 +53,14 @@ def _finite(x):
 
 
 def _setup(args):
-    from . import identification
+    from . import identification, plant
 
+    params, point = plant.setting(getattr(args, "plant", "minimum"))
     config = dataset.ExcitationConfig.fast(seed=args.seed) if args.fast else dataset.ExcitationConfig(seed=args.seed)
-    setup = identification.Setup(protocol=getattr(args, "protocol", "holdout"), filter=args.filter)
-    return dataset.generate(config), (setup.fast() if args.fast else setup)
+    config = replace(config, h0=point.h)
+    setup = identification.Setup(protocol=getattr(args, "protocol", "holdout"), filter=args.filter, params=params,
+                                 linearization_voltage=point.v)
+    return dataset.generate(config, params), (setup.fast() if args.fast else setup)
 
 
 def _diverged(headline: dict, spectra: dict) -> dict:
@@ -95,7 +98,7 @@ def _identify(args) -> int:
     pick = lambda table: {m: {t: {k: s[k] for k in keep} for t, s in tanks.items()} for m, tanks in table.items()}  # noqa: E731
     spectra = identification.spectra(ident.models["bilinear_koopman"])
     out = {
-        "protocol": setup.protocol, "seed": args.seed, "filter": setup.filter, "fast": bool(args.fast),
+        "protocol": setup.protocol, "plant": args.plant, "seed": args.seed, "filter": setup.filter, "fast": bool(args.fast),
         "dt_s": ident.models["bilinear_koopman"].dt,
         "n_observables": ident.models["bilinear_koopman"].n_state,
         "koopman": asdict(setup.koopman),
@@ -166,25 +169,50 @@ def _models_for(names, args):
         work.append("a PINN (about 2-4 minutes on 2 cores the first time, then cached)")
     if work:
         print(f"building {', '.join(needed)}: " + " and ".join(work), file=sys.stderr)
-    data_config = dataset.ExcitationConfig.fast() if args.fast else dataset.ExcitationConfig()
-    return pipeline.control_models(dataset.generate(data_config), fast=args.fast, names=needed,
-                                   progress=None)
+    nominal = _nominal(args)
+    return pipeline.control_models(pipeline.control_data(nominal, fast=args.fast), fast=args.fast, names=needed,
+                                   progress=None, params=nominal)
+
+
+def _nominal(args):
+    """The nominal plant of the ``--plant`` setting: what the models and the estimator are built on."""
+    from . import plant
+
+    return plant.setting(getattr(args, "plant", "minimum"))[0]
+
+
+def _loop(args, estimator: str):
+    """Closed-loop settings: the duration, the estimator, and the setting's operating point as the start."""
+    from . import plant, simulator
+
+    nominal, point = plant.setting(getattr(args, "plant", "minimum"))
+    start = {} if plant.is_minimum_phase(nominal) else \
+        {"h0": tuple(float(x) for x in plant.steady_state(point.v, nominal)), "u0": point.v}
+    return simulator.LoopConfig(estimator=estimator, duration=_duration(args, simulator), **start)
+
+
+def _config(args, **extra):
+    """NMPC settings from the options."""
+    from . import nmpc
+
+    return nmpc.NMPCConfig(rti=args.rti, jit=args.jit, offset_free=args.offset_free, steady_weight=args.steady_weight,
+                           **extra)
 
 
 def _control(args) -> int:
-    from . import controllers, nmpc, references, results, signals, simulator
+    from . import controllers, pid, references, results, signals, simulator
 
     signals.make_rng(args.seed)  # every argument is checked before any model is built
     if args.save is not None:
         writable_path(args.save, "--save")
     params = _plant(args)
     estimator = args.estimator or ("ekf_disturbance" if args.offset_free else "ekf")
-    loop = simulator.LoopConfig(estimator=estimator, duration=_duration(args, simulator))
-    config = nmpc.NMPCConfig(mode=args.mode, rti=args.rti, jit=args.jit, offset_free=args.offset_free)
+    loop = _loop(args, estimator)
+    config = _config(args, mode=args.mode)
     if args.jit:
         compiler()  # named before any model is built
     fitted = _models_for([args.controller], args)
-    ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt)
+    ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt, gains=pid.book_gains(params))
     result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
                            progress=None, params=params)
     perf = results.performance(result)
@@ -192,7 +220,8 @@ def _control(args) -> int:
     out = {k: perf[k] for k in keys}
     out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
                 "estimator": estimator, "mode": args.mode if args.controller != "dpid" else None,
-                "offset_free": args.offset_free if args.controller != "dpid" else None,
+                "plant": args.plant, "offset_free": args.offset_free if args.controller != "dpid" else None,
+                "steady_weight": args.steady_weight if args.controller != "dpid" else None,
                 "plant_params": json.loads(args.plant_params) if args.plant_params else {},
                 "rti": (args.rti if args.mode == "rti" else None) if args.controller != "dpid" else None,
                 "jit": args.jit if args.controller != "dpid" else None,
@@ -210,7 +239,7 @@ def _control(args) -> int:
 
 
 def _batch(args) -> int:
-    from . import batch, nmpc, simulator
+    from . import batch, pid, plant
 
     if args.seeds < 2:
         raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
@@ -220,18 +249,21 @@ def _batch(args) -> int:
         raise ValueError(f"jobs must be between 1 and {batch.MAX_JOBS}, got {args.jobs}")
     names = tuple(dict.fromkeys(args.controllers))
     params = _plant(args)
-    loop = simulator.LoopConfig(duration=_duration(args, simulator),
-                                estimator="ekf_disturbance" if args.offset_free else "ekf")
-    config = nmpc.NMPCConfig(rti=args.rti, jit=args.jit, offset_free=args.offset_free)
+    loop = _loop(args, "ekf_disturbance" if args.offset_free else "ekf")
+    config = _config(args)
+    # the DPID's gains are part of the key only off the minimum-phase setting (keys there stay as they were)
+    gains = None if plant.is_minimum_phase(_nominal(args)) else pid.book_gains(params)
     if args.scheduler is not None:
         batch.connect(args.scheduler).close()  # an unreachable scheduler is named before any model is built
     if args.jit:
         compiler()  # named before any model is built
     fitted = _models_for(names, args)
     out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler, params=params)
+                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler, params=params,
+                          gains=gains)
     table = batch.summarize(out)
-    result = {"scenario": args.scenario, "offset_free": args.offset_free,
+    result = {"scenario": args.scenario, "plant": args.plant, "offset_free": args.offset_free,
+              "steady_weight": args.steady_weight,
               "plant_params": json.loads(args.plant_params) if args.plant_params else {},
               "seeds": out["seeds"], "directory": out["directory"],
               "ran": out["ran"], "reused": out["reused"], "wall_time_s": out["wall_time"],
@@ -254,9 +286,10 @@ def _plant(args):
 
     from . import plant
 
+    nominal = _nominal(args)
     text = getattr(args, "plant_params", None)
     if text is None:
-        return plant.MINIMUM_PHASE
+        return nominal
     try:
         overrides = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -268,12 +301,32 @@ def _plant(args):
     if unknown:
         raise ValueError(f"--plant-params: unknown field {unknown[0]!r}; choose from {', '.join(sorted(fields))}")
     try:
-        return dataclasses.replace(plant.MINIMUM_PHASE, **overrides)
+        params = dataclasses.replace(nominal, **overrides)
     except ValueError as exc:
         raise ValueError(f"--plant-params: {exc}") from None
+    if plant.is_minimum_phase(params) != plant.is_minimum_phase(nominal):
+        raise ValueError(f"--plant-params: gamma1 + gamma2 = {params.gamma1 + params.gamma2:g} leaves the "
+                         f"{getattr(args, 'plant', 'minimum')}-phase setting; choose it with --plant instead")
+    return params
+
+
+def _steady_weight(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
 
 
 def _add_plant_options(p):
+    p.add_argument("--plant", choices=("minimum", "nonminimum"), default="minimum",
+                   help="the setting identified and controlled: Table I's minimum-phase plant from P- (default) or "
+                        "Johansson's non-minimum-phase one from P+ (its record, models, EKF, crossed DPID and start)")
+    p.add_argument("--steady-weight", type=_steady_weight, default=0.0, metavar="W",
+                   help="NMPC weight of the tracking error at the held last move's steady state (default 0: off); "
+                        "the non-minimum-phase plant needs it, e.g. --offset-free --steady-weight 1e6")
     p.add_argument("--plant-params", default=None, metavar="JSON",
                    help="overrides of QuadTankParams fields for the simulated plant only, e.g. "
                         "'{\"a1\": 0.0781, \"k1\": 2.83}' (the models and the estimator keep the nominal plant)")
@@ -319,6 +372,9 @@ def main(argv=None) -> int:
         p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="dataset seed (default 100)")
         p.add_argument("--filter", choices=("random_walk", "rts", "ekf", "none"), default="random_walk",
                        help="level estimates the models are fitted on (default: the paper's random-walk filter)")
+        p.add_argument("--plant", choices=("minimum", "nonminimum"), default="minimum",
+                       help="the setting whose record is generated and identified: Table I's minimum-phase plant from "
+                            "P- (default) or Johansson's non-minimum-phase one from P+")
         p.add_argument("--fast", action="store_true", help="short record and schedule (for tests only)")
         p.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -345,9 +401,10 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("control", help="run a closed-loop scenario (Table V's metrics)")
     p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, help="the controller")
-    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus"),
+    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus", "long_steps"),
                    help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G); plateaus: ten set-point "
-                        "pairs held 150 s each (the robustness chapter)")
+                        "pairs held 150 s each (the robustness chapter); long_steps: the cascade's set-points held "
+                        "600 s each (the non-minimum-phase chapter)")
     p.add_argument("--seed", type=int, default=0, help="seed of the loop's noise (default 0)")
     p.add_argument("--estimator", choices=("ekf", "ekf_disturbance", "random_walk", "none"), default=None,
                    help="what the controller sees (default: the plant EKF; with --offset-free, the EKF with "
@@ -362,9 +419,10 @@ def main(argv=None) -> int:
     p.set_defaults(func=_control)
 
     p = sub.add_parser("batch", help="run or resume a multi-seed batch (Table V)")
-    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus"),
+    p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus", "long_steps"),
                    help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G); plateaus: ten set-point "
-                        "pairs held 150 s each (the robustness chapter)")
+                        "pairs held 150 s each (the robustness chapter); long_steps: the cascade's set-points held "
+                        "600 s each (the non-minimum-phase chapter)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
     p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES,
                    help=f"controllers to run (default: {' '.join(BATCH_CONTROLLERS)})")

@@ -34,7 +34,7 @@ import joblib
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import cache, nmpc, plant, references, results, settings, simulator, stats
+from . import cache, nmpc, pid, plant, references, results, settings, simulator, stats
 from ._checks import MAX_JOBS, check_jobs, content_hash, describe, non_negative_int, positive_int, sweep_temporaries, thread_limit
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
@@ -74,10 +74,10 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
          config: nmpc.NMPCConfig, path: str, request: str, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-         change: simulator.PlantChange | None = None) -> tuple:
+         change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
     with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
-        ctrl = make_controller(controller, fitted, config, loop.dt)
+        ctrl = make_controller(controller, fitted, config, loop.dt, gains=gains)
         res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False,
                             params=params, change=change)
     res.request = request
@@ -87,7 +87,7 @@ def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: s
 
 def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
             config: nmpc.NMPCConfig, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-            change: simulator.PlantChange | None = None) -> str:
+            change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None) -> str:
     """A hash of everything one run depends on: the controller, its model, scenario, seed, loop and NMPC settings.
 
     The model is described whole (:func:`quadtank._checks.describe`): its
@@ -113,34 +113,39 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         The simulated plant.
     change : PlantChange, optional
         A step in the plant during the run.
+    gains : PIDGains, optional
+        The DPID's gains when not the default ones (part of the key then).
 
     Returns
     -------
     str
         The key.
     """
+    extra = {} if gains is None or controller != "dpid" else {"gains": describe(gains)}
     return content_hash(controller=controller, model=describe(model), scenario=scenario, seed=int(seed),
                         loop=describe(loop), nmpc=describe(config), plant=describe(params), change=describe(change),
-                        version=cache.VERSION)
+                        version=cache.VERSION, **extra)
 
 
-def _key(fitted: dict | None, controllers, loop, config, params, change) -> str:
+def _key(fitted: dict | None, controllers, loop, config, params, change, gains=None) -> str:
     """A short hash of everything the batch's runs depend on besides scenario and seed (the default folder's name)."""
     models = {name: describe((fitted or {}).get(name)) for name in sorted(controllers)}
+    extra = {} if gains is None or "dpid" not in controllers else {"gains": describe(gains)}
     return content_hash(models=models, loop=describe(loop), nmpc=describe(config), plant=describe(params),
-                        change=describe(change), version=cache.VERSION)
+                        change=describe(change), version=cache.VERSION, **extra)
 
 
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
               directory=None, loop: simulator.LoopConfig = simulator.LoopConfig(),
               config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
               progress: bool | None = None, scheduler: str | None = None,
-              params: plant.QuadTankParams = plant.MINIMUM_PHASE, change: simulator.PlantChange | None = None) -> dict:
+              params: plant.QuadTankParams = plant.MINIMUM_PHASE, change: simulator.PlantChange | None = None,
+              gains: pid.PIDGains | None = None) -> dict:
     """Run (or resume) a batch of closed loops: every controller on every seed.
 
     Parameters
     ----------
-    scenario : {"steps", "sine", "plateaus"}
+    scenario : {"steps", "sine", "plateaus", "long_steps"}
         The reference of every run.
     fitted : dict
         Models by name (:func:`quadtank.pipeline.control_models`);
@@ -170,6 +175,9 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         estimator keeps the nominal one. It is part of every run's key.
     change : PlantChange, optional
         A step in the plant during every run (an unmeasured disturbance); part of the key.
+    gains : PIDGains, optional
+        The DPID's gains (:func:`quadtank.pid.imc_tuning` of
+        :data:`quadtank.pid.BOOK_TAU_C` by default); part of its runs' key when given.
 
     Returns
     -------
@@ -181,6 +189,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
     if change is not None and not isinstance(change, simulator.PlantChange):
         raise ValueError(f"change must be a quadtank.simulator.PlantChange, got {type(change).__name__}")
+    if gains is not None and not isinstance(gains, pid.PIDGains):
+        raise ValueError(f"gains must be a quadtank.pid.PIDGains, got {type(gains).__name__}")
     references.scenario(scenario)
     names = tuple(controllers)
     for name in names:
@@ -201,7 +211,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")
     if directory is None:
-        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config, params, change)))
+        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config, params, change, gains)))
     directory = os.fspath(directory)
     try:
         os.makedirs(directory, exist_ok=True)
@@ -217,7 +227,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
             path = os.path.join(directory, run_name(scenario, name, seed))
-            key = run_key(name, model, scenario, seed, loop, config, params, change)
+            key = run_key(name, model, scenario, seed, loop, config, params, change, gains)
             if os.path.exists(path):
                 try:
                     stored = results.load(path)
@@ -237,7 +247,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
             todo = [todo[i] for i in order]
             jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
-                                         config, path, key, params, change)
+                                         config, path, key, params, change, gains)
                     for name, seed, path, key in todo]
             bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
             backend = joblib.parallel_config(backend="dask", client=client) if client is not None \

@@ -13,7 +13,10 @@ subject to :math:`z_{i+1} = F(z_i, u_i)`, :math:`z_0 = \mathrm{lift}(\hat h_k)`,
 applied last. Move blocking holds the last free move to the end of the
 horizon: :math:`u_i = u_{N_c - 1}` for :math:`i \ge N_c`, so
 :math:`\Delta u_i = 0` there and the effort term counts the held move once
-per step.
+per step. With ``move_block = b > 1`` every free move but the last is held
+for :math:`b` samples, so :math:`N_c` moves span a longer horizon; the slew
+limit then applies between blocks, and the warm start keeps the previous
+plan as it is instead of shifting it by one sample.
 
 The offset-free formulation (``offset_free=True``) predicts in level
 coordinates with an estimated disturbance,
@@ -122,6 +125,7 @@ class NMPCConfig:
 
     horizon: int = 25  # prediction horizon N_p [steps]
     control_horizon: int = 1  # control horizon N_c (free moves) [steps]
+    move_block: int = 1  # samples each free move but the last is held (move blocking) [steps]
     q: tuple = (500.0, 500.0, 0.0, 0.0)  # tracking weights on h1..h4 [1/cm^2]
     r: float = 0.01  # control effort weight R = r I [1/V^2]
     rd: float = 1.0  # slew weight R_d = rd I [1/V^2]
@@ -144,13 +148,16 @@ class NMPCConfig:
     disturbance_gain: float = 0.02  # gain L of the disturbance observer of the offset-free NMPC, in (0, 1] [-]
 
     def __post_init__(self):
-        for name in ("horizon", "control_horizon", "max_iter"):
+        for name in ("horizon", "control_horizon", "move_block", "max_iter"):
             positive_int(getattr(self, name), name)
         if self.horizon > MAX_HORIZON:
             raise ValueError(f"horizon must be at most {MAX_HORIZON} steps (the problem is built symbolically), "
                              f"got {self.horizon}")
         if self.control_horizon > self.horizon:
             raise ValueError(f"control_horizon must not exceed horizon ({self.horizon}), got {self.control_horizon}")
+        if (self.control_horizon - 1) * self.move_block >= self.horizon:
+            raise ValueError(f"move_block: {self.control_horizon - 1} blocks of {self.move_block} samples leave no "
+                             f"sample of the {self.horizon}-step horizon to the last move")
         q = np.asarray(self.q, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or np.any(q < 0):
             raise ValueError(f"q must be four non-negative finite weights, got {self.q!r}")
@@ -264,8 +271,9 @@ class NMPC:
         z0 = m.casadi_lift(h0)  # lifted inside the graph: cheaper than a numpy lift per sample
         u_prev = T.sym("u_prev", nu)
         R = T.sym("r", nt, Np)
-        # move blocking: moves 0..Nc-2 once each, the last one held to the end
-        moves = [(U[:, i], 1) for i in range(Nc - 1)] + [(U[:, Nc - 1], Np - Nc + 1)]
+        # move blocking: moves 0..Nc-2 held move_block samples each, the last one held to the end
+        nb = c.move_block
+        moves = [(U[:, i], nb) for i in range(Nc - 1)] + [(U[:, Nc - 1], Np - (Nc - 1) * nb)]
         dist = T.sym("d", 4 if c.offset_free else 0)
         hs, us = T.sym("h", 4), T.sym("u", nu)
         # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing)
@@ -288,7 +296,7 @@ class NMPC:
         w = np.sqrt(np.asarray(c.q, dtype=float)[self._tracked]).reshape(-1, 1)
         e_track = ca.vec(ca.repmat(w, 1, Np) * (H[self._tracked, :] - R))
         # effort: the held last move counts once per remaining step; offset-free, it is the departure from u_prev
-        counts = np.array([1.0] * (Nc - 1) + [float(Np - Nc + 1)])
+        counts = np.array([float(count) for _, count in moves])
         effort = U - ca.repmat(u_prev, 1, Nc) if c.offset_free else U
         e_effort = ca.vec(effort * np.tile(np.sqrt(c.r * counts), (nu, 1)))
         steps = ca.horzcat(u_prev, U)
@@ -382,8 +390,10 @@ class NMPC:
         # bounds of the stacked moves (move i, input j at 2 i + j): the first slew limit folded into u_0's
         lo = [ca.fmax(c.u_low, u_prev[j] - c.du_max) for j in range(2)] + [S(c.u_low)] * (nx - 2)
         hi = [ca.fmin(c.u_high, u_prev[j] + c.du_max) for j in range(2)] + [S(c.u_high)] * (nx - 2)
-        # warm start: the previous plan shifted by one sample, projected move by move (as _fallback)
-        shifted = [previous[2 * min(i + 1, Nc - 1) + j] for i in range(Nc) for j in range(2)]
+        # warm start: the previous plan shifted by one sample, projected move by move (as _fallback);
+        # with blocks of several samples the plan is kept as it is (its blocks start one sample later)
+        shift = 1 if c.move_block == 1 else 0
+        shifted = [previous[2 * min(i + shift, Nc - 1) + j] for i in range(Nc) for j in range(2)]
         guess = []
         for i in range(Nc):
             for j in range(2):
@@ -472,6 +482,8 @@ class NMPC:
         """The previous plan shifted by one sample, projected onto this sample's bounds."""
         if self._plan is None:
             plan = np.tile(u_prev, (self.config.control_horizon, 1))
+        elif self.config.move_block > 1:  # blocks of several samples: the plan is kept (see _build_fused)
+            plan = self._plan.copy()
         else:
             plan = np.vstack([self._plan[1:], self._plan[-1:]])
         plan[0] = np.clip(plan[0], lo[0], hi[0])

@@ -1,9 +1,14 @@
-r"""Decentralised PID baseline (DPID): two loops, v1 -> h1 and v2 -> h2.
+r"""Decentralised PID baseline (DPID): two loops, v1 -> h1 and v2 -> h2 (or crossed).
 
 Pairing
     For Table I the relative gain of the diagonal pairing is
     :math:`\lambda = \gamma_1\gamma_2/(\gamma_1 + \gamma_2 - 1) = 1.4`
     (:func:`quadtank.plant.relative_gain`), so v1 drives h1 and v2 drives h2.
+    On the non-minimum-phase setting :math:`\lambda = -0.64`: a negative
+    relative gain, so the diagonal loops fight each other. The crossed
+    pairing (v2 -> h1 through tank 3, v1 -> h2 through tank 4) has relative
+    gain :math:`1 - \lambda = 1.64` and is the one to use
+    (``pairing="crossed"``, :func:`pairing_for`).
 
 Tuning (IMC/SIMC from the linearisation)
     About the operating point the diagonal of the transfer matrix is first
@@ -11,7 +16,13 @@ Tuning (IMC/SIMC from the linearisation)
     and :math:`g_i = B_{ii} T_i`. For a closed-loop time constant
     :math:`\tau_c` the IMC rule gives a PI controller with
     :math:`K_{p,i} = T_i / (g_i \tau_c)` and, following Skogestad's SIMC,
-    :math:`T_{I,i} = \min(T_i, 4 \tau_c)`. :func:`imc_tuning` computes it;
+    :math:`T_{I,i} = \min(T_i, 4 \tau_c)`. A crossed loop is second order,
+    :math:`g / ((1 + s T_a)(1 + s T_b))` with :math:`T_a` the lower tank's
+    and :math:`T_b` the upper tank's time constant; Skogestad's half rule
+    makes it first order with time constant :math:`T_a + T_b / 2` and delay
+    :math:`\theta = T_b / 2`, and SIMC gives
+    :math:`K_p = T / (g (\tau_c + \theta))`,
+    :math:`T_I = \min(T, 4 (\tau_c + \theta))`. :func:`imc_tuning` computes it;
     :data:`BOOK_TAU_C` is the book's choice (see the NMPC chapter for the
     sweep that fixed it on a tuning sequence different from the scenarios).
 
@@ -39,23 +50,32 @@ from . import nmpc, plant, references, results, simulator
 from ._checks import as_finite_array, positive
 from .roles import Decision
 
-__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "tune_dpid", "BOOK_TAU_C", "TUNING_STEPS"]
+__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "tune_dpid", "pairing_for", "book_gains", "BOOK_TAU_C",
+           "BOOK_TAU_C_CROSSED", "TUNING_STEPS", "TUNING_STEPS_CROSSED", "PAIRINGS"]
+
+#: The two pairings: which input each loop (h1's, h2's) drives.
+PAIRINGS = {"diagonal": (0, 1), "crossed": (1, 0)}
 
 #: The DPID's tuning sequence: steps unlike either scenario's, 800 s.
 TUNING_STEPS = references.Steps(levels=((13.0, 14.0), (11.0, 12.0), (15.0, 15.0), (12.0, 13.5)), hold=200.0)
 
 #: Closed-loop time constant of the book's DPID tuning [s].
 BOOK_TAU_C = 0.5
+#: Closed-loop time constant of the book's crossed DPID on the non-minimum-phase setting [s].
+BOOK_TAU_C_CROSSED = 35.0
+#: The crossed DPID's tuning sequence on the non-minimum-phase setting: steps unlike the scenarios', 2400 s.
+TUNING_STEPS_CROSSED = references.Steps(levels=((13.0, 14.0), (11.0, 12.0), (15.0, 15.0), (12.0, 13.5)), hold=600.0)
 
 
 @dataclass(frozen=True)
 class PIDGains:
-    """Gains of the two loops (h1 <- v1, h2 <- v2)."""
+    """Gains of the two loops, h1's and h2's (h1 <- v1, h2 <- v2, or crossed: h1 <- v2, h2 <- v1)."""
 
-    kp: tuple  # proportional gains [V/cm]
+    kp: tuple  # proportional gains of h1's and h2's loop [V/cm]
     ti: tuple  # integral times [s]
     td: tuple = (0.0, 0.0)  # derivative times [s]
     n_filter: float = 10.0  # derivative filter: the D term's time constant is td / n_filter [-]
+    pairing: str = "diagonal"  # "diagonal" (h1 <- v1, h2 <- v2) or "crossed" (h1 <- v2, h2 <- v1)
 
     def __post_init__(self):
         kp = as_finite_array(self.kp, "kp")
@@ -67,10 +87,55 @@ class PIDGains:
         if np.any(kp <= 0) or np.any(ti <= 0) or np.any(td < 0):
             raise ValueError("kp and ti must be positive and td non-negative")
         positive(self.n_filter, "n_filter")
+        if self.pairing not in PAIRINGS:
+            raise ValueError(f"pairing must be one of {tuple(PAIRINGS)}, got {self.pairing!r}")
+
+
+def book_gains(params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> PIDGains:
+    """The book's DPID for the setting ``params`` belongs to.
+
+    Minimum-phase: the diagonal IMC tuning of :data:`BOOK_TAU_C` at P-.
+    Non-minimum-phase: the crossed tuning of :data:`BOOK_TAU_C_CROSSED` at P+,
+    on the nominal non-minimum-phase plant.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        A plant (only its setting matters: the controller knows the data sheet).
+
+    Returns
+    -------
+    PIDGains
+        The gains.
+    """
+    if plant.is_minimum_phase(params):
+        return imc_tuning(BOOK_TAU_C)
+    return imc_tuning(BOOK_TAU_C_CROSSED, plant.P_PLUS.h, plant.P_PLUS.v, plant.NON_MINIMUM_PHASE, "crossed")
+
+
+def pairing_for(params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> str:
+    """The pairing with a positive relative gain: diagonal on the minimum-phase setting, crossed otherwise.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+
+    Returns
+    -------
+    str
+        ``"diagonal"`` or ``"crossed"``.
+
+    Examples
+    --------
+    >>> pairing_for(plant.MINIMUM_PHASE), pairing_for(plant.NON_MINIMUM_PHASE)
+    ('diagonal', 'crossed')
+    """
+    return "diagonal" if plant.relative_gain(params) > 0 else "crossed"
 
 
 def imc_tuning(tau_c: float = BOOK_TAU_C, h0=plant.P_MINUS.h, v0=plant.P_MINUS.v,
-               params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> PIDGains:
+               params: plant.QuadTankParams = plant.MINIMUM_PHASE, pairing: str = "diagonal") -> PIDGains:
     """IMC/SIMC PI gains for closed-loop time constant ``tau_c`` [s] from the linearisation at ``(h0, v0)``.
 
     Parameters
@@ -83,6 +148,8 @@ def imc_tuning(tau_c: float = BOOK_TAU_C, h0=plant.P_MINUS.h, v0=plant.P_MINUS.v
         Operating voltages [V].
     params : QuadTankParams
         The plant.
+    pairing : {"diagonal", "crossed"}
+        Which input each loop drives (see :func:`pairing_for`).
 
     Returns
     -------
@@ -96,12 +163,22 @@ def imc_tuning(tau_c: float = BOOK_TAU_C, h0=plant.P_MINUS.h, v0=plant.P_MINUS.v
     ([0.6, 0.8], [62.7, 80.0])
     """
     tau_c = positive(tau_c, "tau_c")
+    if pairing not in PAIRINGS:
+        raise ValueError(f"pairing must be one of {tuple(PAIRINGS)}, got {pairing!r}")
     lin = plant.linearize(h0, v0, params)
-    T = -1.0 / np.diag(lin.A)[:2]
-    g = np.array([lin.B[0, 0], lin.B[1, 1]]) * T
-    kp = T / (g * tau_c)
-    ti = np.minimum(T, 4 * tau_c)
-    return PIDGains(kp=tuple(float(k) for k in kp), ti=tuple(float(t) for t in ti))
+    Tall = -1.0 / np.diag(lin.A)
+    T = Tall[:2]
+    if pairing == "diagonal":
+        g = np.array([lin.B[0, 0], lin.B[1, 1]]) * T
+        kp = T / (g * tau_c)
+        ti = np.minimum(T, 4 * tau_c)
+    else:  # h1 <- v2 through tank 3, h2 <- v1 through tank 4: second order, by the half rule
+        upper = Tall[[2, 3]]
+        g = np.array([lin.B[2, 1] * lin.A[0, 2], lin.B[3, 0] * lin.A[1, 3]]) * T * upper
+        lag, theta = T + upper / 2, upper / 2
+        kp = lag / (g * (tau_c + theta))
+        ti = np.minimum(lag, 4 * (tau_c + theta))
+    return PIDGains(kp=tuple(float(k) for k in kp), ti=tuple(float(t) for t in ti), pairing=pairing)
 
 
 class DecentralizedPID:
@@ -202,7 +279,7 @@ class DecentralizedPID:
             self._e_prev = e
             self._y_prev = y
         kp, ti, td = (np.asarray(x, dtype=float) for x in (self.gains.kp, self.gains.ti, self.gains.td))
-        du = kp * ((e - self._e_prev) + self.dt / ti * e)
+        du = kp * ((e - self._e_prev) + self.dt / ti * e)  # loop i's change, h_i's loop
         if np.any(td > 0):
             # derivative on the measurement, first-order filtered: D = -kp td s / (1 + s td / N) y
             tf = td / self.gains.n_filter
@@ -211,6 +288,7 @@ class DecentralizedPID:
             self._d = d_new
         self._e_prev = e
         self._y_prev = y
+        du = du[list(PAIRINGS[self.gains.pairing])]  # input j takes the change of the loop that drives it
         du = np.clip(du, -self.du_max, self.du_max)
         return np.clip(u_prev + du, self.u_low, self.u_high)
 
@@ -218,7 +296,8 @@ class DecentralizedPID:
 def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, seeds=(1000, 1001),
               config: simulator.LoopConfig = simulator.LoopConfig(duration=800.0),
               nmpc_config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
-              params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> dict:
+              params: plant.QuadTankParams = plant.MINIMUM_PHASE, pairing: str = "diagonal",
+              point: plant.OperatingPoint = plant.P_MINUS) -> dict:
     """Sweep the IMC closed-loop time constant of the DPID on :data:`TUNING_STEPS`.
 
     Each candidate runs in closed loop (same estimator, noise and limits as
@@ -239,6 +318,10 @@ def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, se
         Bounds, slew limit and the cost weights of the score.
     params : QuadTankParams
         The plant.
+    pairing : {"diagonal", "crossed"}
+        Which input each loop drives.
+    point : OperatingPoint
+        Where the loops are linearised.
 
     Returns
     -------
@@ -248,10 +331,12 @@ def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, se
     taus = [positive(t, "tau_c") for t in tau_c]
     if not taus:
         raise ValueError("tau_c must hold at least one candidate")
+    if pairing not in PAIRINGS:
+        raise ValueError(f"pairing must be one of {tuple(PAIRINGS)}, got {pairing!r}")
     scores, rmses = [], []
     for tau in taus:
-        ctrl = DecentralizedPID(imc_tuning(tau, params=params), config.dt, nmpc_config.u_low, nmpc_config.u_high,
-                                nmpc_config.du_max)
+        ctrl = DecentralizedPID(imc_tuning(tau, point.h, point.v, params, pairing), config.dt, nmpc_config.u_low,
+                                nmpc_config.u_high, nmpc_config.du_max)
         runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False, estimator_params=params)
                 for s in seeds]
         scores.append(float(np.mean([results.objective(r, nmpc_config) for r in runs])))

@@ -16,11 +16,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import controllers, dataset, identification, models, nmpc, references, simulator, tuning
+from . import controllers, dataset, identification, models, nmpc, plant, references, simulator, tuning
 from .casadi_tools import compiler
 from .identification import Setup
 
-__all__ = ["control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V"]
+__all__ = ["control_data", "control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V"]
 
 #: The implementations :func:`rti_speed` compares: (label, NMPC settings, fused closed loop).
 SPEED_VARIANTS = (
@@ -49,8 +49,39 @@ PAPER_TABLE_V = {
 }
 
 
+def control_data(params: plant.QuadTankParams = plant.MINIMUM_PHASE, fast: bool = False,
+                 seed: int = 100) -> dataset.IdentificationData:
+    """The identification record of a setting: Section V-B's experiment on that plant, from its operating point.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant: :data:`quadtank.plant.MINIMUM_PHASE` (the paper's
+        record) or :data:`quadtank.plant.NON_MINIMUM_PHASE` (started from P+).
+    fast : bool
+        The short test record.
+    seed : int
+        Seed of the experiment.
+
+    Returns
+    -------
+    IdentificationData
+        The record.
+    """
+    if not isinstance(params, plant.QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
+    config = dataset.ExcitationConfig.fast() if fast else dataset.ExcitationConfig()
+    return dataset.generate(replace(config, h0=_point(params).h, seed=seed), params)
+
+
+def _point(params: plant.QuadTankParams) -> plant.OperatingPoint:
+    """The operating point of the setting ``params`` belongs to (P- or P+)."""
+    return plant.P_MINUS if plant.is_minimum_phase(params) else plant.P_PLUS
+
+
 def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
-                  storage: str | None = None, progress: bool = False, h_est=None) -> Setup:
+                  storage: str | None = None, progress: bool = False, h_est=None,
+                  params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> Setup:
     """The identification setting behind the book's controllers.
 
     Hold-out protocol (fit on 0-2500 s) with the plant EKF, and the Koopman
@@ -72,13 +103,19 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
         Optuna's progress bar.
     h_est : array_like, optional
         EKF estimates of ``data`` (computed when not given).
+    params : QuadTankParams
+        The nominal plant of the record (the EKF's, the linearisation's and
+        the oracle's); the linearisation is taken at its setting's operating
+        voltage.
 
     Returns
     -------
     Setup
         The setting.
     """
-    base = Setup(protocol="holdout", filter="ekf")
+    if not isinstance(params, plant.QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
+    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v)
     base = base.fast() if fast else base
     h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
     study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
@@ -87,7 +124,8 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
 
 def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
                    use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
-                   h_est=None, with_pinn: bool = True, names=None) -> dict:
+                   h_est=None, with_pinn: bool = True, names=None,
+                   params: plant.QuadTankParams | None = None) -> dict:
     """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
 
     The oracle is the plant with ``oracle_substeps`` RK4 substeps per 0.2 s
@@ -116,6 +154,10 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         Build only these models: the Koopman study runs only for a Koopman
         model and the PINN trains only when asked for, so an oracle or
         linearisation NMPC starts at once. All of them by default.
+    params : QuadTankParams, optional
+        The nominal plant when ``setup`` is not given (the minimum-phase one by
+        default); a given ``setup`` carries its own, and a different
+        ``params`` beside it is refused.
 
     Returns
     -------
@@ -130,14 +172,19 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         raise ValueError(f"names: unknown models {sorted(unknown)}; choose from {MODEL_NAMES}")
     if not with_pinn:
         wanted.discard("pinn")
-    data = dataset.generate() if data is None else data
+    if params is not None and not isinstance(params, plant.QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
+    if setup is not None and params is not None and setup.params != params:
+        raise ValueError("params: differs from setup.params; give one of them")
+    params = (setup.params if setup is not None else plant.MINIMUM_PHASE) if params is None else params
+    data = control_data(params) if data is None else data
     if setup is None:
         needs = wanted & {"bilinear_koopman", "linear_koopman", "pinn"}
-        h_est = identification.estimate(data, "ekf") if h_est is None and needs else h_est
+        h_est = identification.estimate(data, "ekf", params) if h_est is None and needs else h_est
         if wanted & {"bilinear_koopman", "linear_koopman"}:
-            setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est)
+            setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est, params=params)
         else:  # no Koopman model asked for: no study
-            setup = Setup(protocol="holdout", filter="ekf")
+            setup = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v)
             setup = setup.fast() if fast else setup
     fitted = {}
     if wanted - {"oracle"}:

@@ -37,6 +37,8 @@ __all__ = [
     "OperatingPoint",
     "P_MINUS",
     "P_PLUS",
+    "SETTINGS",
+    "setting",
     "derivatives",
     "steady_state",
     "voltages_for_levels",
@@ -159,6 +161,34 @@ class OperatingPoint:
 P_MINUS = OperatingPoint(h=(12.4, 12.7, 1.8, 1.4), v=(3.00, 3.00))
 #: Johansson's operating point for P+.
 P_PLUS = OperatingPoint(h=(12.6, 13.0, 4.8, 4.9), v=(3.15, 3.15))
+
+#: Johansson's two settings by their command-line names: (parameters, operating point).
+SETTINGS = {"minimum": (MINIMUM_PHASE, P_MINUS), "nonminimum": (NON_MINIMUM_PHASE, P_PLUS)}
+
+
+def setting(name: str) -> tuple:
+    """The parameters and the operating point of a named setting (``"minimum"`` or ``"nonminimum"``).
+
+    Parameters
+    ----------
+    name : {"minimum", "nonminimum"}
+        The setting: Table I's minimum-phase plant at P-, or Johansson's
+        non-minimum-phase one at P+.
+
+    Returns
+    -------
+    tuple
+        ``(QuadTankParams, OperatingPoint)``.
+
+    Examples
+    --------
+    >>> params, point = setting("nonminimum")
+    >>> params.gamma1 + params.gamma2 < 1, point.v
+    (True, (3.15, 3.15))
+    """
+    if name not in SETTINGS:
+        raise ValueError(f"plant must be one of {tuple(SETTINGS)}, got {name!r}")
+    return SETTINGS[name]
 
 
 #: Level below which the outflow is taken linear in the level [cm] (see :func:`_balances`).

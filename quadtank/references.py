@@ -30,7 +30,7 @@ import numpy as np
 
 from ._checks import as_finite_array, positive
 
-__all__ = ["Steps", "Sinusoid", "step_cascade", "sinusoid", "plateaus", "SCENARIOS", "scenario", "evaluate"]
+__all__ = ["Steps", "Sinusoid", "step_cascade", "sinusoid", "plateaus", "long_steps", "SCENARIOS", "scenario", "evaluate"]
 
 
 def _times(t) -> np.ndarray:
@@ -88,16 +88,22 @@ sinusoid = Sinusoid()
 plateaus = Steps(levels=((9.0, 13.0), (14.0, 10.0), (7.0, 8.0), (16.0, 15.0), (11.0, 17.0), (17.0, 12.0), (8.0, 11.0),
                          (13.0, 16.0), (15.0, 7.0), (12.0, 12.0)), hold=150.0)
 
-#: The scenarios by their command-line names: the paper's two, and the robustness chapter's plateaus.
-SCENARIOS = {"steps": step_cascade, "sine": sinusoid, "plateaus": plateaus}
+#: The step cascade's set-points, each held 600 s: the non-minimum-phase chapter's reference (every pair is a
+#: steady state of the non-minimum-phase plant with both pumps between 2 and 4.6 V; its zero at 0.013 rad/s leaves
+#: no controller the speed to settle within the cascade's 200 s).
+long_steps = Steps(levels=step_cascade.levels, hold=600.0)
+
+#: The scenarios by their command-line names: the paper's two, the robustness chapter's plateaus and the
+#: non-minimum-phase chapter's long steps.
+SCENARIOS = {"steps": step_cascade, "sine": sinusoid, "plateaus": plateaus, "long_steps": long_steps}
 
 
 def scenario(name: str):
-    """The reference of a named scenario (``"steps"``, ``"sine"`` or ``"plateaus"``).
+    """The reference of a named scenario (``"steps"``, ``"sine"``, ``"plateaus"`` or ``"long_steps"``).
 
     Parameters
     ----------
-    name : {"steps", "sine", "plateaus"}
+    name : {"steps", "sine", "plateaus", "long_steps"}
         Scenario name.
 
     Returns

@@ -42,7 +42,8 @@ __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "worst_vaf", "tanks_
            "filter_findings", "edmd_findings", "toy_findings", "one_tank_findings", "receding_findings",
            "rti_speed_table", "rti_speed_findings", "cluster_findings", "robustness_table", "recovery_table",
            "effort_offset", "robustness_findings", "rim_findings", "robustness_tests", "robustness_tests_table",
-           "robustness_tests_findings"]
+           "robustness_tests_findings", "nonminimum_table", "nonminimum_tests", "horizon_table", "nonminimum_findings",
+           "nonminimum_setting"]
 
 #: Folder the chapters' findings are written to (unset: nothing is written).
 FINDINGS_ENV = "QUADTANK_FINDINGS"
@@ -1504,3 +1505,133 @@ def robustness_tests_findings(study: dict, tests: dict) -> dict:
             "rb-tests-changed-all": "yes" if all(tests[k]["a_lower"] for k in changed) else "no",
             "rb-tests-nominal-ratio-max": f"{max(tests[k]['ratio'] for k in nominal):.2f}",
             "rb-tests-nominal-ratio-min": f"{min(tests[k]['ratio'] for k in nominal):.2f}"}
+
+
+# ----- the non-minimum-phase setting ------------------------------------------------------------
+def nonminimum_setting(levels) -> dict:
+    """The non-minimum-phase plant's zeros and relative gain at P+, and the voltages each set-point needs.
+
+    Parameters
+    ----------
+    levels : sequence of (float, float)
+        Set-points of :math:`h_1, h_2` [cm].
+
+    Returns
+    -------
+    dict
+        Findings: ``nmp-zero`` (the right-half-plane zero [rad/s]), ``nmp-zero-time``
+        (its time constant [s]), ``nmp-rga``, ``nmp-v-min``, ``nmp-v-max`` (over the set-points [V]).
+    """
+    P = plant.NON_MINIMUM_PHASE
+    hs = plant.steady_state(plant.P_PLUS.v, P)
+    zeros = np.real(plant.transmission_zeros(plant.linearize(hs, plant.P_PLUS.v, P)))
+    z = float(zeros.max())
+    volts = np.array([plant.voltages_for_levels(r1, r2, P) for r1, r2 in levels])
+    return {"nmp-zero": f"{z:.4f}", "nmp-zero-time": f"{1 / z:.0f}", "nmp-rga": f"{plant.relative_gain(P):.2f}",
+            "nmp-v-min": f"{volts.min():.2f}", "nmp-v-max": f"{volts.max():.2f}"}
+
+
+def nonminimum_table(study: dict) -> pd.DataFrame:
+    """Steady-state offset per formulation and controller on the non-minimum-phase plant [cm].
+
+    Parameters
+    ----------
+    study : dict
+        :func:`quadtank.robustness.nonminimum_study`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells, mean over seeds with the 99 % confidence interval; one row per formulation.
+    """
+    from .robustness import NONMINIMUM_FORMULATIONS
+
+    rows = []
+    for form in NONMINIMUM_FORMULATIONS:
+        per = study["runs"][form.name]["nonminimum"]
+        row = {"Formulation": form.label}
+        for name in study["controllers"]:
+            row[short_label(name)] = _mean_ci(per[name]["offset"], 4)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def nonminimum_tests(study: dict, alpha: float = 0.01) -> dict:
+    """Offset-free (with the steady-state term) against the paper's formulation, per controller, on the offsets.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`quadtank.robustness.nonminimum_study`.
+    alpha : float
+        Level of the Welch and Mann-Whitney tests.
+
+    Returns
+    -------
+    dict
+        ``{controller: quadtank.stats.compare(offset_free, paper)}``.
+    """
+    free, paper = study["runs"]["offset_free"]["nonminimum"], study["runs"]["paper"]["nonminimum"]
+    return {n: stats.compare(free[n]["offset"], paper[n]["offset"], alpha) for n in study["controllers"]}
+
+
+def horizon_table(runs: dict) -> pd.DataFrame:
+    """:func:`quadtank.robustness.horizon_study` as a table.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{label: cell}`` of :func:`quadtank.robustness.horizon_study`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per setting: horizon, steady-state offset, RMSE, solver failures.
+    """
+    return pd.DataFrame([{"NMPC": label, "horizon [s]": f"{c['horizon_s']:g}", "offset [cm]": f"{c['offset']:.4f}",
+                          "RMSE [cm]": f"{c['rmse']:.3f}", "failures": int(c["failures"])} for label, c in runs.items()])
+
+
+def nonminimum_findings(study: dict, tests: dict, horizons: dict, short: dict,
+                        models=("bilinear_koopman", "oracle")) -> dict:
+    """What the non-minimum-phase chapter states, computed.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`quadtank.robustness.nonminimum_study`.
+    tests : dict
+        :func:`nonminimum_tests`.
+    horizons : dict
+        :func:`quadtank.robustness.horizon_study` on the long steps.
+    short : dict
+        The same with the chosen NMPC on the step cascade's 200 s steps.
+    models : sequence of str
+        The NMPCs whose offset the chapter bounds first.
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    free, paper = study["runs"]["offset_free"]["nonminimum"], study["runs"]["paper"]["nonminimum"]
+    nmpcs = [n for n in study["controllers"] if n != "dpid"]
+    mean = {n: float(np.mean(free[n]["offset"])) for n in study["controllers"]}
+    out = {f"nmp-free-{n}": f"{mean[n]:.4f}" for n in study["controllers"]}
+    out.update({f"nmp-paper-{n}": f"{np.mean(paper[n]['offset']):.2f}" for n in study["controllers"]})
+    out["nmp-free-max"] = f"{max(mean[n] for n in models if n in mean):.4f}"
+    out["nmp-free-all-max"] = f"{max(mean[n] for n in nmpcs):.4f}"
+    out["nmp-paper-min"] = f"{min(np.mean(paper[n]['offset']) for n in nmpcs):.2f}"
+    out["nmp-free-rmse-max"] = f"{max(np.mean(free[n]['rmse']) for n in nmpcs):.3f}"
+    out["nmp-tests"] = f"{sum(tests[n]['a_lower'] for n in nmpcs)} of {len(nmpcs)}"
+    out["nmp-tests-all"] = "yes" if all(tests[n]["a_lower"] for n in nmpcs) else "no"
+    everything = [c for per in study["runs"].values() for cells in per.values() for c in cells.values()]
+    out["nmp-failures"] = int(sum(sum(c["failures"]) for c in everything))
+    out["nmp-violation"] = f"{max(max(c['violation']) for c in everything):.1e}"
+    out["nmp-n-seeds"] = len(study["seeds"])
+    out["nmp-n-runs"] = sum(len(c["offset"]) for c in everything)
+    for i, c in enumerate(horizons.values()):
+        out[f"nmp-hz-{i}-offset"] = f"{c['offset']:.4f}" if c["offset"] < 0.1 else f"{c['offset']:.2f}"
+    (c200,) = short.values()
+    out["nmp-short-offset"] = f"{c200['offset']:.2f}"
+    return out

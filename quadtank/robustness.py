@@ -7,7 +7,10 @@ a changed one, as a real rig differs from its data sheet:
   splits changed, each way (plus the nominal plant);
 - :func:`disturbance`: an unmeasured step in pump 1's gain during the run;
 - :func:`rim_runs`: a rig whose tanks spill over at their rim, without and
-  with the NMPC's soft upper-level limit.
+  with the NMPC's soft upper-level limit;
+- :func:`nonminimum_study` and :func:`horizon_study`: the non-minimum-phase
+  setting end to end, on models identified on its own record
+  (:func:`quadtank.pipeline.control_models` with ``params``).
 
 :func:`run_study` runs every case for every controller and seed, with the
 paper's formulation and with the offset-free one (:data:`FORMULATIONS`), as
@@ -24,12 +27,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import batch, nmpc, plant, references, results, simulator
+from . import batch, nmpc, pid, plant, references, results, simulator
 from ._checks import non_negative, positive
 from .controllers import make_controller
 
 __all__ = ["FORMULATIONS", "Formulation", "mismatch_cases", "disturbance", "recovery_time", "run_study", "load_run", "rim_runs",
-           "SCENARIO", "TAIL", "TOLERANCE"]
+           "SCENARIO", "TAIL", "TOLERANCE", "NONMINIMUM_FORMULATIONS", "NONMINIMUM_SCENARIO", "STEADY_WEIGHT",
+           "HORIZON_VARIANTS", "nonminimum_loop", "nonminimum_study", "horizon_study"]
 
 #: The reference of the study: ten set-point pairs held 150 s each.
 SCENARIO = "plateaus"
@@ -163,13 +167,14 @@ def recovery_time(result: results.ClosedLoopResult, start: float, until: float, 
 
 
 def _measure(directory: str, controllers, seeds, before: float, change: simulator.PlantChange | None,
-             hold: float) -> dict:
+             hold: float, scenario: str = SCENARIO) -> dict:
     """Offsets (and recovery times) of the stored runs of one batch."""
     out = {}
     for name in controllers:
-        offset, literal, recovery, failures, violation = [], [], [], [], []
+        offset, literal, recovery, failures, violation, rmse = [], [], [], [], [], []
         for seed in seeds:
-            res = results.load(os.path.join(directory, batch.run_name(SCENARIO, name, seed)))
+            res = results.load(os.path.join(directory, batch.run_name(scenario, name, seed)))
+            rmse.append(results.performance(res)["rmse"])
             offset.append(results.steady_offset(res, hold, TAIL, before=before)["offset"])
             literal.append(results.steady_offset(res, hold, TAIL)["offset"])
             failures.append(res.failures)
@@ -177,7 +182,7 @@ def _measure(directory: str, controllers, seeds, before: float, change: simulato
             if change is not None:
                 end = (np.floor(change.time / hold) + 1) * hold - before
                 recovery.append(recovery_time(res, change.time, end))
-        out[name] = {"offset": offset, "offset_last": literal, "failures": failures, "violation": violation}
+        out[name] = {"offset": offset, "offset_last": literal, "failures": failures, "violation": violation, "rmse": rmse}
         if change is not None:
             out[name]["recovery"] = recovery
     return out
@@ -311,3 +316,150 @@ def rim_runs(fitted: dict, controller: str, reference, params: plant.QuadTankPar
     return {label: simulator.run(make_controller(controller, fitted, config, loop.dt), reference, loop, seed=seed,
                                  params=params, progress=False)
             for label, config in (("no limit", nmpc.NMPCConfig()), ("soft limit", limited))}
+
+
+#: The weight of the steady-state term of the non-minimum-phase NMPC [1/cm^2]: 80 times the horizon's tracking
+#: weight (500 per step over 25 steps), so that the held last move settles the levels on the set-point.
+STEADY_WEIGHT = 1e6
+#: The non-minimum-phase chapter's reference: the step cascade's set-points, each held 600 s.
+NONMINIMUM_SCENARIO = "long_steps"
+
+#: On the non-minimum-phase plant: the paper's NMPC, and the offset-free one with the steady-state term.
+NONMINIMUM_FORMULATIONS = (
+    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), "ekf"),
+    Formulation("offset_free", "offset-free, steady-state term",
+                nmpc.NMPCConfig(offset_free=True, steady_weight=STEADY_WEIGHT), "ekf_disturbance"),
+)
+
+
+#: What the non-minimum-phase plant needs, one change at a time (:func:`horizon_study`).
+HORIZON_VARIANTS = {
+    "paper's NMPC": Formulation("paper", "paper", nmpc.NMPCConfig(), "ekf"),
+    "paper's, 20 s horizon, 3 blocks of 5 s": Formulation(
+        "paper-20", "paper, 20 s", nmpc.NMPCConfig(horizon=100, control_horizon=3, move_block=25), "ekf"),
+    "offset-free": Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance"),
+    "paper's + steady-state term": Formulation("paper-steady", "paper, steady-state term",
+                                               nmpc.NMPCConfig(steady_weight=STEADY_WEIGHT), "ekf"),
+    "offset-free + steady-state term": NONMINIMUM_FORMULATIONS[1],
+}
+
+
+def nonminimum_loop(duration: float | None = None, **fields) -> simulator.LoopConfig:
+    """Closed-loop settings on the non-minimum-phase setting: started at rest at P+'s voltages.
+
+    Parameters
+    ----------
+    duration : float, optional
+        Simulated time [s]; the whole long-steps reference (3000 s) by default.
+    **fields
+        Other :class:`~quadtank.simulator.LoopConfig` fields.
+
+    Returns
+    -------
+    LoopConfig
+        The settings.
+    """
+    ref = references.scenario(NONMINIMUM_SCENARIO)
+    duration = ref.hold * len(ref.levels) if duration is None else duration
+    h0 = tuple(float(x) for x in plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE))
+    return simulator.LoopConfig(duration=duration, h0=h0, u0=plant.P_PLUS.v, **fields)
+
+
+def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig | None = None,
+                     n_jobs: int | None = None, progress: bool | None = None) -> dict:
+    """Every controller and seed on the non-minimum-phase plant, both formulations of
+    :data:`NONMINIMUM_FORMULATIONS`, on the long steps.
+
+    The models must be the non-minimum-phase record's
+    (``pipeline.control_models(..., params=plant.NON_MINIMUM_PHASE)``); the
+    DPID is the crossed one of :func:`quadtank.pid.book_gains`. The offset
+    is measured as in :func:`run_study`, per 600 s step.
+
+    Parameters
+    ----------
+    fitted : dict or None
+        Models by name (for the NMPCs).
+    controllers : sequence of str
+        Controller names.
+    seeds : iterable of int
+        Noise seeds.
+    loop : LoopConfig, optional
+        Closed-loop settings (:func:`nonminimum_loop` by default); the estimator is each formulation's.
+    n_jobs : int, optional
+        Parallel workers of every batch.
+    progress : bool, optional
+        Progress bars.
+
+    Returns
+    -------
+    dict
+        As :func:`run_study`, with the one case ``"nonminimum"`` and no disturbance.
+    """
+    loop = nonminimum_loop() if loop is None else loop
+    seeds, controllers = list(seeds), tuple(controllers)
+    hold = references.scenario(NONMINIMUM_SCENARIO).hold
+    if loop.duration < hold:
+        raise ValueError(f"loop: the run must cover at least one step ({hold:g} s), got {loop.duration:g} s")
+    params = plant.NON_MINIMUM_PHASE
+    runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
+    for form in NONMINIMUM_FORMULATIONS:
+        lp = replace(loop, estimator=form.estimator)
+        out = batch.run_batch(NONMINIMUM_SCENARIO, fitted, controllers, seeds, loop=lp, config=form.config,
+                              n_jobs=n_jobs, progress=progress, params=params, gains=pid.book_gains(params))
+        ran, reused, wall = ran + out["ran"], reused + out["reused"], wall + out["wall_time"]
+        runs[form.name] = {"nonminimum": _measure(out["directory"], controllers, seeds, form.config.horizon * lp.dt,
+                                                  None, hold, NONMINIMUM_SCENARIO)}
+        folders[form.name] = {"nonminimum": out["directory"]}
+    return {"cases": {"nonminimum": "non-minimum-phase plant"}, "change": None, "runs": runs, "directories": folders,
+            "ran": ran, "reused": reused, "wall_time": wall, "seeds": seeds, "controllers": controllers,
+            "scenario": NONMINIMUM_SCENARIO}
+
+
+def horizon_study(fitted: dict, controller: str, variants: dict, scenario: str = NONMINIMUM_SCENARIO,
+                  loop: simulator.LoopConfig | None = None, seed: int = 0, progress: bool | None = None) -> dict:
+    """One NMPC on the non-minimum-phase plant under several settings: what horizon and tuning it needs.
+
+    Each variant is a one-run batch (stored and resumable).
+
+    Parameters
+    ----------
+    fitted : dict
+        Models by name.
+    controller : str
+        The NMPC (the oracle, say).
+    variants : dict
+        ``{label: Formulation}``: the NMPC settings and the estimator of each.
+    scenario : str
+        The reference (the long steps by default).
+    loop : LoopConfig, optional
+        Closed-loop settings (:func:`nonminimum_loop` for the whole reference by default).
+    seed : int
+        Noise seed.
+    progress : bool, optional
+        Progress bars.
+
+    Returns
+    -------
+    dict
+        ``{label: {"offset", "offset_last", "rmse", "failures", "violation", "horizon_s", "wall_time"}}``.
+    """
+    ref = references.scenario(scenario)
+    hold = getattr(ref, "hold", None)
+    if hold is None:
+        raise ValueError(f"scenario: {scenario!r} is not a staircase of set-points")
+    loop = nonminimum_loop(ref.hold * len(ref.levels)) if loop is None else loop
+    if not variants:
+        raise ValueError("variants must hold at least one formulation")
+    if controller not in (fitted or {}):
+        raise ValueError(f"controller: fitted holds no {controller!r} model")
+    out = {}
+    for label, form in variants.items():
+        if not isinstance(form, Formulation):
+            raise ValueError(f"variants[{label!r}] must be a Formulation, got {type(form).__name__}")
+        lp = replace(loop, estimator=form.estimator)
+        res = batch.run_batch(scenario, {controller: fitted[controller]}, (controller,), [seed], loop=lp,
+                              config=form.config, n_jobs=1, progress=progress, params=plant.NON_MINIMUM_PHASE)
+        cell = _measure(res["directory"], (controller,), [seed], form.config.horizon * lp.dt, None, hold, scenario)
+        out[label] = {k: v[0] for k, v in cell[controller].items()}
+        out[label].update(horizon_s=form.config.horizon * lp.dt, wall_time=res["wall_time"])
+    return out

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness")
+CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
 
 
 def main(argv=None) -> int:

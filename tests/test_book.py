@@ -29,7 +29,7 @@ if not FOLDER:
 pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a full build's findings
 
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
-CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness")
+CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.
 TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
 #: Table columns that measure this machine's speed.
@@ -159,6 +159,21 @@ def test_robustness_statements(book):
     assert num(f["rim-record-max"]) > 20.0 and num(f["rim-record-share"]) > 1.0
     assert f["rim-nolimit-spill"] > 0 and f["rim-limit-spill"] == 0 and num(f["rim-limit-max"]) < 20.0
     assert f["rim-limit-failures"] == 0
+
+
+def test_nonminimum_statements(book):
+    f = book["nonminimum"]
+    assert num(f["nmp-zero"]) > 0 and num(f["nmp-rga"]) < 0  # a right-half-plane zero, a negative relative gain
+    assert 0 < num(f["nmp-v-min"]) and num(f["nmp-v-max"]) < 6  # every set-point is reachable
+    assert num(f["nmp-hz-0-offset"]) > 1.0 and num(f["nmp-hz-1-offset"]) > 1.0  # the paper's NMPC, 5 s and 20 s
+    assert num(f["nmp-hz-2-offset"]) > 1.0  # offset-free alone does not turn the loop around
+    assert num(f["nmp-hz-3-offset"]) <= 0.05 and num(f["nmp-hz-4-offset"]) <= 0.05  # the steady-state term does
+    assert num(f["nmp-short-offset"]) > 0.1  # 200 s steps are too short for this plant
+    assert num(f["nmp-free-max"]) <= 0.05  # bilinear Koopman and oracle, ten seeds
+    assert num(f["nmp-paper-min"]) > 1.0
+    assert f["nmp-tests-all"] == "yes"
+    assert f["nmp-failures"] == 0 and num(f["nmp-violation"]) <= 1e-9
+    assert f["nmp-n-seeds"] == 10 and f["nmp-tau-best"] == f["nmp-tau-book"]
 
 
 def test_statistics_statements(book):

@@ -169,3 +169,39 @@ def test_cli_batch_keys_its_runs_by_the_plant_and_the_formulation(capsys, tmp_pa
     assert json.loads(capsys.readouterr().out)["reused"] == 2
     assert main(changed + ["--offset-free"]) == 0
     assert json.loads(capsys.readouterr().out)["ran"] == 2
+
+
+def test_cli_runs_the_nonminimum_phase_setting_with_its_crossed_dpid(capsys, tmp_path):
+    args = ["control", "--controller", "dpid", "--scenario", "long_steps", "--duration", "60", "--json", "--plant",
+            "nonminimum"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["plant"] == "nonminimum" and out["solver_failures"] == 0
+    base = ["batch", "--scenario", "long_steps", "--seeds", "2", "--controllers", "dpid", "--duration", "30",
+            "--dir", str(tmp_path), "--jobs", "1", "--json"]
+    assert main(base) == 0
+    assert json.loads(capsys.readouterr().out)["ran"] == 2
+    assert main(base + ["--plant", "nonminimum"]) == 0  # another plant, start and DPID: nothing reused
+    out = json.loads(capsys.readouterr().out)
+    assert (out["ran"], out["reused"], out["plant"]) == (2, 0, "nonminimum")
+    saved = tmp_path / "run.npz"
+    assert main(["control", "--controller", "oracle", "--scenario", "long_steps", "--duration", "20", "--plant",
+                 "nonminimum", "--offset-free", "--steady-weight", "1e6", "--save", str(saved), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["steady_weight"] == 1e6 and out["offset_free"] is True
+    from quadtank import plant, results
+
+    run = results.load(str(saved))
+    np.testing.assert_allclose(run.h[0], plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE), atol=1e-9)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--plant", "upside"], "--plant: invalid choice"),
+    (["--steady-weight", "-1"], "--steady-weight: must be a finite number >= 0"),
+    (["--steady-weight", "nan"], "--steady-weight: must be a finite number >= 0"),
+    (["--plant-params", '{"gamma1": 0.3, "gamma2": 0.3}'], "leaves the minimum-phase setting"),
+])
+def test_cli_refuses_a_bad_setting_in_one_line(extra, message):
+    proc = subprocess.run([sys.executable, "-m", "quadtank", "control", "--controller", "dpid", "--scenario", "steps",
+                           *extra], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr

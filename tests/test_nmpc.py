@@ -124,6 +124,54 @@ def test_move_blocking_with_three_free_moves_respects_every_slew_constraint(orac
     np.testing.assert_allclose(sol.plan[0], U0 + 0.5, atol=1e-6)
 
 
+def test_blocks_of_several_samples_hold_each_free_move_that_long(oracle):
+    config = nmpc.NMPCConfig(horizon=50, control_horizon=3, move_block=10)
+    mpc = nmpc.NMPC(oracle, config)
+    plan = np.array([[3.2, 2.9], [3.5, 2.6], [3.6, 2.4]])
+    # the prediction equals the oracle's rollout of the moves held 10, 10 and 30 samples
+    inputs = np.repeat(plan, [10, 10, 30], axis=0)
+    expected = plant.simulate(H0, inputs, 0.05, substeps=1)[::1]
+    h = np.asarray(H0, float)
+    rolled = []
+    for u in inputs:
+        h = np.asarray(oracle.casadi_step(h, u)).ravel()
+        rolled.append(h)
+    np.testing.assert_allclose(mpc.predict(H0, plan, U0), np.array(rolled), atol=1e-10)
+    assert expected.shape[1] == 4
+    # the fused RTI and sqpmethod agree with blocks, and the slew limit holds between blocks
+    ref = np.full((50, 2), 15.0)
+    fused, reference = nmpc.NMPC(oracle, config), nmpc.NMPC(oracle, dataclasses.replace(config, rti="sqpmethod"))
+    a, b = fused.solve(H0, U0, ref), reference.solve(H0, U0, ref)
+    assert a.success and b.success
+    np.testing.assert_allclose(a.plan, b.plan, atol=1e-7)
+    assert np.all(np.abs(np.diff(np.vstack([U0, a.plan]), axis=0)) <= 0.5 + 1e-9)
+
+
+def test_blocks_must_leave_the_last_move_a_sample():
+    with pytest.raises(ValueError, match="move_block"):
+        nmpc.NMPCConfig(horizon=25, control_horizon=3, move_block=13)
+    with pytest.raises(ValueError, match="move_block"):
+        nmpc.NMPCConfig(move_block=0)
+    assert nmpc.NMPCConfig(horizon=25, control_horizon=3, move_block=12).move_block == 12
+
+
+def test_the_steady_state_term_turns_the_nonminimum_phase_loop_around():
+    from quadtank import controllers, references, simulator
+
+    P = plant.NON_MINIMUM_PHASE
+    fitted = {"oracle": models.PlantModel(P, dt=0.2, substeps=4)}
+    hs = tuple(plant.steady_state(plant.P_PLUS.v, P))
+    loop = simulator.LoopConfig(duration=120.0, h0=hs, u0=plant.P_PLUS.v, sigma_y=0.0, sigma_u=0.0)
+    ref = references.Steps(levels=((12.0, 16.0),), hold=120.0)
+    target = plant.voltages_for_levels(12.0, 16.0, P)  # pump 1 up, pump 2 down
+    u = {w: simulator.run(controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(steady_weight=w)), ref, loop,
+                          params=P, progress=False).u[-1] for w in (0.0, 1e6)}
+    # the short horizon alone raises pump 2 (the direct path to tank 2); the steady-state term lowers it,
+    # and the held input ends near the one that holds the set-point
+    assert u[0.0][1] > plant.P_PLUS.v[1] and u[1e6][1] < plant.P_PLUS.v[1] and u[1e6][0] > plant.P_PLUS.v[0]
+    np.testing.assert_allclose(u[1e6], target, atol=0.15)
+
+
 class _Broken:
     """Stands in for the packed solver: raises, or returns NaN."""
 

@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from quadtank import pid, plant, simulator
+from quadtank import pid, plant, references, simulator
 
 
 # ----- DPID ------------------------------------------------------------------------
@@ -47,3 +47,49 @@ def test_objective_and_dpid_sweep_prefer_the_tighter_loop():
     sweep = pid.tune_dpid(tau_c=(1.0, 20.0), seeds=(1000,), config=simulator.LoopConfig(duration=400.0))
     assert sweep["best"] == 1.0
     assert sweep["objective"][0] < sweep["objective"][1] and sweep["rmse"][0] < sweep["rmse"][1]
+
+
+def test_the_pairing_follows_the_sign_of_the_relative_gain():
+    assert pid.pairing_for(plant.MINIMUM_PHASE) == "diagonal"
+    assert pid.pairing_for(plant.NON_MINIMUM_PHASE) == "crossed"
+    assert pid.book_gains(plant.MINIMUM_PHASE) == pid.imc_tuning(pid.BOOK_TAU_C)
+    assert pid.book_gains(plant.NON_MINIMUM_PHASE).pairing == "crossed"
+    with pytest.raises(ValueError, match="pairing"):
+        pid.PIDGains(kp=(1.0, 1.0), ti=(1.0, 1.0), pairing="anti")
+    with pytest.raises(ValueError, match="pairing"):
+        pid.imc_tuning(10.0, pairing="anti")
+
+
+def test_the_crossed_tuning_is_simc_on_the_half_rule_model():
+    P = plant.NON_MINIMUM_PHASE
+    h0, v0 = plant.P_PLUS.h, plant.P_PLUS.v
+    lin = plant.linearize(h0, v0, P)
+    T = -1.0 / np.diag(lin.A)
+    gains = pid.imc_tuning(30.0, h0, v0, P, "crossed")
+    # h1 <- v2 through tank 3: gain B31 A13 T1 T3, lag T1 + T3/2, delay T3/2
+    g1 = lin.B[2, 1] * lin.A[0, 2] * T[0] * T[2]
+    lag1, theta1 = T[0] + T[2] / 2, T[2] / 2
+    assert gains.kp[0] == pytest.approx(lag1 / (g1 * (30.0 + theta1)))
+    assert gains.ti[0] == pytest.approx(min(lag1, 4 * (30.0 + theta1)))
+    # the crossed loop's steady-state gain is the transfer matrix's off-diagonal entry
+    assert g1 == pytest.approx(plant.dc_gain(lin)[0, 1], rel=1e-9)
+
+
+def test_a_crossed_dpid_moves_the_other_pump():
+    gains = pid.PIDGains(kp=(1.0, 2.0), ti=(100.0, 100.0), pairing="crossed")
+    ctrl = pid.DecentralizedPID(gains, dt=0.2)
+    ctrl.step([12.0, 12.0, 4.0, 4.0], [3.0, 3.0], [12.0, 12.0])  # no error yet
+    u = ctrl.step([11.9, 12.0, 4.0, 4.0], [3.0, 3.0], [12.0, 12.0])  # h1 drops: its loop drives pump 2
+    assert u[0] == 3.0 and u[1] > 3.0
+
+
+def test_the_crossed_dpid_holds_the_nonminimum_phase_plant_where_the_diagonal_one_fails():
+    P = plant.NON_MINIMUM_PHASE
+    h0 = tuple(plant.steady_state(plant.P_PLUS.v, P))
+    loop = simulator.LoopConfig(duration=1200.0, h0=h0, u0=plant.P_PLUS.v, sigma_y=0.0, sigma_u=0.0)
+    ref = references.Steps(levels=((12.0, 14.0),), hold=1200.0)
+    runs = {pairing: simulator.run(pid.DecentralizedPID(pid.imc_tuning(35.0, plant.P_PLUS.h, plant.P_PLUS.v, P, pairing)),
+                                   ref, loop, params=P, progress=False)
+            for pairing in ("crossed", "diagonal")}
+    error = {k: float(np.abs(r.r[-250:, :2] - r.h[-250:, :2]).mean()) for k, r in runs.items()}
+    assert error["crossed"] < 0.05 < 1.0 < error["diagonal"]

@@ -28,3 +28,23 @@ def test_a_koopman_controller_gets_its_study(data, tmp_path):
     fitted = pipeline.control_models(data, fast=True, names=["bilinear_koopman"])
     assert set(fitted) == {"bilinear_koopman"} and np.isclose(fitted["bilinear_koopman"].dt, 0.2)
     assert (tmp_path / "cache" / "optuna.db").exists() and not (tmp_path / "cache" / "pinn").exists()
+
+
+def test_the_nonminimum_phase_setting_is_identified_on_its_own_record(tmp_path):
+    from quadtank import plant
+
+    NMP = plant.NON_MINIMUM_PHASE
+    data = pipeline.control_data(NMP, fast=True)
+    assert np.allclose(data.h_true[0], plant.P_PLUS.h)
+    fitted = pipeline.control_models(data, fast=True, names=["oracle", "linearization"], params=NMP)
+    assert fitted["oracle"].params == NMP
+    # the linearisation is NMP's, at P+: its DC gain is the plant's there
+    lin = plant.linearize(plant.steady_state(plant.P_PLUS.v, NMP), plant.P_PLUS.v, NMP, dt=0.2)
+    np.testing.assert_allclose(fitted["linearization"].lin.A, lin.A, rtol=1e-9)
+    h = fitted["oracle"].casadi_step(plant.steady_state(plant.P_PLUS.v, NMP), plant.P_PLUS.v)
+    np.testing.assert_allclose(np.asarray(h).ravel(), plant.steady_state(plant.P_PLUS.v, NMP), atol=1e-6)
+    setup = pipeline.Setup(protocol="holdout", filter="ekf")
+    with pytest.raises(ValueError, match="params"):
+        pipeline.control_models(data, setup=setup, fast=True, names=["oracle"], params=NMP)
+    with pytest.raises(ValueError, match="params"):
+        pipeline.control_data("nonminimum")

@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from quadtank import references
+from quadtank import plant, references
 
 
 # ----- references ---------------------------------------------------------------
@@ -33,3 +33,12 @@ def test_references_are_checked():
         references.evaluate(lambda t: np.zeros((len(t), 3)), np.arange(4.0))
     with pytest.raises(ValueError, match="finite"):
         references.evaluate(lambda t: np.full((len(t), 2), np.nan), np.arange(4.0))
+
+
+def test_the_long_steps_hold_the_cascade_set_points_600_s_each_and_are_reachable_on_both_plants():
+    assert references.scenario("long_steps") is references.long_steps
+    assert references.long_steps.levels == references.step_cascade.levels and references.long_steps.hold == 600.0
+    np.testing.assert_array_equal(references.long_steps(np.array([599.9, 600.0])), [[12.0, 16.0], [15.0, 14.0]])
+    for levels in references.long_steps.levels:
+        v = plant.voltages_for_levels(*levels, plant.NON_MINIMUM_PHASE)
+        assert np.all((v > 1.0) & (v < 5.0))

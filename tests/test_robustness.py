@@ -98,3 +98,30 @@ def test_the_formulations_pair_each_nmpc_with_its_estimator():
     assert (paper.config.offset_free, paper.estimator) == (False, "ekf")
     assert (free.config.offset_free, free.estimator) == (True, "ekf_disturbance")
     assert dataclasses.replace(free.config, offset_free=False) == paper.config
+
+
+def test_the_nonminimum_phase_study_runs_both_formulations_and_resumes(tmp_path):
+    from quadtank import models, report
+
+    fitted = {"oracle": models.PlantModel(plant.NON_MINIMUM_PHASE, dt=0.2, substeps=4)}
+    loop = robustness.nonminimum_loop(1200.0)
+    np.testing.assert_allclose(loop.h0, plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE))
+    study = robustness.nonminimum_study(fitted, ("oracle", "dpid"), seeds=range(2), loop=loop, n_jobs=1, progress=False)
+    assert study["ran"] == 8 and study["reused"] == 0
+    free, paper = (study["runs"][f]["nonminimum"] for f in ("offset_free", "paper"))
+    # the paper's NMPC runs into an input corner; the offset-free one with the steady-state term settles
+    assert min(paper["oracle"]["offset"]) > 1.0 > 0.1 > max(free["oracle"]["offset"])
+    assert max(free["dpid"]["offset"]) < 0.2  # the crossed DPID
+    assert sum(free["oracle"]["failures"]) == 0
+    again = robustness.nonminimum_study(fitted, ("oracle", "dpid"), seeds=range(2), loop=loop, n_jobs=1, progress=False)
+    assert (again["ran"], again["reused"]) == (0, 8)
+    table = report.nonminimum_table(study)
+    assert list(table["Formulation"]) == [f.label for f in robustness.NONMINIMUM_FORMULATIONS]
+    horizons = robustness.horizon_study(fitted, "oracle", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop,
+                                        progress=False)
+    assert horizons["steady"]["offset"] == pytest.approx(np.asarray(free["oracle"]["offset"])[0])
+    assert list(report.horizon_table(horizons)["NMPC"]) == ["steady"]
+    with pytest.raises(ValueError, match="controller"):
+        robustness.horizon_study(fitted, "pinn", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop)
+    with pytest.raises(ValueError, match="loop"):
+        robustness.nonminimum_study(fitted, ("oracle",), loop=robustness.nonminimum_loop(300.0))

@@ -16,7 +16,7 @@ if not (MAIN and STUDENT):
     pytest.skip("QUADTANK_HTML and QUADTANK_STUDENT_HTML must point at the two builds", allow_module_level=True)
 
 PAGES = ["book/theory.html", "book/identification.html", "book/nmpc.html", "book/statistics.html", "book/robustness.html",
-         "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html"]
+         "book/nonminimum.html", "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html"]
 SOLUTION = re.compile(r'<div[^>]*class="[^"]*\bsolution\b')
 EXERCISE = re.compile(r'<div[^>]*class="[^"]*\bexercise\b')
 
