@@ -183,12 +183,12 @@ def _nominal(args):
 
 def _loop(args, estimator: str):
     """Closed-loop settings: the duration, the estimator, and the setting's operating point as the start."""
-    from . import plant, simulator
+    from . import plant, robustness, simulator
 
-    nominal, point = plant.setting(getattr(args, "plant", "minimum"))
-    start = {} if plant.is_minimum_phase(nominal) else \
-        {"h0": tuple(float(x) for x in plant.steady_state(point.v, nominal)), "u0": point.v}
-    return simulator.LoopConfig(estimator=estimator, duration=_duration(args, simulator), **start)
+    duration = _duration(args, simulator)
+    if plant.is_minimum_phase(_nominal(args)):
+        return simulator.LoopConfig(estimator=estimator, duration=duration)
+    return robustness.nonminimum_loop(duration, estimator=estimator)  # at rest at P+'s voltages
 
 
 def _config(args, **extra):
