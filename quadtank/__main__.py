@@ -58,8 +58,11 @@ def _setup(args):
     params, point = plant.setting(getattr(args, "plant", "minimum"))
     config = dataset.ExcitationConfig.fast(seed=args.seed) if args.fast else dataset.ExcitationConfig(seed=args.seed)
     config = replace(config, h0=point.h)
-    setup = identification.Setup(protocol=getattr(args, "protocol", "holdout"), filter=args.filter, params=params,
-                                 linearization_voltage=point.v)
+    koopman = identification.TABLE_II if getattr(args, "koopman", "default") == "table2" else identification.DEFAULT_KOOPMAN
+    net = identification.Setup().pinn if getattr(args, "pinn", "default") == "table2" else identification.Setup.defaults().pinn
+    setup = identification.Setup.defaults(getattr(args, "protocol", "holdout"), params=params, linearization_voltage=point.v,
+                                          filter=args.filter or identification.DEFAULT_FILTER, koopman=koopman, pinn=net,
+                                          stability=getattr(args, "stability", "enforce"))
     return dataset.generate(config, params), (setup.fast() if args.fast else setup)
 
 
@@ -73,7 +76,7 @@ def _diverged(headline: dict, spectra: dict) -> dict:
         reason = f"the free run left the finite range on {', '.join(bad)}"
         if name == "bilinear_koopman" and spectra.get("worst_spectral_radius", 0.0) >= 1.0:
             reason += (f": the lifted operator is unstable (spectral radius up to {spectra['worst_spectral_radius']:.4f} "
-                       "over the input box); try --koopman-trials or --filter ekf")
+                       "over the input box); --stability enforce, the default outside --fast, replaces it by a stable one")
         out[name] = reason
     return out
 
@@ -90,9 +93,10 @@ def _identify(args) -> int:
 
         # the study scores candidates on 2000-2500 s after fitting on 0-2000 s, whatever the protocol
         study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, storage=args.storage,
-                                    progress=None)
+                                    progress=None, space="dictionary")
         setup = replace(setup, koopman=tuning.koopman_config(study))
-    ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=None)
+    ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=None,
+                                      with_pinn=not args.no_pinn)
     res = identification.evaluate(ident, data)
     keep = ("rmse", "mae", "nrmse", "vaf")
     pick = lambda table: {m: {t: {k: s[k] for k in keep} for t, s in tanks.items()} for m, tanks in table.items()}  # noqa: E731
@@ -101,9 +105,12 @@ def _identify(args) -> int:
         "protocol": setup.protocol, "plant": args.plant, "seed": args.seed, "filter": setup.filter, "fast": bool(args.fast),
         "dt_s": ident.models["bilinear_koopman"].dt,
         "n_observables": ident.models["bilinear_koopman"].n_state,
-        "koopman": asdict(setup.koopman),
+        "koopman": asdict(ident.setup.koopman),
+        "pinn": asdict(setup.pinn),
         "spectral_radius": spectra["spectral_radius"],
         "worst_spectral_radius": spectra["worst_spectral_radius"],
+        "stability": {"mode": setup.stability, "action": ident.stability["action"],
+                      "requested_worst_spectral_radius": ident.stability["requested"]},
         "models": pick(res["headline"]),
         "headline_depth": res["headline_depth"],
         "depths": {d: pick(table) for d, table in res["depths"].items()},
@@ -113,8 +120,10 @@ def _identify(args) -> int:
     if args.json:
         print(json.dumps(_finite(out)))
     else:
-        print(f"protocol {setup.protocol}, filter {setup.filter}, seed {args.seed}, n_obs {out['n_observables']}, "
-              f"rho(A) {out['spectral_radius']:.5f}, worst rho {out['worst_spectral_radius']:.5f}")
+        print(f"protocol {setup.protocol}, filter {setup.filter}, seed {args.seed}, Koopman {ident.setup.koopman.describe()}, "
+              f"n_obs {out['n_observables']}, rho(A) {out['spectral_radius']:.5f}, worst rho {out['worst_spectral_radius']:.5f}"
+              + ("" if ident.stability["action"] == "kept" else
+                 f" (the settings asked for reached {ident.stability['requested']:.5f}: {ident.stability['action']})"))
         for name, tanks in out["models"].items():
             cells = "  ".join(f"{t} {s['rmse']:.4f} cm {s['vaf']:7.2f} %" for t, s in tanks.items())
             print(f"{name:17s} [{out['headline_depth'][name]}]  {cells}")
@@ -127,10 +136,10 @@ def _tune(args) -> int:
 
     check_jobs(args.jobs, "jobs")
     data, setup = _setup(args)
-    h_est = identification.estimate(data, setup.filter)
+    h_est = identification.estimate(data, setup.filter, setup.params)
     if args.model == "koopman":
         study = tuning.tune_koopman(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                    seed=args.seed, n_jobs=args.jobs, progress=None)
+                                    seed=args.seed, n_jobs=args.jobs, progress=None, space=args.space)
     else:
         kw = dict(adam_epochs=40, lbfgs_iterations=10) if args.fast else {}
         study = tuning.tune_pinn(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
@@ -370,8 +379,9 @@ def main(argv=None) -> int:
 
     def common(p):
         p.add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed, help="dataset seed (default 100)")
-        p.add_argument("--filter", choices=("random_walk", "rts", "ekf", "none"), default="random_walk",
-                       help="level estimates the models are fitted on (default: the paper's random-walk filter)")
+        p.add_argument("--filter", choices=("random_walk", "rts", "ekf", "none"), default=None,
+                       help="level estimates the models are fitted on (default: rts, the random-walk RTS smoother; "
+                            "random_walk is the paper's filter)")
         p.add_argument("--plant", choices=("minimum", "nonminimum"), default="minimum",
                        help="the setting whose record is generated and identified: Table I's minimum-phase plant from "
                             "P- (default) or Johansson's non-minimum-phase one from P+")
@@ -382,14 +392,29 @@ def main(argv=None) -> int:
     p.add_argument("--protocol", choices=("paper", "holdout"), default="paper",
                    help="paper: fit on the whole record, as the paper's code; holdout: fit on 0-2500 s, score after")
     p.add_argument("--no-cache", action="store_true", help="retrain the PINN even if a cached one exists")
+    p.add_argument("--no-pinn", action="store_true",
+                   help="fit and score every model but the PINN (whose full training takes about 5 minutes)")
+    p.add_argument("--koopman", choices=("default", "table2"), default="default",
+                   help="Koopman settings: default (h and sqrt|h|, no RBF) or table2 (the paper's 24 observables "
+                        "and 8 RBFs)")
+    p.add_argument("--pinn", choices=("default", "table2"), default="default",
+                   help="PINN: default (scaled to the operating box, unclipped, physics residual on 20 000 "
+                        "collocation points over it) or table2 (the paper's: scaled to the data and clipped to it)")
+    p.add_argument("--stability", choices=("enforce", "off"), default="enforce",
+                   help="enforce (default): a bilinear model unstable over the input box is replaced by a stable "
+                        "one and the JSON says so; off: keep it, as the paper did")
     p.add_argument("--koopman-trials", type=int, default=0, metavar="N",
-                   help="tune the Koopman settings with an N-trial Optuna study first (default 0: Table II)")
+                   help="choose the Koopman settings (dictionary included) with an N-trial Optuna study inside "
+                        "the training window first (default 0: --koopman)")
     p.add_argument("--storage", default=None, help="Optuna storage URL of that study (default: SQLite in the cache)")
     common(p)
     p.set_defaults(func=_identify)
 
     p = sub.add_parser("tune", help="run or resume an Optuna study")
     p.add_argument("--model", choices=("koopman", "pinn"), required=True, help="which settings to tune")
+    p.add_argument("--space", choices=("dictionary", "paper"), default="dictionary",
+                   help="Koopman search space: dictionary (default: the observables too, stable candidates first) "
+                        "or paper (RBFs, bandwidth and penalty on Table II's observables)")
     p.add_argument("--trials", type=int, default=40, help="completed trials the study should hold")
     p.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite in the cache folder)")
     p.add_argument("--study-name", default=None,

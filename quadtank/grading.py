@@ -146,7 +146,8 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
                "vaf": {t: s["vaf"] for t, s in score.items()}, "rmse": {t: s["rmse"] for t, s in score.items()}}
     if not np.isfinite(worst):
         return Grade(False, ["The free run diverged: check the spectral radius of A + u1 B1 + u2 B2 "
-                             "(koopman.worst_spectral_radius) and add ridge regularisation."], figures)
+                             "(koopman.worst_spectral_radius); fewer observables (h and sqrt|h| alone are stable here) "
+                             "help more than a larger ridge penalty."], figures)
     cells = ", ".join(f"{t} {s['vaf']:.2f} %" for t, s in score.items())
     msgs.append(f"Your dictionary ({dictionary.size} observables): hold-out free-run VAF {cells}.")
     msgs.append(f"Worst tank: {worst:.2f} % against the default's {base_worst:.2f} % and the target {target_vaf:.0f} %.")

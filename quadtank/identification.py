@@ -20,6 +20,19 @@ Protocols
     ``"holdout"`` fits on 0-2500 s only and scores every model's free run
     over 2500-5000 s, out of sample.
 
+Defaults
+    ``Setup()`` is the paper's setting: random-walk filter, Table II's
+    dictionary (:data:`TABLE_II`), unstable models kept. :meth:`Setup.defaults`
+    is the package's, what ``quadtank identify`` runs with no options: the
+    RTS smoother (:data:`DEFAULT_FILTER`), :math:`h` and :math:`\sqrt{|h|}`
+    without RBFs (:data:`DEFAULT_KOOPMAN`, the pick of
+    ``tuning.tune_koopman(space="dictionary")`` inside the training window),
+    the collocation PINN (:data:`quadtank.pinn.COLLOCATION`) and
+    ``stability="enforce"``: a bilinear model whose worst spectral radius
+    over the input box [0, 6]^2 is one or more is replaced by the default one
+    (and refused if that is unstable too). The book's controllers use their
+    own setting (:func:`quadtank.pipeline.control_setup`).
+
 Models that take time to train (the PINN) are cached on disk, keyed by a
 hash of their data and settings (:mod:`quadtank.cache`).
 
@@ -35,14 +48,17 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from . import cache, dataset, estimation, evaluation, koopman, models, pinn, plant
-from ._checks import content_hash, non_negative, non_negative_int, positive, positive_int
+from ._checks import content_hash, non_negative, non_negative_int, positive
 from .controllers import MODEL_NAMES
 
-__all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "MODEL_NAMES",
-           "estimate", "fit_models", "evaluate", "identify", "spectra", "HORIZON_STEPS"]
+__all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "STABILITY", "MODEL_NAMES", "TABLE_II",
+           "DEFAULT_KOOPMAN", "DEFAULT_FILTER", "estimate", "fit_models", "evaluate", "identify", "spectra", "HORIZON_STEPS"]
 
 PROTOCOLS = ("paper", "holdout")
 FILTERS = ("random_walk", "rts", "ekf", "none")
+#: What :func:`fit_models` does about a bilinear model whose worst spectral radius over the input box is >= 1:
+#: ``"off"`` keeps it (the paper), ``"enforce"`` falls back to :data:`DEFAULT_KOOPMAN` and refuses an unstable one.
+STABILITY = ("off", "enforce")
 HORIZON_STEPS = 25  # NMPC prediction horizon N_p (Table IV) [-]
 
 
@@ -55,9 +71,12 @@ class KoopmanConfig:
     alpha: float = koopman.PAPER_ALPHA  # ridge penalty of the dynamics [-]
     alpha_out: float | None = None  # ridge penalty of C; None means alpha [-]
     centres_seed: int = 0  # seed of the k-means centre selection [-]
+    families: str = "paper"  # elementwise observables: "paper" (Section IV-A) or "torricelli" (h and sqrt|h|)
 
     def __post_init__(self):
-        positive_int(self.m, "m")
+        non_negative_int(self.m, "m")
+        if self.families not in koopman.FAMILY_SETS:
+            raise ValueError(f"families must be one of {sorted(koopman.FAMILY_SETS)}, got {self.families!r}")
         positive(self.sigma, "sigma")
         non_negative(self.alpha, "alpha")
         if self.alpha_out is not None:
@@ -65,7 +84,7 @@ class KoopmanConfig:
         non_negative_int(self.centres_seed, "centres_seed")
 
     def dictionary(self, h_train) -> koopman.Dictionary:
-        """The paper's dictionary with these settings and k-means centres from ``h_train``.
+        """The dictionary of these settings, with k-means centres from ``h_train``.
 
         Parameters
         ----------
@@ -77,7 +96,27 @@ class KoopmanConfig:
         Dictionary
             The lifting.
         """
-        return koopman.paper_dictionary(h_train, self.m, self.sigma, self.centres_seed)
+        return koopman.family_dictionary(self.families, h_train, self.m, self.sigma, self.centres_seed)
+
+    def describe(self) -> str:
+        """A short label, e.g. ``"paper + 8 RBF (σ = 20.0), α = 8.8e-07"`` or ``"torricelli, α = 1.0e-08"``.
+
+        Returns
+        -------
+        str
+            The label.
+        """
+        rbf = f" + {self.m} RBF (σ = {self.sigma:.1f})" if self.m else ""
+        return f"{self.families}{rbf}, α = {self.alpha:.1e}"
+
+
+#: Table II's Koopman settings: the paper's 24 elementwise observables and 8 RBFs (sigma = 20, alpha = 8.8e-7).
+TABLE_II = KoopmanConfig()
+#: The default Koopman settings of :meth:`Setup.defaults`: h and sqrt|h| only, no RBF, chosen by the
+#: Optuna study over dictionaries inside the training window of the paper's record (identification chapter).
+DEFAULT_KOOPMAN = KoopmanConfig(m=0, alpha=1e-8, families="torricelli")
+#: The default level estimates of :meth:`Setup.defaults`: the random-walk RTS smoother (offline, model-free).
+DEFAULT_FILTER = "rts"
 
 
 @dataclass(frozen=True)
@@ -91,24 +130,60 @@ class Setup:
     pinn: pinn.PINNConfig = field(default_factory=pinn.PINNConfig)
     linearization_voltage: tuple = (3.0, 3.0)  # equilibrium input of the linearisation [V]
     params: plant.QuadTankParams = plant.MINIMUM_PHASE
+    stability: str = "off"  # a bilinear model unstable over the input box: "off" keeps it, "enforce" replaces it
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.filter not in FILTERS:
             raise ValueError(f"filter must be one of {FILTERS}, got {self.filter!r}")
+        if self.stability not in STABILITY:
+            raise ValueError(f"stability must be one of {STABILITY}, got {self.stability!r}")
+        if not isinstance(self.koopman, KoopmanConfig):
+            raise ValueError(f"koopman must be a KoopmanConfig, got {type(self.koopman).__name__}")
         dataset.check_stride(self.stride)
 
-    def fast(self) -> Setup:
-        """The same setup with the PINN's short test schedule.
+    @classmethod
+    def defaults(cls, protocol: str = "holdout", **overrides) -> Setup:
+        """The package's default identification: RTS estimates, :data:`DEFAULT_KOOPMAN`, the collocation PINN, stability enforced.
+
+        ``Setup()`` itself is the paper's setting (random-walk filter, Table II,
+        the PINN scaled to its data and clipped); this is what
+        ``quadtank identify`` runs with no options. The PINN is
+        :data:`quadtank.pinn.COLLOCATION`: scaled to the operating box, not
+        clipped, with the physics residual on collocation points over the box.
+
+        Parameters
+        ----------
+        protocol : {"holdout", "paper"}
+            Where the models are fitted and scored.
+        **overrides
+            Further fields to set.
 
         Returns
         -------
         Setup
-            A copy with at most 150 Adam epochs and 50 L-BFGS iterations.
+            The setting.
         """
-        return replace(self, pinn=replace(self.pinn, adam_epochs=min(self.pinn.adam_epochs, 150),
-                                          lbfgs_iterations=min(self.pinn.lbfgs_iterations, 50)))
+        return cls(**{"protocol": protocol, "filter": DEFAULT_FILTER, "koopman": DEFAULT_KOOPMAN,
+                      "pinn": pinn.COLLOCATION, "stability": "enforce", **overrides})
+
+    def fast(self) -> Setup:
+        """The same setup with the PINN's short test schedule.
+
+        The short test record cannot pin a bilinear model down over the whole
+        input box, so the copy keeps whatever model it fits
+        (``stability="off"``); its spectral radii are still reported.
+
+        Returns
+        -------
+        Setup
+            A copy with at most 150 Adam epochs, 50 L-BFGS iterations and
+            2000 collocation points.
+        """
+        net = replace(self.pinn, adam_epochs=min(self.pinn.adam_epochs, 150),
+                      lbfgs_iterations=min(self.pinn.lbfgs_iterations, 50), collocation=min(self.pinn.collocation, 2000))
+        return replace(self, stability="off", pinn=net)
 
 
 def estimate(data: dataset.IdentificationData, method: str = "random_walk",
@@ -163,6 +238,7 @@ class Identified:
     fit_stop: float  # end of the fitting window [s]
     score_start: float  # start of the scored window [s]
     timings: dict  # fit/training wall-clock times [s]
+    stability: dict = field(default_factory=dict)  # the stability check of the bilinear model (see fit_models)
 
 
 def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=None, use_cache: bool = True,
@@ -188,7 +264,14 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     Returns
     -------
     Identified
-        The models with their estimates and windows.
+        The models with their estimates and windows. Its ``stability`` holds the
+        worst spectral radius over the input box [0, 6]^2 of the bilinear model
+        as asked for (``"requested"``) and as used (``"worst_spectral_radius"``),
+        the settings used (``"koopman"``) and the ``"action"``: ``"kept"`` or
+        ``"fallback"`` (:data:`DEFAULT_KOOPMAN` instead of an unstable model).
+        With ``setup.stability == "enforce"`` the result's ``setup.koopman`` is
+        the settings used, and a record on which the default settings are
+        unstable too is refused (``ValueError``).
     """
     if h_est is None:
         h_est = estimate(data, setup.filter, setup.params)
@@ -201,13 +284,11 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     timings = {}
 
     start = time.perf_counter()
-    dictionary = setup.koopman.dictionary(h_fit)
-    bilinear = koopman.fit_bilinear(h_fit, u_fit, dictionary, setup.koopman.alpha, setup.koopman.alpha_out,
-                                    data.dt, setup.stride)
+    bilinear, config, stability = _bilinear(h_fit, u_fit, data.dt, setup)
+    setup = replace(setup, koopman=config)
     timings["bilinear_koopman"] = time.perf_counter() - start
     start = time.perf_counter()
-    linear = koopman.fit_linear(h_fit, u_fit, dictionary, setup.koopman.alpha, setup.koopman.alpha_out,
-                                data.dt, setup.stride)
+    linear = koopman.fit_linear(h_fit, u_fit, bilinear.dictionary, config.alpha, config.alpha_out, data.dt, setup.stride)
     timings["linear_koopman"] = time.perf_counter() - start
 
     period = data.dt * setup.stride
@@ -227,7 +308,30 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
                 pinn.save(net, cache.entry("pinn", key, ".pt"))
         timings["pinn"] = time.perf_counter() - start
         fitted["pinn"] = net
-    return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings)
+    return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings, stability)
+
+
+
+
+def _bilinear(h_fit, u_fit, dt: float, setup: Setup):
+    """The bilinear model of ``setup``, its settings and the stability record (see :func:`fit_models`)."""
+    def fit(cfg):
+        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, dt, setup.stride)
+        return model, koopman.worst_spectral_radius(model)[0]
+
+    model, worst = fit(setup.koopman)
+    record = {"requested": worst, "worst_spectral_radius": worst, "koopman": asdict(setup.koopman), "action": "kept"}
+    if setup.stability == "off" or worst < 1.0:
+        return model, setup.koopman, record
+    if setup.koopman != DEFAULT_KOOPMAN:
+        model, worst = fit(DEFAULT_KOOPMAN)
+        if worst < 1.0:
+            record.update(worst_spectral_radius=worst, koopman=asdict(DEFAULT_KOOPMAN), action="fallback")
+            return model, DEFAULT_KOOPMAN, record
+    # a larger ridge penalty is no remedy here: on RMS-scaled regressors it does not shrink the radius below one
+    raise ValueError(f"koopman: no stable bilinear model on this record (worst spectral radius {record['requested']:.4f} "
+                     f"over the input box with the settings asked for, {worst:.4f} with the default ones); "
+                     "use stability='off' to keep an unstable one")
 
 
 def _cached_pinn(key: str):

@@ -62,6 +62,8 @@ __all__ = [
     "Dictionary",
     "PAPER_FAMILIES",
     "paper_dictionary",
+    "FAMILY_SETS",
+    "family_dictionary",
     "kmeans_centres",
     "ridge",
     "BilinearKoopman",
@@ -352,6 +354,14 @@ PAPER_FAMILIES = (
     Elementwise("abs", lambda h, lib: lib.fabs(h)),
 )
 
+#: Named sets of elementwise families a dictionary starts from (RBFs are added on top):
+#: ``"paper"`` is Section IV-A's six; ``"torricelli"`` keeps :math:`h` and :math:`\sqrt{|h|}`,
+#: the two terms of the tank's mass balance (Torricelli's outflow goes as :math:`\sqrt{h}`).
+FAMILY_SETS = {
+    "paper": PAPER_FAMILIES,
+    "torricelli": PAPER_FAMILIES[:2],
+}
+
 
 class Dictionary:
     """A lifting :math:`\\psi`: the concatenation of observable families.
@@ -467,10 +477,28 @@ def paper_dictionary(h_train, m: int = PAPER_M, sigma: float = PAPER_SIGMA, seed
 
     Parameters
     ----------
+    h_train, m, sigma, seed
+        As for :func:`family_dictionary`; ``m`` is at least 1 here.
+
+    Returns
+    -------
+    Dictionary
+        The 24 elementwise observables and ``m`` RBFs.
+    """
+    return family_dictionary("paper", h_train, positive_int(m, "m"), sigma, seed)
+
+
+def family_dictionary(families: str, h_train, m: int = 0, sigma: float = PAPER_SIGMA, seed: int = 0) -> Dictionary:
+    """A named set of elementwise families (:data:`FAMILY_SETS`) plus ``m`` k-means RBFs.
+
+    Parameters
+    ----------
+    families : str
+        A key of :data:`FAMILY_SETS`.
     h_train : array_like, shape (n, 4)
-        Training levels [cm].
+        Training levels [cm] (for the RBF centres).
     m : int
-        Number of RBF centres.
+        Number of RBF centres; 0 for none.
     sigma : float
         RBF bandwidth [cm^2].
     seed : int
@@ -479,9 +507,23 @@ def paper_dictionary(h_train, m: int = PAPER_M, sigma: float = PAPER_SIGMA, seed
     Returns
     -------
     Dictionary
-        The 24 elementwise observables and ``m`` RBFs.
+        The lifting.
+
+    Examples
+    --------
+    >>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
+    >>> family_dictionary("torricelli", h).labels[4:6]
+    ['sqrt_abs(h1)', 'sqrt_abs(h2)']
+    >>> family_dictionary("torricelli", h).size, family_dictionary("paper", h, m=8).size
+    (8, 32)
     """
-    return Dictionary(PAPER_FAMILIES + (RBF(kmeans_centres(h_train, m, seed), sigma),))
+    if families not in FAMILY_SETS:
+        raise ValueError(f"families must be one of {sorted(FAMILY_SETS)}, got {families!r}")
+    m = int(m)
+    if m < 0:
+        raise ValueError(f"m must be a non-negative integer, got {m}")
+    extra = (RBF(kmeans_centres(h_train, m, seed), sigma),) if m else ()
+    return Dictionary(FAMILY_SETS[families] + extra)
 
 
 def ridge(X, Y, alpha: float) -> tuple[np.ndarray, np.ndarray]:

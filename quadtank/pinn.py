@@ -39,8 +39,19 @@ improvements: L-BFGS's line search then fails after a few iterations.
 which pays off on large records on CPUs with bfloat16 matrix units; L-BFGS
 stays in float32, because with bfloat16 gradients its line search gives up
 just as early. The trained weights are exported to float64 numpy arrays;
-:class:`PINN` evaluates them in numpy and as a CasADi expression, and clips
-its predictions to the training range.
+:class:`PINN` evaluates them in numpy and as a CasADi expression.
+
+Scaling and collocation
+    ``scaling="data"`` (the paper's, the default) scales by the training
+    extrema and clips predictions to them, so the network cannot follow a
+    level beyond the largest one it was trained on. ``scaling="box"``
+    scales by an operating box instead (each level from 0 to ``box_margin``
+    times its largest training value, inputs :data:`U_BOX`) and does not
+    clip. ``collocation=N`` adds ``N`` points
+    drawn uniformly over that box (seeded by ``seed``) on which only the
+    physics residual is evaluated: the data term stays where there is data,
+    and the mass balance constrains the network where there is none.
+    :data:`COLLOCATION` is that setting.
 """
 
 from __future__ import annotations
@@ -68,7 +79,7 @@ from ._checks import (
 from .models import Model, check_state
 
 __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
-           "RESIDUALS", "PRECISIONS"]
+           "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION"]
 
 
 def _torch():
@@ -82,6 +93,9 @@ def _torch():
 
 RESIDUALS = ("rk4", "euler")
 PRECISIONS = ("float32", "bfloat16")
+SCALINGS = ("data", "box")
+#: The operating box's inputs [V] (the NMPC's bounds).
+U_BOX = (0.0, 6.0)
 
 
 @dataclass(frozen=True)
@@ -99,6 +113,9 @@ class PINNConfig:
     residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
     seed: int = 0  # seed of the weight initialisation [-]
     precision: str = "float32"  # arithmetic of the Adam epochs: "float32" or "bfloat16" (L-BFGS: float32) [-]
+    scaling: str = "data"  # "data": min-max of the training data, predictions clipped to it; "box": the operating box
+    collocation: int = 0  # physics-residual points drawn uniformly over the operating box (0: data points only) [-]
+    box_margin: float = 1.5  # top of the operating box per tank: this times its largest training level (bottom 0) [-]
 
     def __post_init__(self):
         for name in ("hidden_layers", "width"):
@@ -115,6 +132,16 @@ class PINNConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         non_negative_int(self.seed, "seed")
+        if self.scaling not in SCALINGS:
+            raise ValueError(f"scaling must be one of {SCALINGS}, got {self.scaling!r}")
+        non_negative_int(self.collocation, "collocation")
+        positive(self.box_margin, "box_margin")
+        if self.box_margin < 1.0:
+            raise ValueError(f"box_margin must be at least 1 (the box covers the data), got {self.box_margin}")
+        if self.collocation and self.w_phys == 0:
+            raise ValueError("collocation: collocation points need w_phys > 0")
+        if self.collocation and self.scaling != "box":
+            raise ValueError("collocation: collocation points cover the operating box and need scaling='box'")
 
     @classmethod
     def fast(cls, **overrides) -> PINNConfig:
@@ -131,6 +158,10 @@ class PINNConfig:
             The settings.
         """
         return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
+
+
+#: The collocation PINN: box scaling, no clipping, the physics residual on 20 000 points over the box.
+COLLOCATION = PINNConfig(scaling="box", collocation=20000)
 
 
 @dataclass
@@ -177,6 +208,9 @@ class PINN(Model):
         The settings it was trained with.
     history : TrainingHistory, optional
         Its training losses.
+    clip : bool
+        Clip predictions to ``[x_low, x_high]`` (the training range of a
+        ``scaling="data"`` network); a ``"box"`` network is not clipped.
     """
 
     name = "pinn"
@@ -185,7 +219,7 @@ class PINN(Model):
     casadi_graph = "MX"
 
     def __init__(self, weights, biases, x_low, x_high, u_low, u_high, kappa: float, dt: float,
-                 config: PINNConfig = PINNConfig(), history: TrainingHistory | None = None):
+                 config: PINNConfig = PINNConfig(), history: TrainingHistory | None = None, clip: bool = True):
         self.weights = [as_finite_array(w, "weights") for w in weights]
         self.biases = [as_finite_array(b, "biases") for b in biases]
         self.x_low = as_finite_array(x_low, "x_low", last=4)
@@ -200,6 +234,9 @@ class PINN(Model):
         self.dt = positive(dt, "dt")
         self.config = config
         self.history = history or TrainingHistory()
+        if not isinstance(clip, bool):
+            raise ValueError(f"clip must be a bool, got {clip!r}")
+        self.clip = clip
 
     def raw_step(self, z, u) -> np.ndarray:
         """Network prediction before clipping (numpy).
@@ -228,11 +265,12 @@ class PINN(Model):
         return self.x_low + (xs + self.kappa * a) * (self.x_high - self.x_low)
 
     def step(self, z, u):
-        """The network's prediction, clipped to the training range."""
-        return np.clip(self.raw_step(z, u), self.x_low, self.x_high)
+        """The network's prediction, clipped to the training range if ``clip``."""
+        x_next = self.raw_step(z, u)
+        return np.clip(x_next, self.x_low, self.x_high) if self.clip else x_next
 
     def casadi_step(self, z, u):
-        """Symbolic prediction, clipped to the training range."""
+        """Symbolic prediction, clipped to the training range if ``clip``."""
         xs = (z - self.x_low) / (self.x_high - self.x_low)
         us = (u - self.u_low) / (self.u_high - self.u_low)
         a = ca.vertcat(xs, us)
@@ -241,7 +279,7 @@ class PINN(Model):
             if i < len(self.weights) - 1:
                 a = a / (1 + ca.exp(-a))
         x_next = self.x_low + (xs + self.kappa * a) * (self.x_high - self.x_low)
-        return ca.fmin(ca.fmax(x_next, self.x_low), self.x_high)
+        return ca.fmin(ca.fmax(x_next, self.x_low), self.x_high) if self.clip else x_next
 
     @property
     def n_parameters(self) -> int:
@@ -373,23 +411,38 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
     x_grid = h[: m * stride + 1: stride]
     u_grid = dataset.block_average(u[: m * stride], stride)
     x0, uk, x1 = x_grid[:-1], u_grid, x_grid[1:]
-    x_low, x_high = x_grid.min(0), x_grid.max(0)
-    x_high = np.where(x_high > x_low, x_high, x_low + 1e-6)
-    u_low, u_high = uk.min(0), uk.max(0)
-    u_high = np.where(u_high > u_low, u_high, u_low + 1e-6)
+    box = config.scaling == "box"
+    if box:  # the operating box: levels from empty to box_margin times the largest in training, inputs U_BOX
+        x_low, x_high = np.zeros(4), config.box_margin * np.maximum(x_grid.max(0), 1e-3)
+        u_low, u_high = np.full(2, U_BOX[0]), np.full(2, U_BOX[1])
+    else:
+        x_low, x_high = x_grid.min(0), x_grid.max(0)
+        x_high = np.where(x_high > x_low, x_high, x_low + 1e-6)
+        u_low, u_high = uk.min(0), uk.max(0)
+        u_high = np.where(u_high > u_low, u_high, u_low + 1e-6)
     span = x_high - x_low
     inc = (x1 - x0) / span
     kappa = float(np.sqrt(np.mean(inc ** 2))) or 1.0
     phi = physics_target(torch.as_tensor(x0), torch.as_tensor(uk), period, params, config.residual).numpy()
+    if config.collocation:  # physics where there is no data: uniform over the box, seeded
+        rng = np.random.default_rng(config.seed)
+        xc = rng.uniform(x_low, x_high, (config.collocation, 4))
+        uc = rng.uniform(u_low, u_high, (config.collocation, 2))
+        phic = physics_target(torch.as_tensor(xc), torch.as_tensor(uc), period, params, config.residual).numpy()
+        x_phys, u_phys, phi_phys = np.vstack([x0, xc]), np.vstack([uk, uc]), np.vstack([phi, phic])
+    else:
+        x_phys, u_phys, phi_phys = x0, uk, phi
+    n_data = x0.shape[0]
 
     dtype = torch.float32
     to = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype)  # noqa: E731
-    inputs = to(np.hstack([(x0 - x_low) / span, (uk - u_low) / (u_high - u_low)]))
+    # the data points first, then the collocation points: one forward pass serves both terms
+    inputs = to(np.hstack([(x_phys - x_low) / span, (u_phys - u_low) / (u_high - u_low)]))
     # the network runs in float32; the residuals and the loss sums in float64
     wide = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
-    xs0 = wide((x0 - x_low) / span)
+    xs0 = wide((x_phys - x_low) / span)
     y_data = wide((x1 - x_low) / span)
-    y_phys = wide((phi - x_low) / span)
+    y_phys = wide((phi_phys - x_low) / span)
     k = float(kappa)
 
     with torch.random.fork_rng(devices=[]):
@@ -402,7 +455,7 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
             out = net(inputs)
         pred = xs0 + k * out.double()
-        l_data = torch.mean(((pred - y_data) / k) ** 2)
+        l_data = torch.mean(((pred[:n_data] - y_data) / k) ** 2)
         l_phys = torch.mean(((pred - y_phys) / k) ** 2)
         l_ic = torch.mean(((pred[:1] - y_data[:1]) / k) ** 2)
         total = config.w_data * l_data + config.w_phys * l_phys + config.w_ic * l_ic
@@ -448,7 +501,7 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
     linears = [mod for mod in net if isinstance(mod, torch.nn.Linear)]
     weights = [mod.weight.detach().double().numpy().copy() for mod in linears]
     biases = [mod.bias.detach().double().numpy().copy() for mod in linears]
-    return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history)
+    return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history, clip=not box)
 
 
 def save(model: PINN, path) -> None:
@@ -471,6 +524,7 @@ def save(model: PINN, path) -> None:
         "kappa": model.kappa, "dt": model.dt,
         "config": asdict(model.config),
         "history": json.dumps(model.history.as_dict()),
+        "clip": bool(model.clip),
     }
     with atomic_write(path) as fh:
         torch.save(payload, fh)
@@ -502,5 +556,6 @@ def load(path) -> PINN:
     n = lambda t: t.numpy()  # noqa: E731
     return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]],
                 n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),
-                payload["kappa"], payload["dt"], PINNConfig(**payload["config"]), history)
+                payload["kappa"], payload["dt"], PINNConfig(**payload["config"]), history,
+                clip=bool(payload.get("clip", True)))
 

@@ -35,6 +35,7 @@ from .controllers import short_label
 __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "worst_vaf", "tanks_at_or_below_paper",
            "refit_bilinear", "estimate_errors", "dictionary_facts", "spectra_findings", "with_tuned",
            "table_iii", "table_iii_findings", "depth_table", "depth_findings", "depth_curves", "study_findings",
+           "default_findings", "default_table", "collocation_findings", "collocation_table",
            "identification_checks", "nmpc_settings_findings", "horizon_errors", "dpid_findings", "table_v_seed0",
            "table_v_seed0_findings", "converged_findings", "estimator_table", "estimator_findings",
            "horizon_findings", "batch_findings", "table_v", "table_v_findings", "claims",
@@ -317,8 +318,9 @@ def spectra_findings(runs: dict) -> dict:
         out[f"worst-{key}"] = sp["worst_spectral_radius"]
         out[f"worst-u-{key}"] = "({:.2f}, {:.2f})".format(*sp["worst_input"])
         out[f"fit-s-{key}"] = ident.timings["bilinear_koopman"]
-        h = ident.models["pinn"].history  # training time as measured when it was trained (it may be cached)
-        out[f"pinn-s-{key}"] = h.adam_seconds + h.lbfgs_seconds
+        if "pinn" in ident.models:
+            h = ident.models["pinn"].history  # training time as measured when it was trained (it may be cached)
+            out[f"pinn-s-{key}"] = h.adam_seconds + h.lbfgs_seconds
         out[f"zero-eigs-{key}"] = int(np.sum(np.abs(np.linalg.eigvals(bk.A)) < 1e-6))
     net = runs["ekf"][0].models["pinn"]
     out["pinn-params"] = net.n_parameters
@@ -351,7 +353,10 @@ def with_tuned(res: dict, tuned: dict, part: str = "headline") -> dict:
     return {name: merged[name] for name in order if name in merged}
 
 
-_ROW = {"bilinear_koopman": "Bilinear Koopman (Table II)", "bilinear_tuned": "Bilinear Koopman (tuned)"}
+_ROW = {"bilinear_koopman": "Bilinear Koopman (Table II)", "bilinear_tuned": "Bilinear Koopman (tuned)",
+        "bilinear_default": "Bilinear Koopman (default)"}
+#: Rows of the paper's Table III a row of ours is compared with, where the names differ.
+_PAPER_ROW = {"bilinear_default": "bilinear_koopman"}
 
 
 def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
@@ -360,7 +365,8 @@ def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
     Parameters
     ----------
     columns : dict
-        ``{column label: {model: {tank: scores}}}`` (see :func:`with_tuned`).
+        ``{column label: {model: {tank: scores}}}`` (see :func:`with_tuned`);
+        a model missing from a column shows "–" there.
     paper : bool
         Add the paper's values.
 
@@ -369,17 +375,17 @@ def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
     pandas.DataFrame
         Formatted cells.
     """
-    names = list(next(iter(columns.values())))
+    names = list(dict.fromkeys(name for table in columns.values() for name in table))
     rows = []
     for name in names:
         for i, tank in enumerate(TANKS):
             row = {"Model": (_ROW.get(name) or short_label(name)) if i == 0 else "", "Tank": f"$h_{i + 1}$"}
             for label, table in columns.items():
-                s = table[name][tank]
-                row[f"RMSE, {label}"] = cell(s["rmse"], 4)
-                row[f"VAF, {label}"] = cell(s["vaf"], 2)
+                s = table[name][tank] if name in table else None  # a model not fitted for this column
+                row[f"RMSE, {label}"] = cell(s["rmse"], 4) if s else "–"
+                row[f"VAF, {label}"] = cell(s["vaf"], 2) if s else "–"
             if paper:
-                ref = pipeline.PAPER_TABLE_III.get(name)
+                ref = pipeline.PAPER_TABLE_III.get(_PAPER_ROW.get(name, name))
                 row["paper RMSE"] = f"{ref['rmse'][i]:.4f}" if ref else "–"
                 row["paper VAF"] = f"{ref['vaf'][i]:.2f}" if ref else "–"
             rows.append(row)
@@ -438,7 +444,8 @@ def depth_table(columns: dict) -> pd.DataFrame:
     ----------
     columns : dict
         ``{label: {depth: {model: {tank: scores}}}}`` with depths
-        ``"one_step"``, ``"horizon"``, ``"free_run"``.
+        ``"one_step"``, ``"horizon"``, ``"free_run"``; a model missing from
+        a column shows "–" there.
 
     Returns
     -------
@@ -446,13 +453,14 @@ def depth_table(columns: dict) -> pd.DataFrame:
         Formatted cells.
     """
     heads = {"one_step": "1 step", "horizon": "horizon", "free_run": "free run"}
-    names = list(next(iter(columns.values()))["one_step"])
+    names = list(dict.fromkeys(name for depths in columns.values() for name in depths["one_step"]))
     rows = []
     for name in names:
         row = {"Model": _ROW.get(name) or ("Oracle (true plant)" if name == "oracle" else short_label(name))}
         for label, depths in columns.items():
             for d, head in heads.items():
-                row[f"{head}, {label}"] = cell(float(np.mean([s["rmse"] for s in depths[d][name].values()])), 3)
+                tanks = depths[d].get(name)  # "–": not fitted for this column
+                row[f"{head}, {label}"] = cell(float(np.mean([s["rmse"] for s in tanks.values()])), 3) if tanks else "–"
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -520,6 +528,136 @@ def study_findings(studies: dict) -> dict:
         out[f"study-{name}-n"] = len(study.trials)
     out["study-pinn-params"] = ", ".join(f"{k} = {v:.3g}" for k, v in studies["pinn"].best_params.items())
     return out
+
+
+def default_findings(study, runs: dict) -> dict:
+    """The statements of the default-identification section.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        The Koopman study over dictionaries (``space="dictionary"``) on the
+        paper's record.
+    runs : dict
+        ``{key: (Identified, evaluate's result)}`` fitted with
+        :meth:`quadtank.identification.Setup.defaults`; a key ``"paper"``
+        is the paper protocol.
+
+    Returns
+    -------
+    dict
+        Findings: the study's pick and whether it is the default
+        (``default-matches``), its trial counts, and per run the worst VAF
+        of the bilinear model (``def-KEY-min-vaf``), its worst spectral
+        radius (``def-KEY-worst``) and the stability action
+        (``def-KEY-action``), and the linear model's spectral radius
+        (``def-KEY-linear-rho``); for ``"paper"`` also the tanks at or below
+        the paper's RMSE (``def-paper-beats``).
+    """
+    from .tuning import PENALTY, koopman_config
+
+    pick = koopman_config(study)
+    default = identification.DEFAULT_KOOPMAN
+    done = [t for t in study.trials if t.value is not None]
+    out = {"default-koopman": default.describe(), "default-study-pick": pick.describe(),
+           "default-matches": "yes" if (pick.families, pick.m) == (default.families, default.m) else "no",
+           "default-study-n": len(study.trials), "default-study-best": float(study.best_value),
+           "default-study-unstable": sum(t.value >= PENALTY for t in done),
+           "default-table2-worst": float(study.trials[0].user_attrs["worst_spectral_radius"])}
+    for key, (ident, res) in runs.items():
+        out[f"def-{key}-min-vaf"] = cell(worst_vaf(res, "bilinear_koopman"), 2)
+        out[f"def-{key}-worst"] = float(ident.stability["worst_spectral_radius"])
+        out[f"def-{key}-action"] = ident.stability["action"]
+        out[f"def-{key}-n-obs"] = int(ident.models["bilinear_koopman"].n_state)
+        out[f"def-{key}-linear-rho"] = koopman.spectral_radius(ident.models["linear_koopman"].A)
+    if "paper" in runs:
+        out["def-paper-beats"] = tank_list(tanks_at_or_below_paper(runs["paper"][1], "bilinear_koopman"))
+    return out
+
+
+def default_table(runs: dict, labels: dict) -> pd.DataFrame:
+    """Table III's bilinear row for the default identification, one pair of columns per run, beside the paper's.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{key: (Identified, evaluate's result)}`` as for :func:`default_findings`.
+    labels : dict
+        Column label by key, in the order of the columns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    return table_iii({label: {"bilinear_default": runs[key][1]["headline"]["bilinear_koopman"]}
+                      for key, label in labels.items()}, paper=True)
+
+
+def collocation_findings(data, runs: dict) -> dict:
+    """Hold-out free-run errors of PINNs inside and beyond the range of levels they were trained on.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record of ``runs`` (each run may carry its own: ``(ident, result, record)``).
+    runs : dict
+        ``{key: (Identified, evaluate's result)}`` or ``{key: (Identified, result, record)}``,
+        hold-out protocol, each with a ``"pinn"``.
+
+    Returns
+    -------
+    dict
+        Per key: ``col-KEY-min-vaf`` (worst tank), ``col-KEY-in`` and
+        ``col-KEY-beyond`` (RMSE [cm] over the (sample, tank) pairs whose true
+        level is within, or above, the largest level of that tank in the
+        training estimates; "–" when no level is above), ``col-KEY-beyond-share``
+        (their share [%]),
+        ``col-KEY-top`` (the largest level in training and in the scored
+        window, worst tank) and ``col-KEY-train-s`` (training time [s]).
+    """
+    out = {}
+    for key, run in runs.items():
+        ident, res = run[0], run[1]
+        record = run[2] if len(run) > 2 else data
+        top = ident.h_est[: record.index(ident.fit_stop) + 1].max(0)
+        truth, pred = res["h_true"], res["predictions"]["pinn"]
+        beyond = truth > top
+        err = (pred - truth) ** 2
+        out[f"col-{key}-min-vaf"] = cell(worst_vaf(res, "pinn"), 2)
+        out[f"col-{key}-in"] = float(np.sqrt(np.mean(err[~beyond])))
+        out[f"col-{key}-beyond"] = float(np.sqrt(np.mean(err[beyond]))) if beyond.any() else "–"  # nothing beyond
+        out[f"col-{key}-beyond-share"] = float(100.0 * beyond.mean())
+        i = int(np.argmax(truth.max(0) - top))
+        out[f"col-{key}-top"] = f"{top[i]:.2f} cm in training against {truth[:, i].max():.2f} cm on h{i + 1}"
+        h = ident.models["pinn"].history
+        out[f"col-{key}-train-s"] = h.adam_seconds + h.lbfgs_seconds
+    return out
+
+
+def collocation_table(findings: dict, labels: dict) -> pd.DataFrame:
+    """The PINNs of :func:`collocation_findings`, one row each.
+
+    Parameters
+    ----------
+    findings : dict
+        :func:`collocation_findings`'s result.
+    labels : dict
+        ``{key: (PINN label, estimates label)}`` in row order.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    rows = []
+    for key, (net, est) in labels.items():
+        f = lambda name, key=key: findings[f"col-{key}-{name}"]  # noqa: E731
+        rows.append({"PINN": net, "Estimates": est, "worst VAF [%]": f("min-vaf"),
+                     "RMSE in range [cm]": cell(f("in"), 3),
+                     "RMSE beyond [cm]": f("beyond") if isinstance(f("beyond"), str) else cell(f("beyond"), 3),
+                     "beyond [%]": cell(f("beyond-share"), 1), "training [s]": cell(f("train-s"), 0)})
+    return pd.DataFrame(rows)
 
 
 def identification_checks(data, estimates: dict, runs: dict, ekf_tuned: dict) -> dict:

@@ -6,7 +6,11 @@ objective is the mean, over the four tanks, of the free-run RMSE on the last
 20 % (2000-2500 s). The scored window of Table III (2500-5000 s) is never
 seen.
 
-- :func:`tune_koopman`: number of RBF centres, bandwidth and ridge penalty.
+- :func:`tune_koopman`: number of RBF centres, bandwidth and ridge penalty;
+  with ``space="dictionary"`` also the elementwise families
+  (:data:`quadtank.koopman.FAMILY_SETS`) and no RBF at all, and a candidate
+  whose worst spectral radius over the input box is 1 or more has
+  :data:`PENALTY` added to its score (it could diverge in a free run).
 - :func:`tune_pinn`: depth, width, learning rate and the physics and
   initial-condition weights, on a short training schedule.
 
@@ -36,12 +40,16 @@ from . import cache, dataset, evaluation, koopman, pinn, settings
 from ._checks import check_jobs, compute_threads, content_hash, positive_int, sigterm_allowed, sigterm_deferred, thread_limit
 from .identification import KoopmanConfig, Setup
 
-__all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY"]
+__all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY", "KOOPMAN_SPACES"]
 
 #: Fraction of the training window used for fitting inside a study.
 TUNING_SPLIT = 0.8
 #: Objective value of a candidate whose free run diverges [cm].
 PENALTY = 100.0
+#: Search spaces of :func:`tune_koopman`: Table II's (RBFs, bandwidth, penalty) and one with the dictionary as well.
+KOOPMAN_SPACES = ("paper", "dictionary")
+#: Points per input of the grid on which ``space="dictionary"`` checks the spectral radius (0.5 V apart) [-].
+STABILITY_GRID = 13
 
 
 def _windows(data: dataset.IdentificationData, h_est, stride: int):
@@ -266,11 +274,18 @@ def _run(study, heartbeat: bool, objective, n_trials: int, n_jobs: int, progress
 
 def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, setup: Setup = Setup(),
                  storage: str | None = None, study_name: str | None = None, seed: int = 0, n_jobs: int = 1,
-                 progress: bool = False) -> optuna.Study:
-    """Tune ``m``, ``sigma`` and ``alpha`` of the bilinear Koopman model.
+                 progress: bool = False, space: str = "paper") -> optuna.Study:
+    """Tune ``m``, ``sigma`` and ``alpha`` of the bilinear Koopman model (and its dictionary).
 
     The first trial of a new study is Table II (8 centres, sigma = 20,
     alpha = 8.8e-7), so the study shows how the paper's setting ranks.
+    ``space="paper"`` tunes 2-16 RBFs on the paper's elementwise
+    observables. ``space="dictionary"`` tunes the elementwise families as
+    well (``families``), allows no RBF (``m = 0``, when ``sigma`` is not
+    asked for) and requires stability: a candidate whose worst spectral
+    radius over the input box [0, 6]^2 (on a grid 0.5 V apart) is 1 or more
+    has :data:`PENALTY` added to its score, which ranks it behind every
+    stable one. Its trials record ``worst_spectral_radius``.
 
     Parameters
     ----------
@@ -294,6 +309,8 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         evenly, at least one each.
     progress : bool
         Optuna's progress bar.
+    space : {"paper", "dictionary"}
+        The search space (:data:`KOOPMAN_SPACES`).
 
     Returns
     -------
@@ -301,20 +318,31 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         The study.
     """
     check_jobs(n_jobs)
+    if space not in KOOPMAN_SPACES:
+        raise ValueError(f"space must be one of {KOOPMAN_SPACES}, got {space!r}")
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
+    wide = space == "dictionary"
     key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride,
-                       seed=setup.koopman.centres_seed, version=cache.VERSION)
-    study, heartbeat = _study("koopman", key, storage, seed, study_name,
-                   {"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA})
+                       seed=setup.koopman.centres_seed, version=cache.VERSION, **({"space": space} if wide else {}))
+    first = {"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA}
+    study, heartbeat = _study("koopman", key, storage, seed, study_name, {"families": "paper", **first} if wide else first)
 
     def objective(trial):
-        cfg = KoopmanConfig(m=trial.suggest_int("m", 2, 16), sigma=trial.suggest_float("sigma", 1.0, 200.0, log=True),
-                            alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
-                            centres_seed=setup.koopman.centres_seed)
+        families = trial.suggest_categorical("families", sorted(koopman.FAMILY_SETS)) if wide else "paper"
+        m = trial.suggest_int("m", 0 if wide else 2, 16)
+        sigma = trial.suggest_float("sigma", 1.0, 200.0, log=True) if m else koopman.PAPER_SIGMA
+        cfg = KoopmanConfig(m=m, sigma=sigma, alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
+                            centres_seed=setup.koopman.centres_seed, families=families)
         _unique(study, trial, seed)
         model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, data.dt, setup.stride)
         trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
-        return _objective_value(model, grid)
+        value = _objective_value(model, grid)
+        if wide:
+            worst = koopman.worst_spectral_radius(model, n=STABILITY_GRID)[0]
+            trial.set_user_attr("worst_spectral_radius", worst)
+            if worst >= 1.0:  # ranked behind every stable candidate, yet still by its score
+                value += PENALTY
+        return value
 
     return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
@@ -396,7 +424,8 @@ def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -
         The best settings.
     """
     p = study.best_params
-    return replace(base, m=int(p["m"]), sigma=float(p["sigma"]), alpha=float(p["alpha"]))
+    return replace(base, m=int(p["m"]), sigma=float(p.get("sigma", base.sigma)), alpha=float(p["alpha"]),
+                   families=str(p.get("families", base.families)))
 
 
 def pinn_config(study: optuna.Study, base: pinn.PINNConfig = pinn.PINNConfig()) -> pinn.PINNConfig:

@@ -31,9 +31,9 @@ pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a ful
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.
-TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
+TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
 #: Table columns that measure this machine's speed.
-TIMING_COLUMNS = re.compile(r"RTF|solve")
+TIMING_COLUMNS = re.compile(r"RTF|solve|training")
 RTOL = 0.02  # relative tolerance of a reproduced figure
 ATOL = 2e-4  # absolute tolerance, for figures near zero (at the last printed digit of most cells)
 
@@ -98,6 +98,29 @@ def test_hold_out_statements(book):
     assert num(f["h3-ekf-tuned-min-vaf"]) >= 99.0  # out of sample with the EKF
     assert num(f["h3-rw-tuned-min-vaf"]) < 99.0  # and not with the paper's filter
     assert f["tuned-free-ekf"] < 0.5 * f["baseline-free-ekf-min"]
+
+
+def test_default_identification_statements(book):
+    f = book["identification"]
+    assert f["default-matches"] == "yes"  # the study's pick is the package's default
+    assert f["default-study-n"] == 40 and f["default-study-unstable"] >= 1 and f["default-table2-worst"] >= 1.0
+    for key in ("holdout", "seed7", "paper"):
+        assert f[f"def-{key}-action"] == "kept" and f[f"def-{key}-worst"] < 1.0 and f[f"def-{key}-n-obs"] == 8
+    assert num(f["def-holdout-min-vaf"]) >= 99.0 and num(f["def-seed7-min-vaf"]) >= 99.0
+    assert f["def-paper-beats"] == "h1, h2, h3, h4"
+    assert f["def-holdout-linear-rho"] > 1.0  # the linear model on the same families drifts
+    assert f["def-paper-pinn-beats"] == "h1, h2, h3, h4" and num(f["def-paper-pinn-min-vaf"]) >= 99.0
+
+
+def test_collocation_statements(book):
+    f = book["identification"]
+    # out of sample, with the default filter and with the EKF, on two records
+    for key in ("ekf-col", "rts-col", "rts-col-7"):
+        assert num(f[f"col-{key}-min-vaf"]) >= 99.0, key
+    assert num(f["col-ekf-min-vaf"]) < 99.0  # Table II's PINN on the same EKF data
+    assert f["col-ekf-col-beyond"] < 0.5 * f["col-ekf-beyond"] and f["col-ekf-col-in"] < f["col-ekf-in"]
+    assert f["col-ekf-beyond-share"] > 0.0
+    assert f["col-ekf-col-train-s"] > f["col-ekf-train-s"]
 
 
 # ----- NMPC ---------------------------------------------------------------------------------------

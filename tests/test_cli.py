@@ -38,12 +38,34 @@ def test_cli_rejects_bad_seed(tmp_path):
 def test_cli_identify_prints_table_iii_json(capsys):
     assert main(["identify", "--fast", "--json", "--seed", "3"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["n_observables"] == 32 and out["protocol"] == "paper"
+    assert out["n_observables"] == 8 and out["protocol"] == "paper" and out["filter"] == "rts"
+    assert out["koopman"]["families"] == "torricelli"
+    assert out["pinn"]["scaling"] == "box" and out["pinn"]["collocation"] == 2000  # the collocation PINN, fast mode
+    assert main(["identify", "--fast", "--json", "--seed", "3", "--pinn", "table2", "--no-pinn"]) == 0
+    assert json.loads(capsys.readouterr().out)["pinn"]["scaling"] == "data"
+    # the short test record cannot pin down a model stable over the whole box: it is kept and its radius reported
+    assert out["stability"] == {"mode": "off", "action": "kept",
+                                "requested_worst_spectral_radius": out["worst_spectral_radius"]}
     assert set(out["models"]) >= {"bilinear_koopman", "linear_koopman", "linearization", "pinn"}
     assert set(out["models"]["pinn"]) == {"h1", "h2", "h3", "h4"}
     assert set(out["depths"]) == {"one_step", "horizon", "free_run"}
     assert out["headline_depth"]["pinn"] == "one_step_training"
 
+
+
+def test_cli_identify_table_ii_is_replaced_when_unstable_unless_stability_is_off(capsys):
+    """On the paper's record (no PINN): Table II's unstable model is kept only when asked to."""
+    args = ["identify", "--json", "--protocol", "holdout", "--koopman", "table2", "--no-pinn"]
+    assert main(args + ["--stability", "off"]) == 0
+    kept = json.loads(capsys.readouterr().out)
+    assert "pinn" not in kept["models"] and "pinn" not in kept["fit_seconds"]
+    assert kept["n_observables"] == 32 and kept["stability"]["action"] == "kept" and kept["worst_spectral_radius"] > 1.0
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stability"] == {"mode": "enforce", "action": "fallback",
+                                "requested_worst_spectral_radius": kept["worst_spectral_radius"]}
+    assert out["worst_spectral_radius"] < 1.0 and out["koopman"]["families"] == "torricelli" and out["n_observables"] == 8
+    assert min(s["vaf"] for s in out["models"]["bilinear_koopman"].values()) >= 99.0 and not out["diverged"]
 
 
 def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
@@ -54,6 +76,7 @@ def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
     study = optuna.load_study(study_name=optuna.get_all_study_names(storage)[0], storage=storage)
     assert len(study.trials) == 2 and out["filter"] == "rts"
     assert out["koopman"]["m"] == study.best_params["m"] and out["koopman"]["alpha"] == study.best_params["alpha"]
+    assert study.trials[0].params["families"] == "paper"  # the dictionary space, from Table II
     assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) != 0
     assert "koopman-trials must be non-negative" in capsys.readouterr().err
 

@@ -84,7 +84,89 @@ def test_setup_validation():
     with pytest.raises(ValueError, match="alpha"):
         identification.KoopmanConfig(alpha=-1.0)
     with pytest.raises(ValueError, match="m must"):
-        identification.KoopmanConfig(m=0)
+        identification.KoopmanConfig(m=-1)
+    with pytest.raises(ValueError, match="families"):
+        identification.KoopmanConfig(families="chebyshev")
+    with pytest.raises(ValueError, match="stability"):
+        identification.Setup(stability="warn")
+    with pytest.raises(ValueError, match="koopman"):
+        identification.Setup(koopman={"m": 2})
+    assert identification.KoopmanConfig(m=0, families="torricelli").dictionary(np.ones((10, 4))).size == 8
+
+
+def test_defaults_are_the_rts_smoother_the_torricelli_dictionary_and_enforced_stability():
+    d = identification.Setup.defaults()
+    assert (d.protocol, d.filter, d.stability) == ("holdout", "rts", "enforce")
+    assert d.koopman == identification.DEFAULT_KOOPMAN and d.koopman.m == 0 and d.koopman.families == "torricelli"
+    assert identification.Setup.defaults("paper", filter="ekf").filter == "ekf"
+    assert d.pinn == pinn.COLLOCATION and d.pinn.scaling == "box" and d.pinn.collocation > 0
+    # Setup() itself stays the paper's setting
+    s = identification.Setup()
+    assert (s.filter, s.koopman, s.stability) == ("random_walk", identification.TABLE_II, "off")
+    assert s.pinn == pinn.PINNConfig() and s.pinn.scaling == "data" and s.pinn.collocation == 0
+    fast = d.fast()
+    assert fast.stability == "off" and fast.pinn.collocation == 2000 and fast.pinn.adam_epochs == 150
+    assert s.fast().pinn.collocation == 0
+
+
+@pytest.fixture(scope="module")
+def paper_record():
+    """The paper's record (seed 100, 5000 s) and its RTS estimates."""
+    from quadtank import dataset
+
+    rec = dataset.generate(dataset.ExcitationConfig())
+    return rec, identification.estimate(rec, "rts")
+
+
+def test_an_unstable_bilinear_model_is_replaced_only_when_stability_is_enforced(paper_record):
+    rec, h_est = paper_record
+    kept = identification.fit_models(rec, identification.Setup(protocol="holdout", filter="rts"), h_est=h_est,
+                                     with_pinn=False)
+    worst = identification.spectra(kept.models["bilinear_koopman"])["worst_spectral_radius"]
+    assert worst > 1.0 and kept.stability["action"] == "kept" and kept.stability["requested"] == pytest.approx(worst)
+    enforced = identification.fit_models(rec, identification.Setup(protocol="holdout", filter="rts", stability="enforce"),
+                                         h_est=h_est, with_pinn=False)
+    assert enforced.stability["action"] == "fallback" and enforced.stability["requested"] == pytest.approx(worst)
+    assert enforced.setup.koopman == identification.DEFAULT_KOOPMAN
+    again = identification.spectra(enforced.models["bilinear_koopman"])["worst_spectral_radius"]
+    assert again < 1.0 and enforced.stability["worst_spectral_radius"] == pytest.approx(again)
+    # the linear model is fitted on the dictionary actually used
+    assert enforced.models["linear_koopman"].n_state == enforced.models["bilinear_koopman"].n_state == 8
+
+
+def test_enforced_stability_refuses_a_record_on_which_the_default_is_unstable_too(paper_record, monkeypatch):
+    rec, h_est = paper_record
+    unstable = identification.KoopmanConfig(m=2, sigma=29.1, alpha=1e-7, families="torricelli")  # worst radius ~1.002
+    monkeypatch.setattr(identification, "DEFAULT_KOOPMAN", unstable)
+    setup = identification.Setup(protocol="holdout", filter="rts", stability="enforce")
+    with pytest.raises(ValueError, match="koopman: no stable bilinear model"):
+        identification.fit_models(rec, setup, h_est=h_est, with_pinn=False)
+    with pytest.raises(ValueError, match="koopman: no stable bilinear model"):
+        identification.fit_models(rec, dataclasses.replace(setup, koopman=unstable), h_est=h_est, with_pinn=False)
+
+
+@pytest.mark.parametrize("seed", [100, 7])
+def test_the_default_koopman_model_generalises_out_of_sample(seed):
+    """Paper-scale regression: the defaults give a stable model with hold-out VAF >= 99 % on every tank."""
+    from quadtank import dataset
+
+    rec = dataset.generate(dataset.ExcitationConfig(seed=seed))
+    ident = identification.fit_models(rec, identification.Setup.defaults(), with_pinn=False)
+    res = identification.evaluate(ident, rec)
+    assert ident.stability["action"] == "kept" and ident.stability["worst_spectral_radius"] < 1.0
+    vaf = [s["vaf"] for s in res["headline"]["bilinear_koopman"].values()]
+    assert min(vaf) >= 99.0, vaf
+
+
+def test_the_defaults_reproduce_table_iii_under_the_paper_protocol(paper_record):
+    """Paper-scale regression: with no options the bilinear free run is at or below the paper's RMSE on every tank."""
+    from quadtank import pipeline
+
+    rec, h_est = paper_record
+    ident = identification.fit_models(rec, identification.Setup.defaults("paper"), h_est=h_est, with_pinn=False)
+    res = identification.evaluate(ident, rec)
+    rmse = [s["rmse"] for s in res["headline"]["bilinear_koopman"].values()]
+    assert all(r <= p for r, p in zip(rmse, pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"])), rmse
 
 
 

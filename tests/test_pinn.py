@@ -92,6 +92,43 @@ def test_predictions_are_clipped_to_the_training_range(trained):
     assert batch.shape == (3, 4) and np.all(batch >= trained.x_low)
 
 
+COLLOCATED = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=300, lbfgs_iterations=100, learning_rate=1e-2,
+                              scaling="box", collocation=3000)
+
+
+@pytest.fixture(scope="module")
+def collocated(record):
+    return pinn.train(record.h_true, record.v, record.dt, 4, COLLOCATED, progress=False)
+
+
+def test_box_scaling_is_the_operating_box_and_never_clips(record, collocated):
+    np.testing.assert_array_equal(collocated.x_low, np.zeros(4))
+    np.testing.assert_allclose(collocated.x_high, COLLOCATED.box_margin * record.h_true[::4].max(0))
+    np.testing.assert_array_equal(collocated.u_low, np.full(2, pinn.U_BOX[0]))
+    np.testing.assert_array_equal(collocated.u_high, np.full(2, pinn.U_BOX[1]))
+    assert not collocated.clip
+    far = np.array([40.0, 45.0, 35.0, 38.0])  # beyond the box
+    np.testing.assert_array_equal(collocated.step(far, np.ones(2)), collocated.raw_step(far, np.ones(2)))
+    z, u = ca.MX.sym("z", 4), ca.MX.sym("u", 2)
+    f = ca.Function("f", [z, u], [collocated.casadi_step(z, u)])
+    np.testing.assert_allclose(np.asarray(f(far, np.ones(2))).ravel(), collocated.step(far, np.ones(2)), atol=1e-9)
+
+
+def test_collocation_constrains_the_network_where_there_is_no_data(record, collocated):
+    """Above the largest level of the record, the collocated network follows the mass balance; the data-only one cannot."""
+    data_only = pinn.train(record.h_true, record.v, record.dt, 4,
+                           pinn.PINNConfig(**{**COLLOCATED.__dict__, "collocation": 0}), progress=False)
+    rng = np.random.default_rng(1)
+    top = record.h_true.max(0)
+    h = rng.uniform(1.1 * top, COLLOCATED.box_margin * top, (500, 4))  # inside the box, above the data
+    u = rng.uniform(0.0, 6.0, (500, 2))
+    truth = pinn.physics_target(h, u, 0.2)
+    err = {name: np.sqrt(np.mean((net.step(h, u) - truth) ** 2)) for name, net in
+           (("collocated", collocated), ("data only", data_only), ("clipped", pinn.train(
+               record.h_true, record.v, record.dt, 4, pinn.PINNConfig(**{**SHORT.__dict__}), progress=False)))}
+    assert err["collocated"] < 0.25 * err["data only"] and err["collocated"] < 0.25 * err["clipped"], err
+
+
 def test_save_and_load_roundtrip_with_weights_only(tmp_path, trained):
     path = tmp_path / "net.pt"
     pinn.save(trained, path)
@@ -100,8 +137,16 @@ def test_save_and_load_roundtrip_with_weights_only(tmp_path, trained):
     back = pinn.load(path)
     h = np.array([9.0, 10.0, 2.0, 1.5])
     np.testing.assert_array_equal(back.step(h, np.ones(2)), trained.step(h, np.ones(2)))
-    assert back.config == trained.config
+    assert back.config == trained.config and back.clip
     assert back.history.adam["total"] == trained.history.adam["total"]
+
+
+def test_save_and_load_keep_an_unclipped_network(tmp_path, collocated):
+    pinn.save(collocated, tmp_path / "box.pt")
+    back = pinn.load(tmp_path / "box.pt")
+    assert not back.clip and back.config == collocated.config
+    far = np.array([40.0, 45.0, 35.0, 38.0])
+    np.testing.assert_array_equal(back.step(far, np.ones(2)), collocated.step(far, np.ones(2)))
 
 
 def test_load_rejects_foreign_files(tmp_path):
@@ -115,6 +160,9 @@ def test_load_rejects_foreign_files(tmp_path):
     (dict(width=0), "width"), (dict(hidden_layers=1.5), "hidden_layers"), (dict(learning_rate=-1.0), "learning_rate"),
     (dict(w_phys=float("nan")), "w_phys"), (dict(residual="midpoint"), "residual"), (dict(adam_epochs=-1), "adam_epochs"),
     (dict(w_data=0.0, w_phys=0.0), "w_data"), (dict(precision="float16"), "precision"),
+    (dict(scaling="minmax"), "scaling"), (dict(collocation=-1, scaling="box"), "collocation"),
+    (dict(collocation=10), "collocation"), (dict(collocation=10, scaling="box", w_phys=0.0), "collocation"),
+    (dict(box_margin=0.0), "box_margin"), (dict(box_margin=0.9), "box_margin"),
 ])
 def test_config_rejects_bad_values(kwargs, field):
     with pytest.raises(ValueError, match=field):

@@ -57,6 +57,82 @@ def test_table_iii_lays_out_every_model_and_tank_beside_the_paper():
     assert report.worst_vaf(res, "pinn") == 99.8
 
 
+class _Ident:
+    def __init__(self, worst, n):
+        from quadtank import koopman
+
+        d = koopman.Dictionary(koopman.FAMILY_SETS["torricelli"])
+        self.stability = {"worst_spectral_radius": worst, "action": "kept"}
+        A = np.eye(n) * 1.001
+        self.models = {"bilinear_koopman": koopman.BilinearKoopman(d, np.eye(n) * 0.99, np.zeros((2, n, n)),
+                                                                   np.zeros((n, 2)), np.zeros((4, n)), 0.2),
+                       "linear_koopman": koopman.LinearKoopman(d, A, np.zeros((n, 2)), np.zeros((4, n)), 0.2)}
+
+
+class _Study:
+    def __init__(self, trials, best):
+        self.trials, self.best_value, self.best_params = trials, best.value, best.params
+
+
+class _Trial:
+    def __init__(self, value, params, worst):
+        self.value, self.params, self.user_attrs = value, params, {"worst_spectral_radius": worst}
+
+
+def test_default_findings_and_table_compare_the_default_with_the_study_and_the_paper():
+    from quadtank import identification, tuning
+
+    best = _Trial(0.19, {"families": "torricelli", "m": 0, "alpha": 5e-9}, 0.998)
+    study = _Study([_Trial(0.3 + tuning.PENALTY, {"families": "paper", "m": 8, "sigma": 20.0, "alpha": 8.8e-7}, 1.01),
+                    best, _Trial(0.25 + tuning.PENALTY, {"families": "paper", "m": 2, "sigma": 30.0, "alpha": 1e-6}, 1.002)],
+                   best)
+    paper = pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"]
+    below = {t: {"rmse": r - 0.01, "vaf": 99.5} for t, r in zip(("h1", "h2", "h3", "h4"), paper)}
+    runs = {"holdout": (_Ident(0.9987, 8), {"headline": {"bilinear_koopman": _scores(0.2, 99.2)}}),
+            "paper": (_Ident(0.9989, 8), {"headline": {"bilinear_koopman": {**below, "h1": {"rmse": 0.3, "vaf": 99.0}}}})}
+    f = report.default_findings(study, runs)
+    assert f["default-matches"] == "yes" and f["default-study-unstable"] == 2 and f["default-table2-worst"] == 1.01
+    assert f["default-study-pick"] == "torricelli, α = 5.0e-09"
+    assert f["default-koopman"] == identification.DEFAULT_KOOPMAN.describe()
+    assert f["def-holdout-min-vaf"] == "99.20" and f["def-holdout-worst"] == 0.9987 and f["def-holdout-n-obs"] == 8
+    assert f["def-holdout-linear-rho"] == pytest.approx(1.001) and f["def-paper-beats"] == "h2, h3, h4"
+    other = _Study(study.trials, study.trials[2])
+    assert report.default_findings(other, runs)["default-matches"] == "no"
+    table = report.default_table(runs, {"holdout": "hold-out", "paper": "paper protocol"})
+    assert table["Model"].tolist()[0] == "Bilinear Koopman (default)"
+    assert list(table.columns)[2:] == ["RMSE, hold-out", "VAF, hold-out", "RMSE, paper protocol", "VAF, paper protocol",
+                                       "paper RMSE", "paper VAF"]
+    assert table.iloc[0]["paper RMSE"] == f"{paper[0]:.4f}" and table.iloc[0]["RMSE, paper protocol"] == "0.3000"
+
+
+def test_collocation_findings_split_the_error_at_the_top_of_the_training_range():
+    from types import SimpleNamespace
+
+    from quadtank import pinn
+
+    class Record:
+        def index(self, t):
+            return int(round(t))
+
+    h_est = np.tile([10.0, 12.0, 3.0, 2.0], (11, 1))  # training levels up to 10, 12, 3, 2 cm (fit_stop 10 s)
+    truth = np.array([[9.0, 13.0, 2.0, 1.0], [9.5, 11.0, 2.5, 1.5]])  # one (sample, tank) pair above: h2 at 13
+    pred = truth + np.array([[0.1, 2.0, 0.1, 0.1], [0.1, 0.1, 0.1, 0.1]])
+    history = pinn.TrainingHistory(adam_seconds=30.0, lbfgs_seconds=12.0)
+    ident = SimpleNamespace(h_est=h_est, fit_stop=10.0, models={"pinn": SimpleNamespace(history=history)})
+    res = {"h_true": truth, "predictions": {"pinn": pred}, "headline": {"pinn": _scores(0.1, 99.5)}}
+    inside = {"h_true": truth - 5.0, "predictions": {"pinn": truth - 5.0}, "headline": {"pinn": _scores(0.0, 100.0)}}
+    f = report.collocation_findings(Record(), {"a": (ident, res), "b": (ident, inside, Record())})
+    assert f["col-a-beyond"] == pytest.approx(2.0) and f["col-a-in"] == pytest.approx(0.1)
+    assert f["col-a-beyond-share"] == pytest.approx(12.5) and f["col-a-train-s"] == 42.0
+    assert f["col-a-top"] == "12.00 cm in training against 13.00 cm on h2" and f["col-a-min-vaf"] == "99.50"
+    assert f["col-b-beyond"] == "–" and f["col-b-in"] == 0.0
+    table = report.collocation_table(f, {"a": ("data", "EKF"), "b": ("box", "RTS")})
+    assert table["RMSE beyond [cm]"].tolist() == ["2.000", "–"] and table["PINN"].tolist() == ["data", "box"]
+    res["predictions"]["pinn"] = np.full_like(truth, np.inf)  # a diverged free run stays diverged
+    assert report.collocation_table(report.collocation_findings(Record(), {"a": (ident, res)}),
+                                    {"a": ("data", "EKF")})["RMSE beyond [cm]"].tolist() == ["diverged"]
+
+
 def test_seed_0_table_v_reads_its_cells_from_the_findings():
     n = 50
     t = 0.2 * np.arange(n)

@@ -10,6 +10,32 @@ from quadtank import identification, pinn, tuning
 TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iterations=5, learning_rate=1e-2)
 
 
+def test_koopman_dictionary_study_ranks_every_unstable_candidate_behind_the_stable_ones(tmp_path):
+    from quadtank import dataset
+
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    data = dataset.generate(dataset.ExcitationConfig())  # on the short test record every candidate is unstable
+    h_est = identification.estimate(data, "rts")
+    study = tuning.tune_koopman(data, h_est, n_trials=1, storage=storage, space="dictionary")
+    assert study.trials[0].params == {"families": "paper", "m": 8, "sigma": 20.0, "alpha": 8.8e-7}
+    study.enqueue_trial({"families": "torricelli", "m": 0, "alpha": 1e-8})  # the default: stable on this record
+    study = tuning.tune_koopman(data, h_est, n_trials=6, storage=storage, space="dictionary")
+    done = [t for t in study.trials if t.value is not None]
+    stable = [t for t in done if t.user_attrs["worst_spectral_radius"] < 1.0]
+    unstable = [t for t in done if t.user_attrs["worst_spectral_radius"] >= 1.0]
+    assert all(t.value >= tuning.PENALTY for t in unstable)
+    assert stable and all(t.value < tuning.PENALTY for t in stable)
+    assert all(s.value < u.value for s in stable for u in unstable)
+    assert all("sigma" not in t.params for t in done if t.params["m"] == 0)
+    cfg = tuning.koopman_config(study)
+    assert cfg.families == study.best_params["families"] and cfg.m == study.best_params["m"]
+    # a study of the other space is another study
+    paper = tuning.tune_koopman(data, h_est, n_trials=1, storage=storage)
+    assert paper.study_name != study.study_name and "families" not in paper.trials[0].params
+    with pytest.raises(ValueError, match="space"):
+        tuning.tune_koopman(data, h_est, n_trials=1, storage=storage, space="wide")
+
+
 def test_koopman_study_starts_from_table_ii_and_resumes(data, tmp_path):
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     h_est = identification.estimate(data, "random_walk")
@@ -120,8 +146,8 @@ def test_two_processes_creating_the_study_cache_at_once_both_finish(tmp_path):
 def _tune_cmd(url, trials):
     import sys
 
-    return [sys.executable, "-m", "quadtank", "tune", "--model", "koopman", "--fast", "--trials", str(trials),
-            "--storage", url, "--json"]
+    return [sys.executable, "-m", "quadtank", "tune", "--model", "koopman", "--space", "paper", "--fast", "--trials",
+            str(trials), "--storage", url, "--json"]
 
 
 def test_tune_workers_share_one_postgresql_study_and_survive_a_killed_worker(postgres_url, monkeypatch, capsys):
