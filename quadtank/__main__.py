@@ -53,13 +53,13 @@ def _finite(x):
 
 
 def _setup(args):
-    from . import identification, plant
+    from . import identification, pinn, plant
 
     params, point = plant.setting(getattr(args, "plant", "minimum"))
     config = dataset.ExcitationConfig.fast(seed=args.seed) if args.fast else dataset.ExcitationConfig(seed=args.seed)
     config = replace(config, h0=point.h)
     koopman = identification.TABLE_II if getattr(args, "koopman", "default") == "table2" else identification.DEFAULT_KOOPMAN
-    net = identification.Setup().pinn if getattr(args, "pinn", "default") == "table2" else identification.Setup.defaults().pinn
+    net = pinn.PINNConfig() if getattr(args, "pinn", "default") == "table2" else pinn.COLLOCATION
     setup = identification.Setup.defaults(getattr(args, "protocol", "holdout"), params=params, linearization_voltage=point.v,
                                           filter=args.filter or identification.DEFAULT_FILTER, koopman=koopman, pinn=net,
                                           stability=getattr(args, "stability", "enforce"))

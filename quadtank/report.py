@@ -552,7 +552,8 @@ def default_findings(study, runs: dict) -> dict:
         radius (``def-KEY-worst``) and the stability action
         (``def-KEY-action``), and the linear model's spectral radius
         (``def-KEY-linear-rho``); for ``"paper"`` also the tanks at or below
-        the paper's RMSE (``def-paper-beats``).
+        the paper's RMSE (``def-paper-beats``) and, with a PINN, the same and
+        its worst VAF (``def-paper-pinn-beats``, ``def-paper-pinn-min-vaf``).
     """
     from .tuning import PENALTY, koopman_config
 
@@ -571,7 +572,11 @@ def default_findings(study, runs: dict) -> dict:
         out[f"def-{key}-n-obs"] = int(ident.models["bilinear_koopman"].n_state)
         out[f"def-{key}-linear-rho"] = koopman.spectral_radius(ident.models["linear_koopman"].A)
     if "paper" in runs:
-        out["def-paper-beats"] = tank_list(tanks_at_or_below_paper(runs["paper"][1], "bilinear_koopman"))
+        res = runs["paper"][1]
+        out["def-paper-beats"] = tank_list(tanks_at_or_below_paper(res, "bilinear_koopman"))
+        if "pinn" in res["headline"]:
+            out["def-paper-pinn-beats"] = tank_list(tanks_at_or_below_paper(res, "pinn", "pinn"))
+            out["def-paper-pinn-min-vaf"] = cell(worst_vaf(res, "pinn"), 2)
     return out
 
 

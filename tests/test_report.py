@@ -89,13 +89,16 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
     paper = pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"]
     below = {t: {"rmse": r - 0.01, "vaf": 99.5} for t, r in zip(("h1", "h2", "h3", "h4"), paper)}
     runs = {"holdout": (_Ident(0.9987, 8), {"headline": {"bilinear_koopman": _scores(0.2, 99.2)}}),
-            "paper": (_Ident(0.9989, 8), {"headline": {"bilinear_koopman": {**below, "h1": {"rmse": 0.3, "vaf": 99.0}}}})}
+            "paper": (_Ident(0.9989, 8), {"headline": {"bilinear_koopman": {**below, "h1": {"rmse": 0.3, "vaf": 99.0}},
+                                                       "pinn": _scores(0.1, 99.9)}})}
     f = report.default_findings(study, runs)
     assert f["default-matches"] == "yes" and f["default-study-unstable"] == 2 and f["default-table2-worst"] == 1.01
     assert f["default-study-pick"] == "torricelli, α = 5.0e-09"
     assert f["default-koopman"] == identification.DEFAULT_KOOPMAN.describe()
     assert f["def-holdout-min-vaf"] == "99.20" and f["def-holdout-worst"] == 0.9987 and f["def-holdout-n-obs"] == 8
     assert f["def-holdout-linear-rho"] == pytest.approx(1.001) and f["def-paper-beats"] == "h2, h3, h4"
+    assert f["def-paper-pinn-beats"] == "h1, h2, h3, h4" and f["def-paper-pinn-min-vaf"] == "99.90"
+    assert "def-holdout-pinn-beats" not in f
     other = _Study(study.trials, study.trials[2])
     assert report.default_findings(other, runs)["default-matches"] == "no"
     table = report.default_table(runs, {"holdout": "hold-out", "paper": "paper protocol"})
