@@ -2,7 +2,7 @@
 
 :func:`control_setup` fixes the identification setting behind the book's
 controllers (hold-out protocol, plant EKF, Koopman settings from the
-chapter's Optuna study) and :func:`control_models` fits every model at the
+chapter's Optuna study, the collocation PINN) and :func:`control_models` fits every model at the
 controller's 0.2 s period. The command line, :mod:`quadtank.batch` and the
 chapters take their models from here. :func:`rti_speed` measures the
 NMPC chapter's speed table. :data:`PAPER_TABLE_III` and
@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import controllers, dataset, identification, models, nmpc, plant, references, simulator, tuning
+from . import controllers, dataset, identification, models, nmpc, pinn, plant, references, simulator, tuning
 from .casadi_tools import compiler
 from .identification import Setup
 
@@ -84,10 +84,12 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
                   params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> Setup:
     """The identification setting behind the book's controllers.
 
-    Hold-out protocol (fit on 0-2500 s) with the plant EKF, and the Koopman
+    Hold-out protocol (fit on 0-2500 s) with the plant EKF, the Koopman
     settings of the Optuna study of the identification chapter (40 trials,
-    objective inside the training window). The study is stored, so a second
-    call only reads it back.
+    objective inside the training window) and the collocation PINN
+    (:data:`quadtank.pinn.COLLOCATION`: scaled to the operating box, not
+    clipped, physics residual over the whole box). The study is stored, so
+    a second call only reads it back.
 
     Parameters
     ----------
@@ -115,7 +117,8 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
-    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v)
+    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
+                 pinn=pinn.COLLOCATION)
     base = base.fast() if fast else base
     h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
     study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
@@ -184,7 +187,8 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         if wanted & {"bilinear_koopman", "linear_koopman"}:
             setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est, params=params)
         else:  # no Koopman model asked for: no study
-            setup = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v)
+            setup = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
+                          pinn=pinn.COLLOCATION)
             setup = setup.fast() if fast else setup
     fitted = {}
     if wanted - {"oracle"}:

@@ -1517,21 +1517,15 @@ def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", 
         "rb-paper-mismatch-max": f"{max(mean(paper[c][n]['offset']) for c in mismatch for n in nmpcs):.2f}",
         "rb-dpid-mismatch-max": (f"{max(mean(paper[c]['dpid']['offset']) for c in mismatch):.2f}"
                                  if "dpid" in names else "–"),
-        "rb-free-max": f"{max(mean(free[c][n]['offset']) for c in study['cases'] for n in heads if n != 'pinn'):.4f}",
+        "rb-free-max": f"{max(mean(free[c][n]['offset']) for c in study['cases'] for n in heads):.4f}",
         "rb-free-all-max": f"{max(mean(free[c][n]['offset']) for c in study['cases'] for n in nmpcs):.4f}",
+        "rb-free-seed-max": f"{max(max(free[c][n]['offset']) for c in study['cases'] for n in nmpcs):.4f}",
         "rb-free-last-max": f"{max(mean(free[c][n]['offset_last']) for c in study['cases'] for n in heads):.3f}",
         "rb-effort-offset": f"{effort_offset():.1e}",
         "rb-failures": sum(int(sum(per[c][n]["failures"])) for per in study["runs"].values()
                            for c in per for n in names),
         "rb-violation": f"{max(max(per[c][n]['violation']) for per in study['runs'].values() for c in per for n in names):.1e}",
     }
-    if "pinn" in names:
-        worst = max(study["cases"], key=lambda c: mean(free[c]["pinn"]["offset"]))
-        values = free[worst]["pinn"]["offset"]
-        out.update({"rb-free-pinn-worst-case": study["cases"][worst], "rb-free-pinn-worst": f"{mean(values):.4f}",
-                    "rb-free-pinn-outliers": sum(v > 0.03 for v in values),
-                    "rb-free-pinn-others": f"{max(mean(free[c]['pinn']['offset']) for c in study['cases'] if c != worst):.4f}",
-                    "rb-free-pinn-typical": f"{np.median(values):.4f}"})
     rec = [r for n in heads for r in free["disturbance"][n]["recovery"]]
     out["rb-recovery-max"] = f"{max(rec):.1f}" if np.all(np.isfinite(rec)) else "inf"
     out["rb-recovery-paper"] = ("never" if not any(np.isfinite(r) for n in nmpcs

@@ -166,10 +166,9 @@ def test_robustness_statements(book):
     f = book["robustness"]
     assert num(f["rb-paper-mismatch-min"]) > 0.1  # every NMPC of the paper stays off on every changed plant
     assert num(f["rb-dpid-mismatch-max"]) > 0.05  # and so does the DPID, behind the nominal EKF
-    assert num(f["rb-free-max"]) <= 0.02  # offset-free: bilinear Koopman and oracle, every plant
-    assert num(f["rb-free-pinn-others"]) <= 0.02  # the PINN on every plant but its worst one
-    assert num(f["rb-free-pinn-typical"]) <= 0.02 and 0 < f["rb-free-pinn-outliers"] <= 3
-    assert num(f["rb-free-pinn-worst"]) > 0.02 and num(f["rb-free-all-max"]) == num(f["rb-free-pinn-worst"])
+    assert num(f["rb-free-max"]) <= 0.02  # offset-free: bilinear Koopman, PINN and oracle, every plant
+    assert num(f["rb-free-all-max"]) <= 0.02  # and every other NMPC
+    assert num(f["rb-free-seed-max"]) <= 0.025  # no single run overshoots: the worst seed stays near the mean
     assert num(f["rb-recovery-max"]) <= 60.0 and f["rb-recovery-paper"] == "never"
     assert num(f["rb-steps-ratio-max"]) <= 1.05  # no worse on the nominal step cascade
     assert num(f["rb-steps-offset_free-bilinear_koopman"]) <= 1.05 * 0.3537
@@ -202,6 +201,7 @@ def test_nonminimum_statements(book):
 def test_statistics_statements(book):
     f = book["statistics"]
     assert f["steps-koopman-dpid-verdict"] == "yes" and f["steps-pinn-dpid-verdict"] == "yes"
+    assert f["steps-koopman-pinn-verdict"] == "yes" and f["sine-koopman-pinn-verdict"] == "no"  # "small: ..."
     assert num(f["steps-koopman-oracle-ratio"]) < 1.05 and num(f["sine-koopman-oracle-ratio"]) < 1.05
     assert num(f["steps-speed-ratio"]) > 2.0 and num(f["sine-speed-ratio"]) > 2.0
     paper = {"steps": {"bilinear_koopman": 0.4403, "pinn": 0.4528}, "sine": {"bilinear_koopman": 0.0955, "pinn": 0.0955}}
@@ -210,7 +210,8 @@ def test_statistics_statements(book):
             assert num(f[f"{scenario}-{name}-rmse-mean"]) < value
     bands = [num(f[f"steps-{name}-band"]) for name in ("dpid", "pinn", "bilinear_koopman")]
     assert max(bands) < 1.1 * min(bands)
-    assert num(f["chatter-pinn"]) > 2 * num(f["chatter-koopman"])
+    assert num(f["chatter-pinn"]) > 1.5 * num(f["chatter-koopman"])  # "more than half as much again"
+    assert num(f["steps-pinn-oracle-ratio"]) < 1.01  # "the PINN loses less than one" per cent
     assert f["failures"] == 0
 
 

@@ -189,6 +189,7 @@ def test_the_robustness_findings_quote_the_worst_cases():
     f = report.robustness_findings(study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])},
                                    models=("oracle",))
     assert f["rb-paper-mismatch-min"] == "0.23" and f["rb-free-max"] == "0.0160"
+    assert f["rb-free-seed-max"] == "0.0170"  # the worst single run of an NMPC, not the mean
     assert f["rb-recovery-max"] == "22.0" and f["rb-recovery-paper"] == "never"
     assert f["rb-steps-ratio-max"] == f"{0.365 / 0.355:.3f}" and f["rb-failures"] == 0
     assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and f["rb-dpid-mismatch-max"] == "0.15"
