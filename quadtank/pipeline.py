@@ -79,6 +79,13 @@ def _point(params: plant.QuadTankParams) -> plant.OperatingPoint:
     return plant.P_MINUS if plant.is_minimum_phase(params) else plant.P_PLUS
 
 
+def _base_setup(params: plant.QuadTankParams, fast: bool) -> Setup:
+    """The controllers' setting before the Koopman study: hold-out, plant EKF, collocation PINN."""
+    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
+                 pinn=pinn.COLLOCATION)
+    return base.fast() if fast else base
+
+
 def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
                   storage: str | None = None, progress: bool = False, h_est=None,
                   params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> Setup:
@@ -117,9 +124,7 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
-    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
-                 pinn=pinn.COLLOCATION)
-    base = base.fast() if fast else base
+    base = _base_setup(params, fast)
     h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
     study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
     return replace(base, koopman=tuning.koopman_config(study))
@@ -187,9 +192,7 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         if wanted & {"bilinear_koopman", "linear_koopman"}:
             setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est, params=params)
         else:  # no Koopman model asked for: no study
-            setup = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
-                          pinn=pinn.COLLOCATION)
-            setup = setup.fast() if fast else setup
+            setup = _base_setup(params, fast)
     fitted = {}
     if wanted - {"oracle"}:
         ident = identification.fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None,
