@@ -398,8 +398,9 @@ def main(argv=None) -> int:
                    help="Koopman settings: default (h and sqrt|h|, no RBF) or table2 (the paper's 24 observables "
                         "and 8 RBFs)")
     p.add_argument("--pinn", choices=("default", "table2"), default="default",
-                   help="PINN: default (scaled to the operating box, unclipped, physics residual on 20 000 "
-                        "collocation points over it) or table2 (the paper's: scaled to the data and clipped to it)")
+                   help="PINN: default (scaled to the operating box, unclipped, physics residual on 10 000 "
+                        "collocation points over it, 2000 L-BFGS iterations) or table2 (the paper's: scaled to the data "
+                        "and clipped to it)")
     p.add_argument("--stability", choices=("enforce", "off"), default="enforce",
                    help="enforce (default): a bilinear model unstable over the input box is replaced by a stable "
                         "one and the JSON says so; off: keep it, as the paper did")

@@ -192,7 +192,7 @@ def one_step(model: Model, h_est, u) -> np.ndarray:
 
 
 def free_run(model: Model, h0, u) -> np.ndarray:
-    """Free-run simulation from ``h0``, aligned with ``h_true``.
+    """Free-run simulation from ``h0``, aligned with ``h_true``: :meth:`quadtank.models.Model.free_run`.
 
     Steps after the prediction leaves the finite range are NaN.
 
@@ -210,17 +210,7 @@ def free_run(model: Model, h0, u) -> np.ndarray:
     numpy.ndarray, shape (N + 1, 4)
         The run.
     """
-    u = as_finite_array(u, "u", last=2)
-    z = model.lift(h0)
-    out = np.full((u.shape[0] + 1, 4), np.nan)
-    out[0] = model.output(z)
-    with np.errstate(all="ignore"):
-        for k in range(u.shape[0]):
-            z = model.step(z, u[k])
-            if not np.all(np.isfinite(z)) or np.max(np.abs(z)) > 1e12:
-                break
-            out[k + 1] = model.output(z)
-    return out
+    return model.free_run(h0, u)
 
 
 def score(h_true, pred) -> dict:

@@ -111,6 +111,36 @@ class Model:
         """
         return check_state(z, "z", self.n_state)[..., :self.n_output].copy()
 
+    def free_run(self, h0, u) -> np.ndarray:
+        """Outputs of a free run from ``h0`` under the inputs ``u``, one :meth:`step` after another.
+
+        Steps after the state leaves the finite range (or exceeds 1e12 in
+        magnitude) are NaN. A subclass may compute the same run faster.
+
+        Parameters
+        ----------
+        h0 : array_like, shape (n_output,)
+            Initial outputs (levels [cm]).
+        u : array_like, shape (N, n_input)
+            Inputs held over each step [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (N + 1, n_output)
+            The outputs at the N + 1 instants.
+        """
+        u = as_finite_array(u, "u", last=self.n_input)
+        z = self.lift(h0)
+        out = np.full((u.shape[0] + 1, self.n_output), np.nan)
+        out[0] = self.output(z)
+        with np.errstate(all="ignore"):
+            for k in range(u.shape[0]):
+                z = self.step(z, u[k])
+                if not np.all(np.isfinite(z)) or np.max(np.abs(z)) > 1e12:
+                    break
+                out[k + 1] = self.output(z)
+        return out
+
     def step(self, z, u) -> np.ndarray:  # pragma: no cover - abstract
         """Next internal state.
 
@@ -294,6 +324,34 @@ class PlantModel(Model):
     def step(self, z, u):
         """Levels after one period: :func:`quadtank.plant.rk4`."""
         return plant.rk4(check_state(z, "z", 4), check_state(u, "u", 2), self.dt, self.params, self.substeps)
+
+    def free_run(self, h0, u) -> np.ndarray:
+        """Levels of a free run from ``h0``: the same RK4 steps as :meth:`step`, evaluated by CasADi.
+
+        The result equals the step-by-step run of :meth:`Model.free_run` (a
+        test checks it to the last bit) and takes about 1 % of its time.
+
+        Parameters
+        ----------
+        h0 : array_like, shape (4,)
+            Initial levels [cm].
+        u : array_like, shape (N, 2)
+            Voltages held over each step [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (N + 1, 4)
+            The levels at the N + 1 instants.
+        """
+        h0 = check_state(h0, "h0", 4).reshape(4)
+        u = as_finite_array(u, "u", last=2)
+        if u.ndim != 2:
+            raise ValueError(f"u must have shape (N, 2), got {u.shape}")
+        if u.shape[0] == 0 or np.all(h0 >= 0):
+            return plant.simulate(h0, u, self.dt, self.params, self.substeps)
+        # a negative start counts as an empty tank; one numpy step clips it, the rest run in CasADi
+        first = self.step(h0, u[0])
+        return np.vstack([h0, plant.simulate(first, u[1:], self.dt, self.params, self.substeps)])
 
     def casadi_step(self, z, u):
         """Symbolic levels after one period: :func:`quadtank.plant.step_function`."""

@@ -51,7 +51,11 @@ Scaling and collocation
     drawn uniformly over that box (seeded by ``seed``) on which only the
     physics residual is evaluated: the data term stays where there is data,
     and the mass balance constrains the network where there is none.
-    :data:`COLLOCATION` is that setting.
+    :data:`COLLOCATION` is that setting, with 10 000 points and L-BFGS
+    stopped after 2000 iterations: its training takes under twice Table
+    II's on the same record (L-BFGS stops early there, at about 2400
+    iterations, but runs to its limit here). 5000 points are too few: the
+    free run of a network trained on them can diverge.
 """
 
 from __future__ import annotations
@@ -160,8 +164,9 @@ class PINNConfig:
         return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
 
 
-#: The collocation PINN: box scaling, no clipping, the physics residual on 20 000 points over the box.
-COLLOCATION = PINNConfig(scaling="box", collocation=20000)
+#: The collocation PINN: box scaling, no clipping, the physics residual on 10 000 points over the box,
+#: at most 2000 L-BFGS iterations.
+COLLOCATION = PINNConfig(scaling="box", collocation=10000, lbfgs_iterations=2000)
 
 
 @dataclass

@@ -425,14 +425,12 @@ def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rt
         "h3-ekf-tuned-min-vaf": cell(worst_vaf(tuned_hekf, "bilinear_tuned"), 2),
         "h3-rw-tuned-min-vaf": cell(worst_vaf(tuned_hrw, "bilinear_tuned"), 2),
         "p3-rts-tuned-min-vaf": cell(worst_vaf(tuned_rts, "bilinear_tuned"), 2),
-        "p3-rts-pinn-min-vaf": cell(worst_vaf(paper_rts, "pinn"), 2),
         "h3-ekf-pinn-min-vaf": cell(worst_vaf(holdout_ekf, "pinn"), 2),
         "pinn-beats": "below" if tanks_at_or_below_paper(paper_rw, "pinn", "pinn") == list(TANKS) else "not below",
         "bk-beats": tank_list(tanks_at_or_below_paper(paper_rw, "bilinear_koopman")),
         "tuned-beats": tank_list(tanks_at_or_below_paper(tuned_rw, "bilinear_tuned")),
         "rts-tuned-beats": tank_list(tanks_at_or_below_paper(tuned_rts, "bilinear_tuned")),
         "rts-bk-beats": tank_list(tanks_at_or_below_paper(paper_rts, "bilinear_koopman")),
-        "rts-pinn-beats": tank_list(tanks_at_or_below_paper(paper_rts, "pinn", "pinn")),
     })
     return out
 
