@@ -9,9 +9,15 @@ Run with ``python benchmarks/identification_speed.py [--full]``. Prints:
   machine like this one: about 0.19 s per Adam epoch, 25 minutes for
   4000 + 4000 iterations), in float32 and with the Adam epochs under
   bfloat16 autocast (L-BFGS is float32 in both);
+- the oracle's free run over the hold-out window (12,500 steps of 0.2 s):
+  the CasADi run of ``PlantModel.free_run`` against its step-by-step numpy
+  loop, which it equals to the last bit;
 - with ``--full``, the complete Adam + L-BFGS schedule of Table II as the
   book trains it (0.2 s period, paper protocol, whole record), with the
-  accuracy it reaches against the paper's Table III PINN row.
+  accuracy it reaches against the paper's Table III PINN row;
+- with ``--collocation``, Table II's PINN and the collocation PINN
+  (``pinn.COLLOCATION``) trained on the same hold-out window of EKF
+  estimates: training time, its ratio, and the worst free-run VAF.
 """
 
 import argparse
@@ -20,8 +26,9 @@ from dataclasses import replace
 
 import numpy as np
 import torch
+from plant_speed import best_of  # this folder's timing helper (the scripts run from it)
 
-from quadtank import dataset, estimation, identification, koopman, pinn, pipeline
+from quadtank import dataset, estimation, evaluation, identification, koopman, models, pinn, pipeline, report
 
 PAPER_EPOCH_S = 0.19  # the paper's code, full-batch Adam epoch on 100k samples, 2 cores [s]
 PAPER_TOTAL_S = 25 * 60  # the paper's code, 4000 Adam + 4000 L-BFGS on 100k samples [s]
@@ -39,6 +46,8 @@ def per_iteration(h, v, dt, precision: str, epochs: int = 30, iters: int = 20):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="also time the full 4000 + 4000 schedule")
+    parser.add_argument("--collocation", action="store_true",
+                        help="also train Table II's and the collocation PINN on the same hold-out window")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     data = dataset.generate()
@@ -61,6 +70,28 @@ def main():
         est = 4000 * adam + 4000 * 1.1 * lbfgs
         print(f"  projected 4000 Adam + 4000 L-BFGS on 100k samples: {est / 60:.1f} min "
               f"(paper's code: about {PAPER_TOTAL_S / 60:.0f} min, {PAPER_TOTAL_S / est:.1f}x)")
+
+    oracle = models.PlantModel(dt=0.2)
+    grid = evaluation.on_grid(data, h, 4)
+    i0 = grid.index(data.t[-1] / 2)
+    h0, u = grid.h_est[i0], grid.u[i0:]
+    fast_s, fast = best_of(lambda: oracle.free_run(h0, u))
+    slow_s, slow = best_of(lambda: models.Model.free_run(oracle, h0, u), repeat=1)
+    print(f"oracle free run, {u.shape[0]:,} steps of 0.2 s: {fast_s:.3f} s in CasADi, {slow_s:.1f} s step by step in numpy "
+          f"({slow_s / fast_s:.0f}x); equal to the last bit: {bool(np.array_equal(fast, slow))}")
+
+    if args.collocation:
+        h_ekf = identification.estimate(data, "ekf")
+        runs = {}
+        for label, setup in (("Table II", identification.Setup(protocol="holdout", filter="ekf")),
+                             ("collocation", identification.Setup.defaults(filter="ekf"))):
+            ident = identification.fit_models(data, setup, h_est=h_ekf, use_cache=False, progress=False)
+            net = ident.models["pinn"]
+            runs[label] = net.history.adam_seconds + net.history.lbfgs_seconds
+            vaf = report.worst_vaf(identification.evaluate(ident, data), "pinn")
+            print(f"{label} PINN, hold-out window, EKF estimates: {runs[label]:.1f} s (Adam {net.history.adam_seconds:.1f} s, "
+                  f"L-BFGS {net.history.lbfgs_seconds:.1f} s, {net.history.lbfgs_iterations} iterations), worst VAF {vaf:.2f} %")
+        print(f"collocation / Table II training time: {runs['collocation'] / runs['Table II']:.2f}")
 
     if args.full:
         setup = identification.Setup(protocol="paper", filter="random_walk")

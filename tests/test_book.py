@@ -191,6 +191,7 @@ def test_nonminimum_statements(book):
     assert num(f["nmp-hz-3-offset"]) <= 0.05 and num(f["nmp-hz-4-offset"]) <= 0.05  # the steady-state term does
     assert num(f["nmp-short-offset"]) > 0.1  # 200 s steps are too short for this plant
     assert num(f["nmp-free-max"]) <= 0.05  # bilinear Koopman and oracle, ten seeds
+    assert num(f["nmp-free-all-max"]) <= 0.05  # "every surrogate stays within 0.05 cm"
     assert num(f["nmp-paper-min"]) > 1.0
     assert f["nmp-tests-all"] == "yes"
     assert f["nmp-failures"] == 0 and num(f["nmp-violation"]) <= 1e-9
@@ -200,7 +201,8 @@ def test_nonminimum_statements(book):
 def test_statistics_statements(book):
     f = book["statistics"]
     assert f["steps-koopman-dpid-verdict"] == "yes" and f["steps-pinn-dpid-verdict"] == "yes"
-    assert f["steps-koopman-pinn-verdict"] == "yes" and f["sine-koopman-pinn-verdict"] == "no"  # "small: ..."
+    assert f["steps-koopman-pinn-verdict"] == "yes" and f["sine-koopman-pinn-verdict"] == "yes"  # "significant ... on both"
+    assert num(f["steps-koopman-pinn-ratio"]) < 1.0 and num(f["sine-koopman-pinn-ratio"]) < 1.0  # "in the Koopman NMPC's favour"
     assert num(f["steps-koopman-oracle-ratio"]) < 1.05 and num(f["sine-koopman-oracle-ratio"]) < 1.05
     assert num(f["steps-speed-ratio"]) > 2.0 and num(f["sine-speed-ratio"]) > 2.0
     paper = {"steps": {"bilinear_koopman": 0.4403, "pinn": 0.4528}, "sine": {"bilinear_koopman": 0.0955, "pinn": 0.0955}}
@@ -210,7 +212,7 @@ def test_statistics_statements(book):
     bands = [num(f[f"steps-{name}-band"]) for name in ("dpid", "pinn", "bilinear_koopman")]
     assert max(bands) < 1.1 * min(bands)
     assert num(f["chatter-pinn"]) > 1.5 * num(f["chatter-koopman"])  # "more than half as much again"
-    assert num(f["steps-pinn-oracle-ratio"]) < 1.01  # "the PINN loses less than one" per cent
+    assert num(f["steps-pinn-oracle-ratio"]) < 1.02  # "the PINN loses less than two" per cent
     assert f["failures"] == 0
 
 
