@@ -329,7 +329,8 @@ class PlantModel(Model):
         """Levels of a free run from ``h0``: the same RK4 steps as :meth:`step`, evaluated by CasADi.
 
         The result equals the step-by-step run of :meth:`Model.free_run` (a
-        test checks it to the last bit) and takes about 1 % of its time.
+        test checks it to the last bit) and takes well under 1 % of its time
+        (``benchmarks/identification_speed.py``).
 
         Parameters
         ----------

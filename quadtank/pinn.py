@@ -52,9 +52,9 @@ Scaling and collocation
     physics residual is evaluated: the data term stays where there is data,
     and the mass balance constrains the network where there is none.
     :data:`COLLOCATION` is that setting, with 10 000 points and L-BFGS
-    stopped after 2000 iterations: its training takes under twice Table
-    II's on the same record (L-BFGS stops early there, at about 2400
-    iterations, but runs to its limit here). 5000 points are too few: the
+    stopped after 2000 iterations: its training takes 1.6-2 times as long
+    as Table II's on the same record (L-BFGS stops early there, at about
+    2400 iterations, but runs to its limit here). 5000 points are too few: the
     free run of a network trained on them can diverge.
 """
 
