@@ -399,8 +399,8 @@ def main(argv=None) -> int:
                         "and 8 RBFs)")
     p.add_argument("--pinn", choices=("default", "table2"), default="default",
                    help="PINN: default (scaled to the operating box, unclipped, physics residual on 10 000 "
-                        "collocation points over it, 2000 L-BFGS iterations) or table2 (the paper's: scaled to the data "
-                        "and clipped to it)")
+                        "collocation points over it, 500 Adam epochs, at most 2000 L-BFGS iterations) or table2 "
+                        "(the paper's: scaled to the data and clipped to it)")
     p.add_argument("--stability", choices=("enforce", "off"), default="enforce",
                    help="enforce (default): a bilinear model unstable over the input box is replaced by a stable "
                         "one and the JSON says so; off: keep it, as the paper did")

@@ -261,7 +261,10 @@ DEPTH_STEPS = (1, 2, 5, 10, 25, 50, 100, 250, 500)
 def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.ndarray, np.ndarray]:
     """Mean RMSE over the tanks of ``k``-step predictions, for each ``k`` in ``steps``.
 
-    Diverged depths are ``inf``.
+    Diverged depths are ``inf``. Each start is run forward once, to the
+    deepest ``k``, and scored on the way: the predictions are those of
+    :func:`k_step` at every depth (to rounding; a test checks it), in about
+    half the steps of calling it once per depth.
 
     Parameters
     ----------
@@ -274,15 +277,34 @@ def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.n
     h_true : array_like, shape (n, 4)
         True levels [cm].
     steps : sequence of int
-        Depths [steps].
+        Depths [steps], each at least 1.
 
     Returns
     -------
     steps, rmse : numpy.ndarray
         The depths and the mean RMSE at each [cm].
     """
-    out = []
-    for k in steps:
-        s = score(h_true[k:], k_step(model, h_est, u, k))
-        out.append(float(np.mean([v["rmse"] for v in s.values()])))
-    return np.asarray(steps), np.asarray(out)
+    h_est = as_finite_array(h_est, "h_est", last=4)
+    u = as_finite_array(u, "u", last=2)
+    h_true = as_finite_array(h_true, "h_true", last=4)
+    ks = [positive_int(k, "steps") for k in steps]
+    if not ks:
+        raise ValueError("steps: give at least one depth")
+    n_all = h_est.shape[0]
+    if n_all - max(ks) < 1 or u.shape[0] < n_all - 1:
+        raise ValueError(f"steps: the record of {n_all} samples is too short for {max(ks)} steps")
+    if h_true.shape[0] != n_all:
+        raise ValueError(f"h_true must have {n_all} rows like h_est, got {h_true.shape[0]}")
+    wanted = sorted(set(ks))
+    rmse, z, done = {}, None, 0
+    with np.errstate(all="ignore"):
+        for k in wanted:
+            n = n_all - k  # the starts that have a true level k steps on
+            z = model.lift(h_est[:n]) if z is None else z[:n]
+            for i in range(done, k):  # the same steps as k_step's, on the starts still needed
+                z = model.step(np.nan_to_num(z, nan=0.0, posinf=DIVERGED, neginf=-DIVERGED), u[i: i + n])
+                z = np.clip(z, -1e12, 1e12)
+            done = k
+            s = score(h_true[k:], model.output(z))
+            rmse[k] = float(np.mean([v["rmse"] for v in s.values()]))
+    return np.asarray(ks), np.asarray([rmse[k] for k in ks])

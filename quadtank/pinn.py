@@ -51,11 +51,13 @@ Scaling and collocation
     drawn uniformly over that box (seeded by ``seed``) on which only the
     physics residual is evaluated: the data term stays where there is data,
     and the mass balance constrains the network where there is none.
-    :data:`COLLOCATION` is that setting, with 10 000 points and L-BFGS
-    stopped after 2000 iterations: its training takes 1.6-2 times as long
-    as Table II's on the same record (L-BFGS stops early there, at about
-    2400 iterations, but runs to its limit here). 5000 points are too few: the
-    free run of a network trained on them can diverge.
+    :data:`COLLOCATION` is that setting, with 10 000 points, 500 Adam epochs
+    (Table II: 4000) and L-BFGS stopped after 2000 iterations (Table II:
+    4000). L-BFGS does the work: a longer Adam phase only moves its start,
+    and on the hold-out windows of two records and two filters the worst
+    free-run VAF is the same or better than after 4000 epochs, in about
+    40 % of the time. The points are a margin: 5000 held on that window
+    after 500 Adam epochs, but diverged in free run after 4000.
 """
 
 from __future__ import annotations
@@ -165,8 +167,8 @@ class PINNConfig:
 
 
 #: The collocation PINN: box scaling, no clipping, the physics residual on 10 000 points over the box,
-#: at most 2000 L-BFGS iterations.
-COLLOCATION = PINNConfig(scaling="box", collocation=10000, lbfgs_iterations=2000)
+#: 500 Adam epochs, at most 2000 L-BFGS iterations.
+COLLOCATION = PINNConfig(scaling="box", collocation=10000, adam_epochs=500, lbfgs_iterations=2000)
 
 
 @dataclass

@@ -119,7 +119,6 @@ def test_collocation_statements(book):
     assert num(f["col-ekf-min-vaf"]) < 99.0  # Table II's PINN on the same EKF data
     assert f["col-ekf-col-beyond"] < 0.5 * f["col-ekf-beyond"] and f["col-ekf-col-in"] < f["col-ekf-in"]
     assert f["col-ekf-beyond-share"] > 0.0
-    assert f["col-ekf-col-train-s"] > f["col-ekf-train-s"]
 
 
 # ----- NMPC ---------------------------------------------------------------------------------------

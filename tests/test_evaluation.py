@@ -2,6 +2,7 @@
 
 
 import numpy as np
+import pytest
 
 from quadtank import evaluation, models
 
@@ -23,3 +24,25 @@ def test_score_reports_divergence_instead_of_raising():
     s = evaluation.score(y, pred)
     assert s["h1"]["diverged"] and s["h1"]["rmse"] == float("inf")
     assert s["h2"]["diverged"] and s["h3"]["rmse"] == 0.0 and s["h3"]["vaf"] == 100.0
+
+
+def test_depth_curve_scores_every_depth_as_k_step_does():
+    rng = np.random.default_rng(1)
+    v = rng.uniform(0, 6, size=(300, 2))
+    oracle = models.PlantModel(dt=0.2)
+    h_true = oracle.predict([10.0, 10.0, 2.0, 2.0], v)
+    h_est = h_true + rng.normal(0.0, 0.05, h_true.shape)
+    steps = (25, 1, 5, 5, 100)  # any order, repeats allowed
+    got_steps, got = evaluation.depth_curve(oracle, h_est, v, h_true, steps)
+    want = [np.mean([s["rmse"] for s in evaluation.score(h_true[k:], evaluation.k_step(oracle, h_est, v, k)).values()])
+            for k in steps]
+    np.testing.assert_array_equal(got_steps, steps)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_depth_curve_refuses_depths_the_record_cannot_score():
+    v = np.ones((50, 2))
+    h = models.PlantModel(dt=0.2).predict([10.0, 10.0, 2.0, 2.0], v)
+    for steps in ((), (0,), (51,)):
+        with pytest.raises(ValueError, match="steps"):
+            evaluation.depth_curve(models.PlantModel(dt=0.2), h, v, h, steps)
