@@ -155,7 +155,9 @@ def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
     Returns
     -------
     numpy.ndarray, shape (n - k, 4)
-        Predictions aligned with ``h_true[k:]``.
+        Predictions aligned with ``h_true[k:]``. A start whose state is
+        non-finite after any step is NaN (and :func:`score` reports it as
+        diverged); a state beyond 1e12 in magnitude is clipped there.
     """
     h_est = as_finite_array(h_est, "h_est", last=4)
     u = as_finite_array(u, "u", last=2)
@@ -164,11 +166,23 @@ def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
     if n < 1 or u.shape[0] < h_est.shape[0] - 1:
         raise ValueError(f"k: the record of {h_est.shape[0]} samples is too short for {k} steps")
     z = model.lift(h_est[:n])
+    lost = np.zeros(n, dtype=bool)
     with np.errstate(all="ignore"):
         for i in range(k):
-            z = model.step(np.nan_to_num(z, nan=0.0, posinf=DIVERGED, neginf=-DIVERGED), u[i: i + n])
-            z = np.clip(z, -1e12, 1e12)
-        return model.output(z)
+            z, lost = _advance(model, z, u[i: i + n], lost)
+        return _outputs(model, z, lost)
+
+
+def _advance(model: Model, z, u, lost):
+    """One step of every start; a start once non-finite stays lost, and steps on from zero."""
+    z = model.step(np.where(lost[:, None], 0.0, z), u)
+    lost = lost | ~np.all(np.isfinite(z), axis=-1)
+    return np.clip(np.where(lost[:, None], 0.0, z), -1e12, 1e12), lost
+
+
+def _outputs(model: Model, z, lost) -> np.ndarray:
+    """The outputs of the states ``z``, NaN for the lost starts: a lost prediction never becomes a number."""
+    return np.where(lost[:, None], np.nan, model.output(z))
 
 
 def one_step(model: Model, h_est, u) -> np.ndarray:
@@ -296,15 +310,17 @@ def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.n
     if h_true.shape[0] != n_all:
         raise ValueError(f"h_true must have {n_all} rows like h_est, got {h_true.shape[0]}")
     wanted = sorted(set(ks))
-    rmse, z, done = {}, None, 0
+    rmse, z, lost, done = {}, None, None, 0
     with np.errstate(all="ignore"):
         for k in wanted:
             n = n_all - k  # the starts that have a true level k steps on
-            z = model.lift(h_est[:n]) if z is None else z[:n]
+            if z is None:
+                z, lost = model.lift(h_est[:n]), np.zeros(n, dtype=bool)
+            else:
+                z, lost = z[:n], lost[:n]
             for i in range(done, k):  # the same steps as k_step's, on the starts still needed
-                z = model.step(np.nan_to_num(z, nan=0.0, posinf=DIVERGED, neginf=-DIVERGED), u[i: i + n])
-                z = np.clip(z, -1e12, 1e12)
+                z, lost = _advance(model, z, u[i: i + n], lost)
             done = k
-            s = score(h_true[k:], model.output(z))
+            s = score(h_true[k:], _outputs(model, z, lost))
             rmse[k] = float(np.mean([v["rmse"] for v in s.values()]))
     return np.asarray(ks), np.asarray([rmse[k] for k in ks])

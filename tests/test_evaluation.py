@@ -46,3 +46,30 @@ def test_depth_curve_refuses_depths_the_record_cannot_score():
     for steps in ((), (0,), (51,)):
         with pytest.raises(ValueError, match="steps"):
             evaluation.depth_curve(models.PlantModel(dt=0.2), h, v, h, steps)
+
+
+class _GoesNaNOnce(models.PlantModel):
+    """The oracle, except that the first start's state is NaN after the second step, and finite again after."""
+
+    def __init__(self):
+        super().__init__(dt=0.2)
+        self.calls = 0
+
+    def step(self, z, u):
+        out = super().step(z, u)
+        self.calls += 1
+        if self.calls == 2:
+            out = out.copy()
+            out[0] = np.nan
+        return out
+
+
+def test_a_start_that_went_non_finite_stays_diverged():
+    v = np.full((40, 2), 3.0)
+    h = models.PlantModel(dt=0.2).predict([10.0, 10.0, 2.0, 2.0], v)
+    pred = evaluation.k_step(_GoesNaNOnce(), h, v, 5)
+    assert np.isnan(pred[0]).all() and np.isfinite(pred[1:]).all()  # NaN never turns back into a number
+    np.testing.assert_array_equal(pred[1:], evaluation.k_step(models.PlantModel(dt=0.2), h, v, 5)[1:])
+    assert evaluation.score(h[5:], pred)["h1"]["diverged"]
+    _, rmse = evaluation.depth_curve(_GoesNaNOnce(), h, v, h, (1, 5))
+    assert np.isfinite(rmse[0]) and rmse[1] == np.inf
