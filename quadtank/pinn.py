@@ -53,11 +53,12 @@ Scaling and collocation
     and the mass balance constrains the network where there is none.
     :data:`COLLOCATION` is that setting, with 10 000 points, 500 Adam epochs
     (Table II: 4000) and L-BFGS stopped after 2000 iterations (Table II:
-    4000). L-BFGS does the work: a longer Adam phase only moves its start,
-    and on the hold-out windows of two records and two filters the worst
-    free-run VAF is the same or better than after 4000 epochs, in about
-    40 % of the time. The points are a margin: 5000 held on that window
-    after 500 Adam epochs, but diverged in free run after 4000.
+    4000). L-BFGS does the work: a longer Adam phase only moves its start.
+    Over the hold-out windows of two records and two filters, the worst
+    free-run VAF after 500 epochs is no lower than after 4000, and the
+    training takes about 40 % of the time. The points are a margin: 5000
+    held on the seed-100 EKF hold-out window after 500 Adam epochs, but
+    diverged in free run after 4000.
 """
 
 from __future__ import annotations
