@@ -159,30 +159,39 @@ def k_step(model: Model, h_est, u, k: int) -> np.ndarray:
         non-finite after any step is NaN (and :func:`score` reports it as
         diverged); a state beyond 1e12 in magnitude is clipped there.
     """
+    return _predictions(model, h_est, u, (k,), "k")[positive_int(k, "k")]
+
+
+def _predictions(model: Model, h_est, u, depths, name: str) -> dict:
+    """``{k: predictions aligned with h_true[k:]}`` for every depth, each start run forward once.
+
+    A start whose state is non-finite after any step is lost: it steps on
+    from zero only to keep the batch going, and its predictions are NaN.
+    Arguments are checked first; ``name`` is the depth argument's name in
+    the messages.
+    """
     h_est = as_finite_array(h_est, "h_est", last=4)
     u = as_finite_array(u, "u", last=2)
-    k = positive_int(k, "k")
-    n = h_est.shape[0] - k
-    if n < 1 or u.shape[0] < h_est.shape[0] - 1:
-        raise ValueError(f"k: the record of {h_est.shape[0]} samples is too short for {k} steps")
-    z = model.lift(h_est[:n])
-    lost = np.zeros(n, dtype=bool)
+    ks = sorted({positive_int(k, name) for k in depths})
+    if not ks:
+        raise ValueError(f"{name}: give at least one depth")
+    n_all = h_est.shape[0]
+    if n_all - ks[-1] < 1 or u.shape[0] < n_all - 1:
+        raise ValueError(f"{name}: the record of {n_all} samples is too short for {ks[-1]} steps")
+    z = model.lift(h_est[: n_all - ks[0]])
+    lost = np.zeros(z.shape[0], dtype=bool)
+    out, done = {}, 0
     with np.errstate(all="ignore"):
-        for i in range(k):
-            z, lost = _advance(model, z, u[i: i + n], lost)
-        return _outputs(model, z, lost)
-
-
-def _advance(model: Model, z, u, lost):
-    """One step of every start; a start once non-finite stays lost, and steps on from zero."""
-    z = model.step(np.where(lost[:, None], 0.0, z), u)
-    lost = lost | ~np.all(np.isfinite(z), axis=-1)
-    return np.clip(np.where(lost[:, None], 0.0, z), -1e12, 1e12), lost
-
-
-def _outputs(model: Model, z, lost) -> np.ndarray:
-    """The outputs of the states ``z``, NaN for the lost starts: a lost prediction never becomes a number."""
-    return np.where(lost[:, None], np.nan, model.output(z))
+        for k in ks:
+            n = n_all - k  # the starts that have a true level k steps on
+            z, lost = z[:n], lost[:n]
+            for i in range(done, k):
+                z = model.step(np.where(lost[:, None], 0.0, z), u[i: i + n])
+                lost = lost | ~np.all(np.isfinite(z), axis=-1)
+                z = np.clip(np.where(lost[:, None], 0.0, z), -1e12, 1e12)
+            done = k
+            out[k] = np.where(lost[:, None], np.nan, model.output(z))
+    return out
 
 
 def one_step(model: Model, h_est, u) -> np.ndarray:
@@ -298,29 +307,10 @@ def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.n
     steps, rmse : numpy.ndarray
         The depths and the mean RMSE at each [cm].
     """
-    h_est = as_finite_array(h_est, "h_est", last=4)
-    u = as_finite_array(u, "u", last=2)
+    steps = list(steps)
     h_true = as_finite_array(h_true, "h_true", last=4)
-    ks = [positive_int(k, "steps") for k in steps]
-    if not ks:
-        raise ValueError("steps: give at least one depth")
-    n_all = h_est.shape[0]
-    if n_all - max(ks) < 1 or u.shape[0] < n_all - 1:
-        raise ValueError(f"steps: the record of {n_all} samples is too short for {max(ks)} steps")
-    if h_true.shape[0] != n_all:
-        raise ValueError(f"h_true must have {n_all} rows like h_est, got {h_true.shape[0]}")
-    wanted = sorted(set(ks))
-    rmse, z, lost, done = {}, None, None, 0
-    with np.errstate(all="ignore"):
-        for k in wanted:
-            n = n_all - k  # the starts that have a true level k steps on
-            if z is None:
-                z, lost = model.lift(h_est[:n]), np.zeros(n, dtype=bool)
-            else:
-                z, lost = z[:n], lost[:n]
-            for i in range(done, k):  # the same steps as k_step's, on the starts still needed
-                z, lost = _advance(model, z, u[i: i + n], lost)
-            done = k
-            s = score(h_true[k:], _outputs(model, z, lost))
-            rmse[k] = float(np.mean([v["rmse"] for v in s.values()]))
-    return np.asarray(ks), np.asarray([rmse[k] for k in ks])
+    if h_true.shape[0] != np.shape(h_est)[0]:
+        raise ValueError(f"h_true must have {np.shape(h_est)[0]} rows like h_est, got {h_true.shape[0]}")
+    preds = _predictions(model, h_est, u, steps, "steps")
+    rmse = {k: float(np.mean([v["rmse"] for v in score(h_true[k:], p).values()])) for k, p in preds.items()}
+    return np.asarray(steps, dtype=int), np.asarray([rmse[k] for k in steps])
