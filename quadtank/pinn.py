@@ -76,7 +76,6 @@ from . import dataset, plant, settings
 from ._checks import (
     as_finite_array,
     atomic_write,
-    compute_threads,
     non_negative,
     non_negative_int,
     positive,
@@ -86,7 +85,7 @@ from ._checks import (
 from .models import Model, check_state
 
 __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
-           "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION"]
+           "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION", "TRAINING_THREADS"]
 
 
 def _torch():
@@ -103,6 +102,8 @@ PRECISIONS = ("float32", "bfloat16")
 SCALINGS = ("data", "box")
 #: The operating box's inputs [V] (the NMPC's bounds).
 U_BOX = (0.0, 6.0)
+#: Torch and BLAS threads of a training, whatever the machine: the same weights on any core count.
+TRAINING_THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ class PINNConfig:
     w_phys: float = 1.0  # weight of the physics residual [-]
     w_ic: float = 0.1  # weight of the initial-condition term [-]
     residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
-    seed: int = 0  # seed of the weight initialisation [-]
+    seed: int = field(default_factory=settings.pinn_seed)  # initial weights, collocation draw (QUADTANK_PINN_SEED, else 0) [-]
     precision: str = "float32"  # arithmetic of the Adam epochs: "float32" or "bfloat16" (L-BFGS: float32) [-]
     scaling: str = "data"  # "data": min-max of the training data, predictions clipped to it; "box": the operating box
     collocation: int = 0  # physics-residual points drawn uniformly over the operating box (0: data points only) [-]
@@ -395,13 +396,14 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
 
     Notes
     -----
-    Training runs on :func:`quadtank._checks.compute_threads` torch threads
-    (``$QUADTANK_THREADS``, else ``$OMP_NUM_THREADS``, else the cores the
-    process may use), or fewer inside a pool that limits them. The weights
-    depend on the thread count in the last bits, never on the machine's load.
+    Training runs on :data:`TRAINING_THREADS` torch and BLAS threads, a
+    count fixed by the package: the weights do not depend on the machine's
+    cores or its load. (Another count changes them in their last bits, and
+    L-BFGS turns that into a different network; two threads that wait on
+    each other also stall as soon as another process takes a core.)
     """
     _torch()
-    with thread_limit(compute_threads()):
+    with thread_limit(TRAINING_THREADS):
         return _train(h, u, dt, stride, config, params, progress)
 
 

@@ -2,16 +2,25 @@
 
 ``QUADTANK_FAST=1`` switches the chapters to short runs. It exists for the
 notebook tests (nbval) only: the book itself is always built at paper scale.
+
+``QUADTANK_PINN_SEED=N`` changes the default training seed of every PINN
+(:class:`quadtank.pinn.PINNConfig`, 0 when unset). A trained network depends
+on its seed, and, in its last digits and then chaotically through L-BFGS, on
+the CPU that trains it; ``scripts/pinn_spread.sh`` builds the book with other
+seeds to measure how far each PINN-derived figure moves, and the paper-scale
+regression tests allow that spread.
 """
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["FAST_ENV", "fast_mode", "progress_disabled"]
+__all__ = ["FAST_ENV", "PINN_SEED_ENV", "fast_mode", "pinn_seed", "progress_disabled"]
 
 #: Environment variable that selects the fast (test-only) mode.
 FAST_ENV = "QUADTANK_FAST"
+#: Environment variable that sets the default training seed of every PINN.
+PINN_SEED_ENV = "QUADTANK_PINN_SEED"
 
 
 def _flag(name: str) -> bool:
@@ -53,3 +62,31 @@ def progress_disabled() -> bool:
         Whether to hide progress bars by default.
     """
     return fast_mode() or _flag("TQDM_DISABLE")
+
+
+def pinn_seed() -> int:
+    """The default PINN training seed: ``QUADTANK_PINN_SEED``, or 0 when it is unset.
+
+    Returns
+    -------
+    int
+        A non-negative seed.
+
+    Raises
+    ------
+    ValueError
+        When the variable is not a non-negative integer (the message names it).
+
+    Examples
+    --------
+    >>> import os
+    >>> os.environ.pop(PINN_SEED_ENV, None) and None
+    >>> pinn_seed()
+    0
+    """
+    value = os.environ.get(PINN_SEED_ENV, "").strip()
+    if not value:
+        return 0
+    if not value.isdigit() or len(value) > 9:
+        raise ValueError(f"{PINN_SEED_ENV} must be a non-negative integer below 10**9, got {value!r}")
+    return int(value)

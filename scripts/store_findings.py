@@ -6,6 +6,13 @@ of results, and say in the commit what changed and why.
 
 ``--only CHAPTER [CHAPTER ...]`` replaces those chapters' references and keeps
 the others (for a chapter executed on its own, at paper scale).
+
+``--spread FOLDER [FOLDER ...]`` stores, instead, the seed spread: the
+findings of builds with other PINN training seeds (``scripts/pinn_spread.sh``
+makes them) are compared with the stored reference, and every figure that
+moved beyond its kind's tolerance in one of them is written to
+``tests/reference/spread.json`` with the value each build gave
+(``tests/findings_compare.py`` says how ``tests/test_book.py`` uses them).
 """
 
 import argparse
@@ -14,6 +21,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+import findings_compare  # noqa: E402 - the comparison rules of tests/test_book.py
+
 CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
 
 
@@ -22,7 +32,15 @@ def main(argv=None) -> int:
     parser.add_argument("folder", nargs="?", default=str(ROOT / "_build" / "findings"))
     parser.add_argument("out", nargs="?", default=str(ROOT / "tests" / "reference" / "findings.json"))
     parser.add_argument("--only", nargs="+", choices=CHAPTERS, default=None, help="chapters to replace")
+    parser.add_argument("--spread", nargs="+", metavar="FOLDER", default=None,
+                        help="findings folders of builds with other PINN seeds: store the seed spread instead")
     args = parser.parse_args(argv)
+    if args.spread:
+        if args.only:
+            print("error: --spread and --only do not go together", file=sys.stderr)
+            return 2
+        return store_spread([Path(f) for f in args.spread], Path(args.out) if args.out != parser.get_default("out")
+                            else ROOT / "tests" / "reference" / "findings.json")
     folder, out = Path(args.folder), Path(args.out)
     chapters = args.only or CHAPTERS
     missing = [c for c in chapters if not (folder / f"{c}.json").exists()]
@@ -32,14 +50,52 @@ def main(argv=None) -> int:
     merged = json.loads(out.read_text()) if args.only and out.exists() else {}
     merged.update({c: json.loads((folder / f"{c}.json").read_text()) for c in chapters})
     merged = {c: merged[c] for c in CHAPTERS if c in merged}
+    _write(out, merged)
+    print(f"stored {sum(len(merged[c]) for c in chapters)} figures of {len(chapters)} chapter(s) in {out}")
+    return 0
+
+
+def _write(out: Path, payload: dict) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
     try:
-        tmp.write_text(json.dumps(merged, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
+        tmp.write_text(json.dumps(payload, indent=1, sort_keys=True, ensure_ascii=False) + "\n")
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)
-    print(f"stored {sum(len(merged[c]) for c in chapters)} figures of {len(chapters)} chapter(s) in {out}")
+
+
+def store_spread(folders: list, reference_path: Path) -> int:
+    """Write ``spread.json`` beside the reference from the seed builds' findings folders."""
+    if not reference_path.exists():
+        print(f"error: {reference_path} is missing: store a reference first", file=sys.stderr)
+        return 2
+    reference = json.loads(reference_path.read_text())
+    builds, seeds = [], []
+    for folder in folders:
+        missing = [c for c in CHAPTERS if not (folder / f"{c}.json").exists()]
+        if missing:
+            print(f"error: {folder} has no findings of {', '.join(missing)}: build every chapter", file=sys.stderr)
+            return 2
+        seed_file = folder / "pinn-seed.txt"
+        seeds.append(int(seed_file.read_text()) if seed_file.exists() else None)
+        builds.append({c: json.loads((folder / f"{c}.json").read_text()) for c in CHAPTERS})
+    if 0 in seeds or len(set(seeds)) != len(seeds):
+        print(f"error: the seed builds must use distinct seeds other than the reference's 0, got {seeds}", file=sys.stderr)
+        return 2
+    chapters = {}
+    for c in CHAPTERS:
+        try:
+            chapters[c] = findings_compare.seed_dependent(reference[c], [b[c] for b in builds])
+        except ValueError as exc:
+            print(f"error: {c}: {exc}", file=sys.stderr)
+            return 2
+    out = reference_path.with_name("spread.json")
+    _write(out, {"seeds": seeds, "factor": findings_compare.SPREAD_FACTOR,
+                 "reference": {c: findings_compare.digest(reference[c]) for c in CHAPTERS}, "chapters": chapters})
+    total = sum(len(v) for v in chapters.values())
+    print(f"stored the spread of {total} seed-dependent figures ({', '.join(f'{c} {len(v)}' for c, v in chapters.items())}) "
+          f"over PINN seeds {seeds} in {out}")
     return 0
 
 

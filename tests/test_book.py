@@ -7,7 +7,9 @@
 - the statements the chapters' prose makes (which model beats which, what
   reproduces the paper, which constraint holds), and
 - every figure against the stored reference ``tests/reference/findings.json``
-  with a tolerance, timings excepted.
+  with a tolerance by kind of figure, timings excepted, and the figures that
+  depend on the PINNs' training seed within the spread measured over seeds
+  (``tests/findings_compare.py`` states the rules).
 
 ``scripts/test.sh`` runs them after the build; on their own they need
 ``QUADTANK_FINDINGS`` pointing at a paper-scale build's findings.
@@ -19,6 +21,7 @@ import os
 import re
 from pathlib import Path
 
+import findings_compare
 import pytest
 
 FOLDER = os.environ.get("QUADTANK_FINDINGS")
@@ -29,13 +32,9 @@ if not FOLDER:
 pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a full build's findings
 
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
+#: What builds with other PINN seeds gave for the figures that depend on the seed (scripts/pinn_spread.sh).
+SPREAD = Path(__file__).parent / "reference" / "spread.json"
 CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
-#: Keys that measure this machine's speed, not the book's results: never compared to the reference.
-TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
-#: Table columns that measure this machine's speed.
-TIMING_COLUMNS = re.compile(r"RTF|solve|training")
-RTOL = 0.02  # relative tolerance of a reproduced figure
-ATOL = 2e-4  # absolute tolerance, for figures near zero (at the last printed digit of most cells)
 
 
 @pytest.fixture(scope="module")
@@ -221,38 +220,29 @@ def test_the_cluster_gives_the_same_batch(book):
 
 
 # ----- every figure against the stored reference ---------------------------------------------------
-def _close(a, b) -> bool:
-    try:
-        x, y = num(a), num(b)
-    except (TypeError, ValueError):
-        if isinstance(a, str) and isinstance(b, str) and nums(a) and len(nums(a)) == len(nums(b)):
-            return re.sub(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", "#", a) == re.sub(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", "#", b) \
-                and all(_close(p, q) for p, q in zip(nums(a), nums(b)))
-        return a == b
-    if math.isinf(x) or math.isinf(y):
-        return x == y
-    return math.isclose(x, y, rel_tol=RTOL, abs_tol=ATOL)
+@pytest.fixture(scope="module")
+def spread():
+    assert SPREAD.exists(), f"{SPREAD} is missing: run scripts/pinn_spread.sh"
+    return json.loads(SPREAD.read_text())
+
+
+def test_the_spread_belongs_to_the_reference(spread):
+    """The seed spread was measured against this reference: every figure it lists is in it."""
+    reference = json.loads(REFERENCE.read_text())
+    assert sorted(spread["reference"]) == sorted(reference), "spread.json covers other chapters than the reference"
+    for chapter in reference:
+        assert spread["reference"][chapter] == findings_compare.digest(reference[chapter]), \
+            f"{chapter}: its seed spread was measured against another reference: run scripts/pinn_spread.sh again"
+    for chapter, figures in spread["chapters"].items():
+        stale = sorted(set(figures) - set(findings_compare.flatten(reference[chapter])))
+        assert not stale, f"{chapter}: spread.json lists figures the reference lacks: {stale[:10]}"
 
 
 @pytest.mark.parametrize("chapter", CHAPTERS)
-def test_figures_match_the_stored_reference(book, chapter):
+def test_figures_match_the_stored_reference(book, spread, chapter):
     assert REFERENCE.exists(), f"{REFERENCE} is missing"
     reference = json.loads(REFERENCE.read_text())[chapter]
-    found = book[chapter]
-    missing = sorted(set(reference) - set(found))
-    assert not missing, f"{chapter}: figures no longer computed: {missing[:10]}"
-    wrong = []
-    for key, ref in reference.items():
-        if TIMING.search(key):
-            continue
-        got = found[key]
-        if key.startswith("table:"):
-            keep = [j for j, c in enumerate(ref["columns"]) if not TIMING_COLUMNS.search(c)]
-            pairs = [(f"{key}[{i}][{ref['columns'][j]}]", gr[j], rr[j])
-                     for i, (gr, rr) in enumerate(zip(got["rows"], ref["rows"])) for j in keep]
-            if len(got["rows"]) != len(ref["rows"]) or got["columns"] != ref["columns"]:
-                wrong.append((key, "shape or columns differ", ""))
-        else:
-            pairs = [(key, got, ref)]
-        wrong += [(k, g, r) for k, g, r in pairs if not _close(g, r)]
+    missing, new, wrong = findings_compare.compare(book[chapter], reference, spread["chapters"].get(chapter))
+    assert not missing, f"{chapter}: {len(missing)} figures no longer computed: {missing}"
+    assert not new, f"{chapter}: {len(new)} figures the reference lacks (store them with scripts/store_findings.py): {new}"
     assert not wrong, f"{chapter}: {len(wrong)} figures moved from the reference, e.g. {wrong[:8]}"
