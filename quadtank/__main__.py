@@ -12,6 +12,8 @@ control
     Run one closed-loop scenario with one controller (Sections V-F, V-G).
 batch
     Run (or resume) a multi-seed batch and print Table V (Section V-I).
+cache
+    Say what the cache folder holds (``info``), or remove it (``clear``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,43 @@ def _data(args) -> int:
     return 0
 
 
+def _cache(args) -> int:
+    from . import cache
+
+    if args.action == "clear":
+        removed = cache.clear(args.kind)
+        if args.json:
+            print(json.dumps({"folder": str(cache.cache_dir()), "removed": removed}))
+        else:
+            for kind, n in removed.items():
+                print(f"removed {kind}: {n['files']} files, {n['bytes'] / 1e6:.1f} MB")
+        return 0
+    if args.kind:
+        raise ValueError("--kind: only with clear")
+    info = cache.summary()
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"cache folder {info['folder']} (QUADTANK_CACHE); entries are keyed by their data, settings and code")
+        for kind, n in info["kinds"].items():
+            print(f"  {kind:9s} {n['files']:6d} files {n['bytes'] / 1e6:10.1f} MB")
+    return 0
+
+
+def _check_environment() -> None:
+    """Every environment variable the package reads, checked before any work (each error names its variable)."""
+    from . import cache, settings
+    from ._checks import compute_threads
+
+    settings.fast_mode()
+    settings.progress_disabled()
+    settings.pinn_seed()
+    compute_threads()
+    folder = os.environ.get(cache.CACHE_ENV)
+    if folder and os.path.exists(folder) and not os.path.isdir(folder):
+        raise ValueError(f"{cache.CACHE_ENV}: {folder} is a file, not a folder")
+
+
 def _finite(x):
     """JSON has no inf/NaN: a diverged score is written as null."""
     if isinstance(x, dict):
@@ -60,10 +99,13 @@ def _setup(args):
     config = replace(config, h0=point.h)
     koopman = identification.TABLE_II if getattr(args, "koopman", "default") == "table2" else identification.DEFAULT_KOOPMAN
     net = pinn.PINNConfig() if getattr(args, "pinn", "default") == "table2" else pinn.COLLOCATION
+    stability = getattr(args, "stability", None)
     setup = identification.Setup.defaults(getattr(args, "protocol", "holdout"), params=params, linearization_voltage=point.v,
                                           filter=args.filter or identification.DEFAULT_FILTER, koopman=koopman, pinn=net,
-                                          stability=getattr(args, "stability", "enforce"))
-    return dataset.generate(config, params), (setup.fast() if args.fast else setup)
+                                          stability=stability or "enforce")
+    if args.fast:  # the short record keeps whatever bilinear model it fits, unless --stability says otherwise
+        setup = setup.fast() if stability is None else replace(setup.fast(), stability=stability)
+    return dataset.generate(config, params), setup
 
 
 def _diverged(headline: dict, spectra: dict) -> dict:
@@ -81,16 +123,28 @@ def _diverged(headline: dict, spectra: dict) -> dict:
     return out
 
 
-def _identify(args) -> int:
-    from . import identification
+def _certificate(model) -> dict:
+    """What is proven about the bilinear model over the input box, beside what the grid checks."""
+    from . import koopman
 
+    cert = koopman.certify(model)
+    return {"certified": cert.certified, "rho": cert.rho if cert.certified else None,
+            "corner_spectral_radius": cert.corner_radius, "input_box_v": [cert.low, cert.high],
+            "statement": cert.describe()}
+
+
+def _identify(args) -> int:
+    from . import identification, tuning
+
+    if not 0 <= args.koopman_trials <= tuning.MAX_TRIALS:
+        raise ValueError(f"--koopman-trials must be between 0 and {tuning.MAX_TRIALS}, got {args.koopman_trials}")
+    if args.storage is not None:
+        if not args.koopman_trials:
+            raise ValueError("--storage: it holds the Koopman study, so it needs --koopman-trials N")
+        tuning.check_storage(args.storage)
     data, setup = _setup(args)
     h_est = identification.estimate(data, setup.filter, setup.params)
-    if args.koopman_trials < 0:
-        raise ValueError(f"koopman-trials must be non-negative, got {args.koopman_trials}")
     if args.koopman_trials:
-        from . import tuning
-
         # the study scores candidates on 2000-2500 s after fitting on 0-2000 s, whatever the protocol
         study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, storage=args.storage,
                                     progress=None, space="dictionary")
@@ -109,6 +163,7 @@ def _identify(args) -> int:
         "pinn": asdict(setup.pinn),
         "spectral_radius": spectra["spectral_radius"],
         "worst_spectral_radius": spectra["worst_spectral_radius"],
+        "certificate": _certificate(ident.models["bilinear_koopman"]),
         "stability": {"mode": setup.stability, "action": ident.stability["action"],
                       "requested_worst_spectral_radius": ident.stability["requested"]},
         "models": pick(res["headline"]),
@@ -135,6 +190,10 @@ def _tune(args) -> int:
     from ._checks import check_jobs
 
     check_jobs(args.jobs, "jobs")
+    if not 1 <= args.trials <= tuning.MAX_TRIALS:
+        raise ValueError(f"--trials must be between 1 and {tuning.MAX_TRIALS}, got {args.trials}")
+    if args.storage is not None:
+        tuning.check_storage(args.storage)
     data, setup = _setup(args)
     h_est = identification.estimate(data, setup.filter, setup.params)
     if args.model == "koopman":
@@ -175,7 +234,7 @@ def _models_for(names, args):
     if {"bilinear_koopman", "linear_koopman"} & set(needed):
         work.append("a Koopman study (40 trials, about a minute, read back once stored)")
     if "pinn" in needed:
-        work.append("a PINN (about 2-4 minutes on 2 cores the first time, then cached)")
+        work.append("a PINN training (minutes the first time, then cached)")
     if work:
         print(f"building {', '.join(needed)}: " + " and ".join(work), file=sys.stderr)
     nominal = _nominal(args)
@@ -215,6 +274,11 @@ def _control(args) -> int:
     if args.save is not None:
         writable_path(args.save, "--save")
     params = _plant(args)
+    if args.controller == "dpid":  # NMPC options the DPID has no use for are refused, never dropped
+        for flag, value, default in (("--mode", args.mode, "rti"), ("--rti", args.rti, "fused"), ("--jit", args.jit, False),
+                                     ("--steady-weight", args.steady_weight, 0.0)):
+            if value != default:
+                raise ValueError(f"{flag}: an NMPC option; the DPID does not take it")
     estimator = args.estimator or ("ekf_disturbance" if args.offset_free else "ekf")
     loop = _loop(args, estimator)
     config = _config(args, mode=args.mode)
@@ -229,7 +293,7 @@ def _control(args) -> int:
     out = {k: perf[k] for k in keys}
     out.update({"controller": args.controller, "scenario": args.scenario, "seed": args.seed,
                 "estimator": estimator, "mode": args.mode if args.controller != "dpid" else None,
-                "plant": args.plant, "offset_free": args.offset_free if args.controller != "dpid" else None,
+                "plant": args.plant, "offset_free": args.offset_free,
                 "steady_weight": args.steady_weight if args.controller != "dpid" else None,
                 "plant_params": json.loads(args.plant_params) if args.plant_params else {},
                 "rti": (args.rti if args.mode == "rti" else None) if args.controller != "dpid" else None,
@@ -299,8 +363,15 @@ def _plant(args):
     text = getattr(args, "plant_params", None)
     if text is None:
         return nominal
+    def unique(pairs):
+        keys = [k for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ValueError(f"--plant-params: field {twice[0]!r} is given twice")
+        return dict(pairs)
+
     try:
-        overrides = json.loads(text)
+        overrides = json.loads(text, object_pairs_hook=unique)
     except json.JSONDecodeError as exc:
         raise ValueError(f"--plant-params must be a JSON object such as '{{\"a1\": 0.0781}}' ({exc.msg})") from None
     if not isinstance(overrides, dict):
@@ -311,6 +382,7 @@ def _plant(args):
         raise ValueError(f"--plant-params: unknown field {unknown[0]!r}; choose from {', '.join(sorted(fields))}")
     try:
         params = dataclasses.replace(nominal, **overrides)
+        plant.check_integrable(params, plant.MAX_SUBSTEP)
     except ValueError as exc:
         raise ValueError(f"--plant-params: {exc}") from None
     if plant.is_minimum_phase(params) != plant.is_minimum_phase(nominal):
@@ -401,9 +473,9 @@ def main(argv=None) -> int:
                    help="PINN: default (scaled to the operating box, unclipped, physics residual on 10 000 "
                         "collocation points over it, 500 Adam epochs, at most 2000 L-BFGS iterations) or table2 "
                         "(the paper's: scaled to the data and clipped to it)")
-    p.add_argument("--stability", choices=("enforce", "off"), default="enforce",
-                   help="enforce (default): a bilinear model unstable over the input box is replaced by a stable "
-                        "one and the JSON says so; off: keep it, as the paper did")
+    p.add_argument("--stability", choices=("enforce", "off"), default=None,
+                   help="enforce (the default, but off with --fast): a bilinear model unstable over the input box is "
+                        "replaced by a stable one and the JSON says so; off: keep it, as the paper did")
     p.add_argument("--koopman-trials", type=int, default=0, metavar="N",
                    help="choose the Koopman settings (dictionary included) with an N-trial Optuna study inside "
                         "the training window first (default 0: --koopman)")
@@ -463,9 +535,17 @@ def main(argv=None) -> int:
     p.add_argument("--fast", action="store_true", help="short record, schedule and runs (for tests only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_batch)
+
+    p = sub.add_parser("cache", help="what the cache folder holds (info), or remove it (clear)")
+    p.add_argument("action", choices=("info", "clear"))
+    p.add_argument("--kind", nargs="+", default=None, choices=("pinn", "batch", "compiled", "studies"),
+                   help="with clear: only these kinds (default: all)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cache)
     args = parser.parse_args(argv)
     previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
     try:
+        _check_environment()
         return args.func(args)
     except (ValueError, ImportError) as exc:
         if terminated():

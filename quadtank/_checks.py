@@ -19,10 +19,13 @@ import threading
 import numpy as np
 
 __all__ = ["as_finite_array", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
-           "sweep_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred", "sigterm_allowed",
+           "sweep_temporaries", "pending_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred",
+           "sigterm_allowed",
            "writable_path", "content_hash", "describe", "nearest_index", "THREADS_ENV", "MAX_JOBS", "compute_threads",
            "thread_limit", "check_jobs"]
 
+#: Mark in the name of every temporary file the package writes (only such files are ever swept).
+TEMPORARY_MARK = "quadtank-tmp-"
 THREADS_ENV = "QUADTANK_THREADS"  # compute threads of this process (default: the cores it may run on)
 MAX_JOBS = 64  # most parallel workers one call may start
 
@@ -204,10 +207,12 @@ def atomic_write(path, mode: str = "wb"):
     once the block has finished without an exception. On any exception
     (``KeyboardInterrupt`` included, and SIGTERM in the command line, which
     turns it into ``SystemExit``) the temporary file is removed. A process
-    killed outright leaves a hidden ``.<name>.<pid>.<random>.tmp`` behind;
-    :func:`sweep_temporaries` removes it on the next run. The folder is
-    created if needed; the file gets the usual permissions of a new file
-    (the umask applies).
+    killed outright leaves a hidden ``.<name>.<pid>.quadtank-tmp-<random>.tmp``
+    behind; :func:`sweep_temporaries` removes it on the next write of the same
+    file (or the next batch in its folder), once that process has ended and
+    only if this user owns it. The folder is created if needed; the file gets
+    the usual permissions of a new file (the umask applies). A symbolic link
+    at ``path`` is followed: the file it names is replaced.
 
     Parameters
     ----------
@@ -232,13 +237,15 @@ def atomic_write(path, mode: str = "wb"):
     """
     if mode not in ("wb", "w"):
         raise ValueError(f"mode must be 'wb' or 'w', got {mode!r}")
-    path = writable_path(path, "path")
-    folder = os.path.dirname(os.path.abspath(path))
+    path = os.path.realpath(writable_path(path, "path"))  # a symbolic link: the file it names is replaced
+    folder = os.path.dirname(path)
     os.makedirs(folder, exist_ok=True)
+    sweep_temporaries(folder, os.path.basename(path))  # what a killed earlier write of this file left behind
     tmp = None
     try:
         with _uninterrupted():  # a SIGTERM now is raised once the name below is kept, never in between
-            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.{os.getpid()}.", suffix=".tmp")
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.{os.getpid()}.{TEMPORARY_MARK}",
+                                       suffix=".tmp")
         with os.fdopen(fd, mode, **({"newline": ""} if mode == "w" else {})) as fh:
             yield fh
         umask = os.umask(0)
@@ -345,13 +352,19 @@ def terminated() -> bool:
     return bool(_RECEIVED)
 
 
-def sweep_temporaries(folder) -> int:
+def sweep_temporaries(folder, name: str | None = None) -> int:
     """Remove the temporary files :func:`atomic_write` left in ``folder`` for processes that no longer run.
+
+    Only files with the package's own mark (``.<name>.<pid>.quadtank-tmp-*.tmp``),
+    owned by this user and left by a process that has ended are removed:
+    another program's ``.tmp`` file, or a user's, is never touched.
 
     Parameters
     ----------
     folder : str or os.PathLike
         Folder to sweep (nothing happens if it does not exist).
+    name : str, optional
+        Only the temporaries of this target file.
 
     Returns
     -------
@@ -363,17 +376,45 @@ def sweep_temporaries(folder) -> int:
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         return 0
+    target = re.escape(name) if name is not None else ".+"
+    pattern = re.compile(rf"\.{target}\.(\d+)\.{re.escape(TEMPORARY_MARK)}[^/]+\.tmp")
     removed = 0
-    for name in os.listdir(folder):
-        m = re.fullmatch(r"\..+\.(\d+)\.[^.]+\.tmp", name)
+    for entry in os.listdir(folder):
+        m = pattern.fullmatch(entry)
         if not m or _alive(int(m.group(1))):
             continue
+        full = os.path.join(folder, entry)
         try:
-            os.unlink(os.path.join(folder, name))
+            st = os.lstat(full)
+            if st.st_uid != os.getuid() or not os.path.isfile(full) or os.path.islink(full):
+                continue
+            os.unlink(full)
             removed += 1
         except FileNotFoundError:
             pass
     return removed
+
+
+def pending_temporaries(folder) -> list:
+    """The package's temporary files in ``folder`` (of writes still under way, or of processes not yet swept).
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        Folder to look in.
+
+    Returns
+    -------
+    list of str
+        Their names.
+    """
+    import re
+
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        return []
+    pattern = re.compile(rf"\..+\.(\d+)\.{re.escape(TEMPORARY_MARK)}[^/]+\.tmp")
+    return sorted(name for name in os.listdir(folder) if pattern.fullmatch(name))
 
 
 def _alive(pid: int) -> bool:
@@ -391,6 +432,12 @@ def _alive(pid: int) -> bool:
 def writable_path(path, name: str) -> str:
     """Check, before any long work, that a file can be written at ``path``; ``ValueError`` naming ``name`` if not.
 
+    Only a regular file or a new name will do: a directory, a device, a FIFO
+    or a socket at ``path`` is refused (a symbolic link is followed to what it
+    names, and that is checked). The folder is probed by creating and removing
+    a temporary file in it, so a place that cannot hold files (``/proc``, a
+    read-only mount) is refused now, not after the work.
+
     Parameters
     ----------
     path : str or os.PathLike
@@ -403,19 +450,34 @@ def writable_path(path, name: str) -> str:
     str
         ``path``.
     """
+    import stat
+
     path = os.fspath(path)
     if not path:
         raise ValueError(f"{name} must be a file name, got an empty string")
     if os.path.isdir(path) or path.endswith(os.sep):
         raise ValueError(f"{name}: {path} is a directory, not a file")
-    folder = os.path.dirname(os.path.abspath(path))
+    target = os.path.realpath(path)
+    if os.path.lexists(target):
+        mode = os.stat(target).st_mode
+        if not stat.S_ISREG(mode):
+            raise ValueError(f"{name}: {path} is not a regular file (a device, FIFO, socket or directory is never "
+                             "replaced)")
+    folder = os.path.dirname(target)
     existing = folder
     while not os.path.exists(existing):
         existing = os.path.dirname(existing)
     if not os.path.isdir(existing):
         raise ValueError(f"{name}: cannot create {folder}: {existing} is a file")
-    if not os.access(existing, os.W_OK | os.X_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+    if not os.access(existing, os.W_OK | os.X_OK) or (os.path.exists(target) and not os.access(target, os.W_OK)):
         raise ValueError(f"{name}: {path} is not writable")
+    with _uninterrupted():  # what os.access cannot see: a file system that takes no new files
+        try:
+            fd, probe = tempfile.mkstemp(dir=existing, prefix=".quadtank-probe-")
+        except OSError as exc:
+            raise ValueError(f"{name}: cannot write in {existing} ({exc.strerror})") from None
+        os.close(fd)
+        os.unlink(probe)
     return path
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import sys
 import time
 
 import joblib
@@ -35,7 +36,17 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import cache, nmpc, pid, plant, references, results, settings, simulator, stats
-from ._checks import MAX_JOBS, check_jobs, content_hash, describe, non_negative_int, positive_int, sweep_temporaries, thread_limit
+from ._checks import (
+    MAX_JOBS,
+    check_jobs,
+    content_hash,
+    describe,
+    non_negative_int,
+    pending_temporaries,
+    positive_int,
+    sweep_temporaries,
+    thread_limit,
+)
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
 #: Seconds to wait for a dask scheduler to answer.
@@ -122,9 +133,15 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         The key.
     """
     extra = {} if gains is None or controller != "dpid" else {"gains": describe(gains)}
-    return content_hash(controller=controller, model=describe(model), scenario=scenario, seed=int(seed),
-                        loop=describe(loop), nmpc=describe(config), plant=describe(params), change=describe(change),
-                        version=cache.VERSION, **extra)
+    return content_hash(_reference_samples(scenario, loop, config), controller=controller, model=describe(model),
+                        scenario=scenario, seed=int(seed), loop=describe(loop), nmpc=describe(config),
+                        plant=describe(params), change=describe(change), code=cache.code_fingerprint("batch"), **extra)
+
+
+def _reference_samples(scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig) -> np.ndarray:
+    """The scenario's set-points at every sample a run can read, previews included: its content, not its name."""
+    n = int(round(loop.duration / loop.dt)) + 1 + config.horizon
+    return references.evaluate(references.scenario(scenario), np.arange(n) * loop.dt)
 
 
 def _key(fitted: dict | None, controllers, loop, config, params, change, gains=None) -> str:
@@ -132,7 +149,7 @@ def _key(fitted: dict | None, controllers, loop, config, params, change, gains=N
     models = {name: describe((fitted or {}).get(name)) for name in sorted(controllers)}
     extra = {} if gains is None or "dpid" not in controllers else {"gains": describe(gains)}
     return content_hash(models=models, loop=describe(loop), nmpc=describe(config), plant=describe(params),
-                        change=describe(change), version=cache.VERSION, **extra)
+                        change=describe(change), code=cache.code_fingerprint("batch"), **extra)
 
 
 def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
@@ -192,7 +209,9 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     if gains is not None and not isinstance(gains, pid.PIDGains):
         raise ValueError(f"gains must be a quadtank.pid.PIDGains, got {type(gains).__name__}")
     references.scenario(scenario)
-    names = tuple(controllers)
+    names = tuple([controllers] if isinstance(controllers, str) else controllers)
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"controllers must name at least one controller, each once, got {names!r}")
     for name in names:
         if name not in REGISTRY:
             raise ValueError(f"controllers: unknown controller {name!r}; choose from {CONTROLLER_NAMES}")
@@ -231,11 +250,13 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             if os.path.exists(path):
                 try:
                     stored = results.load(path)
+                except ValueError as exc:  # a damaged or foreign file is run again, never trusted
+                    print(f"batch: {path} is run again: {str(exc).splitlines()[0]}", file=sys.stderr)
+                else:
                     if stored.request == key:
                         done[name, seed] = results.performance(stored)
                         continue
-                except Exception:  # a damaged or foreign file is run again, never trusted  # noqa: BLE001
-                    pass
+                    print(f"batch: {path} is run again: it answers another request", file=sys.stderr)
             todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
@@ -259,6 +280,9 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
                     done[name, seed] = perf
                     bar.update(1)
             bar.close()
+    except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file
+        _sweep_after_workers(directory)
+        raise
     finally:
         if client is not None:
             client.close()
@@ -266,6 +290,16 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
                for name in names}
     return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
             "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+
+
+def _sweep_after_workers(directory: str, wait: float = 10.0) -> None:
+    """Remove the temporaries of workers that were stopped, waiting (up to ``wait`` s) for them to end."""
+    deadline = time.monotonic() + wait
+    while True:
+        sweep_temporaries(directory)
+        if not pending_temporaries(directory) or time.monotonic() > deadline:
+            return
+        time.sleep(0.1)
 
 
 def connect(address: str):

@@ -1,9 +1,12 @@
 """On-disk cache of trained models, tuning studies and batch runs.
 
 The folder is ``$QUADTANK_CACHE`` if set, else ``~/.cache/quadtank``.
-Entries are keyed by a hash of everything they depend on (data, settings,
-:data:`VERSION`; :func:`quadtank._checks.content_hash`), so a stale entry is
-never reused: changing any setting changes the key. This module only names
+Entries are keyed by a hash of everything they depend on
+(:func:`quadtank._checks.content_hash`): the data, the settings, and the
+code, as :func:`code_fingerprint` of the package modules that computed them,
+so a stale entry is never reused. Changing a setting, editing or upgrading
+a module those results depend on, or upgrading a library that computes them
+changes the key; editing a module they do not depend on does not. This module only names
 the places; the modules that own a kind of file read and write it
 (:func:`quadtank.pinn.save` and :func:`quadtank.pinn.load` for networks,
 read back with ``torch.load(..., weights_only=True)``).
@@ -11,14 +14,120 @@ read back with ``torch.load(..., weights_only=True)``).
 
 from __future__ import annotations
 
+import ast
+import functools
+import hashlib
 import os
+from importlib import metadata
 from pathlib import Path
 
-__all__ = ["VERSION", "CACHE_ENV", "cache_dir", "entry", "optuna_storage"]
+__all__ = ["CACHE_ENV", "LIBRARIES", "KINDS", "cache_dir", "code_fingerprint", "import_closure", "entry", "optuna_storage",
+           "summary", "clear"]
 
-#: Bump when a change to the code invalidates cached results.
-VERSION = "2"
 CACHE_ENV = "QUADTANK_CACHE"
+#: Libraries whose version is part of every code fingerprint: an upgrade of one changes what they compute.
+LIBRARIES = ("numpy", "scipy", "casadi", "torch", "optuna", "filterpy")
+_PACKAGE = Path(__file__).resolve().parent
+#: What the cache holds: kind -> the files of that kind (relative to the cache folder).
+KINDS = {"pinn": ("pinn",), "batch": ("batch",), "compiled": ("compiled",), "studies": ("optuna.db", "optuna.db.lock")}
+
+
+def _stat(name: str) -> tuple:
+    stat = (_PACKAGE / f"{name}.py").stat()
+    return stat.st_mtime_ns, stat.st_size
+
+
+def _imports(name: str) -> frozenset:
+    """The package modules that module ``name`` imports anywhere in its source (lazy imports included)."""
+    return _parsed_imports(name, *_stat(name))
+
+
+@functools.cache
+def _parsed_imports(name: str, mtime_ns: int, size: int) -> frozenset:
+    tree = ast.parse((_PACKAGE / f"{name}.py").read_text(), filename=f"{name}.py")
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1 and node.module is None:  # from . import a, b
+                out.update(a.name for a in node.names)
+            elif node.level == 1:  # from .a import b
+                out.add(node.module.split(".")[0])
+            elif node.level == 0 and node.module and node.module.split(".")[0] == "quadtank":
+                parts = node.module.split(".")
+                out.update([parts[1]] if len(parts) > 1 else [a.name for a in node.names])
+        elif isinstance(node, ast.Import):
+            out.update(a.name.split(".")[1] for a in node.names if a.name.startswith("quadtank."))
+    return frozenset(m for m in out if (_PACKAGE / f"{m}.py").exists())
+
+
+def import_closure(*modules: str) -> tuple:
+    """The package modules that ``modules`` depend on: themselves and all they import, directly or not.
+
+    Parameters
+    ----------
+    *modules : str
+        Module names inside the package (``"pinn"``, ``"batch"``).
+
+    Returns
+    -------
+    tuple of str
+        The closure, sorted.
+
+    Examples
+    --------
+    >>> "plant" in import_closure("pinn") and "nmpc" not in import_closure("pinn")
+    True
+    """
+    todo = list(modules)
+    seen = set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        if not (_PACKAGE / f"{name}.py").exists():
+            raise ValueError(f"modules: quadtank has no module {name!r}")
+        seen.add(name)
+        todo.extend(_imports(name) - seen)
+    return tuple(sorted(seen))
+
+
+@functools.cache
+def _module_digest(name: str, mtime_ns: int, size: int) -> str:
+    # the syntax tree, not the text: an edit of a comment or of the layout changes no result
+    tree = ast.parse((_PACKAGE / f"{name}.py").read_text())
+    return hashlib.sha256(ast.dump(tree).encode()).hexdigest()
+
+
+def code_fingerprint(*modules: str) -> str:
+    """A hash of the code that computes a cached result: its modules' import closure and the libraries' versions.
+
+    Parameters
+    ----------
+    *modules : str
+        The package modules that compute the result (their imports are followed).
+
+    Returns
+    -------
+    str
+        SHA-256 over the syntax tree of every module of :func:`import_closure`
+        and the installed versions of :data:`LIBRARIES`.
+    """
+    h = hashlib.sha256()
+    for name in import_closure(*modules):
+        h.update(f"{name}:{_module_digest(name, *_stat(name))};".encode())
+    h.update(_library_versions().encode())
+    return h.hexdigest()
+
+
+@functools.cache
+def _library_versions() -> str:
+    out = []
+    for library in LIBRARIES:
+        try:
+            out.append(f"{library}={metadata.version(library)}")
+        except metadata.PackageNotFoundError:
+            out.append(f"{library}=absent")
+    return ";".join(out)
 
 
 def cache_dir() -> Path:
@@ -76,3 +185,64 @@ def optuna_storage(url: str | None = None) -> str:
         The storage URL.
     """
     return url or f"sqlite:///{cache_dir() / 'optuna.db'}"
+
+
+def _files(kind: str) -> list:
+    out = []
+    for name in KINDS[kind]:
+        path = cache_dir() / name
+        if path.is_dir() and not path.is_symlink():
+            out.extend(p for p in path.rglob("*") if p.is_file() or p.is_symlink())
+        elif path.exists() or path.is_symlink():
+            out.append(path)
+    return out
+
+
+def summary() -> dict:
+    """What the cache folder holds, by kind.
+
+    Returns
+    -------
+    dict
+        ``{"folder": str, "kinds": {kind: {"files": int, "bytes": int}}}``
+        for every kind of :data:`KINDS`.
+    """
+    kinds = {}
+    for kind in KINDS:
+        files = _files(kind)
+        kinds[kind] = {"files": len(files), "bytes": sum(p.lstat().st_size for p in files)}
+    return {"folder": str(cache_dir()), "kinds": kinds}
+
+
+def clear(kinds=None) -> dict:
+    """Remove cached entries: every kind of :data:`KINDS`, or those named.
+
+    Only the cache's own entries are removed; anything else in the folder stays.
+
+    Parameters
+    ----------
+    kinds : iterable of str, optional
+        Kinds to remove (default: all).
+
+    Returns
+    -------
+    dict
+        ``{kind: {"files": int, "bytes": int}}`` of what was removed.
+    """
+    import shutil
+
+    names = list(KINDS) if kinds is None else list(kinds)
+    bad = [k for k in names if k not in KINDS]
+    if bad or not names:
+        raise ValueError(f"kinds must be among {tuple(KINDS)}, got {names!r}")
+    removed = {}
+    for kind in names:
+        files = _files(kind)
+        removed[kind] = {"files": len(files), "bytes": sum(p.lstat().st_size for p in files)}
+        for name in KINDS[kind]:
+            path = cache_dir() / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            elif path.exists() or path.is_symlink():
+                path.unlink()
+    return removed

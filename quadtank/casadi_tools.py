@@ -164,7 +164,15 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
         source = Path(tmp, f"{name}.c").read_text()
     key = hashlib.sha256("\0".join([source, _compiler_version(cc), *COMPILE_FLAGS]).encode()).hexdigest()[:20]
     target = Path(folder) / f"{name}-{key}.so"
-    if not target.exists():
+    stamp = target.with_name(target.name + ".sha256")  # the library's own hash, written after it
+    build = not target.exists()
+    if not build:
+        recorded = stamp.read_text().strip() if stamp.exists() else ""
+        build = recorded != hashlib.sha256(target.read_bytes()).hexdigest()
+        if build and recorded:  # a damaged library would crash the process that loads it: built again, never loaded
+            print(f"jit: the compiled library {target} does not match its recorded hash; it is built again",
+                  file=sys.stderr)
+    if build:  # written over the old one atomically: a process that loads it meanwhile sees one whole copy
         target.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             src = Path(tmp, f"{name}.c")
@@ -175,6 +183,9 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
             if run.returncode != 0:
                 first = (run.stderr.strip().splitlines() or ["no output"])[0][:200]
                 raise ValueError(f"jit: compiling {name} failed: {first}")
+            library = out.read_bytes()
             with atomic_write(target) as fh:  # another process may compile the same library: either copy is whole
-                fh.write(out.read_bytes())
+                fh.write(library)
+            with atomic_write(stamp, "w") as fh:
+                fh.write(hashlib.sha256(library).hexdigest())
     return ca.external(name, str(target))

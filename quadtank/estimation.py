@@ -207,7 +207,7 @@ class PlantEKF(ExtendedKalmanFilter):
             The posterior estimate [cm].
         """
         z = as_finite_array(z, "z", last=4).reshape(4, 1)
-        u = as_finite_array(u, "u", last=2).reshape(2)
+        u = _input(u)
         self.predict(u)
         self.update(z, HJacobian=_identity_jacobian, Hx=_identity)
         return self.x[:, 0].copy()
@@ -250,6 +250,8 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
     """
     z = as_finite_array(z, "z", last=4)
     v = as_finite_array(v, "v", last=2)
+    if np.any(v < 0):
+        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
     if z.ndim != 2 or v.shape[0] != z.shape[0]:
         raise ValueError(f"z and v must have shapes (n, 4) and (n, 2), got {z.shape} and {v.shape}")
     ekf = PlantEKF(z[0], dt, params, q, r)
@@ -526,10 +528,12 @@ def _measurement(z) -> np.ndarray:
 
 
 def _input(u) -> np.ndarray:
-    """Two finite voltages, or a ``ValueError`` naming ``u``."""
+    """Two finite, non-negative voltages, or a ``ValueError`` naming ``u``."""
     u = np.asarray(u, dtype=float)
     if u.shape != (2,) or not np.all(np.isfinite(u)):
         u = as_finite_array(u, "u", last=2).reshape(2)
+    if u[0] < 0 or u[1] < 0:
+        raise ValueError(f"u: pump voltages cannot be negative, got {u.min():.4g} V")
     return u
 
 

@@ -135,6 +135,10 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
         return Grade(False, [f"`dictionary` must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}."])
     if dictionary.n_x != 4:
         return Grade(False, [f"The dictionary must lift the four levels (n_x = 4), it has n_x = {dictionary.n_x}."])
+    try:  # the student's own code runs first, on the record: whatever it raises is graded, never passed on
+        dictionary.numpy(h_est)
+    except Exception as exc:  # noqa: BLE001 - any error of an untrusted observable is the answer's, and graded
+        return Grade(False, [f"Your dictionary raised {type(exc).__name__} on the record's levels: {exc}"])
     try:
         model, score = _holdout(data, h_est, dictionary, alpha)
     except (ValueError, np.linalg.LinAlgError) as exc:

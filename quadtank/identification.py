@@ -42,6 +42,7 @@ are the book's pipeline: :mod:`quadtank.pipeline`.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 
@@ -299,13 +300,13 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     fitted = {"bilinear_koopman": bilinear, "linear_koopman": linear, "linearization": lin, "oracle": oracle}
     if with_pinn:
         key = content_hash(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
-                           params=asdict(setup.params), version=cache.VERSION)
+                           params=asdict(setup.params), code=cache.code_fingerprint("pinn"))
         start = time.perf_counter()
         net = _cached_pinn(key) if use_cache else None
         if net is None:
             net = pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)
             if use_cache:
-                pinn.save(net, cache.entry("pinn", key, ".pt"))
+                pinn.save(net, cache.entry("pinn", key, ".pt"), key=key)
         timings["pinn"] = time.perf_counter() - start
         fitted["pinn"] = net
     return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings, stability)
@@ -335,13 +336,14 @@ def _bilinear(h_fit, u_fit, dt: float, setup: Setup):
 
 
 def _cached_pinn(key: str):
-    """The cached PINN for ``key``, or None; a damaged file is ignored (and retrained)."""
+    """The cached PINN for ``key``, or None; a damaged file is named on stderr and retrained."""
     path = cache.entry("pinn", key, ".pt")
     if not path.exists():
         return None
     try:
-        return pinn.load(path)
-    except Exception:  # a truncated or foreign file: train again rather than fail
+        return pinn.load(path, key=key)
+    except ValueError as exc:  # a truncated or foreign file: train again rather than fail
+        print(f"identification: the cached PINN is trained again: {str(exc).splitlines()[0]}", file=sys.stderr)
         return None
 
 

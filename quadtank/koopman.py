@@ -44,6 +44,7 @@ Examples
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -51,10 +52,12 @@ import numpy as np
 import scipy.cluster.vq
 
 from . import dataset
-from ._checks import as_finite_array, non_negative, positive, positive_int
+from ._checks import as_finite_array, non_negative, non_negative_int, positive, positive_int
 from .models import Model, check_state
 
 __all__ = [
+    "Certificate",
+    "certify",
     "Observable",
     "Elementwise",
     "Ridge",
@@ -79,6 +82,8 @@ __all__ = [
 
 PAPER_ALPHA = 8.8e-7  # ridge regularisation alpha_1 (Table II) [-]
 PAPER_SIGMA = 20.0  # RBF bandwidth sigma (Table II) [cm^2]
+#: Most grid points per input of :func:`worst_spectral_radius` (the grid has ``n ** n_input`` points).
+MAX_GRID = 201
 PAPER_M = 8  # number of RBF centres (Table II) [-]
 
 
@@ -519,9 +524,7 @@ def family_dictionary(families: str, h_train, m: int = 0, sigma: float = PAPER_S
     """
     if families not in FAMILY_SETS:
         raise ValueError(f"families must be one of {sorted(FAMILY_SETS)}, got {families!r}")
-    m = int(m)
-    if m < 0:
-        raise ValueError(f"m must be a non-negative integer, got {m}")
+    m = non_negative_int(m, "m")
     extra = (RBF(kmeans_centres(h_train, m, seed), sigma),) if m else ()
     return Dictionary(FAMILY_SETS[families] + extra)
 
@@ -631,6 +634,12 @@ def spectral_radius(M) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(np.asarray(M, dtype=float)))))
 
 
+def _check_box(low: float, high: float) -> None:
+    """The input box's bounds: finite, ``low <= high``; a ``ValueError`` naming them otherwise."""
+    if not (np.isfinite(low) and np.isfinite(high) and low <= high):
+        raise ValueError(f"low and high must be finite with low <= high, got {low!r}, {high!r}")
+
+
 def worst_spectral_radius(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, n: int = 25) -> tuple[float, np.ndarray]:
     r"""Largest :math:`\rho(A + \sum_j u_j B_j)` over a grid of the input box.
 
@@ -650,13 +659,128 @@ def worst_spectral_radius(model: BilinearKoopman, low: float = 0.0, high: float 
     where : numpy.ndarray
         The input where it occurs [V].
     """
-    grid = np.linspace(low, high, positive_int(n, "n"))
+    if positive_int(n, "n") > MAX_GRID:
+        raise ValueError(f"n must be at most {MAX_GRID} grid points per input, got {n}")
+    _check_box(low, high)
+    grid = np.linspace(low, high, n)
     best, arg = -1.0, None
     for u in itertools.product(grid, repeat=model.n_input):
         r = spectral_radius(model.transition(np.array(u)))
         if r > best:
             best, arg = r, np.array(u)
     return best, arg
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What :func:`certify` proved about a bilinear model over an input box."""
+
+    certified: bool  # a quadratic Lyapunov function proves a decay rate below one for every input sequence
+    rho: float  # the proven decay rate per step (inf when there is no certificate) [-]
+    P: np.ndarray | None  # the Lyapunov matrix: ||z_{k+1}||_P <= rho ||z_k||_P (None without a certificate)
+    corner_radius: float  # the largest spectral radius at the box's corners, a lower bound of any rate [-]
+    low: float  # input box [V]
+    high: float  # [V]
+
+    def describe(self) -> str:
+        """One line: the proven rate, or why there is none."""
+        if self.certified:
+            return (f"certified: ||z||_P decays by at least {self.rho:.6f} per step for every input sequence in "
+                    f"[{self.low:g}, {self.high:g}] V")
+        return (f"no certificate: no quadratic Lyapunov function proves a rate below 1 (corner spectral radius "
+                f"{self.corner_radius:.6f})")
+
+
+def certify(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, tol: float = 1e-6) -> Certificate:
+    r"""A proof of stability over the input box for *any* input sequence, or the word that none was found.
+
+    The lifted state evolves as :math:`z^+ = M(u) z + D u` with
+    :math:`M(u) = A + \sum_j u_j B_j`, affine in :math:`u`, so over the box
+    :math:`M(u)` ranges over the convex hull of the :math:`2^m` corner
+    matrices :math:`M_v`. One :math:`P \succ 0` with
+    :math:`M_v^\top P M_v \preceq \rho^2 P` at every corner gives
+    :math:`\|M(u)\|_P \le \rho` for every :math:`u` in the box (the
+    induced norm is convex in :math:`M`), hence
+    :math:`\|z_{k+1}\|_P \le \rho \|z_k\|_P` for every input sequence: a
+    decay, not just a stable matrix at each frozen input, which is all that
+    :func:`worst_spectral_radius` checks. The smallest such :math:`\rho` is
+    found by bisection over the linear matrix inequalities
+    :math:`\begin{bmatrix}\rho^2 P & M_v^\top P\\ P M_v & P\end{bmatrix}\succeq 0`,
+    :math:`P \succeq I` (CVXPY with Clarabel). The rate returned is not the
+    solver's: it is recomputed exactly from the :math:`P` found,
+    :math:`\rho = \max_v \|P^{1/2} M_v P^{-1/2}\|_2`.
+
+    Parameters
+    ----------
+    model : BilinearKoopman
+        The model.
+    low, high : float
+        Bounds of every input [V].
+    tol : float
+        Bisection tolerance on :math:`\rho`.
+
+    Returns
+    -------
+    Certificate
+        ``certified`` with ``rho < 1`` and ``P``, or ``certified=False``.
+    """
+    if not isinstance(model, BilinearKoopman):
+        raise ValueError(f"model must be a BilinearKoopman, got {type(model).__name__}")
+    _check_box(low, high)
+    if not 0.0 < positive(tol, "tol") < 0.1:
+        raise ValueError(f"tol must be in (0, 0.1), got {tol!r}")
+    import cvxpy as cp
+
+    corners = [model.transition(np.array(c, dtype=float)) for c in itertools.product((low, high), repeat=model.n_input)]
+    corner_radius = max(spectral_radius(M) for M in corners)
+    none = Certificate(False, float("inf"), None, corner_radius, float(low), float(high))
+    if corner_radius >= 1.0:  # a constant input at that corner already grows: no rate below one exists
+        return none
+    n = corners[0].shape[0]
+    scale = max(1.0, max(np.abs(M).max() for M in corners))
+
+    def attempt(rho: float):
+        P = cp.Variable((n, n), symmetric=True)
+        cons = [P >> np.eye(n)]
+        for M in corners:
+            Ms = M / scale
+            block = cp.bmat([[(rho / scale) ** 2 * P, Ms.T @ P], [P @ Ms, P]])
+            cons.append((block + block.T) / 2 >> 0)
+        problem = cp.Problem(cp.Minimize(cp.trace(P)), cons)
+        try:
+            with warnings.catch_warnings():  # an inaccurate solve is fine: the rate is recomputed exactly below
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return None
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
+            return None
+        return _proven_rate(P.value, corners)
+
+    best = None
+    lo, hi = corner_radius, 1.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        found = attempt(mid)
+        if found is not None and found[0] < 1.0:
+            best = found if best is None or found[0] < best[0] else best
+            hi = min(mid, found[0])
+        else:
+            lo = mid
+    if best is None:
+        return none
+    return Certificate(True, float(best[0]), best[1], corner_radius, float(low), float(high))
+
+
+def _proven_rate(P: np.ndarray, corners) -> tuple | None:
+    """``(max_v ||P^(1/2) M_v P^(-1/2)||_2, P)`` computed exactly, or None when ``P`` is not positive definite."""
+    P = 0.5 * (P + P.T)
+    w, V = np.linalg.eigh(P)
+    if not np.all(np.isfinite(w)) or w.min() <= 0:
+        return None
+    half, inv_half = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+    rate = max(np.linalg.norm(half @ M @ inv_half, 2) for M in corners)
+    return float(rate), P
 
 
 @dataclass

@@ -116,6 +116,7 @@ STATUS = ("rti_step", "non-finite plan", "QP failed", "plan violates bounds", "e
 KKT_TOL = 1e-7  # relative optimality residual a fused qpOASES answer may have before it is rejected [-]
 BOUND_TOL = 1e-8  # bound violation a returned plan may have before it is rejected [V]
 MAX_HORIZON = 600  # longest prediction horizon the NMPC builds (2 min at 0.2 s) [steps]
+MAX_STEADY_ITERATIONS = 50  # most Newton iterations of the steady-state term, unrolled in the graph [-]
 HESSIANS = ("gauss-newton", "exact")
 
 
@@ -167,14 +168,19 @@ class NMPCConfig:
             non_negative(getattr(self, name), name)
         if not (np.isfinite(self.u_low) and np.isfinite(self.u_high) and self.u_low < self.u_high):
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {self.u_low!r}, {self.u_high!r}")
+        if self.u_low < 0:
+            raise ValueError(f"u_low: pump voltages cannot be negative, got {self.u_low!r}")
         positive(self.du_max, "du_max")
         positive(self.tol, "tol")
         non_negative(self.steady_weight, "steady_weight")
         positive_int(self.steady_iterations, "steady_iterations")
+        if self.steady_iterations > MAX_STEADY_ITERATIONS:
+            raise ValueError(f"steady_iterations must be at most {MAX_STEADY_ITERATIONS} (each is unrolled in the "
+                             f"problem's graph), got {self.steady_iterations}")
         if self.level_max is not None:
             positive(self.level_max, "level_max")
         positive(self.level_weight, "level_weight")
-        for name in ("offset_free", "preview"):
+        for name in ("offset_free", "preview", "jit"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not 0.0 < positive(self.disturbance_gain, "disturbance_gain") <= 1.0:

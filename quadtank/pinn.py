@@ -514,7 +514,7 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
     return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history, clip=not box)
 
 
-def save(model: PINN, path) -> None:
+def save(model: PINN, path, key: str = "") -> None:
     """Write a trained PINN to ``path`` (a torch file of tensors and plain values), atomically.
 
     Parameters
@@ -523,6 +523,9 @@ def save(model: PINN, path) -> None:
         The network.
     path : str or os.PathLike
         File to write.
+    key : str
+        The request it answers (a cache key); :func:`load` with ``key``
+        refuses a file written for another one.
     """
     torch = _torch()
     payload = {
@@ -535,18 +538,23 @@ def save(model: PINN, path) -> None:
         "config": asdict(model.config),
         "history": json.dumps(model.history.as_dict()),
         "clip": bool(model.clip),
+        "key": str(key),
     }
     with atomic_write(path) as fh:
         torch.save(payload, fh)
 
 
-def load(path) -> PINN:
+def load(path, key: str | None = None) -> PINN:
     """Read a PINN written by :func:`save`, with ``torch.load(..., weights_only=True)``.
 
     Parameters
     ----------
     path : str or os.PathLike
         File written by :func:`save`.
+    key : str, optional
+        The request the file must answer: a file saved with another key (or
+        none) is refused, so a file copied under another name is never taken
+        for that name's network.
 
     Returns
     -------
@@ -562,6 +570,9 @@ def load(path) -> PINN:
     missing = {"weights", "biases", "x_low", "x_high", "u_low", "u_high", "kappa", "dt", "config", "history"} - set(payload)
     if missing:
         raise ValueError(f"path: {path} is a damaged PINN file: it lacks {sorted(missing)}")
+    if key is not None and payload.get("key", "") != key:
+        raise ValueError(f"path: {path} holds a PINN trained for another request (key {payload.get('key') or 'none'!s}, "
+                         f"not {key})")
     history = TrainingHistory(**json.loads(payload["history"]))
     n = lambda t: t.numpy()  # noqa: E731
     return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]],

@@ -51,6 +51,8 @@ __all__ = [
     "relative_gain",
     "MAX_SUBSTEP",
     "MAX_SUBSTEPS",
+    "STIFF_LEVEL",
+    "check_integrable",
     "substep_count",
     "step_function",
     "simulate",
@@ -299,6 +301,8 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
         return torch.stack(torch.broadcast_tensors(*rates), dim=-1)
     h = as_finite_array(h, "h", last=4)
     v = as_finite_array(v, "v", last=2)
+    if np.any(v < 0):
+        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
     rates = _balances(np.moveaxis(h, -1, 0), np.moveaxis(v, -1, 0), params, np.sqrt, lambda x: np.maximum(x, 0.0))
     return np.stack(np.broadcast_arrays(*rates), axis=-1)
 
@@ -646,6 +650,48 @@ MAX_SUBSTEP = 0.01
 MAX_SUBSTEPS = 1000
 
 
+#: Level at which :func:`check_integrable` takes each tank's time constant [cm].
+STIFF_LEVEL = 1.0
+
+
+@functools.lru_cache(maxsize=64)
+def check_integrable(params: QuadTankParams, substep: float) -> None:
+    r"""Refuse a plant too fast for fixed RK4 substeps of ``substep`` seconds, naming the tank.
+
+    A tank drains with the time constant
+    :math:`T_i(h) = (A_i / a_i)\sqrt{2 h / g}` of Torricelli's law, shorter
+    the emptier it is. When :math:`T_i` at :data:`STIFF_LEVEL` is under two
+    substeps, RK4 would overshoot and the clip at zero would hide it (a
+    level pinned at 0 cm, a wrong result), so the plant is refused instead.
+    The book's plants are three orders of magnitude away from that.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+    substep : float
+        RK4 substep [s].
+
+    Raises
+    ------
+    ValueError
+        Naming ``params`` and the fastest tank.
+
+    Examples
+    --------
+    >>> check_integrable(MINIMUM_PHASE, 0.01) is None
+    True
+    """
+    areas = np.array([params.A1, params.A2, params.A3, params.A4])
+    outlets = np.array([params.a1, params.a2, params.a3, params.a4])
+    T = areas / outlets * np.sqrt(2.0 * STIFF_LEVEL / params.g)
+    i = int(np.argmin(T))
+    if T[i] < 2.0 * substep:
+        raise ValueError(f"params: tank {i + 1} drains with a time constant of {T[i]:.3g} s at {STIFF_LEVEL:g} cm "
+                         f"(A{i + 1} / a{i + 1} = {areas[i] / outlets[i]:.3g}), under two RK4 substeps of "
+                         f"{substep:g} s: fixed-step integration would be wrong; use more substeps or another plant")
+
+
 def substep_count(dt: float, count: int | None = None) -> int:
     """RK4 substeps over ``dt``: ``count`` checked, or enough to keep each at most :data:`MAX_SUBSTEP`.
 
@@ -744,6 +790,7 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
     """
     n = substep_count(dt, substeps)
     s = dt / n
+    check_integrable(params, float(s))
     x = h
     for _ in range(n):
         k1 = derivatives(x, v, params)
@@ -842,6 +889,7 @@ def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM
     h0 = as_finite_array(h0, "h0", last=4).reshape(4)
     v = as_finite_array(v, "v", last=2)
     positive(dt, "dt")
+    check_integrable(params, MAX_SUBSTEP)  # an explicit method on a plant that stiff would take forever
     show = not settings.progress_disabled() if progress is None else progress
     out = [h0]
     for v_k in tqdm(v, desc="reference", disable=not show, mininterval=1.0):

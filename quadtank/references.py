@@ -48,12 +48,15 @@ class Steps:
         lv = as_finite_array(self.levels, "levels")
         if lv.ndim != 2 or lv.shape[0] < 1 or lv.shape[1] not in (2, 4):
             raise ValueError(f"levels must have shape (n, 2) or (n, 4), got {lv.shape}")
+        if np.any(lv < 0):
+            raise ValueError(f"levels must be non-negative water levels [cm], got a minimum of {lv.min()}")
         positive(self.hold, "hold")
 
     def __call__(self, t) -> np.ndarray:
         t = _times(t)
         lv = np.asarray(self.levels, dtype=float)
-        idx = np.clip(np.floor(t / self.hold).astype(int), 0, lv.shape[0] - 1)
+        # clipped before the cast: a time past int64's range stays on the last segment
+        idx = np.clip(np.floor(t / self.hold), 0, lv.shape[0] - 1).astype(int)
         return lv[idx]
 
 
@@ -69,6 +72,9 @@ class Sinusoid:
     def __post_init__(self):
         positive(self.period, "period")
         as_finite_array([self.offset, self.amplitude], "offset/amplitude")
+        if self.offset - abs(self.amplitude) < 0:
+            raise ValueError(f"offset/amplitude: the set-point goes below 0 cm (offset {self.offset}, "
+                             f"amplitude {self.amplitude})")
         ph = as_finite_array(self.phase, "phase")
         if ph.ndim != 1 or ph.shape[0] not in (2, 4):
             raise ValueError(f"phase must have 2 or 4 entries, got {ph.shape}")
@@ -117,7 +123,7 @@ def scenario(name: str):
 
 
 def evaluate(reference, t) -> np.ndarray:
-    """``reference(t)`` checked: finite, shape ``(len(t), 2)`` or ``(len(t), 4)``.
+    """``reference(t)`` checked: finite, non-negative, shape ``(len(t), 2)`` or ``(len(t), 4)``.
 
     Parameters
     ----------
@@ -140,4 +146,6 @@ def evaluate(reference, t) -> np.ndarray:
         raise ValueError(f"reference(t) must have shape ({t.shape[0]}, 2) or ({t.shape[0]}, 4), got {r.shape}")
     if not np.all(np.isfinite(r)):
         raise ValueError("reference must be finite (no NaN or inf)")
+    if np.any(r < 0):
+        raise ValueError(f"reference: set-points are water levels and must be non-negative, got {r.min():.4g} cm")
     return r

@@ -241,10 +241,44 @@ def load(path) -> ClosedLoopResult:
         The run.
     """
     try:
-        return _load(path)
+        result = _load(path)
     except (OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
         raise ValueError(f"path: {path} is not a readable quadtank closed-loop result "
                          f"({type(exc).__name__}: {exc})") from None
+    problem = _inconsistency(result)
+    if problem:
+        raise ValueError(f"path: {path} is a damaged quadtank closed-loop result: {problem}")
+    return result
+
+
+def _inconsistency(result: ClosedLoopResult) -> str:
+    """What makes a read-back run impossible, or ""."""
+    n = result.t.shape[0] if result.t.ndim == 1 else -1
+    if n < 1:
+        return f"t must be a non-empty series of times, got shape {result.t.shape}"
+    widths = {"r": (2, 4), "h": (4,), "y": (4,), "h_est": (4,), "u": (2,), "v": (2,)}
+    for name, allowed in widths.items():
+        a = getattr(result, name)
+        if a.ndim != 2 or a.shape[0] != n or a.shape[1] not in allowed:
+            return f"{name} has shape {a.shape}, not ({n}, {' or '.join(map(str, allowed))})"
+        if not np.all(np.isfinite(a)):
+            return f"{name} holds NaN or infinite values"
+    for name in ("solve_time", "success", "status"):
+        if getattr(result, name).shape != (n,):
+            return f"{name} has shape {getattr(result, name).shape}, not ({n},)"
+    if not (np.all(np.isfinite(result.t)) and np.all(np.diff(result.t) > 0)):
+        return "t must be finite and strictly increasing"
+    if not (np.all(np.isfinite(result.solve_time)) and np.all(result.solve_time >= 0)):
+        return "solve_time must be finite and non-negative"
+    for name in ("dt", "wall_time"):
+        value = getattr(result, name)
+        if not (np.isfinite(value) and value >= 0) or (name == "dt" and value == 0):
+            return f"{name} must be {'positive' if name == 'dt' else 'non-negative'} and finite, got {value}"
+    if not (np.isfinite(result.u_low) and np.isfinite(result.u_high) and result.u_low < result.u_high):
+        return f"u_low and u_high must be finite with u_low < u_high, got {result.u_low}, {result.u_high}"
+    if not result.du_max > 0:
+        return f"du_max must be positive, got {result.du_max}"
+    return ""
 
 
 #: Text fields added to the format later: absent from older files, read back as "".

@@ -43,12 +43,13 @@ from .casadi_tools import compiled, silenced_stdout
 from .results import ClosedLoopResult
 from .roles import Controller, Decision
 
-__all__ = ["LoopConfig", "PlantChange", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS"]
+__all__ = ["LoopConfig", "PlantChange", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS", "MAX_PREVIEW"]
 
 #: Slack on the bounds and the slew limit before a controller output is rejected [V].
 OUTPUT_TOL = 1e-9
 #: Most samples one run may have (ten days at 0.2 s): a longer request is refused before it starts.
 MAX_STEPS = 5_000_000
+MAX_PREVIEW = 10_000  # most reference samples ahead a controller may ask for [-]
 
 
 @dataclass(frozen=True)
@@ -178,12 +179,18 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
             raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
     if change is not None and not isinstance(change, PlantChange):
         raise ValueError(f"change must be a quadtank.simulator.PlantChange, got {type(change).__name__}")
-    estimator_params = nominal_params(params) if estimator_params is None else estimator_params
     n, dt = config.n_steps, config.dt
+    if change is not None and change.time >= n * dt:
+        raise ValueError(f"change: at {change.time} s it comes after the run's last sample ({(n - 1) * dt:g} s): "
+                         "it would be recorded but never applied")
+    preview = controller.preview
+    if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= MAX_PREVIEW:
+        raise ValueError(f"controller.preview must be a whole number of samples from 0 to {MAX_PREVIEW}, got {preview!r}")
+    preview = int(preview)
+    estimator_params = nominal_params(params) if estimator_params is None else estimator_params
     rng = signals.make_rng(seed)
     noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
     noise_u = rng.normal(0.0, config.sigma_u, (n, 2)) if config.sigma_u > 0 else np.zeros((n, 2))
-    preview = int(controller.preview)
     r_grid = references.evaluate(reference, dt * np.arange(n + preview + 1))
     step = plant.step_function(params, dt)
     step_after = plant.step_function(change.params, dt) if change is not None else None

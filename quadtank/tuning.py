@@ -38,9 +38,10 @@ import optuna
 
 from . import cache, dataset, evaluation, koopman, pinn, settings
 from ._checks import check_jobs, compute_threads, content_hash, positive_int, sigterm_allowed, sigterm_deferred, thread_limit
-from .identification import KoopmanConfig, Setup
+from .identification import DEFAULT_KOOPMAN, KoopmanConfig, Setup
 
-__all__ = ["tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT", "PENALTY", "KOOPMAN_SPACES"]
+__all__ = ["check_storage", "MAX_TRIALS", "tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT",
+           "PENALTY", "KOOPMAN_SPACES"]
 
 #: Fraction of the training window used for fitting inside a study.
 TUNING_SPLIT = 0.8
@@ -69,13 +70,35 @@ def _objective_value(model, grid: evaluation.Grid) -> float:
 
 #: Seconds between a running trial's heartbeats, and after which a silent one counts as failed.
 HEARTBEAT, GRACE = 20, 60
+MAX_TRIALS = 10_000  # most completed trials a study is asked to hold [-]
+SQLITE_TIMEOUT = 60  # one attempt's wait for a SQLite study file's write lock [s]
+LOCK_WAIT = 600  # how long a study file locked by another process is waited for, in all [s]
 #: Prefix of a file-based study storage (Optuna's journal): ``journal:/path/to/study.log``.
 JOURNAL = "journal:"
 
 
-def _storage(url: str | None):
-    """The study's storage: a URL checked up front; a damaged default cache file is set aside and rebuilt."""
+def check_storage(url: str) -> None:
+    """Open a study storage once, so that a bad URL is refused before any work starts.
 
+    Parameters
+    ----------
+    url : str
+        An Optuna RDB URL or ``journal:PATH``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``storage``: an unknown scheme, a missing driver, an
+        unreachable server, a folder that does not exist.
+    """
+    _storage(url)
+
+
+def _storage(url: str | None):
+    """The study's storage: a URL checked up front; a damaged default cache file is set aside and rebuilt.
+
+    A SQLite file locked by another process is waited for (up to ``LOCK_WAIT`` s), never set aside.
+    """
     url = cache.optuna_storage(url)
     default = url == cache.optuna_storage()
     if url.startswith(JOURNAL):
@@ -84,20 +107,36 @@ def _storage(url: str | None):
         if not path or not os.path.isdir(folder):
             raise ValueError(f"storage: {url!r} needs a file in an existing folder (journal:PATH)")
         return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
-    try:
-        return _open_rdb(url)
-    except ImportError as exc:
-        missing = exc.name or getattr(exc.__cause__, "name", None) or "a database driver"
-        raise ValueError(f"storage: the driver for {url.split(':')[0]} is not installed ({missing})") from None
-    except Exception as exc:  # SQLAlchemy's errors: a bad URL, an unreachable server, a damaged file
-        if default:
+    import sqlalchemy.exc
+
+    waited = 0.0
+    while True:
+        try:
+            return _open_rdb(url)
+        except ImportError as exc:
+            missing = exc.name or getattr(exc.__cause__, "name", None) or "a database driver"
+            raise ValueError(f"storage: the driver for {url.split(':')[0]} is not installed ({missing})") from None
+        except sqlalchemy.exc.OperationalError as exc:
+            if "database is locked" not in str(exc):
+                raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: "
+                                 f"{str(exc).splitlines()[0][:160]})") from None
+            # another process holds the file's write lock (each attempt waits SQLITE_TIMEOUT s): wait, never rename
+            waited += SQLITE_TIMEOUT
+            if waited >= LOCK_WAIT:
+                raise ValueError(f"storage: {url} stayed locked by another process for {waited:.0f} s") from None
+            print(f"storage: {url} is locked by another process; waiting for it", file=sys.stderr)
+        except sqlalchemy.exc.SQLAlchemyError as exc:  # a bad URL, an unreachable server, a damaged file
+            damaged = isinstance(exc, sqlalchemy.exc.DatabaseError) and any(
+                word in str(exc) for word in ("file is not a database", "malformed"))
+            if not (default and damaged):
+                raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: "
+                                 f"{str(exc).splitlines()[0][:160]})") from None
             path = cache.cache_dir() / "optuna.db"
             broken = path.with_name(f"optuna.db.damaged-{int(time.time())}")
             path.replace(broken)
-            print(f"the study cache {path} was damaged ({type(exc).__name__}); it is kept as {broken.name} "
-                  "and a new one is started", file=sys.stderr)
+            print(f"the study cache {path} is damaged ({str(exc).splitlines()[0][:120]}); it is kept as "
+                  f"{broken.name} and a new one is started", file=sys.stderr)
             return _storage(None)
-        raise ValueError(f"storage: cannot open {url} ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
 
 
 def _serialise_transactions(engine) -> None:
@@ -131,9 +170,9 @@ def _open_rdb(url: str):
                 # a trial whose process died is failed once its heartbeat is GRACE s old, and run again once
                 retry = optuna.storages.RetryHeartbeatStaleTrialCallback(1)
                 sqlite = url.startswith("sqlite:")
+                connect = {"connect_args": {"timeout": SQLITE_TIMEOUT}} if sqlite else None
                 storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT, grace_period=GRACE,
-                                                     heartbeat_stale_trial_callback=retry,
-                                                     engine_kwargs={"connect_args": {"timeout": 60}} if sqlite else None)
+                                                     heartbeat_stale_trial_callback=retry, engine_kwargs=connect)
                 if sqlite:
                     _serialise_transactions(storage.engine)
                 return storage
@@ -236,6 +275,8 @@ def _run(study, heartbeat: bool, objective, n_trials: int, n_jobs: int, progress
     a race may add one trial per extra process).
     """
     n_trials = positive_int(n_trials, "n_trials")
+    if n_trials > MAX_TRIALS:
+        raise ValueError(f"n_trials must be at most {MAX_TRIALS}, got {n_trials}")
     n_jobs = check_jobs(n_jobs)
     show = not settings.progress_disabled() if progress is None else bool(progress)
     counted = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING) if heartbeat else \
@@ -322,8 +363,8 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         raise ValueError(f"space must be one of {KOOPMAN_SPACES}, got {space!r}")
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     wide = space == "dictionary"
-    key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride,
-                       seed=setup.koopman.centres_seed, version=cache.VERSION, **({"space": space} if wide else {}))
+    key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride, seed=setup.koopman.centres_seed,
+                       code=cache.code_fingerprint("tuning"), **({"space": space} if wide else {}))
     first = {"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA}
     study, heartbeat = _study("koopman", key, storage, seed, study_name, {"families": "paper", **first} if wide else first)
 
@@ -388,7 +429,7 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     check_jobs(n_jobs)
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
-                       lbfgs=lbfgs_iterations, base=asdict(setup.pinn), version=cache.VERSION)
+                       lbfgs=lbfgs_iterations, base=asdict(setup.pinn), code=cache.code_fingerprint("tuning"))
     base = setup.pinn
     study, heartbeat = _study("pinn", key, storage, seed, study_name,
                    {"hidden_layers": base.hidden_layers, "width": base.width, "learning_rate": base.learning_rate,
@@ -421,8 +462,16 @@ def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -
     Returns
     -------
     KoopmanConfig
-        The best settings.
+        The best settings; when every trial diverged in its free run (each
+        scored at :data:`PENALTY`), no setting of the study is usable and the
+        package's default (:data:`quadtank.identification.DEFAULT_KOOPMAN`)
+        is returned instead, and said so on stderr.
     """
+    if study.best_value >= PENALTY:
+        n = sum(t.value is not None for t in study.trials)
+        print(f"koopman: every one of the study's {n} trials diverged in its free run; the default Koopman settings "
+              f"({DEFAULT_KOOPMAN.describe()}) are used instead", file=sys.stderr)
+        return DEFAULT_KOOPMAN
     p = study.best_params
     return replace(base, m=int(p["m"]), sigma=float(p.get("sigma", base.sigma)), alpha=float(p["alpha"]),
                    families=str(p.get("families", base.families)))

@@ -9,7 +9,9 @@ reads every chapter from the cache instead of running them one after another.
 A chapter's result does not depend on what runs beside it: every training has
 a thread count fixed by the package, and every random draw its own seed.
 
-A chapter that fails stops the others and ends this script with exit status 1
+Chapters that share the machine run slower than alone, so a cell's timeout
+is the chapter's own (``mystnb: execution_timeout``) times the chapters run at
+once. A chapter that fails stops the others and ends this script with exit status 1
 and the cell's error; SIGTERM or Ctrl-C stops every chapter and its kernel and
 leaves no temporary file.
 """
@@ -82,11 +84,13 @@ def read(path: Path):
                                        add_source_map=True, path=str(path))
 
 
-def _timeout(nb) -> int:
-    return int(nb.metadata.get("mystnb", {}).get("execution_timeout", _config()["execute"].get("timeout", 30)))
+def _timeout(nb, jobs: int) -> int:
+    """A cell's timeout: the chapter's own (or the book's), times the chapters that share the machine with it."""
+    own = int(nb.metadata.get("mystnb", {}).get("execution_timeout", _config()["execute"].get("timeout", 30)))
+    return own * max(1, jobs)
 
 
-def _worker(source: str, out: str) -> int:
+def _worker(source: str, out: str, jobs: int) -> int:
     """Execute one chapter and write the executed notebook to ``out`` (run in a process of its own)."""
     import nbformat
     from jupyter_cache.executors.utils import single_nb_execution
@@ -97,7 +101,7 @@ def _worker(source: str, out: str) -> int:
     signal.signal(signal.SIGTERM, stop)
     path = Path(source)
     nb = read(path)
-    result = single_nb_execution(nb, cwd=str(path.parent), timeout=_timeout(nb),
+    result = single_nb_execution(nb, cwd=str(path.parent), timeout=_timeout(nb, jobs),
                                  allow_errors=bool(_config()["execute"].get("allow_errors", False)), meta_override=True)
     if result.err is not None:
         sys.stderr.write(f"{path.relative_to(ROOT)}: {type(result.err).__name__}\n{result.exc_string}\n")
@@ -112,14 +116,14 @@ def _worker(source: str, out: str) -> int:
     return 0
 
 
-def _cache(path: Path, executed: Path) -> None:
+def _cache(path: Path, executed: Path, folder: Path) -> None:
     import nbformat
     from jupyter_cache import get_cache
     from jupyter_cache.base import CacheBundleIn
 
     nb = nbformat.read(str(executed), as_version=4)
     seconds = nb.metadata.pop("quadtank_execution_seconds")
-    cache = get_cache(str(ROOT / _config()["execute"]["cache"]))
+    cache = get_cache(str(folder))
     cache.cache_notebook_bundle(CacheBundleIn(nb, str(path), data={"execution_seconds": seconds}),
                                 check_validity=False, overwrite=True)
 
@@ -127,17 +131,29 @@ def _cache(path: Path, executed: Path) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=None, help="chapters at once (default: the cores this process may use)")
-    parser.add_argument("--worker", nargs=2, metavar=("SOURCE", "OUT"), help=argparse.SUPPRESS)
+    parser.add_argument("--only", nargs="+", metavar="CHAPTER", default=None,
+                        help="execute only these chapters (file names without .md, e.g. robustness)")
+    parser.add_argument("--execution-cache", default=None, metavar="DIR",
+                        help="jupyter-cache folder to put the executed chapters in (default: the book's, _config.yml)")
+    parser.add_argument("--worker", nargs=3, metavar=("SOURCE", "OUT", "JOBS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        return _worker(*args.worker)
+        return _worker(args.worker[0], args.worker[1], int(args.worker[2]))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     jobs = cores if args.jobs is None else args.jobs
     if not 1 <= jobs <= 64:
         print(f"error: --jobs must be between 1 and 64, got {jobs}", file=sys.stderr)
         return 2
+    folder = Path(args.execution_cache) if args.execution_cache else ROOT / _config()["execute"]["cache"]
     todo = chapters()
-    print(f"== executing {len(todo)} chapters, {jobs} at a time, into {_config()['execute']['cache']}", flush=True)
+    if args.only is not None:
+        known = {p.stem for p in todo}
+        unknown = sorted(set(args.only) - known)
+        if unknown:
+            print(f"error: --only: no chapter named {unknown[0]!r}; choose from {', '.join(sorted(known))}", file=sys.stderr)
+            return 2
+        todo = [p for p in todo if p.stem in args.only]
+    print(f"== executing {len(todo)} chapters, {jobs} at a time, into {folder}", flush=True)
     running = {}  # process -> (chapter, executed notebook, start)
     failed = []
     stopping = []
@@ -153,7 +169,7 @@ def main(argv=None) -> int:
                 while todo and len(running) < jobs:
                     path = todo.pop(0)
                     out = Path(tmp) / (str(path.relative_to(ROOT)).replace(os.sep, "__") + ".ipynb")
-                    proc = subprocess.Popen([sys.executable, __file__, "--worker", str(path), str(out)])
+                    proc = subprocess.Popen([sys.executable, __file__, "--worker", str(path), str(out), str(jobs)])
                     running[proc] = (path, out, time.perf_counter())
                 time.sleep(0.5)
                 for proc in [p for p in running if p.poll() is not None]:
@@ -162,7 +178,7 @@ def main(argv=None) -> int:
                     if proc.returncode != 0:
                         failed.append(str(name))
                         continue
-                    _cache(path, out)
+                    _cache(path, out, folder)
                     out.unlink()
                     print(f"   {name}: executed in {time.perf_counter() - t0:.0f} s", flush=True)
         except KeyboardInterrupt:

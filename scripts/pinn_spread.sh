@@ -5,13 +5,13 @@
 #
 # A trained PINN depends on its seed and, in its last digits and then chaotically through L-BFGS,
 # on the CPU that trains it, so another CPU is one more draw of the same spread. For each seed this
-# builds the whole book at paper scale with QUADTANK_PINN_SEED=SEED (about as long as scripts/book.sh;
-# the cache folder is shared, so only the PINNs and what depends on them are computed again), keeps
-# its findings in _build/spread/seed-SEED, and runs the chapters' statement tests on them. Then it
-# writes tests/reference/spread.json: every figure that moved beyond its kind's tolerance, with the
-# value each seed gave (scripts/store_findings.py --spread; tests/findings_compare.py has the rules).
-# Run it after every change of tests/reference/findings.json. It leaves _build/html from the last
-# seed's build: run scripts/book.sh again for the book.
+# executes the chapters the regression tests compare at paper scale with QUADTANK_PINN_SEED=SEED
+# (scripts/execute_chapters.py, no HTML; the cache folder is shared with scripts/book.sh, so only
+# the PINNs and what depends on them are computed again), keeps their findings in
+# _build/spread/seed-SEED, and runs the chapters' statement tests on them. Then it writes
+# tests/reference/spread.json: every figure that moved beyond its kind's tolerance, with the value
+# each seed gave (scripts/store_findings.py --spread; tests/findings_compare.py has the rules).
+# Run it after every change of tests/reference/findings.json, after scripts/book.sh.
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
 seeds=("$@")
@@ -26,11 +26,14 @@ export QUADTANK_CACHE="${QUADTANK_CACHE:-$ROOT/_build/cache}"
 folders=()
 failed=()
 for s in "${seeds[@]}"; do
-  echo "== PINN seed $s: building the book at paper scale"
-  QUADTANK_PINN_SEED="$s" bash "$ROOT/scripts/book.sh"
+  echo "== PINN seed $s: executing the chapters at paper scale"
   out="$ROOT/_build/spread/seed-$s"
-  rm -rf "$out" && mkdir -p "$(dirname "$out")"
-  mv "$ROOT/_build/findings" "$out"
+  rm -rf "$out" && mkdir -p "$out"
+  # the chapters whose findings the regression tests compare (no HTML is built)
+  # (their executed notebooks go to a cache of their own: never into the book's)
+  QUADTANK_PINN_SEED="$s" QUADTANK_FINDINGS="$out" python "$ROOT/scripts/execute_chapters.py" \
+    --only theory plant identification nmpc statistics robustness nonminimum --execution-cache "$out/.executed"
+  rm -rf "$out/.executed"
   echo "$s" > "$out/pinn-seed.txt"
   folders+=("$out")
   echo "== PINN seed $s: the chapters' statements"

@@ -69,7 +69,7 @@ def test_the_run_key_covers_the_model_and_its_plant():
     assert key(mp) != key(mp, loop=simulator.LoopConfig(sigma_y=0.2))
 
 
-def test_a_damaged_run_file_is_run_again(tmp_path):
+def test_a_damaged_run_file_is_run_again(tmp_path, capsys):
     out = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=SHORT, n_jobs=1,
                           progress=False)
     path = tmp_path / batch.run_name("sine", "dpid", 1)
@@ -80,6 +80,7 @@ def test_a_damaged_run_file_is_run_again(tmp_path):
                             progress=False)
     assert (again["ran"], again["reused"]) == (1, 1)
     assert again["metrics"]["dpid"]["rmse"] == out["metrics"]["dpid"]["rmse"]
+    assert f"batch: {path} is run again: path: {path} is not a readable" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("kwargs, field", [(dict(seeds=[0.5, 1.7]), "seeds"), (dict(seeds=[-1, 2]), "seeds"),
@@ -279,7 +280,30 @@ def test_a_damaged_study_cache_is_set_aside_and_rebuilt(data, tmp_path, monkeypa
     study = tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=1)
     assert len(study.trials) == 1
     assert any(p.name.startswith("optuna.db.damaged-") for p in (tmp_path / "c").iterdir())
-    assert "was damaged" in capsys.readouterr().err
+    assert "is damaged (" in capsys.readouterr().err
+
+
+def test_a_locked_study_cache_is_waited_for_never_set_aside(tmp_path, monkeypatch, capsys):
+    import sqlite3
+
+    from quadtank import cache
+
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
+    url = cache.optuna_storage()
+    tuning._storage(url)  # the tables exist
+    monkeypatch.setattr(tuning, "SQLITE_TIMEOUT", 0.2)
+    monkeypatch.setattr(tuning, "LOCK_WAIT", 0.5)
+    holder = sqlite3.connect(tmp_path / "c" / "optuna.db", isolation_level=None)
+    holder.execute("BEGIN EXCLUSIVE")  # another process writing
+    try:
+        with pytest.raises(ValueError, match="storage: .* stayed locked by another process"):
+            tuning._storage(url)
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    assert "is locked by another process; waiting" in capsys.readouterr().err
+    assert [p.name for p in (tmp_path / "c").iterdir() if "damaged" in p.name] == []
+    tuning._storage(url)  # and it opens once the lock is gone
 
 
 def test_a_damaged_pinn_file_is_one_clear_error(tmp_path):

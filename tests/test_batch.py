@@ -53,6 +53,9 @@ def test_batch_checks_its_arguments(tmp_path):
         batch.run_batch("steps", None, ("dpid",), seeds=(0, 0), directory=tmp_path, loop=LOOP)
     with pytest.raises(ValueError, match="scenario"):
         batch.run_batch("ramp", None, ("dpid",), seeds=(0,), directory=tmp_path, loop=LOOP)
+    for names in ((), ("dpid", "dpid")):
+        with pytest.raises(ValueError, match="controllers must name at least one controller, each once"):
+            batch.run_batch("steps", None, names, seeds=(0,), directory=tmp_path, loop=LOOP)
 
 
 

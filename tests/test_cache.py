@@ -1,5 +1,7 @@
 """Where trained models, studies and batches live (quadtank.cache)."""
 
+from pathlib import Path
+
 import pytest
 
 from quadtank import cache
@@ -17,3 +19,80 @@ def test_entries_live_in_the_cache_folder(tmp_path, monkeypatch):
 def test_entry_names_are_plain(kind, key):
     with pytest.raises(ValueError):
         cache.entry(kind, key)
+
+
+def test_the_import_closure_follows_every_import_and_only_those():
+    closure = cache.import_closure("pinn")
+    assert {"pinn", "plant", "dataset", "models", "settings", "_checks"} <= set(closure)
+    assert "nmpc" not in closure and "references" not in closure and "report" not in closure
+    assert {"references", "simulator", "nmpc", "controllers", "pid"} <= set(cache.import_closure("batch"))
+    with pytest.raises(ValueError, match="modules: quadtank has no module 'nope'"):
+        cache.import_closure("nope")
+
+
+_RUN = """
+import json, sys
+from quadtank import batch, cache, simulator
+out = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1), directory=sys.argv[1],
+                      loop=simulator.LoopConfig(duration=20.0), n_jobs=1, progress=False)
+print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metrics"]["dpid"]["rmse"],
+                  "pinn": cache.code_fingerprint("pinn"), "batch": cache.code_fingerprint("batch")}))
+"""
+
+
+def test_an_edit_of_the_code_invalidates_exactly_the_results_it_can_change(tmp_path):
+    """A temporary copy of the package, edited between runs: dependent runs are computed again, others reused."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    package = tmp_path / "copy" / "quadtank"
+    shutil.copytree(Path(cache.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__"))
+    runs = tmp_path / "runs"
+
+    def run():
+        env = {**os.environ, "PYTHONPATH": str(package.parent), cache.CACHE_ENV: str(tmp_path / "cache")}
+        out = subprocess.run([sys.executable, "-c", _RUN, str(runs)], env=env, capture_output=True, text=True,
+                             timeout=300, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return json.loads(out.stdout.splitlines()[-1])
+
+    first = run()
+    assert (first["ran"], first["reused"]) == (2, 0)
+    again = run()
+    assert (again["ran"], again["reused"]) == (0, 2) and again == {**first, "ran": 0, "reused": 2}
+    # a module the runs do not depend on: they are reused
+    (package / "report.py").write_text((package / "report.py").read_text() + "\n\ndef extra():\n    return 1\n")
+    assert run()["reused"] == 2
+    # a comment in a module they depend on changes nothing they compute: reused
+    (package / "references.py").write_text((package / "references.py").read_text() + "\n# a comment\n")
+    assert run()["reused"] == 2
+    # the step cascade's first set-point in the copy's references: the runs are computed again, and differ
+    source = (package / "references.py").read_text()
+    edited = source.replace("levels=((12.0, 16.0),", "levels=((12.5, 16.0),", 1)
+    assert edited != source
+    (package / "references.py").write_text(edited)
+    changed = run()
+    assert (changed["ran"], changed["reused"]) == (2, 0)
+    assert changed["rmse"] != first["rmse"]
+    assert changed["pinn"] == first["pinn"] and changed["batch"] != first["batch"]  # the PINN does not read references
+
+
+def test_info_and_clear_say_what_is_cached_and_remove_only_that(tmp_path, monkeypatch):
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
+    cache.entry("pinn", "k", ".pt").parent.mkdir(parents=True)
+    cache.entry("pinn", "k", ".pt").write_bytes(b"x" * 100)
+    (cache.cache_dir() / "batch" / "d").mkdir(parents=True)
+    (cache.cache_dir() / "batch" / "d" / "r.npz").write_bytes(b"y" * 10)
+    (cache.cache_dir() / "notes.txt").write_text("mine")
+    info = cache.summary()
+    assert info["kinds"]["pinn"] == {"files": 1, "bytes": 100} and info["kinds"]["batch"] == {"files": 1, "bytes": 10}
+    assert cache.clear(["pinn"]) == {"pinn": {"files": 1, "bytes": 100}}
+    assert cache.summary()["kinds"]["pinn"]["files"] == 0 and cache.summary()["kinds"]["batch"]["files"] == 1
+    cache.clear()
+    assert all(v["files"] == 0 for v in cache.summary()["kinds"].values())
+    assert (cache.cache_dir() / "notes.txt").read_text() == "mine"
+    with pytest.raises(ValueError, match="kinds"):
+        cache.clear(["models"])

@@ -135,3 +135,35 @@ def test_check_jobs_bounds_the_worker_count():
     for bad in (0, -1, _checks.MAX_JOBS + 1, 2.5, True):
         with pytest.raises(ValueError, match="n_jobs"):
             _checks.check_jobs(bad)
+
+
+def test_output_goes_only_to_a_regular_file_or_a_new_name(tmp_path):
+    os.mkfifo(tmp_path / "fifo")
+    for bad, why in (("/dev/null", "not a regular file"), (str(tmp_path / "fifo"), "not a regular file"),
+                     (str(tmp_path), "is a directory"), ("/proc/quadtank-x", "cannot write in /proc")):
+        with pytest.raises(ValueError, match=f"--out: .*{why}"):
+            _checks.writable_path(bad, "--out")
+    assert _checks.writable_path(tmp_path / "new" / "file.csv", "--out")  # a new name in a new folder
+    assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")  # the device is still a device
+
+
+def test_a_symbolic_link_is_followed_to_the_file_it_names(tmp_path):
+    (tmp_path / "real.txt").write_text("old")
+    os.symlink(tmp_path / "real.txt", tmp_path / "link.txt")
+    with _checks.atomic_write(tmp_path / "link.txt", "w") as fh:
+        fh.write("new")
+    assert os.path.islink(tmp_path / "link.txt") and (tmp_path / "real.txt").read_text() == "new"
+
+
+def test_only_the_package_s_own_stale_temporaries_are_swept(tmp_path):
+    mine = tmp_path / ".notes.999999.abc.tmp"  # a user's file that merely looks like a temporary
+    mine.write_text("keep")
+    stale = tmp_path / f".out.csv.999999.{_checks.TEMPORARY_MARK}abc.tmp"  # a killed writer's, process gone
+    stale.write_text("half")
+    live = tmp_path / f".out.csv.{os.getpid()}.{_checks.TEMPORARY_MARK}def.tmp"  # this process's own, in use
+    live.write_text("busy")
+    with _checks.atomic_write(tmp_path / "out.csv", "w") as fh:  # the next write of the same file sweeps
+        fh.write("whole")
+    assert not stale.exists() and mine.read_text() == "keep" and live.exists()
+    assert (tmp_path / "out.csv").read_text() == "whole"
+    assert _checks.sweep_temporaries(tmp_path) == 0

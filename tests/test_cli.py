@@ -1,5 +1,6 @@
 """The command line, python -m quadtank (quadtank.__main__)."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -11,8 +12,10 @@ import pytest
 from quadtank import (
     cache,
     dataset,
+    identification,
     results,
     signals,
+    tuning,
 )
 from quadtank.__main__ import main
 
@@ -72,13 +75,18 @@ def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
     storage = f"sqlite:///{tmp_path / 'cli.db'}"
     assert main(["identify", "--fast", "--json", "--seed", "3", "--filter", "rts", "--koopman-trials", "2",
                  "--storage", storage]) == 0
-    out = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
     study = optuna.load_study(study_name=optuna.get_all_study_names(storage)[0], storage=storage)
     assert len(study.trials) == 2 and out["filter"] == "rts"
-    assert out["koopman"]["m"] == study.best_params["m"] and out["koopman"]["alpha"] == study.best_params["alpha"]
     assert study.trials[0].params["families"] == "paper"  # the dictionary space, from Table II
-    assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) != 0
-    assert "koopman-trials must be non-negative" in capsys.readouterr().err
+    # on the short record both trials run away in their free run: no setting of the study is usable,
+    # so the default settings are used, and said so
+    assert study.best_value >= tuning.PENALTY
+    assert "every one of the study's 2 trials diverged" in captured.err
+    assert out["koopman"] == dataclasses.asdict(identification.DEFAULT_KOOPMAN)
+    assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) == 2
+    assert "--koopman-trials must be between 0 and" in capsys.readouterr().err
 
 
 
@@ -169,6 +177,8 @@ def test_cli_control_on_a_changed_plant_with_the_offset_free_nmpc(capsys):
     ('{"a1": NaN}', "a1 must be positive and finite"),
     ("[1, 2]", "must be a JSON object"),
     ("{a1: 1}", "must be a JSON object"),
+    ('{"a1": 0.08, "a1": 0.09}', "field 'a1' is given twice"),
+    ('{"A1": 0.001}', "tank 1 drains with a time constant of"),
 ])
 def test_cli_refuses_bad_plant_overrides_in_one_line(overrides, message):
     for command in (["control", "--controller", "dpid", "--scenario", "steps"],
@@ -228,3 +238,70 @@ def test_cli_refuses_a_bad_setting_in_one_line(extra, message):
     proc = subprocess.run([sys.executable, "-m", "quadtank", "control", "--controller", "dpid", "--scenario", "steps",
                            *extra], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+
+
+def test_cli_cache_info_and_clear(capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADTANK_CACHE", str(tmp_path / "c"))
+    assert main(["batch", "--scenario", "steps", "--seeds", "2", "--controllers", "dpid", "--duration", "10",
+                 "--json"]) == 0
+    capsys.readouterr()
+    assert main(["cache", "info", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["folder"] == str(tmp_path / "c") and info["kinds"]["batch"]["files"] == 2
+    assert info["kinds"]["batch"]["bytes"] > 0
+    assert main(["cache", "clear", "--kind", "batch", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["removed"]["batch"]["files"] == 2
+    assert main(["cache", "info", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["kinds"]["batch"]["files"] == 0
+    assert main(["cache", "info", "--kind", "pinn"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --kind: only with clear"
+
+
+@pytest.mark.parametrize("extra", [["--mode", "converged"], ["--rti", "sqpmethod"], ["--jit"], ["--steady-weight", "10"]])
+def test_cli_refuses_an_nmpc_option_for_the_dpid(extra, capsys):
+    assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", *extra]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {extra[0]}: an NMPC option; the DPID does not take it"
+
+
+def test_cli_reports_the_dpid_behind_the_disturbance_ekf_as_offset_free(capsys):
+    assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", "--offset-free",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["offset_free"] is True and out["estimator"] == "ekf_disturbance"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["identify", "--storage", "garbage://x", "--koopman-trials", "2"], "error: storage: cannot open garbage://x"),
+    (["identify", "--storage", "sqlite:////tmp/x.db"], "error: --storage: it holds the Koopman study"),
+    (["identify", "--koopman-trials", "1000000000"], "error: --koopman-trials must be between 0 and 10000"),
+    (["tune", "--model", "koopman", "--trials", "1000000000"], "error: --trials must be between 1 and 10000"),
+    (["tune", "--model", "koopman", "--storage", "garbage://x"], "error: storage: cannot open garbage://x"),
+])
+def test_cli_refuses_a_bad_study_request_before_any_work(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and err.count("\n") == 1, err
+
+
+def test_cli_identify_in_fast_mode_honours_an_explicit_stability_request(capsys):
+    assert main(["identify", "--fast", "--no-pinn", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stability"]["mode"] == "off"  # the short record's default
+    # what is proven, beside what the grid checks: nothing, for a model that grows at a corner of the box
+    assert out["worst_spectral_radius"] > 1.0 and out["certificate"]["certified"] is False
+    assert out["certificate"]["rho"] is None and out["certificate"]["corner_spectral_radius"] > 1.0
+    # asked for explicitly, stability is enforced: no stable model on the short record, and one clear refusal
+    assert main(["identify", "--fast", "--no-pinn", "--stability", "enforce", "--json"]) == 2
+    assert capsys.readouterr().err.startswith("error: koopman: no stable bilinear model on this record")
+
+
+@pytest.mark.parametrize("variable, value, message", [
+    ("QUADTANK_THREADS", "x", "$QUADTANK_THREADS must be a positive integer"),
+    ("QUADTANK_PINN_SEED", "-3", "QUADTANK_PINN_SEED must be a non-negative integer"),
+    ("QUADTANK_FAST", "maybe", "QUADTANK_FAST must be"),
+])
+def test_cli_checks_the_environment_before_any_work(variable, value, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv(variable, value)
+    out = tmp_path / "record.csv"
+    assert main(["data", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {message}") and not out.exists()

@@ -175,3 +175,15 @@ def test_the_augmented_ekf_in_one_graph_is_the_step_by_step_filter():
         assert np.array_equal(x, x_graph)
     with pytest.raises(ValueError, match="q_d"):
         estimation.LoopEKF(plant.P_MINUS.h, dt=0.2, q_d=-1.0)
+
+
+def test_negative_voltages_are_refused_by_the_plant_and_the_filters():
+    from quadtank import plant
+
+    with pytest.raises(ValueError, match="v: pump voltages cannot be negative"):
+        plant.derivatives([10.0] * 4, [-0.5, 3.0])
+    with pytest.raises(ValueError, match="v: pump voltages cannot be negative"):
+        estimation.ekf_filter(np.full((3, 4), 10.0), np.array([[3.0, 3.0], [-1.0, 3.0], [3.0, 3.0]]), 0.2)
+    ekf = estimation.make_estimator("ekf", np.full(4, 10.0), 0.2)
+    with pytest.raises(ValueError, match="u: pump voltages cannot be negative"):
+        ekf.step(np.full(4, 10.0), [3.0, -0.1])

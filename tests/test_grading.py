@@ -34,7 +34,7 @@ def test_assignment_1_reference_solution_passes(record, baseline):
     assert "PASSED" in str(grade) and "beats the default" in str(grade)
 
 
-@pytest.mark.parametrize("answer", ["default", "linear", "wrong type", "wrong size"])
+@pytest.mark.parametrize("answer", ["default", "linear", "wrong type", "wrong size", "raises"])
 def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, answer):
     data, h_est = record
     dictionary, alpha = {
@@ -42,6 +42,8 @@ def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, 
         "linear": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)]), 1e-8),
         "wrong type": ("sqrt(h)", 1e-8),
         "wrong size": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)], n_x=2), 1e-8),
+        "raises": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h),
+                                       koopman.Elementwise("bad", lambda h, lib: h["level"])]), 1e-8),
     }[answer]
     grade = grading.check_dictionary(dictionary, data, h_est, alpha, baseline=baseline)
     assert not grade.passed
@@ -50,6 +52,8 @@ def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, 
         assert "does not beat the default" in str(grade)
     if answer == "wrong type":
         assert "Dictionary" in grade.messages[0]
+    if answer == "raises":  # the student's error is the grade, not an exception out of the check
+        assert grade.messages[0].startswith("Your dictionary raised IndexError")
 
 
 @pytest.fixture(scope="module")

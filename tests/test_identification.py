@@ -60,7 +60,7 @@ def test_smoothed_training_estimates_never_see_the_scored_window(data):
     assert e(est) < 0.5 * e(rw)
 
 
-def test_pinn_is_cached_by_its_settings(data, tmp_path):
+def test_pinn_is_cached_by_its_settings(data, tmp_path, capsys):
     setup = identification.Setup(protocol="holdout", pinn=TINY)
     first = identification.fit_models(data, setup, progress=False)
     files = list((tmp_path / "cache" / "pinn").glob("*.pt"))
@@ -69,11 +69,20 @@ def test_pinn_is_cached_by_its_settings(data, tmp_path):
     np.testing.assert_array_equal(first.models["pinn"].weights[0], second.models["pinn"].weights[0])
     files[0].write_bytes(b"corrupt")  # a damaged cache entry is retrained, not fatal
     third = identification.fit_models(data, setup, progress=False)
+    assert "the cached PINN is trained again: path: " in capsys.readouterr().err
     np.testing.assert_array_equal(first.models["pinn"].weights[0], third.models["pinn"].weights[0])
-    other = identification.fit_models(data, identification.Setup(protocol="holdout", pinn=TINY.__class__(
-        **{**TINY.__dict__, "seed": 1})), progress=False)
+    seed1 = identification.Setup(protocol="holdout", pinn=TINY.__class__(**{**TINY.__dict__, "seed": 1}))
+    other = identification.fit_models(data, seed1, progress=False)
     assert len(list((tmp_path / "cache" / "pinn").glob("*.pt"))) == 2
     assert not np.array_equal(other.models["pinn"].weights[0], first.models["pinn"].weights[0])
+    # a file copied under another setting's name is never taken for that setting's network
+    [mine] = [f for f in (tmp_path / "cache" / "pinn").glob("*.pt") if f.name == files[0].name]
+    [theirs] = [f for f in (tmp_path / "cache" / "pinn").glob("*.pt") if f != mine]
+    capsys.readouterr()
+    theirs.write_bytes(mine.read_bytes())
+    retrained = identification.fit_models(data, seed1, progress=False)
+    assert "trained for another request" in capsys.readouterr().err
+    np.testing.assert_array_equal(retrained.models["pinn"].weights[0], other.models["pinn"].weights[0])
 
 
 def test_setup_validation():

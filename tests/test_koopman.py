@@ -208,3 +208,53 @@ def test_models_are_not_fixed_to_four_levels():
     w = ca.SX.sym("w", 1)
     step = ca.Function("s", [z, w], [bil.casadi_output(bil.casadi_step(bil.casadi_lift(z), w))])
     assert float(step(x[3], u[3])) == pytest.approx(float(bil.output(bil.step(bil.lift([x[3]]), [u[3]]))[0]), abs=1e-12)
+
+
+@pytest.mark.parametrize("m", [2.7, -1, True, "3"])
+def test_family_dictionary_refuses_a_count_that_is_not_a_whole_number(m):
+    h = np.random.default_rng(0).uniform(5, 15, (50, 4))
+    with pytest.raises(ValueError, match="^m must be a non-negative"):
+        koopman.family_dictionary("torricelli", h, m=m)
+
+
+def test_worst_spectral_radius_caps_its_grid():
+    model = None  # the arguments are checked before the model is read
+    with pytest.raises(ValueError, match="n must be at most 201"):
+        koopman.worst_spectral_radius(model, n=100000)
+    with pytest.raises(ValueError, match="low and high"):
+        koopman.worst_spectral_radius(model, low=6.0, high=0.0)
+
+
+def _switched(M0, M1):
+    """A one-input bilinear model whose state matrix runs from M0 (u = 0) to M1 (u = 6) along the box."""
+    M0, M1 = np.asarray(M0, float), np.asarray(M1, float)
+    d = koopman.Dictionary((koopman.Elementwise("h", lambda h, lib: h),), n_x=2)
+    return koopman.BilinearKoopman(d, M0, ((M1 - M0) / 6.0)[None], np.zeros((2, 1)), np.eye(2), 0.2)
+
+
+def test_certify_proves_a_decay_for_every_input_sequence_and_the_rate_is_exact():
+    model = _switched([[0.9, 0.1], [0.0, 0.5]], [[0.8, 0.0], [0.1, 0.6]])
+    cert = koopman.certify(model)
+    assert cert.certified and cert.corner_radius <= cert.rho < 1.0
+    P = cert.P
+    for u in np.linspace(0.0, 6.0, 13):  # the decay holds at every input of the box, not only the corners
+        M = model.transition([u])
+        assert np.all(np.linalg.eigvalsh(cert.rho ** 2 * P - M.T @ P @ M) >= -1e-9 * np.abs(P).max())
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=2)
+    for _ in range(200):  # and along a random input sequence, in the P-norm
+        nxt = model.transition([rng.uniform(0, 6)]) @ z
+        assert np.sqrt(nxt @ P @ nxt) <= cert.rho * np.sqrt(z @ P @ z) * (1 + 1e-9)
+        z = nxt
+    assert "certified" in cert.describe()
+
+
+def test_certify_finds_no_certificate_where_the_box_holds_an_unstable_matrix():
+    # both corners have spectral radius 0.5, yet the matrix at u = 3 has an eigenvalue 1.5
+    model = _switched([[0.5, 2.0], [0.0, 0.5]], [[0.5, 0.0], [2.0, 0.5]])
+    assert koopman.spectral_radius(model.transition([0.0])) == pytest.approx(0.5)
+    cert = koopman.certify(model)
+    assert not cert.certified and cert.P is None and cert.rho == float("inf")
+    assert koopman.worst_spectral_radius(model, n=25)[0] == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="model must be a BilinearKoopman"):
+        koopman.certify("A")

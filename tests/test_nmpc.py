@@ -33,7 +33,8 @@ def test_config_defaults_are_table_iv():
 
 @pytest.mark.parametrize("field, value", [("horizon", 0), ("control_horizon", 30), ("q", (1.0, -1.0, 0.0, 0.0)),
                                           ("q", (0.0, 0.0, 0.0, 0.0)), ("r", float("nan")), ("du_max", 0.0),
-                                          ("u_high", -1.0), ("mode", "fast"), ("hessian", "bfgs"), ("graph", "DM")])
+                                          ("u_high", -1.0), ("mode", "fast"), ("hessian", "bfgs"), ("graph", "DM"),
+                                          ("jit", "no"), ("jit", 1), ("steady_iterations", 20000), ("u_low", -1.0)])
 def test_config_rejects_bad_values_naming_the_field(field, value):
     name = {"u_high": "u_low and u_high", "control_horizon": "control_horizon"}.get(field, field)
     with pytest.raises(ValueError, match=name):
@@ -376,7 +377,9 @@ def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates
     assert len(libraries) == 1
     stamp = libraries[0].stat().st_mtime_ns
     nmpc.NMPC(model, nmpc.NMPCConfig(jit=True))  # the same content: loaded, not compiled again
-    assert sorted((cache.cache_dir() / "compiled").glob("*")) == libraries
+    # the library and its own hash, nothing else (no C source, no second copy)
+    assert sorted((cache.cache_dir() / "compiled").glob("*")) == sorted(
+        libraries + [p.with_name(p.name + ".sha256") for p in libraries])
     assert libraries[0].stat().st_mtime_ns == stamp
     assert [p for p in tmp_path.iterdir() if p.name != "cache"] == []  # no C source or library in the working folder
 

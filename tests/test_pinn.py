@@ -63,6 +63,15 @@ def test_training_is_deterministic(record, trained):
         np.testing.assert_array_equal(a, b)
 
 
+def test_the_weights_do_not_follow_the_thread_budget(record, trained, monkeypatch):
+    """A training runs on TRAINING_THREADS whatever the machine offers: the same weights on any core count."""
+    assert pinn.TRAINING_THREADS == 1
+    monkeypatch.setenv("QUADTANK_THREADS", "2")
+    again = pinn.train(record.h_true, record.v, record.dt, 4, SHORT, progress=False)
+    for a, b in zip(trained.weights, again.weights):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_bfloat16_training_reaches_the_float32_loss(record, trained):
     """The bfloat16 option only changes the arithmetic of the network passes, not what is learnt."""
     cfg = pinn.PINNConfig(**{**SHORT.__dict__, "precision": "bfloat16"})
@@ -127,6 +136,18 @@ def test_collocation_constrains_the_network_where_there_is_no_data(record, collo
            (("collocated", collocated), ("data only", data_only), ("clipped", pinn.train(
                record.h_true, record.v, record.dt, 4, pinn.PINNConfig(**{**SHORT.__dict__}), progress=False)))}
     assert err["collocated"] < 0.25 * err["data only"] and err["collocated"] < 0.25 * err["clipped"], err
+
+
+def test_a_file_answers_only_the_request_it_was_saved_for(tmp_path, trained):
+    path = tmp_path / "net.pt"
+    pinn.save(trained, path, key="abc")
+    np.testing.assert_array_equal(pinn.load(path, key="abc").weights[0], trained.weights[0])
+    with pytest.raises(ValueError, match="trained for another request \\(key abc, not xyz\\)"):
+        pinn.load(path, key="xyz")
+    pinn.save(trained, path)
+    with pytest.raises(ValueError, match="key none, not abc"):
+        pinn.load(path, key="abc")
+    assert pinn.load(path).n_parameters == trained.n_parameters  # without a key: any quadtank PINN file
 
 
 def test_save_and_load_roundtrip_with_weights_only(tmp_path, trained):

@@ -333,3 +333,18 @@ def test_a_tank_with_a_rim_spills_over_in_every_backend():
         with pytest.raises(ValueError, match="height"):
             plant.QuadTankParams(height=bad)
     assert plant.MINIMUM_PHASE.height is None and plant.NON_MINIMUM_PHASE.height is None
+
+
+def test_a_plant_too_fast_for_the_integrator_is_refused_not_simulated_wrong():
+    import dataclasses
+
+    tiny = dataclasses.replace(plant.MINIMUM_PHASE, A1=0.001)
+    for call in (lambda: plant.step_function(tiny, 0.2), lambda: plant.simulate([5.0] * 4, [[3.0, 3.0]], 0.2, tiny),
+                 lambda: plant.simulate_reference([5.0] * 4, [[3.0, 3.0]], 0.2, tiny),
+                 lambda: plant.rk4(np.full(4, 5.0), np.array([3.0, 3.0]), 0.2, tiny)):
+        with pytest.raises(ValueError, match="params: tank 1 drains with a time constant of 0.000636 s"):
+            call()
+    # the guard weighs the plant against the substep: the nominal plant passes at 0.05 s, not at 10 s
+    plant.check_integrable(plant.MINIMUM_PHASE, 0.05)
+    with pytest.raises(ValueError, match="tank 1"):
+        plant.check_integrable(plant.MINIMUM_PHASE, 10.0)

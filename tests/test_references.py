@@ -42,3 +42,17 @@ def test_the_long_steps_hold_the_cascade_set_points_600_s_each_and_are_reachable
     for levels in references.long_steps.levels:
         v = plant.voltages_for_levels(*levels, plant.NON_MINIMUM_PHASE)
         assert np.all((v > 1.0) & (v < 5.0))
+
+
+def test_a_time_far_beyond_the_cascade_keeps_its_last_set_points():
+    last = np.asarray(references.step_cascade.levels[-1])
+    np.testing.assert_array_equal(references.step_cascade(np.array([1e300, 1e20, 999.9]))[:2], [last, last])
+
+
+def test_negative_set_points_are_refused():
+    with pytest.raises(ValueError, match="levels must be non-negative"):
+        references.Steps(levels=((12.0, -1.0),))
+    with pytest.raises(ValueError, match="below 0 cm"):
+        references.Sinusoid(offset=2.0, amplitude=3.0)
+    with pytest.raises(ValueError, match="reference: set-points are water levels"):
+        references.evaluate(lambda t: np.full((len(t), 2), -0.5), np.arange(3.0))

@@ -99,7 +99,7 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
     assert f["def-holdout-linear-rho"] == pytest.approx(1.001) and f["def-paper-beats"] == "h2, h3, h4"
     assert f["def-paper-pinn-beats"] == "h1, h2, h3, h4" and f["def-paper-pinn-min-vaf"] == "99.90"
     assert "def-holdout-pinn-beats" not in f
-    other = _Study(study.trials, study.trials[2])
+    other = _Study(study.trials, _Trial(0.2, {"families": "paper", "m": 2, "sigma": 30.0, "alpha": 1e-6}, 0.999))
     assert report.default_findings(other, runs)["default-matches"] == "no"
     table = report.default_table(runs, {"holdout": "hold-out", "paper": "paper protocol"})
     assert table["Model"].tolist()[0] == "Bilinear Koopman (default)"

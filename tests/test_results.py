@@ -58,3 +58,20 @@ def test_steady_offset_averages_each_segments_window():
                           ({"hold": 150.0, "before": -1.0}, "before"), ({"hold": 400.0}, "hold")):
         with pytest.raises(ValueError, match=field):
             results.steady_offset(res, **kwargs)
+
+
+@pytest.mark.parametrize("change, problem", [
+    (lambda r: r.h.__setitem__((3, 0), np.nan), "h holds NaN"),
+    (lambda r: setattr(r, "dt", -1.0), "dt must be positive"),
+    (lambda r: setattr(r, "t", r.t[::-1].copy()), "t must be finite and strictly increasing"),
+    (lambda r: setattr(r, "u", r.u[:-5]), "u has shape"),
+    (lambda r: setattr(r, "success", r.success[:-1]), "success has shape"),
+    (lambda r: setattr(r, "wall_time", float("nan")), "wall_time must be non-negative"),
+])
+def test_load_refuses_a_run_that_cannot_be(tmp_path, change, problem):
+    res = simulator.run(controllers.make_controller("dpid"), references.sinusoid, simulator.LoopConfig(duration=4.0),
+                        seed=0, scenario="sine")
+    change(res)
+    results.save(res, tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match=f"is a damaged quadtank closed-loop result: {problem}"):
+        results.load(tmp_path / "bad.npz")

@@ -20,3 +20,20 @@ def test_a_bad_flag_is_rejected(monkeypatch):
     monkeypatch.setenv(settings.FAST_ENV, "maybe")
     with pytest.raises(ValueError, match="QUADTANK_FAST"):
         settings.fast_mode()
+
+
+def test_pinn_seed_defaults_to_zero_and_sets_every_pinn_s_default(monkeypatch):
+    from quadtank import pinn
+
+    monkeypatch.delenv(settings.PINN_SEED_ENV, raising=False)
+    assert settings.pinn_seed() == 0 and pinn.PINNConfig().seed == 0
+    monkeypatch.setenv(settings.PINN_SEED_ENV, "3")
+    assert settings.pinn_seed() == 3 and pinn.PINNConfig().seed == 3
+    assert pinn.PINNConfig(seed=5).seed == 5  # an explicit seed wins
+
+
+@pytest.mark.parametrize("value", ["-1", "x", "1.5", "1e3", "10000000000"])
+def test_a_bad_pinn_seed_is_rejected_naming_the_variable(monkeypatch, value):
+    monkeypatch.setenv(settings.PINN_SEED_ENV, value)
+    with pytest.raises(ValueError, match="QUADTANK_PINN_SEED"):
+        settings.pinn_seed()

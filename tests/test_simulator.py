@@ -300,6 +300,16 @@ def test_a_plant_change_acts_from_its_time_on_and_is_checked(fitted):
         simulator.run(ctrl, references.step_cascade, loop, estimator_params="nominal")
     with pytest.raises(ValueError, match="params"):
         simulator.run(ctrl, references.step_cascade, loop, params=None)
+    with pytest.raises(ValueError, match="change: at 20.0 s it comes after the run's last sample"):
+        simulator.run(ctrl, references.step_cascade, loop, change=simulator.PlantChange(20.0, P))
+
+
+@pytest.mark.parametrize("preview", [-5, 10**9, 2.5, True, "3"])
+def test_a_controller_with_an_impossible_preview_is_refused_before_the_run(fitted, preview):
+    ctrl = controllers.make_controller("dpid", fitted)
+    ctrl.preview = preview
+    with pytest.raises(ValueError, match="controller.preview must be a whole number of samples"):
+        simulator.run(ctrl, references.step_cascade, simulator.LoopConfig(duration=4.0), seed=0)
 
 
 def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):

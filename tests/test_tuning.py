@@ -209,3 +209,13 @@ def test_a_journal_file_study_is_shared_by_processes_without_a_server(tmp_path):
     # without a heartbeat only complete trials are counted: at least the count, at most one extra per process
     assert 5 <= len(complete) <= 6
     assert sum(t.params == {"m": 8, "sigma": 20.0, "alpha": 8.8e-7} for t in trials) == 1
+
+
+def test_a_study_whose_every_trial_diverged_gives_the_default_settings_and_says_so(capsys):
+    study = optuna.create_study()
+    for m in (2, 3, 4):
+        study.add_trial(optuna.trial.create_trial(params={"m": m, "alpha": 1e-6}, value=tuning.PENALTY,
+                                                  distributions={"m": optuna.distributions.IntDistribution(0, 8),
+                                                                 "alpha": optuna.distributions.FloatDistribution(1e-9, 1e-3)}))
+    assert tuning.koopman_config(study) == identification.DEFAULT_KOOPMAN
+    assert "every one of the study's 3 trials diverged" in capsys.readouterr().err
