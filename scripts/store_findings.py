@@ -7,12 +7,14 @@ of results, and say in the commit what changed and why.
 ``--only CHAPTER [CHAPTER ...]`` replaces those chapters' references and keeps
 the others (for a chapter executed on its own, at paper scale).
 
-``--spread FOLDER [FOLDER ...]`` stores, instead, the seed spread: the
-findings of builds with other PINN training seeds (``scripts/pinn_spread.sh``
-makes them) are compared with the stored reference, and every figure that
-moved beyond its kind's tolerance in one of them is written to
-``tests/reference/spread.json`` with the value each build gave
-(``tests/findings_compare.py`` says how ``tests/test_book.py`` uses them).
+``--spread FOLDER [FOLDER ...]`` stores, instead, the PINNs' spread: the
+findings of builds whose PINNs were trained otherwise (another seed, made by
+``scripts/pinn_spread.sh``, which writes ``pinn-seed.txt``; or another
+perturbation of the training, described in a ``variant.txt``) are compared
+with the stored reference, and every figure that moved beyond its kind's
+tolerance in one of them is written to ``tests/reference/spread.json`` with
+the value each build gave (``tests/findings_compare.py`` says how
+``tests/test_book.py`` uses them).
 """
 
 import argparse
@@ -71,17 +73,28 @@ def store_spread(folders: list, reference_path: Path) -> int:
         print(f"error: {reference_path} is missing: store a reference first", file=sys.stderr)
         return 2
     reference = json.loads(reference_path.read_text())
-    builds, seeds = [], []
+    builds, variants = [], []
     for folder in folders:
         missing = [c for c in CHAPTERS if not (folder / f"{c}.json").exists()]
         if missing:
             print(f"error: {folder} has no findings of {', '.join(missing)}: build every chapter", file=sys.stderr)
             return 2
-        seed_file = folder / "pinn-seed.txt"
-        seeds.append(int(seed_file.read_text()) if seed_file.exists() else None)
+        seed_file, variant_file = folder / "pinn-seed.txt", folder / "variant.txt"
+        if variant_file.exists():  # another perturbation of the PINNs' training, described in words
+            variants.append(variant_file.read_text().strip())
+        elif seed_file.exists():
+            seed = int(seed_file.read_text())
+            if seed == 0:
+                print(f"error: {folder}: PINN seed 0 is the reference's own; give another seed", file=sys.stderr)
+                return 2
+            variants.append(f"PINN seed {seed}")
+        else:
+            print(f"error: {folder} says neither its PINN seed (pinn-seed.txt) nor its variant (variant.txt)",
+                  file=sys.stderr)
+            return 2
         builds.append({c: json.loads((folder / f"{c}.json").read_text()) for c in CHAPTERS})
-    if 0 in seeds or len(set(seeds)) != len(seeds):
-        print(f"error: the seed builds must use distinct seeds other than the reference's 0, got {seeds}", file=sys.stderr)
+    if len(set(variants)) != len(variants):
+        print(f"error: the builds must differ from each other, got {variants}", file=sys.stderr)
         return 2
     chapters = {}
     for c in CHAPTERS:
@@ -91,11 +104,11 @@ def store_spread(folders: list, reference_path: Path) -> int:
             print(f"error: {c}: {exc}", file=sys.stderr)
             return 2
     out = reference_path.with_name("spread.json")
-    _write(out, {"seeds": seeds, "factor": findings_compare.SPREAD_FACTOR,
+    _write(out, {"variants": variants, "factor": findings_compare.SPREAD_FACTOR,
                  "reference": {c: findings_compare.digest(reference[c]) for c in CHAPTERS}, "chapters": chapters})
     total = sum(len(v) for v in chapters.values())
     print(f"stored the spread of {total} seed-dependent figures ({', '.join(f'{c} {len(v)}' for c, v in chapters.items())}) "
-          f"over PINN seeds {seeds} in {out}")
+          f"over {'; '.join(variants)} in {out}")
     return 0
 
 

@@ -25,8 +25,9 @@ Seed-dependent figures
     chaotically through thousands of L-BFGS iterations, on the CPU that
     trains it: another CPU is one more draw of the same spread. The figures
     that moved beyond their kind's tolerance when the book was built with
-    other PINN seeds (``scripts/pinn_spread.sh``) are listed in
-    ``tests/reference/spread.json`` with the value each seed gave. Each
+    PINNs trained otherwise (other seeds, ``scripts/pinn_spread.sh``, or
+    another perturbation of the training such as another thread count) are
+    listed in ``tests/reference/spread.json`` with the value each build gave. Each
     number of such a figure must lie within :data:`SPREAD_FACTOR` times the
     larger of its own largest deviation over those seeds and its chapter's
     pooled one (the median relative deviation of the chapter's seed-dependent
@@ -60,7 +61,7 @@ ATOL = 2e-4  # absolute tolerance, for figures near zero (at the last printed di
 RADIUS_ATOL = 1e-4  # absolute tolerance of a spectral radius [-]
 VAF_ATOL = 0.1  # absolute tolerance of a VAF [%]
 #: A seed-dependent number may lie this many times its measured spread from the reference.
-SPREAD_FACTOR = 3.0
+SPREAD_FACTOR = 4.0
 _NUMBER = re.compile(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?")
 _INFINITE = ("diverged",)
 

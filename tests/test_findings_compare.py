@@ -74,9 +74,10 @@ def test_seed_dependent_figures_use_their_measured_spread():
     assert sorted(spread) == ["chatter-pinn", "hz-pinn", "iters", "verdict"]  # hz-oracle does not move
     assert spread["hz-pinn"] == ["0.037", "0.033"]
     s = fc.Spread(fc.flatten(reference), spread)
-    # hz-pinn moved 0.003 at most: allowed 3 times that
-    assert s.close("hz-pinn", "0.042") and not s.close("hz-pinn", "0.045")
-    assert s.close("iters", 2800) and not s.close("iters", 3200)
+    # hz-pinn moved 0.003 at most: allowed SPREAD_FACTOR = 4 times that
+    assert fc.SPREAD_FACTOR == 4.0
+    assert s.close("hz-pinn", "0.045") and not s.close("hz-pinn", "0.047")
+    assert s.close("iters", 3300) and not s.close("iters", 3500)
     assert s.close("verdict", "1.05 (higher)") and not s.close("verdict", "1.05 (lower)")  # words a seed gave
     assert not s.close("hz-pinn", "nan")
     missing, new, wrong = fc.compare({**reference, "hz-pinn": "0.041", "hz-oracle": "0.016"}, reference, spread)
@@ -88,7 +89,7 @@ def test_a_small_own_spread_is_floored_by_the_chapter_pooled_one():
     builds = [{"a": "1.10", "b": "2.20", "c": "10.3"}]
     s = fc.Spread(fc.flatten(reference), fc.seed_dependent(reference, builds))
     assert s.pooled == pytest.approx(0.1)  # median of 0.10, 0.10 and 0.03
-    assert s.tolerances("c") == [pytest.approx(3 * 0.1 * 10.0)]  # not 3 * 0.3
+    assert s.tolerances("c") == [pytest.approx(4 * 0.1 * 10.0)]  # not 4 * 0.3
 
 
 def test_a_seed_build_without_a_figure_is_refused():
