@@ -1,9 +1,9 @@
 """Execute the book's chapters, several at a time, into the build's execution cache.
 
 ``scripts/book.sh`` runs this before ``jupyter-book build``. Each chapter of
-``_toc.yml`` that is a notebook runs in a process of its own, as many at once as
-the cores this process may use (``--jobs`` to change that), the longest ones
-first; the executed notebooks go into ``_build/.jupyter_cache`` exactly as
+``_toc.yml`` that is a notebook runs in a process of its own, two at once (or
+one, on one core; ``--jobs`` to change that: see :data:`DEFAULT_JOBS`), the
+longest ones first; the executed notebooks go into ``_build/.jupyter_cache`` exactly as
 myst-nb's ``execute_notebooks: cache`` would put them there, so the build then
 reads every chapter from the cache instead of running them one after another.
 A chapter's result does not depend on what runs beside it: every training has
@@ -28,6 +28,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: Chapters at once by default, at most. The first two (robustness and the non-minimum-phase plant)
+#: share no Optuna study; with more at once, two chapters could run the same Koopman study side by side,
+#: and the settings its sampler proposes would then depend on which trials the other had finished.
+DEFAULT_JOBS = 2
 #: Chapters known to take longest, started first so that the last one to finish is a short one.
 LONGEST_FIRST = ("book/robustness", "book/nonminimum", "book/identification", "book/nmpc", "book/statistics",
                  "book/plant", "book/assignments/nmpc_tuning")
@@ -130,7 +134,8 @@ def _cache(path: Path, executed: Path, folder: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, default=None, help="chapters at once (default: the cores this process may use)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help=f"chapters at once (default: {DEFAULT_JOBS}, or 1 on one core)")
     parser.add_argument("--only", nargs="+", metavar="CHAPTER", default=None,
                         help="execute only these chapters (file names without .md, e.g. robustness)")
     parser.add_argument("--execution-cache", default=None, metavar="DIR",
@@ -140,7 +145,7 @@ def main(argv=None) -> int:
     if args.worker:
         return _worker(args.worker[0], args.worker[1], int(args.worker[2]))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    jobs = cores if args.jobs is None else args.jobs
+    jobs = min(cores, DEFAULT_JOBS) if args.jobs is None else args.jobs
     if not 1 <= jobs <= 64:
         print(f"error: --jobs must be between 1 and 64, got {jobs}", file=sys.stderr)
         return 2
