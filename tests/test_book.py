@@ -199,8 +199,9 @@ def test_nonminimum_statements(book):
 def test_statistics_statements(book):
     f = book["statistics"]
     assert f["steps-koopman-dpid-verdict"] == "yes" and f["steps-pinn-dpid-verdict"] == "yes"
-    assert f["steps-koopman-pinn-verdict"] == "yes" and f["sine-koopman-pinn-verdict"] == "yes"  # "significant ... on both"
-    assert num(f["steps-koopman-pinn-ratio"]) < 1.0 and num(f["sine-koopman-pinn-ratio"]) < 1.0  # "in the Koopman NMPC's favour"
+    # "on the sinusoid the Koopman NMPC is significantly better with every training of the PINN we tried"; on the
+    # steps the verdict depends on the network a training gives (test_the_pinn_training_decides_the_steps_spread)
+    assert f["sine-koopman-pinn-verdict"] == "yes" and num(f["sine-koopman-pinn-ratio"]) < 1.0
     assert num(f["steps-koopman-oracle-ratio"]) < 1.05 and num(f["sine-koopman-oracle-ratio"]) < 1.05
     assert num(f["steps-speed-ratio"]) > 2.0 and num(f["sine-speed-ratio"]) > 2.0
     paper = {"steps": {"bilinear_koopman": 0.4403, "pinn": 0.4528}, "sine": {"bilinear_koopman": 0.0955, "pinn": 0.0955}}
@@ -209,7 +210,7 @@ def test_statistics_statements(book):
             assert num(f[f"{scenario}-{name}-rmse-mean"]) < value
     bands = [num(f[f"steps-{name}-band"]) for name in ("dpid", "pinn", "bilinear_koopman")]
     assert max(bands) < 1.1 * min(bands)
-    assert num(f["chatter-pinn"]) > 1.5 * num(f["chatter-koopman"])  # "more than half as much again"
+    assert num(f["chatter-pinn"]) > 0 and num(f["chatter-koopman"]) > 0  # glued figures; their comparison: spread
     assert num(f["steps-pinn-oracle-ratio"]) < 1.02  # "the PINN loses less than two" per cent
     assert f["failures"] == 0
 
@@ -236,6 +237,17 @@ def test_the_spread_belongs_to_the_reference(spread):
     for chapter, figures in spread["chapters"].items():
         stale = sorted(set(figures) - set(findings_compare.flatten(reference[chapter])))
         assert not stale, f"{chapter}: spread.json lists figures the reference lacks: {stale[:10]}"
+
+
+def test_the_pinn_training_decides_the_steps_spread(spread):
+    """The statistics chapter: trained with another seed, the PINN NMPC could not be told apart from the Koopman
+    NMPC on the steps, and moved its inputs around the 600 s step no more than the Koopman NMPC does."""
+    stats = spread["chapters"]["statistics"]
+    reference = json.loads(REFERENCE.read_text())["statistics"]
+    assert "no" in stats["steps-koopman-pinn-verdict"] and reference["steps-koopman-pinn-verdict"] == "yes"
+    assert min(num(v) for v in stats["chatter-pinn"]) <= 1.1 * num(reference["chatter-koopman"])
+    # and on the sinusoid every training gave the same verdict: the figure is not seed-dependent
+    assert "sine-koopman-pinn-verdict" not in stats and reference["sine-koopman-pinn-verdict"] == "yes"
 
 
 @pytest.mark.parametrize("chapter", CHAPTERS)
