@@ -352,6 +352,14 @@ def terminated() -> bool:
     return bool(_RECEIVED)
 
 
+def _temporary_pattern(name: str | None = None):
+    """The names :func:`atomic_write` gives its temporaries (of ``name``, or of any file); group 1 is the writer's pid."""
+    import re
+
+    target = re.escape(name) if name is not None else ".+"
+    return re.compile(rf"\.{target}\.(\d+)\.{re.escape(TEMPORARY_MARK)}[^/]+\.tmp")
+
+
 def sweep_temporaries(folder, name: str | None = None) -> int:
     """Remove the temporary files :func:`atomic_write` left in ``folder`` for processes that no longer run.
 
@@ -371,13 +379,10 @@ def sweep_temporaries(folder, name: str | None = None) -> int:
     int
         How many files were removed.
     """
-    import re
-
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         return 0
-    target = re.escape(name) if name is not None else ".+"
-    pattern = re.compile(rf"\.{target}\.(\d+)\.{re.escape(TEMPORARY_MARK)}[^/]+\.tmp")
+    pattern = _temporary_pattern(name)
     removed = 0
     for entry in os.listdir(folder):
         m = pattern.fullmatch(entry)
@@ -408,12 +413,10 @@ def pending_temporaries(folder) -> list:
     list of str
         Their names.
     """
-    import re
-
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         return []
-    pattern = re.compile(rf"\..+\.(\d+)\.{re.escape(TEMPORARY_MARK)}[^/]+\.tmp")
+    pattern = _temporary_pattern()
     return sorted(name for name in os.listdir(folder) if pattern.fullmatch(name))
 
 

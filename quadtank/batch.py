@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import os
 import sys
 import time
@@ -133,15 +134,18 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         The key.
     """
     extra = {} if gains is None or controller != "dpid" else {"gains": describe(gains)}
-    return content_hash(_reference_samples(scenario, loop, config), controller=controller, model=describe(model),
-                        scenario=scenario, seed=int(seed), loop=describe(loop), nmpc=describe(config),
-                        plant=describe(params), change=describe(change), code=cache.code_fingerprint("batch"), **extra)
+    setpoints = _setpoints_digest(scenario, loop.duration, loop.dt, config.horizon)
+    return content_hash(controller=controller, model=describe(model), scenario=scenario, setpoints=setpoints,
+                        seed=int(seed), loop=describe(loop), nmpc=describe(config), plant=describe(params),
+                        change=describe(change), code=cache.code_fingerprint("batch"), **extra)
 
 
-def _reference_samples(scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig) -> np.ndarray:
-    """The scenario's set-points at every sample a run can read, previews included: its content, not its name."""
-    n = int(round(loop.duration / loop.dt)) + 1 + config.horizon
-    return references.evaluate(references.scenario(scenario), np.arange(n) * loop.dt)
+@functools.lru_cache(maxsize=64)
+def _setpoints_digest(scenario: str, duration: float, dt: float, horizon: int) -> str:
+    """A hash of the scenario's set-points at every sample a run can read, previews included: its content, not its
+    name (once per scenario and length, not once per run; the set-points are module code, in the fingerprint too)."""
+    n = int(round(duration / dt)) + 1 + horizon
+    return content_hash(references.evaluate(references.scenario(scenario), np.arange(n) * dt))
 
 
 def _key(fitted: dict | None, controllers, loop, config, params, change, gains=None) -> str:
