@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from plant_speed import best_of  # this folder's timing helper (the scripts run from it)
 
-from quadtank import dataset, estimation, evaluation, identification, koopman, models, pinn, pipeline, report
+from quadtank import dataset, estimation, evaluation, identification, koopman, models, pinn, pipeline
 
 PAPER_EPOCH_S = 0.19  # the paper's code, full-batch Adam epoch on 100k samples, 2 cores [s]
 PAPER_TOTAL_S = 25 * 60  # the paper's code, 4000 Adam + 4000 L-BFGS on 100k samples [s]
@@ -88,7 +88,7 @@ def main():
             ident = identification.fit_models(data, setup, h_est=h_ekf, use_cache=False, progress=False)
             net = ident.models["pinn"]
             runs[label] = net.history.adam_seconds + net.history.lbfgs_seconds
-            vaf = report.worst_vaf(identification.evaluate(ident, data), "pinn")
+            vaf = evaluation.worst_vaf(identification.evaluate(ident, data), "pinn")
             print(f"{label} PINN, hold-out window, EKF estimates: {runs[label]:.1f} s (Adam {net.history.adam_seconds:.1f} s, "
                   f"L-BFGS {net.history.lbfgs_seconds:.1f} s, {net.history.lbfgs_iterations} iterations), worst VAF {vaf:.2f} %")
         print(f"collocation / Table II training time: {runs['collocation'] / runs['Table II']:.2f}")

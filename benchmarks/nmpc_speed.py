@@ -38,7 +38,7 @@ def main():
     setup = pipeline.control_setup(data, h_est=h_est)
     fitted = pipeline.control_models(data, setup, h_est=h_est)
     speed = pipeline.rti_speed(fitted, names=args.names)
-    table = report.rti_speed_table(speed)
+    table = report.nmpc.rti_speed_table(speed)
     print(table.to_string(index=False))
     for name in args.names:
         base = speed[name, "sqpmethod"]

@@ -92,11 +92,11 @@ def _finite(x):
 
 
 def _setup(args):
-    from . import identification, pinn, plant
+    from . import identification, pinn, setting, settings
 
-    params, point = plant.setting(getattr(args, "plant", "minimum"))
-    config = dataset.ExcitationConfig.fast(seed=args.seed) if args.fast else dataset.ExcitationConfig(seed=args.seed)
-    config = replace(config, h0=point.h)
+    s = setting.named(getattr(args, "plant", "minimum"))
+    params, point = s.params, s.point
+    config = dataset.ExcitationConfig.at(settings.FAST if args.fast else settings.PAPER, seed=args.seed, h0=s.record.h0)
     koopman = identification.TABLE_II if getattr(args, "koopman", "default") == "table2" else identification.DEFAULT_KOOPMAN
     net = pinn.PINNConfig() if getattr(args, "pinn", "default") == "table2" else pinn.COLLOCATION
     stability = getattr(args, "stability", None)
@@ -225,7 +225,7 @@ def _duration(args, simulator) -> float:
 
 def _models_for(names, args):
     """Only the models the requested controllers need, said up front (on stderr)."""
-    from . import controllers, pipeline
+    from . import controllers, pipeline, settings
 
     needed = [n for n in names if controllers.REGISTRY[n].needs_model]
     if not needed:
@@ -238,25 +238,34 @@ def _models_for(names, args):
     if work:
         print(f"building {', '.join(needed)}: " + " and ".join(work), file=sys.stderr)
     nominal = _nominal(args)
-    return pipeline.control_models(pipeline.control_data(nominal, fast=args.fast), fast=args.fast, names=needed,
+    scale = settings.FAST if args.fast else settings.PAPER
+    return pipeline.control_models(pipeline.control_data(nominal, scale), scale=scale, names=needed,
                                    progress=None, params=nominal)
 
 
 def _nominal(args):
     """The nominal plant of the ``--plant`` setting: what the models and the estimator are built on."""
-    from . import plant
+    return _setting(args).params
 
-    return plant.setting(getattr(args, "plant", "minimum"))[0]
+
+def _setting(args):
+    """The ``--plant`` setting (:mod:`quadtank.setting`)."""
+    from . import setting
+
+    return setting.named(getattr(args, "plant", "minimum"))
+
+
+def _estimator(args) -> str:
+    """``--estimator``, or the one the setting pairs with the formulation (``--offset-free`` or the paper's)."""
+    return getattr(args, "estimator", None) or _setting(args).estimator("offset_free" if args.offset_free else "paper")
 
 
 def _loop(args, estimator: str):
-    """Closed-loop settings: the duration, the estimator, and the setting's operating point as the start."""
-    from . import plant, robustness, simulator
+    """Closed-loop settings: the duration, the estimator, and the setting's start (levels and voltages)."""
+    from . import simulator
 
-    duration = _duration(args, simulator)
-    if plant.is_minimum_phase(_nominal(args)):
-        return simulator.LoopConfig(estimator=estimator, duration=duration)
-    return robustness.nonminimum_loop(duration, estimator=estimator)  # at rest at P+'s voltages
+    s = _setting(args)
+    return simulator.LoopConfig(estimator=estimator, duration=_duration(args, simulator), h0=s.loop_h0, u0=s.point.v)
 
 
 def _config(args, **extra):
@@ -279,7 +288,7 @@ def _control(args) -> int:
                                      ("--steady-weight", args.steady_weight, 0.0)):
             if value != default:
                 raise ValueError(f"{flag}: an NMPC option; the DPID does not take it")
-    estimator = args.estimator or ("ekf_disturbance" if args.offset_free else "ekf")
+    estimator = _estimator(args)
     loop = _loop(args, estimator)
     config = _config(args, mode=args.mode)
     if args.jit:
@@ -312,7 +321,7 @@ def _control(args) -> int:
 
 
 def _batch(args) -> int:
-    from . import batch, pid, plant
+    from . import batch, pid
 
     if args.seeds < 2:
         raise ValueError(f"seeds must be at least 2 for a confidence interval, got {args.seeds}")
@@ -322,10 +331,9 @@ def _batch(args) -> int:
         raise ValueError(f"jobs must be between 1 and {batch.MAX_JOBS}, got {args.jobs}")
     names = tuple(dict.fromkeys(args.controllers))
     params = _plant(args)
-    loop = _loop(args, "ekf_disturbance" if args.offset_free else "ekf")
+    loop = _loop(args, _estimator(args))
     config = _config(args)
-    # the DPID's gains are part of the key only off the minimum-phase setting (keys there stay as they were)
-    gains = None if plant.is_minimum_phase(_nominal(args)) else pid.book_gains(params)
+    gains = pid.book_gains(params)
     if args.scheduler is not None:
         batch.connect(args.scheduler).close()  # an unreachable scheduler is named before any model is built
     if args.jit:
@@ -385,9 +393,10 @@ def _plant(args):
         plant.check_integrable(params, plant.MAX_SUBSTEP)
     except ValueError as exc:
         raise ValueError(f"--plant-params: {exc}") from None
-    if plant.is_minimum_phase(params) != plant.is_minimum_phase(nominal):
-        raise ValueError(f"--plant-params: gamma1 + gamma2 = {params.gamma1 + params.gamma2:g} leaves the "
-                         f"{getattr(args, 'plant', 'minimum')}-phase setting; choose it with --plant instead")
+    try:
+        _setting(args).with_params(params)
+    except ValueError as exc:
+        raise ValueError(f"--plant-params: {str(exc).removeprefix('params: ')}; choose it with --plant instead") from None
     return params
 
 

@@ -53,7 +53,7 @@ from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 #: Seconds to wait for a dask scheduler to answer.
 CONNECT_TIMEOUT = 10
 
-__all__ = ["connect", "cluster_speedup", "run_batch", "run_key", "summarize", "bands",
+__all__ = ["compare", "connect", "cluster_speedup", "run_batch", "run_key", "summarize", "bands",
            "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS", "MAX_JOBS"]
 
 #: Most seeds one batch may run.
@@ -435,3 +435,38 @@ def bands(batch: dict, controller: str) -> dict:
     ddof = 1 if len(runs) > 1 else 0
     return {"t": runs[0].t, "r": runs[0].r, "h_mean": H.mean(0), "h_std": H.std(0, ddof=ddof),
             "u_mean": U.mean(0), "u_std": U.std(0, ddof=ddof)}
+
+
+def compare(batches: dict, pairs, metric: str = "rmse", alpha: float = 0.01) -> dict:
+    """Pairs of controllers compared over the seeds of a batch (:func:`quadtank.stats.compare`).
+
+    Parameters
+    ----------
+    batches : dict
+        :func:`run_batch` results by scenario.
+    pairs : sequence of tuple
+        ``(key, scenario, first, second, ...)``: each compares ``first``
+        against ``second`` on ``scenario`` (further items are ignored, for
+        example a label).
+    metric : str
+        Metric compared, one of :data:`METRICS`.
+    alpha : float
+        Level of the Welch and Mann-Whitney tests.
+
+    Returns
+    -------
+    dict
+        ``{key: comparison}``.
+    """
+    out = {}
+    for key, scenario, a, b, *_ in pairs:
+        if scenario not in batches:
+            raise ValueError(f"pairs: no batch of scenario {scenario!r} (there are {sorted(batches)})")
+        runs = batches[scenario]["metrics"]
+        for name in (a, b):
+            if name not in runs:
+                raise ValueError(f"pairs: {name!r} is not in the {scenario} batch (it has {sorted(runs)})")
+            if metric not in runs[name]:
+                raise ValueError(f"metric must be one of {sorted(runs[name])}, got {metric!r}")
+        out[key] = stats.compare(runs[a][metric], runs[b][metric], alpha)
+    return out

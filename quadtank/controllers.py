@@ -15,12 +15,13 @@ protocol's members, no adapter.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import casadi as ca
 import numpy as np
 
 from . import nmpc, pid
+from .names import CONTROLLER_NAMES, MODEL_NAMES, NAMES, Name, label, short_label, style
 from .roles import Decision, Policy
 
 __all__ = ["Entry", "REGISTRY", "MODEL_NAMES", "CONTROLLER_NAMES", "NMPCController",
@@ -31,7 +32,8 @@ class NMPCController:
     r"""An :class:`~quadtank.nmpc.NMPC` as a closed-loop controller.
 
     An offset-free NMPC (``offset_free=True`` in its settings) carries a
-    disturbance observer on its own model: with :math:`G` the model's
+    disturbance observer (:class:`quadtank.nmpc.DisturbanceObserver`, which
+    holds its state) on its own model: with :math:`G` the model's
     one-step map in level coordinates,
 
     .. math::
@@ -58,8 +60,12 @@ class NMPCController:
         self.dt = mpc.dt
         self.preview = mpc.config.horizon
         self.du_max = mpc.config.du_max
-        self._h_prev = None
-        self.disturbance = np.zeros(4)  # the observer's estimate [cm per sample] (offset-free NMPC)
+        self.observer = nmpc.DisturbanceObserver(mpc)  # used by an offset-free NMPC only
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The observer's disturbance estimate [cm per sample] (zeros unless the NMPC is offset-free)."""
+        return self.observer.estimate
 
     @property
     def formulation(self) -> str:
@@ -77,8 +83,7 @@ class NMPCController:
             Input applied before the start [V].
         """
         self.mpc.reset(u)
-        self._h_prev = None
-        self.disturbance = np.zeros(4)
+        self.observer.reset()
 
     def control(self, h_est, u_prev, r_window) -> Decision:
         """One NMPC solve; the reference window's first row is the current sample's.
@@ -102,13 +107,7 @@ class NMPCController:
             sol = self.mpc.solve(h_est, u_prev, ahead)
         else:
             h_est = np.asarray(h_est, dtype=float)
-            if h_est.shape == (4,) and np.all(np.isfinite(h_est)):  # a bad estimate is refused by solve below
-                if self._h_prev is not None:
-                    observe = self.mpc.observer_function()
-                    self.disturbance = np.asarray(observe(self._h_prev, np.asarray(u_prev, dtype=float),
-                                                          self.disturbance, h_est)).ravel()
-                self._h_prev = h_est.copy()
-            sol = self.mpc.solve(h_est, u_prev, ahead, self.disturbance)
+            sol = self.mpc.solve(h_est, u_prev, ahead, self.observer.update(h_est, u_prev))
         return Decision(sol.u, sol.success, sol.status, sol.solve_time, sol.iterations)
 
     def policy(self, width: int) -> Policy | None:
@@ -134,7 +133,7 @@ class NMPCController:
         c = self.mpc.config
         n_window = (Np + 1) * width
         # memory: the plan, and offset-free also the last estimate, the disturbance and a started flag
-        n_memory = 2 * Nc + (9 if c.offset_free else 0)
+        n_memory = 2 * Nc + (nmpc.DisturbanceObserver.MEMORY if c.offset_free else 0)
         a = ca.MX.sym("a", 6 + n_window + n_memory)
         window, memory = a[6:6 + n_window], a[6 + n_window:]
         # the NMPC's r is (n_tracked, N_p) column-major: r_{k+1} .. r_{k+N_p}, tracked tanks only
@@ -156,17 +155,15 @@ class NMPCController:
         if start is None:  # no plan to warm-start from before reset(h, u)
             return None
         if c.offset_free:
-            started = self._h_prev is not None
-            start = np.concatenate([start.ravel(), self._h_prev if started else np.zeros(4), self.disturbance,
-                                    [float(started)]])
+            start = np.concatenate([start.ravel(), self.observer.memory()])
         return Policy(function, start.ravel(), nmpc.STATUS, self._finish, c.jit)
 
     def _finish(self, memory):
         memory = np.asarray(memory, dtype=float).ravel()
         n = 2 * self.mpc.config.control_horizon
         self.mpc.plan = memory[:n].reshape(-1, 2)
-        if self.mpc.config.offset_free and memory[-1]:
-            self._h_prev, self.disturbance = memory[n:n + 4].copy(), memory[n + 4:n + 8].copy()
+        if self.mpc.config.offset_free:
+            self.observer.restore(memory[n:])
 
 
 def _build_nmpc(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):
@@ -185,31 +182,14 @@ def _build_dpid(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: flo
 
 
 @dataclass(frozen=True)
-class Entry:
-    """One model or controller name of the book."""
+class Entry(Name):
+    """One model or controller name of the book (:class:`quadtank.names.Name`), with its builder."""
 
-    name: str  # key used by the command line, batches, results and files
-    label: str  # legend label of the figures
-    short: str  # row label of the tables
-    color: str  # matplotlib colour
-    linestyle: str  # matplotlib line style
-    needs_model: bool  # True for an NMPC on an identified (or the true) model
-    build: object  # builder (name, models, config, dt, gains) -> controller
+    build: object = None  # builder (name, models, config, dt, gains) -> controller
 
 
-#: Every model and controller name, in the order the book lists them.
-REGISTRY = {e.name: e for e in (
-    Entry("bilinear_koopman", "Bilinear Koopman", "Bilinear Koopman", "C0", "-", True, _build_nmpc),
-    Entry("linear_koopman", "Linear Koopman", "Linear Koopman", "C2", "--", True, _build_nmpc),
-    Entry("linearization", "State-space linearisation", "Linearisation", "C3", ":", True, _build_nmpc),
-    Entry("pinn", "PINN", "PINN", "C1", "-.", True, _build_nmpc),
-    Entry("oracle", "Oracle (true plant)", "Oracle (true plant)", "C7", "-", True, _build_nmpc),
-    Entry("dpid", "Decentralised PI (DPID)", "DPID", "C4", "-", False, _build_dpid),
-)}
-#: The identified models (and the oracle): every name an NMPC runs on.
-MODEL_NAMES = tuple(name for name, e in REGISTRY.items() if e.needs_model)
-#: Every controller name.
-CONTROLLER_NAMES = tuple(REGISTRY)
+#: Every model and controller name, in the order the book lists them, with its builder.
+REGISTRY = {name: Entry(**asdict(n), build=_build_nmpc if n.needs_model else _build_dpid) for name, n in NAMES.items()}
 
 
 def make_controller(name: str, models: dict | None = None, config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
@@ -238,52 +218,3 @@ def make_controller(name: str, models: dict | None = None, config: nmpc.NMPCConf
     if name not in REGISTRY:
         raise ValueError(f"controller must be one of {CONTROLLER_NAMES}, got {name!r}")
     return REGISTRY[name].build(name, models, config, dt, gains)
-
-
-def label(name: str) -> str:
-    """Legend label of a name (the name itself when it is not registered).
-
-    Parameters
-    ----------
-    name : str
-        A model or controller name.
-
-    Returns
-    -------
-    str
-        The label.
-    """
-    return REGISTRY[name].label if name in REGISTRY else name
-
-
-def short_label(name: str) -> str:
-    """Table row label of a name (the name itself when it is not registered).
-
-    Parameters
-    ----------
-    name : str
-        A model or controller name.
-
-    Returns
-    -------
-    str
-        The label.
-    """
-    return REGISTRY[name].short if name in REGISTRY else name
-
-
-def style(name: str) -> tuple:
-    """``(label, color, linestyle)`` of a name for matplotlib; unregistered names get the default colour.
-
-    Parameters
-    ----------
-    name : str
-        A model or controller name.
-
-    Returns
-    -------
-    tuple
-        ``(label, color or None, linestyle)``.
-    """
-    e = REGISTRY.get(name)
-    return (e.label, e.color, e.linestyle) if e else (name, None, "-")

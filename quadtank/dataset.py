@@ -20,6 +20,7 @@ import numpy as np
 
 from . import plant, signals
 from ._checks import as_finite_array, atomic_write, nearest_index, non_negative, positive, positive_int
+from .settings import Scale
 
 __all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS", "transitions", "block_average",
            "check_stride"]
@@ -81,6 +82,26 @@ class ExcitationConfig:
             The settings.
         """
         return cls(**{"duration": 600.0, "split": 300.0, **overrides})
+
+    @classmethod
+    def at(cls, scale: Scale, **overrides) -> ExcitationConfig:
+        """Section V-B's experiment at a scale: the paper's 3000 s record, or the 600 s test record.
+
+        Parameters
+        ----------
+        scale : Scale
+            :data:`quadtank.settings.PAPER` or :data:`quadtank.settings.FAST`.
+        **overrides
+            Fields to set as well (for example ``seed``).
+
+        Returns
+        -------
+        ExcitationConfig
+            The settings.
+        """
+        if not isinstance(scale, Scale):
+            raise ValueError(f"scale must be a quadtank.settings.Scale, got {type(scale).__name__}")
+        return cls.fast(**overrides) if scale.short_record else cls(**overrides)
 
 
 @dataclass(frozen=True)

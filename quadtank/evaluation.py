@@ -26,7 +26,7 @@ from ._checks import as_finite_array, nearest_index, positive_int
 from .models import Model
 
 __all__ = ["resample", "Grid", "on_grid", "holdout", "one_step", "k_step", "free_run", "score", "depth_curve",
-           "DIVERGED", "TANKS", "DEPTH_STEPS"]
+           "depth_curves", "horizon_errors", "range_errors", "worst_vaf", "DIVERGED", "TANKS", "DEPTH_STEPS"]
 
 #: Level beyond which a prediction counts as diverged [cm].
 DIVERGED = 1e3
@@ -314,3 +314,106 @@ def depth_curve(model: Model, h_est, u, h_true, steps=DEPTH_STEPS) -> tuple[np.n
     preds = _predictions(model, h_est, u, steps, "steps")
     rmse = {k: float(np.mean([v["rmse"] for v in score(h_true[k:], p).values()])) for k, p in preds.items()}
     return np.asarray(steps, dtype=int), np.asarray([rmse[k] for k in steps])
+
+
+def depth_curves(data: dataset.IdentificationData, h_est, start: float, models: dict, stride: int) -> dict:
+    """:func:`depth_curve` of every model, from ``start`` to the end of the record.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates on the record's grid [cm].
+    start : float
+        First scored time [s] (an identification run's ``score_start``).
+    models : dict
+        Models by name.
+    stride : int
+        Data samples per model step.
+
+    Returns
+    -------
+    dict
+        ``{name: (steps, mean RMSE)}``; depths that do not fit in the window are left out.
+    """
+    grid = on_grid(data, h_est, stride)
+    i0 = grid.index(start)
+    steps = tuple(k for k in DEPTH_STEPS if k < grid.h_est.shape[0] - i0 - 1)
+    return {name: depth_curve(m, grid.h_est[i0:], grid.u[i0:], grid.h_true[i0:], steps)
+            for name, m in models.items()}
+
+
+def horizon_errors(models: dict, data: dataset.IdentificationData, h_est, stride: int, horizon: int) -> dict:
+    """Each model's error over one prediction horizon on the hold-out window (after ``data.split``).
+
+    Parameters
+    ----------
+    models : dict
+        Models by name.
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    stride : int
+        Data samples per model step.
+    horizon : int
+        Depth [steps].
+
+    Returns
+    -------
+    dict
+        ``{name: mean over h1 and h2 of the horizon-deep RMSE}`` [cm].
+    """
+    grid = on_grid(data, h_est, stride)
+    i0 = grid.index(data.split)
+    out = {}
+    for name, model in models.items():
+        pred = k_step(model, grid.h_est[i0:], grid.u[i0:], horizon)
+        sc = score(grid.h_true[i0 + horizon:], pred)
+        out[name] = float(np.mean([sc[t]["rmse"] for t in ("h1", "h2")]))
+    return out
+
+
+def range_errors(h_true, pred, top) -> dict:
+    """Prediction error split by whether the true level is within the training range or above it.
+
+    Parameters
+    ----------
+    h_true, pred : array_like, shape (n, 4)
+        True and predicted levels [cm].
+    top : array_like, shape (4,)
+        Largest level of each tank in the training data [cm].
+
+    Returns
+    -------
+    dict
+        ``in`` and ``beyond`` (RMSE [cm] over the (sample, tank) pairs whose
+        true level is within, or above, ``top``; ``beyond`` is NaN when no
+        level is above), ``share`` (the share beyond [%]) and ``tank`` (the
+        index of the tank whose scored levels rise furthest above its top).
+    """
+    truth, pred, top = np.asarray(h_true, float), np.asarray(pred, float), np.asarray(top, float)
+    beyond = truth > top
+    err = (pred - truth) ** 2
+    return {"in": float(np.sqrt(np.mean(err[~beyond]))),
+            "beyond": float(np.sqrt(np.mean(err[beyond]))) if beyond.any() else float("nan"),
+            "share": float(100.0 * beyond.mean()), "tank": int(np.argmax(truth.max(0) - top))}
+
+
+def worst_vaf(res: dict, name: str) -> float:
+    """Worst-tank headline VAF of a model in an identification result [%].
+
+    Parameters
+    ----------
+    res : dict
+        :func:`quadtank.identification.evaluate`'s result.
+    name : str
+        Model name.
+
+    Returns
+    -------
+    float
+        The smallest VAF over the tanks.
+    """
+    return min(s["vaf"] for s in res["headline"][name].values())

@@ -50,10 +50,12 @@ import numpy as np
 
 from . import cache, dataset, estimation, evaluation, koopman, models, pinn, plant
 from ._checks import content_hash, non_negative, non_negative_int, positive
-from .controllers import MODEL_NAMES
+from .names import MODEL_NAMES
+from .settings import Scale
 
 __all__ = ["KoopmanConfig", "Setup", "Identified", "PROTOCOLS", "FILTERS", "STABILITY", "MODEL_NAMES", "TABLE_II",
-           "DEFAULT_KOOPMAN", "DEFAULT_FILTER", "estimate", "fit_models", "evaluate", "identify", "spectra", "HORIZON_STEPS"]
+           "DEFAULT_KOOPMAN", "DEFAULT_FILTER", "estimate", "fit_models", "evaluate", "identify", "spectra", "refit", "combine",
+           "beyond_training", "HORIZON_STEPS"]
 
 PROTOCOLS = ("paper", "holdout")
 FILTERS = ("random_walk", "rts", "ekf", "none")
@@ -185,6 +187,23 @@ class Setup:
         net = replace(self.pinn, adam_epochs=min(self.pinn.adam_epochs, 150),
                       lbfgs_iterations=min(self.pinn.lbfgs_iterations, 50), collocation=min(self.pinn.collocation, 2000))
         return replace(self, stability="off", pinn=net)
+
+    def at(self, scale: Scale) -> Setup:
+        """This setup at a scale: itself at the paper's, :meth:`fast` at the notebook tests'.
+
+        Parameters
+        ----------
+        scale : Scale
+            :data:`quadtank.settings.PAPER` or :data:`quadtank.settings.FAST`.
+
+        Returns
+        -------
+        Setup
+            The setting.
+        """
+        if not isinstance(scale, Scale):
+            raise ValueError(f"scale must be a quadtank.settings.Scale, got {type(scale).__name__}")
+        return self.fast() if scale.fast else self
 
 
 def estimate(data: dataset.IdentificationData, method: str = "random_walk",
@@ -415,6 +434,89 @@ def spectra(model) -> dict:
         out["worst_spectral_radius"] = worst
         out["worst_input"] = [float(x) for x in where]
     return out
+
+
+def refit(data: dataset.IdentificationData, setup: Setup, h_est, config: KoopmanConfig, name: str = "bilinear_tuned"):
+    """The bilinear Koopman model refitted with other settings, and scored alone under ``name``.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    setup : Setup
+        Protocol and filter.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    config : KoopmanConfig
+        The settings (for example a study's best).
+    name : str
+        The name it is scored under.
+
+    Returns
+    -------
+    model : BilinearKoopman
+        The refitted model.
+    results : dict
+        :func:`evaluate` of it alone.
+    """
+    ident = fit_models(data, replace(setup, koopman=config), h_est=h_est, with_pinn=False)
+    model = ident.models["bilinear_koopman"]
+    return model, evaluate(replace(ident, models={name: model}), data)
+
+
+def combine(res: dict, tuned: dict, part: str = "headline") -> dict:
+    """A result's ``part`` (``"headline"`` or one depth) with the tuned bilinear row in second place.
+
+    Parameters
+    ----------
+    res : dict
+        :func:`evaluate`'s result.
+    tuned : dict
+        The same for the tuned model alone (:func:`quadtank.identification.refit`).
+    part : str
+        ``"headline"``, or a depth of ``res["depths"]``.
+
+    Returns
+    -------
+    dict
+        ``{model: {tank: scores}}`` in table order.
+    """
+    if part != "headline" and part not in res["depths"]:
+        raise ValueError(f"part must be 'headline' or one of {sorted(res['depths'])}, got {part!r}")
+    rows = res[part] if part == "headline" else res["depths"][part]
+    extra = tuned[part] if part == "headline" else tuned["depths"][part]
+    order = ("bilinear_koopman", "bilinear_tuned", "linear_koopman", "linearization", "pinn", "oracle")
+    merged = {**rows, **extra}
+    return {name: merged[name] for name in order if name in merged}
+
+
+def beyond_training(ident: Identified, res: dict, data: dataset.IdentificationData, name: str = "pinn") -> dict:
+    """A model's scored error split at the top of the levels it was trained on (:func:`~quadtank.evaluation.range_errors`).
+
+    Parameters
+    ----------
+    ident : Identified
+        The identification run (its estimates and fitting window).
+    res : dict
+        :func:`evaluate`'s result of it.
+    data : IdentificationData
+        The record the run was fitted on.
+    name : str
+        The model.
+
+    Returns
+    -------
+    dict
+        :func:`quadtank.evaluation.range_errors`, with ``top`` (the largest
+        training estimate of the tank that rises furthest above it [cm]) and
+        ``reached`` (that tank's largest true level in the scored window [cm]).
+    """
+    if name not in res["predictions"]:
+        raise ValueError(f"name: {name!r} was not scored (there are {sorted(res['predictions'])})")
+    top = ident.h_est[: data.index(ident.fit_stop) + 1].max(0)
+    truth = res["h_true"]
+    split = evaluation.range_errors(truth, res["predictions"][name], top)
+    return {**split, "top": float(top[split["tank"]]), "reached": float(truth[:, split["tank"]].max())}
 
 
 def identify(data: dataset.IdentificationData, setup: Setup = Setup(), use_cache: bool = True,

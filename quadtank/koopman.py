@@ -56,6 +56,7 @@ from ._checks import as_finite_array, non_negative, non_negative_int, positive, 
 from .models import Model, check_state
 
 __all__ = [
+    "lifted_rank",
     "Certificate",
     "certify",
     "Observable",
@@ -1062,3 +1063,22 @@ def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_o
     model = LinearKoopman(dictionary, W.T[:, :n], W.T[:, n:], C, positive(dt, "dt") * dataset.check_stride(stride))
     model.fit_info = _fit_info(dyn, X, W, z1)
     return model
+
+
+def lifted_rank(dictionary: Dictionary, h) -> int:
+    """Numerical rank of the lifted data, each observable scaled to unit RMS.
+
+    Parameters
+    ----------
+    dictionary : Dictionary
+        The lifting.
+    h : array_like, shape (n, 4)
+        Levels [cm].
+
+    Returns
+    -------
+    int
+        The rank (singular values above ``1e-9 n`` of the largest count).
+    """
+    Z = dictionary.numpy(h)
+    return int(np.linalg.matrix_rank(Z / np.sqrt((Z ** 2).mean(0)), tol=1e-9 * len(Z)))

@@ -23,8 +23,8 @@ coordinates with an estimated disturbance,
 :math:`\hat h_{i+1} = G(\hat h_i, u_i) + \hat d` with :math:`G` the model's
 one-step map (lift, step, output), and penalises
 :math:`\|u_i - u_{-1}\|_R^2` instead of :math:`\|u_i\|_R^2`. The
-disturbance observer lives in :class:`quadtank.controllers.NMPCController`;
-the estimator to pair it with is the plant EKF augmented with integrating
+disturbance observer and its state are :class:`DisturbanceObserver`; the
+estimator to pair it with is the plant EKF augmented with integrating
 disturbances (``"ekf_disturbance"``). At a steady state the observer's
 prediction error vanishes, so the loop can rest only on the set-point,
 whatever the model's error, as long as the set-point is reachable within
@@ -102,12 +102,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import cache
+from . import cache, plant
 from ._checks import as_finite_array, non_negative, positive, positive_int
 from .casadi_tools import compiled, compiler, jit_options, scratch_directory, silenced_stdout
 from .models import Model
 
-__all__ = ["NMPCConfig", "NMPC", "Solution", "MODES", "HESSIANS", "RTI_SOLVERS", "MAX_HORIZON", "STATUS"]
+__all__ = ["NMPCConfig", "NMPC", "Solution", "DisturbanceObserver", "objective", "effort_offset", "MODES", "HESSIANS",
+           "RTI_SOLVERS", "MAX_HORIZON", "STATUS"]
 
 MODES = ("rti", "converged")
 RTI_SOLVERS = ("fused", "sqpmethod")
@@ -785,6 +786,137 @@ class NMPC:
         p = self._parameters(as_finite_array(h, "h", last=4).reshape(4), np.asarray(u_prev, float).reshape(2), reference,
                              disturbance)
         return float(self._cost(plan.ravel(), p))
+
+
+class DisturbanceObserver:
+    r"""The offset-free NMPC's disturbance observer: its state, and one update per sample.
+
+    With :math:`G` the model's one-step map in level coordinates,
+    :math:`\hat d_k = \hat d_{k-1} + L\,(\hat h_k - G(\hat h_{k-1}, u_{k-1}) - \hat d_{k-1})`
+    (:meth:`NMPC.observer_function`): an integrating disturbance estimated
+    from the one-step prediction error. The state is the last level estimate
+    and the disturbance; :meth:`memory` and :meth:`restore` hand it to a
+    fused closed loop and take it back.
+
+    Parameters
+    ----------
+    mpc : NMPC
+        The NMPC whose model and gain ``disturbance_gain`` the observer uses.
+    """
+
+    #: Entries of :meth:`memory`: the last estimate (4), the disturbance (4) and whether it has started (1).
+    MEMORY = 9
+
+    def __init__(self, mpc: NMPC):
+        self.mpc = mpc
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last estimate and start from a zero disturbance."""
+        self.h_prev = None  # the last level estimate [cm], None before the first sample
+        self.estimate = np.zeros(4)  # the disturbance [cm per sample]
+
+    def update(self, h_est, u_prev) -> np.ndarray:
+        """One observer step from the new estimate; a non-finite estimate leaves the state as it is.
+
+        Parameters
+        ----------
+        h_est : array_like, shape (4,)
+            Level estimate [cm].
+        u_prev : array_like, shape (2,)
+            Input applied over the last sample [V].
+
+        Returns
+        -------
+        numpy.ndarray, shape (4,)
+            The disturbance estimate [cm per sample].
+        """
+        h_est = np.asarray(h_est, dtype=float)
+        if h_est.shape == (4,) and np.all(np.isfinite(h_est)):  # a bad estimate is refused by the solve after
+            if self.h_prev is not None:
+                observe = self.mpc.observer_function()
+                self.estimate = np.asarray(observe(self.h_prev, np.asarray(u_prev, dtype=float), self.estimate,
+                                                   h_est)).ravel()
+            self.h_prev = h_est.copy()
+        return self.estimate
+
+    def memory(self) -> np.ndarray:
+        """The state as :data:`MEMORY` numbers, for a fused closed loop.
+
+        Returns
+        -------
+        numpy.ndarray, shape (9,)
+            The last estimate (zeros before the first), the disturbance, and 1 once started.
+        """
+        started = self.h_prev is not None
+        return np.concatenate([self.h_prev if started else np.zeros(4), self.estimate, [float(started)]])
+
+    def restore(self, memory) -> None:
+        """Take the state back from a fused closed loop (:meth:`memory`'s layout); unstarted memory changes nothing.
+
+        Parameters
+        ----------
+        memory : array_like, shape (9,)
+            The state.
+        """
+        memory = np.asarray(memory, dtype=float).ravel()
+        if memory.shape != (self.MEMORY,):
+            raise ValueError(f"memory must hold {self.MEMORY} numbers, got shape {memory.shape}")
+        if memory[-1]:
+            self.h_prev, self.estimate = memory[:4].copy(), memory[4:8].copy()
+
+
+def objective(result, config: NMPCConfig | None = None) -> float:
+    r"""The NMPC's stage cost summed over a closed-loop run (true levels).
+
+    :math:`\sum_k \|h_k - r_k\|_Q^2 + \|u_k\|_R^2 + \|\Delta u_k\|_{R_d}^2`:
+    it scores any controller by the criterion the NMPC is designed for,
+    which is how :func:`quadtank.tuning.tune_dpid` picks the PID baseline.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The run (its true levels ``h``, references ``r`` and inputs ``u``).
+    config : NMPCConfig, optional
+        The weights ``q`` (on h1 and h2), ``r`` and ``rd``; Table IV by default.
+
+    Returns
+    -------
+    float
+        The summed cost.
+    """
+    config = NMPCConfig() if config is None else config
+    q = np.asarray(config.q, dtype=float)[:2]
+    e = result.h[:, :2] - result.r[:, :2]
+    du = np.diff(result.u, axis=0)
+    return float(np.sum(q * e ** 2) + config.r * np.sum(result.u ** 2) + config.rd * np.sum(du ** 2))
+
+
+def effort_offset(config: NMPCConfig | None = None, point: plant.OperatingPoint = plant.P_MINUS) -> float:
+    r"""The offset the paper's :math:`\|u\|_R^2` term alone leaves at a steady state, on a perfect model [cm].
+
+    At a steady state with every prediction at rest, the cost per step is
+    :math:`e^\top Q e + u^\top R u` with :math:`e = r - h(u)`; its minimum
+    has :math:`K^\top Q e = R u` (``K`` the DC gain of the linearisation),
+    so :math:`e = (K^\top Q)^{-1} R u`.
+
+    Parameters
+    ----------
+    config : NMPCConfig, optional
+        The NMPC's weights (Table IV's by default).
+    point : OperatingPoint
+        Where the gain is taken and ``u`` is.
+
+    Returns
+    -------
+    float
+        The larger of the two tanks' offsets [cm].
+    """
+    config = NMPCConfig() if config is None else config
+    K = plant.dc_gain(plant.linearize(point.h, point.v))[:2]
+    Q = np.diag(np.asarray(config.q, dtype=float)[:2])
+    e = np.linalg.solve(K.T @ Q, config.r * np.asarray(point.v, dtype=float))
+    return float(np.max(np.abs(e)))
 
 
 def _c_name(name: str) -> str:

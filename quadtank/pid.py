@@ -46,11 +46,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import nmpc, plant, references, results, simulator
+from . import plant, references, setting
 from ._checks import as_finite_array, positive
 from .roles import Decision
 
-__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "tune_dpid", "pairing_for", "book_gains", "BOOK_TAU_C",
+__all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "pairing_for", "book_gains", "BOOK_TAU_C",
            "BOOK_TAU_C_CROSSED", "TUNING_STEPS", "TUNING_STEPS_CROSSED", "PAIRINGS"]
 
 #: The two pairings: which input each loop (h1's, h2's) drives.
@@ -59,10 +59,10 @@ PAIRINGS = {"diagonal": (0, 1), "crossed": (1, 0)}
 #: The DPID's tuning sequence: steps unlike either scenario's, 800 s.
 TUNING_STEPS = references.Steps(levels=((13.0, 14.0), (11.0, 12.0), (15.0, 15.0), (12.0, 13.5)), hold=200.0)
 
-#: Closed-loop time constant of the book's DPID tuning [s].
-BOOK_TAU_C = 0.5
+#: Closed-loop time constant of the book's DPID tuning [s] (the minimum-phase setting's).
+BOOK_TAU_C = setting.MINIMUM_PHASE.dpid_tau_c
 #: Closed-loop time constant of the book's crossed DPID on the non-minimum-phase setting [s].
-BOOK_TAU_C_CROSSED = 35.0
+BOOK_TAU_C_CROSSED = setting.NONMINIMUM_PHASE.dpid_tau_c
 #: The crossed DPID's tuning sequence on the non-minimum-phase setting: steps unlike the scenarios', 2400 s.
 TUNING_STEPS_CROSSED = references.Steps(levels=((13.0, 14.0), (11.0, 12.0), (15.0, 15.0), (12.0, 13.5)), hold=600.0)
 
@@ -94,9 +94,10 @@ class PIDGains:
 def book_gains(params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> PIDGains:
     """The book's DPID for the setting ``params`` belongs to.
 
-    Minimum-phase: the diagonal IMC tuning of :data:`BOOK_TAU_C` at P-.
-    Non-minimum-phase: the crossed tuning of :data:`BOOK_TAU_C_CROSSED` at P+,
-    on the nominal non-minimum-phase plant.
+    The IMC tuning of the setting's time constant, pairing and operating
+    point (:func:`quadtank.setting.of`), on its nominal plant: the diagonal
+    tuning of :data:`BOOK_TAU_C` at P-, or the crossed one of
+    :data:`BOOK_TAU_C_CROSSED` at P+.
 
     Parameters
     ----------
@@ -108,9 +109,8 @@ def book_gains(params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> PIDGains:
     PIDGains
         The gains.
     """
-    if plant.is_minimum_phase(params):
-        return imc_tuning(BOOK_TAU_C)
-    return imc_tuning(BOOK_TAU_C_CROSSED, plant.P_PLUS.h, plant.P_PLUS.v, plant.NON_MINIMUM_PHASE, "crossed")
+    s = setting.of(params)
+    return imc_tuning(s.dpid_tau_c, s.point.h, s.point.v, s.params, s.dpid_pairing)
 
 
 def pairing_for(params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> str:
@@ -291,54 +291,3 @@ class DecentralizedPID:
         du = du[list(PAIRINGS[self.gains.pairing])]  # input j takes the change of the loop that drives it
         du = np.clip(du, -self.du_max, self.du_max)
         return np.clip(u_prev + du, self.u_low, self.u_high)
-
-
-def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=TUNING_STEPS, seeds=(1000, 1001),
-              config: simulator.LoopConfig = simulator.LoopConfig(duration=800.0),
-              nmpc_config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
-              params: plant.QuadTankParams = plant.MINIMUM_PHASE, pairing: str = "diagonal",
-              point: plant.OperatingPoint = plant.P_MINUS) -> dict:
-    """Sweep the IMC closed-loop time constant of the DPID on :data:`TUNING_STEPS`.
-
-    Each candidate runs in closed loop (same estimator, noise and limits as
-    the scenarios, seeds distinct from theirs) and is scored by
-    :func:`quadtank.results.objective`, the NMPC's own cost.
-
-    Parameters
-    ----------
-    tau_c : sequence of float
-        Candidate closed-loop time constants [s].
-    reference : callable
-        The tuning reference.
-    seeds : sequence of int
-        Noise seeds; each candidate's score is the mean over them.
-    config : LoopConfig
-        Closed-loop settings.
-    nmpc_config : NMPCConfig
-        Bounds, slew limit and the cost weights of the score.
-    params : QuadTankParams
-        The plant.
-    pairing : {"diagonal", "crossed"}
-        Which input each loop drives.
-    point : OperatingPoint
-        Where the loops are linearised.
-
-    Returns
-    -------
-    dict
-        ``{"tau_c": [...], "objective": [...], "rmse": [...], "best": tau}``.
-    """
-    taus = [positive(t, "tau_c") for t in tau_c]
-    if not taus:
-        raise ValueError("tau_c must hold at least one candidate")
-    if pairing not in PAIRINGS:
-        raise ValueError(f"pairing must be one of {tuple(PAIRINGS)}, got {pairing!r}")
-    scores, rmses = [], []
-    for tau in taus:
-        ctrl = DecentralizedPID(imc_tuning(tau, point.h, point.v, params, pairing), config.dt, nmpc_config.u_low,
-                                nmpc_config.u_high, nmpc_config.du_max)
-        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False, estimator_params=params)
-                for s in seeds]
-        scores.append(float(np.mean([results.objective(r, nmpc_config) for r in runs])))
-        rmses.append(float(np.mean([results.performance(r)["rmse"] for r in runs])))
-    return {"tau_c": taus, "objective": scores, "rmse": rmses, "best": taus[int(np.argmin(scores))]}

@@ -16,11 +16,27 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import controllers, dataset, identification, models, nmpc, pinn, plant, references, simulator, tuning
+from . import (
+    controllers,
+    dataset,
+    evaluation,
+    identification,
+    models,
+    nmpc,
+    pinn,
+    plant,
+    references,
+    setting,
+    settings,
+    simulator,
+    tuning,
+)
 from .casadi_tools import compiler
 from .identification import Setup
+from .settings import Scale
 
-__all__ = ["control_data", "control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V"]
+__all__ = ["control_data", "control_setup", "control_models", "rti_speed", "SPEED_VARIANTS", "PAPER_TABLE_III", "PAPER_TABLE_V",
+           "tanks_at_or_below_paper"]
 
 #: The implementations :func:`rti_speed` compares: (label, NMPC settings, fused closed loop).
 SPEED_VARIANTS = (
@@ -49,7 +65,7 @@ PAPER_TABLE_V = {
 }
 
 
-def control_data(params: plant.QuadTankParams = plant.MINIMUM_PHASE, fast: bool = False,
+def control_data(params: plant.QuadTankParams = plant.MINIMUM_PHASE, scale: Scale = settings.PAPER,
                  seed: int = 100) -> dataset.IdentificationData:
     """The identification record of a setting: Section V-B's experiment on that plant, from its operating point.
 
@@ -58,8 +74,8 @@ def control_data(params: plant.QuadTankParams = plant.MINIMUM_PHASE, fast: bool 
     params : QuadTankParams
         The plant: :data:`quadtank.plant.MINIMUM_PHASE` (the paper's
         record) or :data:`quadtank.plant.NON_MINIMUM_PHASE` (started from P+).
-    fast : bool
-        The short test record.
+    scale : Scale
+        The paper's record, or the short test record (:meth:`quadtank.dataset.ExcitationConfig.at`).
     seed : int
         Seed of the experiment.
 
@@ -70,23 +86,18 @@ def control_data(params: plant.QuadTankParams = plant.MINIMUM_PHASE, fast: bool 
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
-    config = dataset.ExcitationConfig.fast() if fast else dataset.ExcitationConfig()
-    return dataset.generate(replace(config, h0=_point(params).h, seed=seed), params)
+    config = dataset.ExcitationConfig.at(scale, seed=seed, h0=setting.of(params).record.h0)
+    return dataset.generate(config, params)
 
 
-def _point(params: plant.QuadTankParams) -> plant.OperatingPoint:
-    """The operating point of the setting ``params`` belongs to (P- or P+)."""
-    return plant.P_MINUS if plant.is_minimum_phase(params) else plant.P_PLUS
-
-
-def _base_setup(params: plant.QuadTankParams, fast: bool) -> Setup:
+def _base_setup(params: plant.QuadTankParams, scale: Scale) -> Setup:
     """The controllers' setting before the Koopman study: hold-out, plant EKF, collocation PINN."""
-    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=_point(params).v,
+    base = Setup(protocol="holdout", filter="ekf", params=params, linearization_voltage=setting.of(params).point.v,
                  pinn=pinn.COLLOCATION)
-    return base.fast() if fast else base
+    return base.at(scale)
 
 
-def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bool = False,
+def control_setup(data: dataset.IdentificationData, n_trials: int | None = None, scale: Scale = settings.PAPER,
                   storage: str | None = None, progress: bool = False, h_est=None,
                   params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> Setup:
     """The identification setting behind the book's controllers.
@@ -102,10 +113,10 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
     ----------
     data : IdentificationData
         The record.
-    n_trials : int
-        Trials of the Koopman study.
-    fast : bool
-        The PINN's short test schedule.
+    n_trials : int, optional
+        Trials of the Koopman study (the scale's ``koopman_trials`` by default).
+    scale : Scale
+        The paper's scale, or the notebook tests' (fewer trials, the PINN's short schedule).
     storage : str, optional
         Optuna storage URL.
     progress : bool
@@ -124,13 +135,15 @@ def control_setup(data: dataset.IdentificationData, n_trials: int = 40, fast: bo
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
-    base = _base_setup(params, fast)
+    base = _base_setup(params, scale)
+    n_trials = scale.koopman_trials if n_trials is None else n_trials
     h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
     study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
     return replace(base, koopman=tuning.koopman_config(study))
 
 
-def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None, fast: bool = False,
+def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None,
+                   scale: Scale = settings.PAPER,
                    use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
                    h_est=None, with_pinn: bool = True, names=None,
                    params: plant.QuadTankParams | None = None) -> dict:
@@ -146,8 +159,8 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         The record; the paper's (seed 100) by default.
     setup : Setup, optional
         The identification setting; :func:`control_setup` by default.
-    fast : bool
-        Short study and PINN schedule (tests only).
+    scale : Scale
+        The paper's scale, or the notebook tests' (a short study and PINN schedule).
     use_cache : bool
         Reuse a cached PINN.
     oracle_substeps : int
@@ -172,7 +185,7 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
     dict
         Models by name (:data:`quadtank.controllers.MODEL_NAMES`).
     """
-    from .controllers import MODEL_NAMES
+    from .names import MODEL_NAMES
 
     wanted = set(MODEL_NAMES if names is None else names)
     unknown = wanted - set(MODEL_NAMES)
@@ -185,14 +198,14 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
     if setup is not None and params is not None and setup.params != params:
         raise ValueError("params: differs from setup.params; give one of them")
     params = (setup.params if setup is not None else plant.MINIMUM_PHASE) if params is None else params
-    data = control_data(params) if data is None else data
+    data = control_data(params, scale) if data is None else data
     if setup is None:
         needs = wanted & {"bilinear_koopman", "linear_koopman", "pinn"}
         h_est = identification.estimate(data, "ekf", params) if h_est is None and needs else h_est
         if wanted & {"bilinear_koopman", "linear_koopman"}:
-            setup = control_setup(data, n_trials=3 if fast else 40, fast=fast, h_est=h_est, params=params)
+            setup = control_setup(data, scale=scale, h_est=h_est, params=params)
         else:  # no Koopman model asked for: no study
-            setup = _base_setup(params, fast)
+            setup = _base_setup(params, scale)
     fitted = {}
     if wanted - {"oracle"}:
         ident = identification.fit_models(data, setup, h_est=h_est if setup.filter == "ekf" else None,
@@ -247,13 +260,34 @@ def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.
     out = {}
     warm = replace(loop, duration=2 * loop.dt)
     for name in names:
-        for label, settings, fused in SPEED_VARIANTS:
-            if settings.get("jit") and not can_compile:
+        for label, options, fused in SPEED_VARIANTS:
+            if options.get("jit") and not can_compile:
                 continue
-            config = nmpc.NMPCConfig(**settings)
+            config = nmpc.NMPCConfig(**options)
             ctrl = controllers.make_controller(name, fitted, config, loop.dt)
             simulator.run(ctrl, reference, warm, seed=seed, progress=False, fused=fused)
             res = simulator.run(ctrl, reference, loop, seed=seed, progress=False, fused=fused)
             out[name, label] = {"step": np.asarray(res.solve_time), "per_sample": res.wall_time / res.steps,
                                 "rtf": loop.duration / res.wall_time, "u": res.u, "dt": loop.dt}
     return out
+
+
+def tanks_at_or_below_paper(res: dict, name: str, paper_name: str = "bilinear_koopman") -> list:
+    """Tanks on which a headline RMSE is at or below the paper's Table III.
+
+    Parameters
+    ----------
+    res : dict
+        :func:`quadtank.identification.evaluate`'s result.
+    name : str
+        Model name in ``res``.
+    paper_name : str
+        Row of :data:`PAPER_TABLE_III`.
+
+    Returns
+    -------
+    list of str
+        The tanks.
+    """
+    paper = PAPER_TABLE_III[paper_name]["rmse"]
+    return [t for i, t in enumerate(evaluation.TANKS) if res["headline"][name][t]["rmse"] <= paper[i]]

@@ -37,8 +37,6 @@ __all__ = [
     "OperatingPoint",
     "P_MINUS",
     "P_PLUS",
-    "SETTINGS",
-    "setting",
     "derivatives",
     "steady_state",
     "voltages_for_levels",
@@ -49,6 +47,9 @@ __all__ = [
     "is_minimum_phase",
     "dc_gain",
     "relative_gain",
+    "Analysis",
+    "analyse",
+    "step_responses",
     "MAX_SUBSTEP",
     "MAX_SUBSTEPS",
     "STIFF_LEVEL",
@@ -163,35 +164,6 @@ class OperatingPoint:
 P_MINUS = OperatingPoint(h=(12.4, 12.7, 1.8, 1.4), v=(3.00, 3.00))
 #: Johansson's operating point for P+.
 P_PLUS = OperatingPoint(h=(12.6, 13.0, 4.8, 4.9), v=(3.15, 3.15))
-
-#: Johansson's two settings by their command-line names: (parameters, operating point).
-SETTINGS = {"minimum": (MINIMUM_PHASE, P_MINUS), "nonminimum": (NON_MINIMUM_PHASE, P_PLUS)}
-
-
-def setting(name: str) -> tuple:
-    """The parameters and the operating point of a named setting (``"minimum"`` or ``"nonminimum"``).
-
-    Parameters
-    ----------
-    name : {"minimum", "nonminimum"}
-        The setting: Table I's minimum-phase plant at P-, or Johansson's
-        non-minimum-phase one at P+.
-
-    Returns
-    -------
-    tuple
-        ``(QuadTankParams, OperatingPoint)``.
-
-    Examples
-    --------
-    >>> params, point = setting("nonminimum")
-    >>> params.gamma1 + params.gamma2 < 1, point.v
-    (True, (3.15, 3.15))
-    """
-    if name not in SETTINGS:
-        raise ValueError(f"plant must be one of {tuple(SETTINGS)}, got {name!r}")
-    return SETTINGS[name]
-
 
 #: Level below which the outflow is taken linear in the level [cm] (see :func:`_balances`).
 LEVEL_FLOOR = 1e-4
@@ -642,6 +614,80 @@ def is_minimum_phase(params: QuadTankParams = MINIMUM_PHASE) -> bool:
     (True, False)
     """
     return params.gamma1 + params.gamma2 > 1.0
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """What the linearisation at a steady state says about a setting (:func:`analyse`)."""
+
+    h: np.ndarray  # steady levels h1..h4 [cm]
+    time_constants: np.ndarray  # -1 / diag(A), per tank [s]
+    zeros: np.ndarray  # transmission zeros of the linearisation [rad/s]
+    zeros_closed_form: np.ndarray  # Johansson's closed form of the same zeros [rad/s]
+    relative_gain: float  # Bristol's relative gain of the v1-h1 pairing [-]
+    minimum_phase: bool  # Johansson's test, gamma1 + gamma2 > 1
+
+
+def analyse(params: QuadTankParams = MINIMUM_PHASE, v=P_MINUS.v) -> Analysis:
+    """Steady state, time constants, zeros (computed and closed form) and relative gain at constant voltages.
+
+    Parameters
+    ----------
+    params : QuadTankParams
+        The plant.
+    v : array_like, shape (2,)
+        Pump voltages held [V].
+
+    Returns
+    -------
+    Analysis
+        The findings.
+
+    Examples
+    --------
+    >>> a = analyse(NON_MINIMUM_PHASE, P_PLUS.v)
+    >>> a.minimum_phase, bool(a.zeros.real.max() > 0)
+    (False, True)
+    """
+    hs = steady_state(v, params)
+    lin = linearize(hs, v, params)
+    return Analysis(h=hs, time_constants=-1.0 / np.diag(lin.A), zeros=transmission_zeros(lin),
+                    zeros_closed_form=zeros_closed_form(hs, params), relative_gain=float(relative_gain(params)),
+                    minimum_phase=is_minimum_phase(params))
+
+
+def step_responses(dt: float = 1.0, n: int = 600):
+    """Responses to a +0.5 V step of pump 1 from the steady states of both settings, nonlinear and linearised.
+
+    Parameters
+    ----------
+    dt : float
+        Sampling period of the responses [s].
+    n : int
+        Samples after the step.
+
+    Returns
+    -------
+    t : numpy.ndarray
+        Times [s].
+    nonlinear, linearised : dict
+        Level deviations from the steady state by setting name, shape ``(n + 1, 4)`` [cm].
+    """
+    positive(dt, "dt")
+    positive_int(n, "n")
+    t = np.arange(n + 1) * dt
+    nonlinear, linearised = {}, {}
+    for label, params, op in (("minimum phase", MINIMUM_PHASE, P_MINUS),
+                              ("non-minimum phase", NON_MINIMUM_PHASE, P_PLUS)):
+        hs = steady_state(op.v, params)
+        v = np.tile(np.add(op.v, [0.5, 0.0]), (n, 1))
+        dlin = linearize(hs, op.v, params, dt=dt)
+        h_lin = [hs]
+        for k in range(n):
+            h_lin.append(dlin.step(h_lin[-1], v[k]))
+        nonlinear[label] = simulate(hs, v, dt=dt, params=params) - hs
+        linearised[label] = np.array(h_lin) - hs
+    return t, nonlinear, linearised
 
 
 #: Largest RK4 substep the simulator takes by default [s].

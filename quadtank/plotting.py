@@ -7,7 +7,7 @@ import numpy as np
 from matplotlib.patches import FancyArrowPatch, Rectangle
 
 from . import plant
-from .controllers import style
+from .names import style
 
 __all__ = ["schematic", "excitation", "filtering", "step_responses", "identification_runs", "loss_curves",
            "koopman_spectra", "error_vs_depth", "closed_loop_runs", "dpid_sweep", "closed_loop_bands", "study_histories",
@@ -352,7 +352,8 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
 
     ``results`` maps a controller name to a
     :class:`~quadtank.results.ClosedLoopResult`; ``inset`` is a
-    ``(t0, t1)`` window drawn magnified in the h1 and h2 panels.
+    ``(t0, t1)`` window drawn magnified in the h1 and h2 panels (left out
+    when the runs end before it does).
 
     Parameters
     ----------
@@ -387,7 +388,7 @@ def closed_loop_runs(results: dict, inset=None, title: str | None = None):
     axes[4].set_ylabel("$u_2$ [V]")
     for ax in axes[3:]:
         ax.set_ylim(-0.3, 6.3)
-    if inset is not None:
+    if inset is not None and inset[1] <= first.t[-1]:  # a window past the end of a short run is not drawn
         m = (first.t >= inset[0]) & (first.t <= inset[1])
         for i in range(2):
             sub = axes[i].inset_axes([0.72, 0.08, 0.26, 0.5])
@@ -425,7 +426,7 @@ def dpid_sweep(sweep: dict, chosen: float | None = None):
     Parameters
     ----------
     sweep : dict
-        :func:`quadtank.pid.tune_dpid`'s result.
+        :func:`quadtank.tuning.tune_dpid`'s result.
     chosen : float, optional
         The time constant to mark [s].
 
@@ -451,7 +452,7 @@ def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
     """Fig. 3 with bands: mean +- std over seeds of h1, h2 and the inputs, one line per controller.
 
     ``bands`` maps a controller name to :func:`quadtank.batch.bands` output;
-    ``insets`` holds up to two ``(t0, t1)`` windows drawn magnified in the
+    ``insets`` holds up to two ``(t0, t1)`` windows (those the runs reach) drawn magnified in the
     h1 and h2 panels.
 
     Parameters
@@ -486,7 +487,7 @@ def closed_loop_bands(bands: dict, insets=(), title: str | None = None):
         axes[i].set_ylabel(name)
     for ax in axes[2:]:
         ax.set_ylim(-0.3, 6.3)
-    for j, window in enumerate(insets[:2]):
+    for j, window in enumerate([w for w in insets[:2] if w[1] <= t[-1]]):  # windows past the end are not drawn
         m = (t >= window[0]) & (t <= window[1])
         for i in range(2):
             sub = axes[i].inset_axes([0.42 + 0.29 * j, 0.06, 0.27, 0.5])

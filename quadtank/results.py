@@ -16,10 +16,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import metrics as _metrics
-from . import nmpc
 from ._checks import atomic_write, non_negative, positive
 
-__all__ = ["ClosedLoopResult", "performance", "steady_offset", "constraint_violation", "input_variation", "objective",
+__all__ = ["ClosedLoopResult", "performance", "steady_offset", "constraint_violation", "input_variation",
            "save", "load", "FORMAT"]
 
 #: Format tag of a saved run.
@@ -180,31 +179,6 @@ def input_variation(result: ClosedLoopResult) -> float:
         The variation.
     """
     return float(np.abs(np.diff(result.u, axis=0)).sum())
-
-
-def objective(result: ClosedLoopResult, config: nmpc.NMPCConfig = nmpc.NMPCConfig()) -> float:
-    r"""The NMPC's stage cost summed over a closed-loop run (true levels).
-
-    :math:`\sum_k \|h_k - r_k\|_Q^2 + \|u_k\|_R^2 + \|\Delta u_k\|_{R_d}^2`:
-    it scores any controller by the criterion the NMPC is designed for,
-    which is how :func:`quadtank.pid.tune_dpid` picks the PID baseline.
-
-    Parameters
-    ----------
-    result : ClosedLoopResult
-        The run.
-    config : NMPCConfig
-        The weights ``q`` (on h1 and h2), ``r`` and ``rd``; Table IV by default.
-
-    Returns
-    -------
-    float
-        The summed cost.
-    """
-    q = np.asarray(config.q, dtype=float)[:2]
-    e = result.h[:, :2] - result.r[:, :2]
-    du = np.diff(result.u, axis=0)
-    return float(np.sum(q * e ** 2) + config.r * np.sum(result.u ** 2) + config.rd * np.sum(du ** 2))
 
 
 _ARRAYS = ("t", "r", "h", "y", "h_est", "u", "v", "solve_time", "success", "status")

@@ -27,11 +27,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import batch, nmpc, pid, plant, references, results, simulator
+from . import batch, nmpc, pid, plant, references, results, setting, simulator, stats
 from ._checks import non_negative, positive
 from .controllers import make_controller
 
-__all__ = ["FORMULATIONS", "Formulation", "mismatch_cases", "disturbance", "recovery_time", "run_study", "load_run", "rim_runs",
+__all__ = ["compare_formulations", "FORMULATIONS", "Formulation", "mismatch_cases", "disturbance", "recovery_time",
+           "run_study", "load_run", "rim_runs",
            "SCENARIO", "TAIL", "TOLERANCE", "NONMINIMUM_FORMULATIONS", "NONMINIMUM_SCENARIO", "STEADY_WEIGHT",
            "HORIZON_VARIANTS", "nonminimum_loop", "nonminimum_study", "horizon_study"]
 
@@ -53,10 +54,13 @@ class Formulation:
     estimator: str  # the loop's estimator
 
 
+#: The estimators the formulations are paired with (:data:`quadtank.setting.FORMULATION_ESTIMATORS`).
+_PAPER, _OFFSET_FREE = setting.FORMULATION_ESTIMATORS["paper"], setting.FORMULATION_ESTIMATORS["offset_free"]
+
 #: The paper's NMPC with the plant EKF, and the offset-free NMPC with the EKF of integrating disturbances.
 FORMULATIONS = (
-    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), "ekf"),
-    Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance"),
+    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), _PAPER),
+    Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), _OFFSET_FREE),
 )
 
 
@@ -326,20 +330,20 @@ NONMINIMUM_SCENARIO = "long_steps"
 
 #: On the non-minimum-phase plant: the paper's NMPC, and the offset-free one with the steady-state term.
 NONMINIMUM_FORMULATIONS = (
-    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), "ekf"),
+    Formulation("paper", "paper formulation", nmpc.NMPCConfig(), _PAPER),
     Formulation("offset_free", "offset-free, steady-state term",
-                nmpc.NMPCConfig(offset_free=True, steady_weight=STEADY_WEIGHT), "ekf_disturbance"),
+                nmpc.NMPCConfig(offset_free=True, steady_weight=STEADY_WEIGHT), _OFFSET_FREE),
 )
 
 
 #: What the non-minimum-phase plant needs, one change at a time (:func:`horizon_study`).
 HORIZON_VARIANTS = {
-    "paper's NMPC": Formulation("paper", "paper", nmpc.NMPCConfig(), "ekf"),
+    "paper's NMPC": Formulation("paper", "paper", nmpc.NMPCConfig(), _PAPER),
     "paper's, 20 s horizon, 3 blocks of 5 s": Formulation(
-        "paper-20", "paper, 20 s", nmpc.NMPCConfig(horizon=100, control_horizon=3, move_block=25), "ekf"),
-    "offset-free": Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance"),
+        "paper-20", "paper, 20 s", nmpc.NMPCConfig(horizon=100, control_horizon=3, move_block=25), _PAPER),
+    "offset-free": Formulation("offset_free", "offset-free", nmpc.NMPCConfig(offset_free=True), _OFFSET_FREE),
     "paper's + steady-state term": Formulation("paper-steady", "paper, steady-state term",
-                                               nmpc.NMPCConfig(steady_weight=STEADY_WEIGHT), "ekf"),
+                                               nmpc.NMPCConfig(steady_weight=STEADY_WEIGHT), _PAPER),
     "offset-free + steady-state term": NONMINIMUM_FORMULATIONS[1],
 }
 
@@ -361,8 +365,8 @@ def nonminimum_loop(duration: float | None = None, **fields) -> simulator.LoopCo
     """
     ref = references.scenario(NONMINIMUM_SCENARIO)
     duration = ref.hold * len(ref.levels) if duration is None else duration
-    h0 = tuple(float(x) for x in plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE))
-    return simulator.LoopConfig(duration=duration, h0=h0, u0=plant.P_PLUS.v, **fields)
+    s = setting.NONMINIMUM_PHASE
+    return simulator.LoopConfig(duration=duration, h0=s.loop_h0, u0=s.point.v, **fields)
 
 
 def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig | None = None,
@@ -463,3 +467,34 @@ def horizon_study(fitted: dict, controller: str, variants: dict, scenario: str =
         out[label] = {k: v[0] for k, v in cell[controller].items()}
         out[label].update(horizon_s=form.config.horizon * lp.dt, wall_time=res["wall_time"])
     return out
+
+
+def compare_formulations(study: dict, cases=None, first: str = "offset_free", second: str = "paper",
+                         alpha: float = 0.01) -> dict:
+    """Two formulations of a study compared on the steady-state offsets, per plant and controller.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`run_study` or :func:`nonminimum_study`.
+    cases : sequence of str, optional
+        Plants compared; by default every case of the study and, when it has
+        one, the disturbance run.
+    first, second : str
+        The formulations.
+    alpha : float
+        Level of the Welch and Mann-Whitney tests.
+
+    Returns
+    -------
+    dict
+        ``{(case, controller): quadtank.stats.compare(first, second)}``.
+    """
+    a, b = study["runs"][first], study["runs"][second]
+    if cases is None:
+        cases = [c for c in (*study["cases"], "disturbance") if c in a]
+    for c in cases:
+        if c not in a or c not in b:
+            raise ValueError(f"cases: {c!r} is not a case of the study (it has {sorted(a)})")
+    return {(c, n): stats.compare(a[c][n]["offset"], b[c][n]["offset"], alpha)
+            for c in cases for n in study["controllers"]}

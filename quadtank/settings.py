@@ -1,7 +1,14 @@
-"""Run-time settings read from the environment.
+"""Run-time settings: the scale a chapter runs at, and what is read from the environment.
 
-``QUADTANK_FAST=1`` switches the chapters to short runs. It exists for the
-notebook tests (nbval) only: the book itself is always built at paper scale.
+A :class:`Scale` says how much a chapter computes: :data:`PAPER` is the
+paper's (the record, the trial counts, the seeds, the simulated times the
+book quotes), :data:`FAST` a short one that only checks that every cell runs.
+A chapter asks :func:`scale` once and passes the object on; the modules that
+build records, studies and closed loops read it (for example
+:meth:`quadtank.dataset.ExcitationConfig.at`).
+
+``QUADTANK_FAST=1`` selects :data:`FAST`. It exists for the notebook tests
+(nbval) only: the book itself is always built at paper scale.
 
 ``QUADTANK_PINN_SEED=N`` changes the default training seed of every PINN
 (:class:`quadtank.pinn.PINNConfig`, 0 when unset). A trained network depends
@@ -14,8 +21,121 @@ regression tests allow that spread.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
-__all__ = ["FAST_ENV", "PINN_SEED_ENV", "fast_mode", "pinn_seed", "progress_disabled"]
+__all__ = ["Scale", "PAPER", "FAST", "scale", "FAST_ENV", "PINN_SEED_ENV", "fast_mode", "pinn_seed",
+           "progress_disabled"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How much a chapter computes: the paper's scale, or a short one for the notebook tests.
+
+    Examples
+    --------
+    >>> PAPER.seconds(1500.0), FAST.seconds(1500.0)
+    (1500.0, 300.0)
+    >>> PAPER.thin((0.5, 1.0, 2.0, 5.0)), FAST.thin((0.5, 1.0, 2.0, 5.0))
+    ((0.5, 1.0, 2.0, 5.0), (0.5, 2.0))
+    """
+
+    name: str  # "paper" or "fast"
+    short_record: bool  # identify on the 600 s test record instead of Section V-B's 3000 s
+    koopman_trials: int  # Optuna trials of a Koopman study [-]
+    pinn_trials: int  # Optuna trials of the PINN study [-]
+    pinn_trial_epochs: int  # Adam epochs of each PINN study trial [-]
+    pinn_trial_iterations: int  # L-BFGS iterations of each PINN study trial [-]
+    seeds: int  # closed-loop noise seeds of a batch or study [-]
+    time_fraction: float  # share of a closed-loop run's paper length that is simulated [-]
+    one_tank_epochs: int  # Adam epochs of the theory chapter's one-tank networks [-]
+    studied: tuple | None  # the only controllers a study puts in closed loop (None: every one asked for)
+
+    def __post_init__(self):
+        if self.name not in ("paper", "fast"):
+            raise ValueError(f"name must be 'paper' or 'fast', got {self.name!r}")
+        for field in ("koopman_trials", "pinn_trials", "pinn_trial_epochs", "pinn_trial_iterations", "seeds",
+                      "one_tank_epochs"):
+            value = getattr(self, field)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{field} must be a positive integer, got {value!r}")
+        if self.studied is not None and not (isinstance(self.studied, tuple) and self.studied
+                                             and all(isinstance(n, str) for n in self.studied)):
+            raise ValueError(f"studied must be None or a non-empty tuple of names, got {self.studied!r}")
+        if not 0.0 < self.time_fraction <= 1.0:
+            raise ValueError(f"time_fraction must be in (0, 1], got {self.time_fraction!r}")
+
+    @property
+    def fast(self) -> bool:
+        """Whether this is the short scale of the notebook tests (never used for a quoted number)."""
+        return self.name == "fast"
+
+    def seconds(self, paper: float) -> float:
+        """A simulated time at this scale: the paper's, or its :attr:`time_fraction`, rounded to the second.
+
+        Parameters
+        ----------
+        paper : float
+            The time at paper scale [s].
+
+        Returns
+        -------
+        float
+            The time to simulate [s].
+        """
+        if not paper > 0:
+            raise ValueError(f"paper must be a positive time in seconds, got {paper!r}")
+        return float(paper) if self.time_fraction == 1.0 else float(max(1.0, round(paper * self.time_fraction)))
+
+    def seed_range(self) -> range:
+        """The closed-loop noise seeds: ``range(seeds)``.
+
+        Returns
+        -------
+        range
+            The seeds.
+        """
+        return range(self.seeds)
+
+    def controllers(self, names) -> tuple:
+        """The controllers a study runs at this scale: all of ``names``, or those of :attr:`studied`.
+
+        Parameters
+        ----------
+        names : sequence of str
+            The controllers at paper scale.
+
+        Returns
+        -------
+        tuple
+            The controllers, in the order given.
+        """
+        names = tuple(names)
+        return names if self.studied is None else tuple(n for n in names if n in self.studied)
+
+    def thin(self, candidates) -> tuple:
+        """The candidates of a sweep at this scale: all of them, or every other one.
+
+        Parameters
+        ----------
+        candidates : sequence
+            The paper's candidates.
+
+        Returns
+        -------
+        tuple
+            The candidates swept.
+        """
+        candidates = tuple(candidates)
+        return candidates if not self.fast else candidates[::2]
+
+
+#: The paper's scale: Section V-B's record, 40 Koopman and 8 PINN trials, 10 seeds, full-length runs.
+PAPER = Scale("paper", short_record=False, koopman_trials=40, pinn_trials=8, pinn_trial_epochs=300,
+              pinn_trial_iterations=50, seeds=10, time_fraction=1.0, one_tank_epochs=4000, studied=None)
+#: The notebook tests' scale: a 600 s record, a few trials, two seeds, a fifth of each run, three controllers per study.
+FAST = Scale("fast", short_record=True, koopman_trials=3, pinn_trials=2, pinn_trial_epochs=10,
+             pinn_trial_iterations=2, seeds=2, time_fraction=0.2, one_tank_epochs=300,
+             studied=("bilinear_koopman", "oracle", "dpid"))
 
 #: Environment variable that selects the fast (test-only) mode.
 FAST_ENV = "QUADTANK_FAST"
@@ -48,6 +168,17 @@ def fast_mode() -> bool:
     False
     """
     return _flag(FAST_ENV)
+
+
+def scale() -> Scale:
+    """The scale the chapters run at: :data:`FAST` when ``QUADTANK_FAST`` is set, :data:`PAPER` otherwise.
+
+    Returns
+    -------
+    Scale
+        The scale.
+    """
+    return FAST if fast_mode() else PAPER
 
 
 def progress_disabled() -> bool:

@@ -37,11 +37,12 @@ import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import cache, estimation, plant, references, settings, signals
+from . import cache, estimation, plant, references, setting, settings, signals
 from ._checks import as_finite_array, non_negative, positive
 from .casadi_tools import compiled, silenced_stdout
 from .results import ClosedLoopResult
 from .roles import Controller, Decision
+from .settings import Scale
 
 __all__ = ["LoopConfig", "PlantChange", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS", "MAX_PREVIEW"]
 
@@ -98,6 +99,28 @@ class LoopConfig:
         """Samples in a run."""
         return int(round(self.duration / self.dt))
 
+    @classmethod
+    def at(cls, scale: Scale, duration: float = 1500.0, **fields) -> LoopConfig:
+        """Closed-loop settings at a scale: ``duration`` at the paper's, :meth:`Scale.seconds` of it otherwise.
+
+        Parameters
+        ----------
+        scale : Scale
+            :data:`quadtank.settings.PAPER` or :data:`quadtank.settings.FAST`.
+        duration : float
+            Simulated time at paper scale [s].
+        **fields
+            Other fields.
+
+        Returns
+        -------
+        LoopConfig
+            The settings.
+        """
+        if not isinstance(scale, Scale):
+            raise ValueError(f"scale must be a quadtank.settings.Scale, got {type(scale).__name__}")
+        return cls(duration=scale.seconds(duration), **fields)
+
 
 @dataclass(frozen=True)
 class PlantChange:
@@ -123,11 +146,10 @@ def nominal_params(params: plant.QuadTankParams) -> plant.QuadTankParams:
     Returns
     -------
     QuadTankParams
-        :data:`quadtank.plant.MINIMUM_PHASE` when ``params`` is minimum-phase
-        (:math:`\gamma_1 + \gamma_2 > 1`), else
-        :data:`quadtank.plant.NON_MINIMUM_PHASE`.
+        The parameters of :func:`quadtank.setting.of` ``params``:
+        :data:`quadtank.plant.MINIMUM_PHASE` or :data:`quadtank.plant.NON_MINIMUM_PHASE`.
     """
-    return plant.MINIMUM_PHASE if plant.is_minimum_phase(params) else plant.NON_MINIMUM_PHASE
+    return setting.of(params).params
 
 
 def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,

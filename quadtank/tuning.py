@@ -36,12 +36,21 @@ from dataclasses import asdict, replace
 import numpy as np
 import optuna
 
-from . import cache, dataset, evaluation, koopman, pinn, settings
-from ._checks import check_jobs, compute_threads, content_hash, positive_int, sigterm_allowed, sigterm_deferred, thread_limit
+from . import cache, dataset, evaluation, koopman, nmpc, pid, pinn, plant, results, settings, simulator
+from ._checks import (
+    check_jobs,
+    compute_threads,
+    content_hash,
+    positive,
+    positive_int,
+    sigterm_allowed,
+    sigterm_deferred,
+    thread_limit,
+)
 from .identification import DEFAULT_KOOPMAN, KoopmanConfig, Setup
 
-__all__ = ["check_storage", "MAX_TRIALS", "tune_koopman", "tune_pinn", "koopman_config", "pinn_config", "TUNING_SPLIT",
-           "PENALTY", "KOOPMAN_SPACES"]
+__all__ = ["tune_dpid", "summary", "check_storage", "MAX_TRIALS", "tune_koopman", "tune_pinn", "koopman_config", "pinn_config",
+           "TUNING_SPLIT", "PENALTY", "KOOPMAN_SPACES"]
 
 #: Fraction of the training window used for fitting inside a study.
 TUNING_SPLIT = 0.8
@@ -449,6 +458,28 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
 
+def summary(study: optuna.Study) -> dict:
+    """How a study went: its first and best objective, its trial count and how many trials were penalised.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        A study of :func:`tune_koopman` or :func:`tune_pinn`.
+
+    Returns
+    -------
+    dict
+        ``first`` and ``best`` (objective values), ``n`` (trials) and
+        ``unstable`` (finished trials at or above :data:`PENALTY`: diverged
+        or unstable fits).
+    """
+    done = [t for t in study.trials if t.value is not None]
+    if not done:
+        raise ValueError(f"study: {study.study_name!r} has no finished trial")
+    return {"first": float(study.trials[0].value), "best": float(study.best_value), "n": len(study.trials),
+            "unstable": sum(t.value >= PENALTY for t in done)}
+
+
 def koopman_config(study: optuna.Study, base: KoopmanConfig = KoopmanConfig()) -> KoopmanConfig:
     """The best trial of a Koopman study as a :class:`KoopmanConfig`.
 
@@ -495,3 +526,54 @@ def pinn_config(study: optuna.Study, base: pinn.PINNConfig = pinn.PINNConfig()) 
     p = study.best_params
     return replace(base, hidden_layers=int(p["hidden_layers"]), width=int(p["width"]),
                    learning_rate=float(p["learning_rate"]), w_phys=float(p["w_phys"]), w_ic=float(p["w_ic"]))
+
+
+def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=pid.TUNING_STEPS, seeds=(1000, 1001),
+              config: simulator.LoopConfig = simulator.LoopConfig(duration=800.0),
+              nmpc_config: nmpc.NMPCConfig = nmpc.NMPCConfig(),
+              params: plant.QuadTankParams = plant.MINIMUM_PHASE, pairing: str = "diagonal",
+              point: plant.OperatingPoint = plant.P_MINUS) -> dict:
+    """Sweep the IMC closed-loop time constant of the DPID on :data:`quadtank.pid.TUNING_STEPS`.
+
+    Each candidate runs in closed loop (same estimator, noise and limits as
+    the scenarios, seeds distinct from theirs) and is scored by
+    :func:`quadtank.nmpc.objective`, the NMPC's own cost.
+
+    Parameters
+    ----------
+    tau_c : sequence of float
+        Candidate closed-loop time constants [s].
+    reference : callable
+        The tuning reference.
+    seeds : sequence of int
+        Noise seeds; each candidate's score is the mean over them.
+    config : LoopConfig
+        Closed-loop settings.
+    nmpc_config : NMPCConfig
+        Bounds, slew limit and the cost weights of the score.
+    params : QuadTankParams
+        The plant.
+    pairing : {"diagonal", "crossed"}
+        Which input each loop drives.
+    point : OperatingPoint
+        Where the loops are linearised.
+
+    Returns
+    -------
+    dict
+        ``{"tau_c": [...], "objective": [...], "rmse": [...], "best": tau}``.
+    """
+    taus = [positive(t, "tau_c") for t in tau_c]
+    if not taus:
+        raise ValueError("tau_c must hold at least one candidate")
+    if pairing not in pid.PAIRINGS:
+        raise ValueError(f"pairing must be one of {tuple(pid.PAIRINGS)}, got {pairing!r}")
+    scores, rmses = [], []
+    for tau in taus:
+        ctrl = pid.DecentralizedPID(pid.imc_tuning(tau, point.h, point.v, params, pairing), config.dt, nmpc_config.u_low,
+                                nmpc_config.u_high, nmpc_config.du_max)
+        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False, estimator_params=params)
+                for s in seeds]
+        scores.append(float(np.mean([nmpc.objective(r, nmpc_config) for r in runs])))
+        rmses.append(float(np.mean([results.performance(r)["rmse"] for r in runs])))
+    return {"tau_c": taus, "objective": scores, "rmse": rmses, "best": taus[int(np.argmin(scores))]}

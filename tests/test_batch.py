@@ -102,3 +102,18 @@ def test_cluster_speedup_times_local_clusters_that_agree(fitted):
                                    simulator.LoopConfig(duration=20.0), workers=(1, 2))
     assert timing["workers"] == [1, 2] and len(timing["wall_time"]) == 2 and all(t > 0 for t in timing["wall_time"])
     assert timing["identical"] and timing["runs"] == 4
+
+
+def test_compare_tests_each_pair_of_controllers_on_its_scenario():
+    rng = np.random.default_rng(0)
+    metrics = lambda mean: {"rmse": list(mean + 0.001 * rng.standard_normal(10)), "rtf": [1.0] * 10}  # noqa: E731
+    batches = {"steps": {"metrics": {"a": metrics(0.30), "b": metrics(0.40)}},
+               "sine": {"metrics": {"a": metrics(0.20), "b": metrics(0.20)}}}
+    out = batch.compare(batches, [("steps-ab", "steps", "a", "b", "label"), ("sine-ab", "sine", "a", "b")])
+    assert set(out) == {"steps-ab", "sine-ab"}
+    assert out["steps-ab"]["a_lower"] and out["steps-ab"]["ratio"] == pytest.approx(0.75, rel=0.01)
+    assert not out["sine-ab"]["a_lower"]
+    for pairs, metric, field in (([("k", "ramp", "a", "b")], "rmse", "scenario"), ([("k", "steps", "a", "c")], "rmse", "'c'"),
+                                 ([("k", "steps", "a", "b")], "ise", "metric")):
+        with pytest.raises(ValueError, match=field):
+            batch.compare(batches, pairs, metric)

@@ -64,7 +64,7 @@ def test_an_edit_of_the_code_invalidates_exactly_the_results_it_can_change(tmp_p
     again = run()
     assert (again["ran"], again["reused"]) == (0, 2) and again == {**first, "ran": 0, "reused": 2}
     # a module the runs do not depend on: they are reused
-    (package / "report.py").write_text((package / "report.py").read_text() + "\n\ndef extra():\n    return 1\n")
+    (package / "report" / "glue.py").write_text((package / "report" / "glue.py").read_text() + "\n\ndef extra():\n    return 1\n")
     assert run()["reused"] == 2
     # a comment in a module they depend on changes nothing they compute: reused
     (package / "references.py").write_text((package / "references.py").read_text() + "\n# a comment\n")

@@ -16,6 +16,10 @@ BOOK = Path(__file__).resolve().parent.parent / "book"
 CHAPTERS = sorted(p for p in BOOK.rglob("*.md") if p.read_text().startswith("---\njupytext:"))
 #: Longest hidden (remove-cell) code cell a chapter may have [lines].
 HIDDEN_MAX = 15
+#: Largest share of a chapter's code lines that may sit in hidden cells (its first, set-up cell not counted).
+HIDDEN_SHARE = 0.25
+#: Reference values that are verdict words: a chapter states the numbers, or glues a whole sentence.
+VERDICT_WORDS = {"yes", "no", "supported", "not supported", "below", "not below", "lower", "higher"}
 
 
 def _cells(path):
@@ -50,9 +54,53 @@ def test_code_cells_are_calls_not_a_reporting_layer(path):
         assert not hidden or len(body) <= HIDDEN_MAX, f"{path.name}: a hidden cell of {len(body)} lines:\n{text}"
 
 
+@pytest.mark.parametrize("path", CHAPTERS, ids=lambda p: p.name)
+def test_the_reader_sees_the_code_that_computes(path):
+    """At most a quarter of the code lines (comments and blank lines aside) are hidden, the set-up cell aside."""
+    shown = hidden = 0
+    for lines in _cells(path)[1:]:
+        body = [ln for ln in lines if not ln.startswith(":") and ln.strip() and not ln.strip().startswith("#")]
+        if any("remove-cell" in ln or "remove-input" in ln for ln in lines if ln.startswith(":tags:")):
+            hidden += len(body)
+        else:
+            shown += len(body)
+    assert hidden <= HIDDEN_SHARE * (shown + hidden), f"{path.name}: {hidden} of {shown + hidden} code lines hidden"
+
+
 @pytest.mark.parametrize("path", CHAPTERS + sorted(BOOK.glob("intro.md")), ids=lambda p: p.name)
 def test_prose_speaks_to_readers(path):
     text = path.read_text()
     for pattern in (r"\bthe issue\b", r"\bissue's\b", r"\btargets? (of|from) the\b", r"\bthe chapter asserts\b",
-                    r"\ba test in the chapter\b", r"\bstretch target\b"):
-        assert not re.search(pattern, text, re.I), f"{path.name} speaks of the project: {pattern}"
+                    r"\ba test in the chapter\b", r"\bstretch target\b", r"\bthe tests\b", r"\ba test of the package\b",
+                    r"\ba test checks\b", r"\bunit tests? (check|require)"):
+        assert not re.search(pattern, _prose(text), re.I), f"{path.name} speaks of the project: {pattern}"
+
+
+def _prose(text: str) -> str:
+    """The markdown of a chapter without its code cells and code blocks."""
+    return re.sub(r"^(`{3,})[^\n]*\n.*?^\1\s*$", "", text, flags=re.M | re.S)
+
+
+@pytest.mark.parametrize("path", CHAPTERS, ids=lambda p: p.name)
+def test_no_machine_time_is_typed_into_a_chapter(path):
+    """A chapter's running time is glued from the build or left to the execution page."""
+    prose = _prose(path.read_text())
+    for pattern in (r"re-execut\w* (it|the chapter) (takes|costs) (about|well|under)", r"\d+(\.\d+)? minutes on a",
+                    r"\b\d+(\.\d+)? ?(µs|ms|microseconds?|milliseconds?)\b(?! ?\})"):
+        hit = re.search(pattern, prose, re.I)
+        assert not hit, f"{path.name} types a measured time: {hit.group(0)!r}"
+
+
+def test_no_verdict_word_is_glued_inside_a_sentence():
+    """A glued key whose value is a verdict word may stand in a table cell, never inside a sentence."""
+    import json
+
+    reference = json.loads((BOOK.parent / "tests" / "reference" / "findings.json").read_text())
+    words = {k for figures in reference.values() for k, v in figures.items()
+             if isinstance(v, str) and v.strip().lower() in VERDICT_WORDS}
+    for path in CHAPTERS:
+        for line in _prose(path.read_text()).splitlines():
+            if line.lstrip().startswith("|"):
+                continue  # a table row
+            for key in re.findall(r"\{glue:text\}`([^`:]+)", line):
+                assert key not in words, f"{path.name}: the verdict {key!r} is glued inside a sentence: {line.strip()}"

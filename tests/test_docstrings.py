@@ -30,10 +30,11 @@ CODES = {"GL08", "SS01", "PR01", "PR02", "PR07"}
 
 def _public():
     out = []
-    for info in pkgutil.iter_modules(quadtank.__path__):
-        if info.name.startswith("_") and info.name != "_checks":
+    for info in pkgutil.walk_packages(quadtank.__path__, prefix="quadtank."):
+        leaf = info.name.rsplit(".", 1)[-1]
+        if leaf.startswith("_") and leaf != "_checks":
             continue
-        module = importlib.import_module(f"quadtank.{info.name}")
+        module = importlib.import_module(info.name)
         for name in getattr(module, "__all__", ()):
             obj = getattr(module, name)
             if inspect.ismodule(obj) or not (inspect.isfunction(obj) or inspect.isclass(obj)):

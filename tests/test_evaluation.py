@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from quadtank import evaluation, models
+from quadtank import evaluation, models, plant
 
 
 def test_k_step_of_the_oracle_on_noise_free_data_is_exact():
@@ -73,3 +73,36 @@ def test_a_start_that_went_non_finite_stays_diverged():
     assert evaluation.score(h[5:], pred)["h1"]["diverged"]
     _, rmse = evaluation.depth_curve(_GoesNaNOnce(), h, v, h, (1, 5))
     assert np.isfinite(rmse[0]) and rmse[1] == np.inf
+
+
+def test_depth_and_horizon_errors_of_the_oracle_on_a_noise_free_record(data):
+    # data: the short fast-mode record; its estimates are the true levels, so the oracle predicts them exactly
+    oracle = models.PlantModel(dt=data.dt * 4)
+    curves = evaluation.depth_curves(data, data.h_true, data.split, {"oracle": oracle}, stride=4)
+    steps, rmse = curves["oracle"]
+    assert steps[0] == 1 and set(steps) <= set(evaluation.DEPTH_STEPS)
+    grid = evaluation.on_grid(data, data.h_true, 4)
+    assert steps[-1] < grid.h_est.shape[0] - grid.index(data.split) - 1  # every depth fits in the window
+    assert np.all(rmse < 1e-4)  # RK4 at 0.2 s against the record's finer integration
+    u0 = np.array(plant.P_MINUS.v)
+    linear = models.LinearizedModel(plant.linearize(plant.steady_state(u0), u0, dt=data.dt * 4))
+    errors = evaluation.horizon_errors({"oracle": oracle, "linear": linear}, data, data.h_true, 4, 25)
+    assert set(errors) == {"oracle", "linear"} and errors["oracle"] < 1e-4 < 1e-2 < errors["linear"]
+
+
+def test_range_errors_split_the_error_at_the_training_top():
+    truth = np.column_stack([np.linspace(10.0, 13.0, 8)] + [np.full(8, 5.0)] * 3)
+    pred = truth + np.where(truth > 12.0, 2.0, 0.1)
+    split = evaluation.range_errors(truth, pred, top=[12.0, 6.0, 6.0, 6.0])
+    beyond = int((truth[:, 0] > 12.0).sum())
+    assert split["beyond"] == pytest.approx(2.0) and split["in"] == pytest.approx(0.1)
+    assert split["share"] == pytest.approx(100 * beyond / 32) and split["tank"] == 0
+    inside = evaluation.range_errors(truth, truth, top=[20.0] * 4)
+    assert np.isnan(inside["beyond"]) and inside["share"] == 0.0 and inside["in"] == 0.0
+    diverged = evaluation.range_errors(truth, np.full_like(truth, np.inf), top=[12.0, 6.0, 6.0, 6.0])
+    assert diverged["beyond"] == np.inf  # a diverged prediction is never reported as a number
+
+
+def test_worst_vaf_is_the_smallest_over_the_tanks():
+    res = {"headline": {"m": {t: {"vaf": v} for t, v in zip(evaluation.TANKS, (99.0, 97.5, 98.0, 100.0))}}}
+    assert evaluation.worst_vaf(res, "m") == 97.5

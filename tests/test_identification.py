@@ -178,11 +178,18 @@ def test_the_defaults_reproduce_table_iii_under_the_paper_protocol(paper_record)
     assert all(r <= p for r, p in zip(rmse, pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"])), rmse
 
 
-
-
-
-
-
-
-
-
+def test_refit_scores_the_refitted_model_alone_and_combine_puts_it_beside_the_rest(data):
+    setup = identification.Setup(protocol="holdout", pinn=TINY)
+    h_est = identification.estimate(data, setup.filter)
+    ident = identification.fit_models(data, setup, h_est=h_est, with_pinn=False, progress=False)
+    res = identification.evaluate(ident, data)
+    config = dataclasses.replace(setup.koopman, alpha=setup.koopman.alpha * 10)
+    model, tuned = identification.refit(data, setup, h_est, config)
+    assert model.n_state == ident.models["bilinear_koopman"].n_state
+    assert not np.allclose(model.A, ident.models["bilinear_koopman"].A)  # another penalty, another fit
+    assert list(tuned["headline"]) == ["bilinear_tuned"] and set(tuned["depths"]["free_run"]) == {"bilinear_tuned"}
+    rows = identification.combine(res, tuned)
+    assert list(rows)[:2] == ["bilinear_koopman", "bilinear_tuned"] and rows["oracle"] == res["headline"]["oracle"]
+    assert list(identification.combine(res, tuned, "free_run"))[1] == "bilinear_tuned"
+    with pytest.raises(ValueError, match="part"):
+        identification.combine(res, tuned, "two_steps")

@@ -258,3 +258,11 @@ def test_certify_finds_no_certificate_where_the_box_holds_an_unstable_matrix():
     assert koopman.worst_spectral_radius(model, n=25)[0] == pytest.approx(1.5)
     with pytest.raises(ValueError, match="model must be a BilinearKoopman"):
         koopman.certify("A")
+
+
+def test_the_lifted_rank_sees_a_repeated_observable():
+    h = np.random.default_rng(0).uniform(5.0, 15.0, (200, 4))
+    d = koopman.family_dictionary("torricelli", h)
+    assert koopman.lifted_rank(d, h) == d.size == 8
+    doubled = koopman.Dictionary([*d.families, *d.families])
+    assert doubled.size == 16 and koopman.lifted_rank(doubled, h) == 8

@@ -499,3 +499,49 @@ def test_the_steady_state_term_finds_the_model_s_rest_point_and_turns_a_non_mini
     for field, value in (("steady_weight", -1.0), ("steady_iterations", 0)):
         with pytest.raises(ValueError, match=field):
             nmpc.NMPCConfig(**{field: value})
+
+
+def test_the_effort_term_alone_leaves_a_tiny_offset():
+    small = nmpc.effort_offset()
+    assert 0 < small < 1e-4
+    assert nmpc.effort_offset(nmpc.NMPCConfig(r=1.0)) == pytest.approx(100 * small, rel=1e-9)
+
+
+def test_the_objective_is_the_stage_cost_summed_over_a_run():
+    from types import SimpleNamespace
+
+    u = np.array([[3.0, 3.0], [3.5, 3.0], [3.5, 2.0]])
+    h = np.array([[12.0, 13.0, 2.0, 2.0]] * 3)
+    r = np.array([[12.5, 13.0, 0.0, 0.0]] * 3)
+    c = nmpc.NMPCConfig()
+    want = (3 * c.q[0] * 0.25 + c.r * np.sum(u ** 2) + c.rd * (0.25 + 1.0))
+    assert nmpc.objective(SimpleNamespace(h=h, r=r, u=u)) == pytest.approx(want, rel=1e-12)
+    assert nmpc.objective(SimpleNamespace(h=h, r=r, u=u), nmpc.NMPCConfig(r=0.0, rd=0.0)) == pytest.approx(
+        3 * c.q[0] * 0.25, rel=1e-12)
+
+
+def test_the_disturbance_observer_integrates_the_one_step_error_and_hands_its_state_over():
+    model = models.PlantModel(dt=0.2, substeps=4)
+    mpc = nmpc.NMPC(model, nmpc.NMPCConfig(offset_free=True))
+    obs = nmpc.DisturbanceObserver(mpc)
+    h0, u = np.array(plant.P_MINUS.h), np.array(plant.P_MINUS.v)
+    assert np.all(obs.update(h0, u) == 0.0) and obs.memory()[-1] == 1.0  # the first sample only starts it
+    bias = np.array([0.01, 0.0, 0.0, 0.0])
+    h = h0
+    for _ in range(400):  # a constant error in the one-step prediction is learnt
+        h_next = model.step(h, u) + bias
+        obs.update(h_next, u)
+        h = h_next
+    np.testing.assert_allclose(obs.estimate, bias, atol=1e-5)  # the gain 0.02 leaves 0.98^400 of the error
+    memory = obs.memory()
+    fresh = nmpc.DisturbanceObserver(mpc)
+    fresh.restore(np.zeros(nmpc.DisturbanceObserver.MEMORY))  # an unstarted memory changes nothing
+    assert fresh.h_prev is None and np.all(fresh.estimate == 0.0)
+    fresh.restore(memory)
+    np.testing.assert_array_equal(fresh.estimate, obs.estimate)
+    np.testing.assert_array_equal(fresh.h_prev, h)
+    before = obs.estimate.copy()
+    obs.update([np.nan] * 4, u)  # a bad estimate leaves the state alone
+    np.testing.assert_array_equal(obs.estimate, before)
+    with pytest.raises(ValueError, match="memory"):
+        fresh.restore(np.zeros(3))

@@ -43,12 +43,6 @@ def test_pid_checks_its_gains():
 
 
 
-def test_objective_and_dpid_sweep_prefer_the_tighter_loop():
-    sweep = pid.tune_dpid(tau_c=(1.0, 20.0), seeds=(1000,), config=simulator.LoopConfig(duration=400.0))
-    assert sweep["best"] == 1.0
-    assert sweep["objective"][0] < sweep["objective"][1] and sweep["rmse"][0] < sweep["rmse"][1]
-
-
 def test_the_pairing_follows_the_sign_of_the_relative_gain():
     assert pid.pairing_for(plant.MINIMUM_PHASE) == "diagonal"
     assert pid.pairing_for(plant.NON_MINIMUM_PHASE) == "crossed"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from quadtank import models, pipeline
+from quadtank import models, pipeline, settings
 
 
 def test_the_papers_tables_are_complete():
@@ -15,17 +15,17 @@ def test_the_papers_tables_are_complete():
 
 
 def test_only_the_models_asked_for_are_built(data, tmp_path):
-    only = pipeline.control_models(data, fast=True, names=["oracle", "linearization"])
+    only = pipeline.control_models(data, scale=settings.FAST, names=["oracle", "linearization"])
     assert set(only) == {"oracle", "linearization"}
     assert isinstance(only["oracle"], models.PlantModel) and only["oracle"].substeps == 4
     assert np.isclose(only["linearization"].dt, 0.2)
     assert not (tmp_path / "cache" / "optuna.db").exists() and not (tmp_path / "cache" / "pinn").exists()
     with pytest.raises(ValueError, match="names"):
-        pipeline.control_models(data, fast=True, names=["lqr"])
+        pipeline.control_models(data, scale=settings.FAST, names=["lqr"])
 
 
 def test_a_koopman_controller_gets_its_study(data, tmp_path):
-    fitted = pipeline.control_models(data, fast=True, names=["bilinear_koopman"])
+    fitted = pipeline.control_models(data, scale=settings.FAST, names=["bilinear_koopman"])
     assert set(fitted) == {"bilinear_koopman"} and np.isclose(fitted["bilinear_koopman"].dt, 0.2)
     assert (tmp_path / "cache" / "optuna.db").exists() and not (tmp_path / "cache" / "pinn").exists()
 
@@ -34,9 +34,9 @@ def test_the_nonminimum_phase_setting_is_identified_on_its_own_record(tmp_path):
     from quadtank import plant
 
     NMP = plant.NON_MINIMUM_PHASE
-    data = pipeline.control_data(NMP, fast=True)
+    data = pipeline.control_data(NMP, scale=settings.FAST)
     assert np.allclose(data.h_true[0], plant.P_PLUS.h)
-    fitted = pipeline.control_models(data, fast=True, names=["oracle", "linearization"], params=NMP)
+    fitted = pipeline.control_models(data, scale=settings.FAST, names=["oracle", "linearization"], params=NMP)
     assert fitted["oracle"].params == NMP
     # the linearisation is NMP's, at P+: its DC gain is the plant's there
     lin = plant.linearize(plant.steady_state(plant.P_PLUS.v, NMP), plant.P_PLUS.v, NMP, dt=0.2)
@@ -45,6 +45,12 @@ def test_the_nonminimum_phase_setting_is_identified_on_its_own_record(tmp_path):
     np.testing.assert_allclose(np.asarray(h).ravel(), plant.steady_state(plant.P_PLUS.v, NMP), atol=1e-6)
     setup = pipeline.Setup(protocol="holdout", filter="ekf")
     with pytest.raises(ValueError, match="params"):
-        pipeline.control_models(data, setup=setup, fast=True, names=["oracle"], params=NMP)
+        pipeline.control_models(data, setup=setup, scale=settings.FAST, names=["oracle"], params=NMP)
     with pytest.raises(ValueError, match="params"):
         pipeline.control_data("nonminimum")
+
+
+def test_the_tanks_at_or_below_the_papers_rmse():
+    paper = pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"]
+    scores = {t: {"rmse": p + (0.0 if i % 2 == 0 else 1e-3)} for i, (t, p) in enumerate(zip(("h1", "h2", "h3", "h4"), paper))}
+    assert pipeline.tanks_at_or_below_paper({"headline": {"m": scores}}, "m") == ["h1", "h3"]

@@ -348,3 +348,25 @@ def test_a_plant_too_fast_for_the_integrator_is_refused_not_simulated_wrong():
     plant.check_integrable(plant.MINIMUM_PHASE, 0.05)
     with pytest.raises(ValueError, match="tank 1"):
         plant.check_integrable(plant.MINIMUM_PHASE, 10.0)
+
+
+def test_the_analysis_of_both_settings_agrees_with_johansson():
+    for params, point, mp in ((MINIMUM_PHASE, P_MINUS, True), (NON_MINIMUM_PHASE, P_PLUS, False)):
+        a = plant.analyse(params, point.v)
+        np.testing.assert_allclose(plant.derivatives(a.h, point.v, params), 0.0, atol=1e-10)  # a steady state
+        np.testing.assert_allclose(np.sort(a.zeros.real), np.sort(a.zeros_closed_form.real), rtol=1e-8)
+        assert a.minimum_phase is mp and bool(np.all(a.zeros.real < 0)) is mp
+        assert np.all(a.time_constants > 0) and a.relative_gain == pytest.approx(plant.relative_gain(params))
+    with pytest.raises(ValueError, match="v"):
+        plant.analyse(MINIMUM_PHASE, (3.0, float("nan")))
+
+
+def test_step_responses_start_at_rest_and_the_linearisation_follows_a_small_step():
+    t, nonlinear, linearised = plant.step_responses(dt=1.0, n=300)
+    assert t.shape == (301,) and set(nonlinear) == set(linearised) == {"minimum phase", "non-minimum phase"}
+    for name in nonlinear:
+        np.testing.assert_allclose(nonlinear[name][0], 0.0, atol=1e-9)
+        assert nonlinear[name][-1, 0] > 0.1  # pump 1 fills tank 1
+        assert np.abs(nonlinear[name] - linearised[name]).max() < 0.1 * np.abs(nonlinear[name]).max()
+    with pytest.raises(ValueError, match="dt"):
+        plant.step_responses(dt=0.0)

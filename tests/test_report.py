@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from quadtank import pipeline, report, results
+from quadtank import evaluation, identification, pipeline, report, results, robustness
 
 
 def _scores(rmse, vaf):
@@ -45,7 +45,7 @@ def test_table_iii_lays_out_every_model_and_tank_beside_the_paper():
     res = {"headline": {"bilinear_koopman": _scores(0.2, 99.5), "pinn": _scores(0.19, 99.8),
                         "oracle": _scores(0.01, 100.0)}}
     tuned = {"headline": {"bilinear_tuned": _scores(float("inf"), float("-inf"))}}
-    table = report.table_iii({"filter": report.with_tuned(res, tuned)}, paper=True)
+    table = report.identification.table_iii({"filter": identification.combine(res, tuned)}, paper=True)
     assert list(table.columns) == ["Model", "Tank", "RMSE, filter", "VAF, filter", "paper RMSE", "paper VAF"]
     assert len(table) == 4 * 4
     assert table["Model"].tolist()[::4] == ["Bilinear Koopman (Table II)", "Bilinear Koopman (tuned)", "PINN",
@@ -53,8 +53,8 @@ def test_table_iii_lays_out_every_model_and_tank_beside_the_paper():
     assert table.iloc[4]["RMSE, filter"] == "diverged"
     assert table.iloc[0]["paper RMSE"] == f"{pipeline.PAPER_TABLE_III['bilinear_koopman']['rmse'][0]:.4f}"
     assert table.iloc[12]["paper RMSE"] == "–"
-    assert report.tanks_at_or_below_paper(res, "pinn", "pinn") == ["h1"]  # 0.19 against 0.2061, 0.1770, ...
-    assert report.worst_vaf(res, "pinn") == 99.8
+    assert pipeline.tanks_at_or_below_paper(res, "pinn", "pinn") == ["h1"]  # 0.19 against 0.2061, 0.1770, ...
+    assert evaluation.worst_vaf(res, "pinn") == 99.8
 
 
 class _Ident:
@@ -91,7 +91,7 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
     runs = {"holdout": (_Ident(0.9987, 8), {"headline": {"bilinear_koopman": _scores(0.2, 99.2)}}),
             "paper": (_Ident(0.9989, 8), {"headline": {"bilinear_koopman": {**below, "h1": {"rmse": 0.3, "vaf": 99.0}},
                                                        "pinn": _scores(0.1, 99.9)}})}
-    f = report.default_findings(study, runs)
+    f = report.identification.default_findings(study, runs)
     assert f["default-matches"] == "yes" and f["default-study-unstable"] == 2 and f["default-table2-worst"] == 1.01
     assert f["default-study-pick"] == "torricelli, α = 5.0e-09"
     assert f["default-koopman"] == identification.DEFAULT_KOOPMAN.describe()
@@ -100,8 +100,8 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
     assert f["def-paper-pinn-beats"] == "h1, h2, h3, h4" and f["def-paper-pinn-min-vaf"] == "99.90"
     assert "def-holdout-pinn-beats" not in f
     other = _Study(study.trials, _Trial(0.2, {"families": "paper", "m": 2, "sigma": 30.0, "alpha": 1e-6}, 0.999))
-    assert report.default_findings(other, runs)["default-matches"] == "no"
-    table = report.default_table(runs, {"holdout": "hold-out", "paper": "paper protocol"})
+    assert report.identification.default_findings(other, runs)["default-matches"] == "no"
+    table = report.identification.default_table(runs, {"holdout": "hold-out", "paper": "paper protocol"})
     assert table["Model"].tolist()[0] == "Bilinear Koopman (default)"
     assert list(table.columns)[2:] == ["RMSE, hold-out", "VAF, hold-out", "RMSE, paper protocol", "VAF, paper protocol",
                                        "paper RMSE", "paper VAF"]
@@ -124,16 +124,22 @@ def test_collocation_findings_split_the_error_at_the_top_of_the_training_range()
     ident = SimpleNamespace(h_est=h_est, fit_stop=10.0, models={"pinn": SimpleNamespace(history=history)})
     res = {"h_true": truth, "predictions": {"pinn": pred}, "headline": {"pinn": _scores(0.1, 99.5)}}
     inside = {"h_true": truth - 5.0, "predictions": {"pinn": truth - 5.0}, "headline": {"pinn": _scores(0.0, 100.0)}}
-    f = report.collocation_findings(Record(), {"a": (ident, res), "b": (ident, inside, Record())})
+    runs = {"a": (ident, res), "b": (ident, inside)}
+    splits = {key: identification.beyond_training(i, r, Record()) for key, (i, r) in runs.items()}
+    assert splits["a"]["top"] == 12.0 and splits["a"]["reached"] == 13.0 and splits["a"]["tank"] == 1
+    f = report.identification.collocation_findings(runs, splits)
     assert f["col-a-beyond"] == pytest.approx(2.0) and f["col-a-in"] == pytest.approx(0.1)
     assert f["col-a-beyond-share"] == pytest.approx(12.5) and f["col-a-train-s"] == 42.0
     assert f["col-a-top"] == "12.00 cm in training against 13.00 cm on h2" and f["col-a-min-vaf"] == "99.50"
     assert f["col-b-beyond"] == "–" and f["col-b-in"] == 0.0
-    table = report.collocation_table(f, {"a": ("data", "EKF"), "b": ("box", "RTS")})
+    table = report.identification.collocation_table(f, {"a": ("data", "EKF"), "b": ("box", "RTS")})
     assert table["RMSE beyond [cm]"].tolist() == ["2.000", "–"] and table["PINN"].tolist() == ["data", "box"]
     res["predictions"]["pinn"] = np.full_like(truth, np.inf)  # a diverged free run stays diverged
-    assert report.collocation_table(report.collocation_findings(Record(), {"a": (ident, res)}),
-                                    {"a": ("data", "EKF")})["RMSE beyond [cm]"].tolist() == ["diverged"]
+    diverged = {"a": identification.beyond_training(ident, res, Record())}
+    assert report.identification.collocation_table(report.identification.collocation_findings({"a": (ident, res)}, diverged),
+                                                   {"a": ("data", "EKF")})["RMSE beyond [cm]"].tolist() == ["diverged"]
+    with pytest.raises(ValueError, match="name"):
+        identification.beyond_training(ident, res, Record(), "oracle")
 
 
 def test_seed_0_table_v_reads_its_cells_from_the_findings():
@@ -146,9 +152,9 @@ def test_seed_0_table_v_reads_its_cells_from_the_findings():
                                    np.ones(n, bool), np.array(["ok"] * n), wall_time=0.1)
     perf = {(s, c): results.performance(run) for s in ("steps", "sine") for c in ("oracle", "dpid")}
     viol = {k: results.constraint_violation(run) for k in perf}
-    f = report.table_v_seed0_findings(perf, viol)
+    f = report.nmpc.table_v_seed0_findings(perf, viol)
     assert f["steps-dpid-rmse"] == "0.1000" and f["steps-dpid-ratio"] == "1.000" and f["failures"] == 0
-    table = report.table_v_seed0(f, names=("oracle", "dpid"))
+    table = report.nmpc.table_v_seed0(f, names=("oracle", "dpid"))
     assert table["Controller"].tolist() == ["Oracle", "DPID", "Oracle", "DPID"]
     assert table.iloc[1]["paper RMSE"] == str(pipeline.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
     assert math.isclose(results.input_variation(run), 0.0)
@@ -175,10 +181,10 @@ def _study():
 
 def test_the_robustness_tables_give_mean_and_interval_per_plant_and_controller():
     study = _study()
-    table = report.robustness_table(study, "paper")
+    table = report.robustness.robustness_table(study, "paper")
     assert list(table.columns) == ["Plant", "Oracle (true plant)", "DPID"]
     assert table.iloc[1, 1].startswith("0.2300 (") and len(table) == 2
-    rec = report.recovery_table(study)
+    rec = report.robustness.recovery_table(study)
     assert rec.iloc[0, 1] == "not back (3 of 3 seeds)" and rec.iloc[1, 1] == "not back (2 of 3 seeds)"
     assert rec.iloc[0, 3].startswith("21.0 (")
 
@@ -186,7 +192,7 @@ def test_the_robustness_tables_give_mean_and_interval_per_plant_and_controller()
 def test_the_robustness_findings_quote_the_worst_cases():
     study = _study()
     metrics = lambda v: {"metrics": {"oracle": {"rmse": v}, "dpid": {"rmse": [0.46, 0.47]}}}  # noqa: E731
-    f = report.robustness_findings(study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])},
+    f = report.robustness.robustness_findings(study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])},
                                    models=("oracle",))
     assert f["rb-paper-mismatch-min"] == "0.23" and f["rb-free-max"] == "0.0160"
     assert f["rb-free-seed-max"] == "0.0170"  # the worst single run of an NMPC, not the mean
@@ -195,25 +201,37 @@ def test_the_robustness_findings_quote_the_worst_cases():
     assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and f["rb-dpid-mismatch-max"] == "0.15"
 
 
-def test_the_effort_term_alone_leaves_a_tiny_offset():
-    from quadtank import nmpc
-
-    small = report.effort_offset()
-    assert 0 < small < 1e-4
-    assert report.effort_offset(nmpc.NMPCConfig(r=1.0)) == pytest.approx(100 * small, rel=1e-9)
-
-
 def test_the_robustness_tests_compare_the_formulations_per_plant():
     study = _study()
     # three seeds: Mann-Whitney cannot reject at 1 % (its smallest two-sided p is 0.1), so nothing is "lower"
-    assert not any(t["a_lower"] for t in report.robustness_tests(study).values())
+    assert not any(t["a_lower"] for t in robustness.compare_formulations(study).values())
     for per in study["runs"].values():  # ten seeds: the same means, spread a little
         for cell_ in (c for case in per.values() for c in case.values()):
             cell_["offset"] = [cell_["offset"][i % 3] * (1 + 0.01 * i) for i in range(10)]
-    tests = report.robustness_tests(study)
+    tests = robustness.compare_formulations(study)
     assert set(tests) == {(c, n) for c in ("nominal", "pumps-", "disturbance") for n in ("oracle", "dpid")}
     assert tests["pumps-", "oracle"]["a_lower"] and not tests["nominal", "oracle"]["a_lower"]
-    table = report.robustness_tests_table(study, tests)
+    table = report.robustness.robustness_tests_table(study, tests)
     assert table.iloc[1, 1].endswith("(lower)") and table.iloc[2, 0] == "pump 1 gain step"
-    f = report.robustness_tests_findings(study, tests)
+    f = report.robustness.robustness_tests_findings(study, tests)
     assert f["rb-tests-changed"] == "4 of 4" and f["rb-tests-changed-all"] == "yes"
+
+
+def test_the_plant_findings_format_the_analysis_of_both_settings():
+    from quadtank import plant
+
+    analyses = {"min": plant.analyse(plant.MINIMUM_PHASE, plant.P_MINUS.v),
+                "nmp": plant.analyse(plant.NON_MINIMUM_PHASE, plant.P_PLUS.v)}
+    v = plant.voltages_for_levels(12.0, 14.0)
+    f = report.plant.plant_findings(analyses, v, plant.steady_state(v)[:2])
+    assert f["min-mp"] == "yes" and f["nmp-mp"] == "no" and f["mp-consistent"] == "yes"
+    assert f["nmp-rhp-zero"] > 0 and f["zeros-closed-form-err"] < 1e-8 and f["v-12-14-err"] < 1e-8
+    assert f["hs-min"] == "(" + ", ".join(f"{x:.2f}" for x in analyses["min"].h) + ")"
+    assert report.plant.plant_findings(analyses, v, [12.0, 14.5])["v-12-14-err"] == pytest.approx(0.5)
+
+
+def test_the_filter_errors_are_formatted_per_tank():
+    errors = {"random_walk": np.array([0.08, 0.07, 0.05, 0.04]), "rts": np.array([0.02, 0.02, 0.01, 0.01])}
+    f = report.identification.estimate_errors(errors, 0.05, 4, 25)
+    assert f["period"] == pytest.approx(0.2) and f["horizon-s"] == pytest.approx(5.0)
+    assert f["kf-rts"] == "0.020, 0.020, 0.010, 0.010" and f["kf-random_walk-h1"] == pytest.approx(0.08)

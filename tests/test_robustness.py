@@ -115,13 +115,29 @@ def test_the_nonminimum_phase_study_runs_both_formulations_and_resumes(tmp_path)
     assert sum(free["oracle"]["failures"]) == 0
     again = robustness.nonminimum_study(fitted, ("oracle", "dpid"), seeds=range(2), loop=loop, n_jobs=1, progress=False)
     assert (again["ran"], again["reused"]) == (0, 8)
-    table = report.nonminimum_table(study)
+    table = report.nonminimum.nonminimum_table(study)
     assert list(table["Formulation"]) == [f.label for f in robustness.NONMINIMUM_FORMULATIONS]
     horizons = robustness.horizon_study(fitted, "oracle", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop,
                                         progress=False)
     assert horizons["steady"]["offset"] == pytest.approx(np.asarray(free["oracle"]["offset"])[0])
-    assert list(report.horizon_table(horizons)["NMPC"]) == ["steady"]
+    assert list(report.nonminimum.horizon_table(horizons)["NMPC"]) == ["steady"]
     with pytest.raises(ValueError, match="controller"):
         robustness.horizon_study(fitted, "pinn", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop)
     with pytest.raises(ValueError, match="loop"):
         robustness.nonminimum_study(fitted, ("oracle",), loop=robustness.nonminimum_loop(300.0))
+
+
+def test_compare_formulations_tests_each_plant_and_controller():
+    rng = np.random.default_rng(0)
+    cell = lambda mean: {"offset": list(mean * (1 + 0.01 * rng.standard_normal(10)))}  # noqa: E731
+    runs = {"paper": {"nominal": {"oracle": cell(0.013)}, "pumps-": {"oracle": cell(0.23)}},
+            "offset_free": {"nominal": {"oracle": cell(0.013)}, "pumps-": {"oracle": cell(0.016)}}}
+    study = {"cases": {"nominal": "nominal plant", "pumps-": "pump gains -10%"}, "runs": runs, "controllers": ("oracle",)}
+    tests = robustness.compare_formulations(study)
+    assert set(tests) == {("nominal", "oracle"), ("pumps-", "oracle")}  # no disturbance run: none compared
+    assert tests["pumps-", "oracle"]["a_lower"] and not tests["nominal", "oracle"]["a_lower"]
+    assert tests["pumps-", "oracle"]["ratio"] == pytest.approx(0.016 / 0.23, rel=0.02)
+    flipped = robustness.compare_formulations(study, ["pumps-"], first="paper", second="offset_free")
+    assert set(flipped) == {("pumps-", "oracle")} and not flipped["pumps-", "oracle"]["a_lower"]
+    with pytest.raises(ValueError, match="cases"):
+        robustness.compare_formulations(study, ["disturbance"])

@@ -5,7 +5,7 @@ import time
 import optuna
 import pytest
 
-from quadtank import identification, pinn, tuning
+from quadtank import identification, pinn, simulator, tuning
 
 TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iterations=5, learning_rate=1e-2)
 
@@ -219,3 +219,18 @@ def test_a_study_whose_every_trial_diverged_gives_the_default_settings_and_says_
                                                                  "alpha": optuna.distributions.FloatDistribution(1e-9, 1e-3)}))
     assert tuning.koopman_config(study) == identification.DEFAULT_KOOPMAN
     assert "every one of the study's 3 trials diverged" in capsys.readouterr().err
+
+
+def test_objective_and_dpid_sweep_prefer_the_tighter_loop():
+    sweep = tuning.tune_dpid(tau_c=(1.0, 20.0), seeds=(1000,), config=simulator.LoopConfig(duration=400.0))
+    assert sweep["best"] == 1.0
+    assert sweep["objective"][0] < sweep["objective"][1] and sweep["rmse"][0] < sweep["rmse"][1]
+
+
+def test_summary_counts_the_penalised_trials():
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for value in (3.0, tuning.PENALTY, 1.5, 2.0 * tuning.PENALTY):
+        study.add_trial(optuna.trial.create_trial(params={}, distributions={}, value=value))
+    assert tuning.summary(study) == {"first": 3.0, "best": 1.5, "n": 4, "unstable": 2}
+    with pytest.raises(ValueError, match="study"):
+        tuning.summary(optuna.create_study())

@@ -1,0 +1,176 @@
+"""The shared glue of the chapters: :class:`Findings` and the cell formats every chapter uses.
+
+:class:`Findings` glues what a chapter shows (numbers and phrases for the
+prose, whole tables, figures) and writes everything it glued to
+``$QUADTANK_FINDINGS/<chapter>.json`` when that variable is set (the book
+build sets it), for the regression tests of ``tests/test_book.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import stats
+from .._checks import atomic_write
+
+__all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "mean_ci"]
+
+#: Folder the chapters' findings are written to (unset: nothing is written).
+FINDINGS_ENV = "QUADTANK_FINDINGS"
+
+
+def _plain(value):
+    """A JSON-ready copy: numpy scalars become Python numbers; non-finite floats stay as strings."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else str(float(value))
+    return value
+
+
+class Findings:
+    """What one chapter glues: findings, tables and figures, recorded for the regression tests.
+
+    Parameters
+    ----------
+    chapter : str
+        Name of the chapter's file (``"identification"``); the JSON record is
+        ``$QUADTANK_FINDINGS/<chapter>.json``.
+    """
+
+    def __init__(self, chapter: str):
+        if not chapter or os.sep in chapter:
+            raise ValueError(f"chapter must be a plain name, got {chapter!r}")
+        self.chapter = chapter
+        self.values = {}
+
+    def _glue(self, key, value):
+        from myst_nb import glue
+
+        glue(key, value, display=False)
+
+    def _write(self):
+        folder = os.environ.get(FINDINGS_ENV)
+        if folder:
+            with atomic_write(Path(folder) / f"{self.chapter}.json", "w") as fh:
+                json.dump(_plain(self.values), fh, indent=1, sort_keys=True)
+
+    def add(self, values: dict) -> dict:
+        """Glue every ``key: value`` (for ``{glue:text}`` in the prose) and record them.
+
+        Parameters
+        ----------
+        values : dict
+            Findings by glue key.
+
+        Returns
+        -------
+        dict
+            ``values``, for use in later cells.
+        """
+        for key, value in values.items():
+            self._glue(key, value)
+            self.values[key] = value
+        self._write()
+        return values
+
+    def table(self, key: str, frame: pd.DataFrame) -> pd.DataFrame:
+        """Glue a whole table as MyST markdown (use ``{glue:md}`` with ``:format: myst``) and record its cells.
+
+        Parameters
+        ----------
+        key : str
+            Glue key.
+        frame : pandas.DataFrame
+            The table, cells already formatted.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``frame``.
+        """
+        from IPython.display import Markdown
+
+        self._glue(key, Markdown(frame.to_markdown(index=False, disable_numparse=True)))
+        self.values[f"table:{key}"] = {"columns": list(frame.columns), "rows": frame.astype(str).values.tolist()}
+        self._write()
+        return frame
+
+    def figure(self, key: str, fig) -> None:
+        """Glue a matplotlib figure and close it (so it is shown only where the chapter places it).
+
+        Parameters
+        ----------
+        key : str
+            Glue key.
+        fig : matplotlib.figure.Figure
+            The figure.
+        """
+        import matplotlib.pyplot as plt
+
+        self._glue(key, fig)
+        plt.close(fig)
+
+
+def cell(x: float, digits: int) -> str:
+    """A table cell: the number with ``digits`` decimals, or ``"diverged"``.
+
+    Parameters
+    ----------
+    x : float
+        The value.
+    digits : int
+        Decimals.
+
+    Returns
+    -------
+    str
+        The cell.
+    """
+    return "diverged" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def tank_list(tanks) -> str:
+    """``"h1, h2"``, or ``"no tank"`` for an empty list.
+
+    Parameters
+    ----------
+    tanks : sequence of str
+        Tank names.
+
+    Returns
+    -------
+    str
+        The phrase.
+    """
+    return ", ".join(tanks) or "no tank"
+
+
+def mean_ci(values, digits: int) -> str:
+    """A table cell: the mean over seeds and its 99 % confidence interval, or the value of a single seed.
+
+    Parameters
+    ----------
+    values : sequence of float
+        One value per seed.
+    digits : int
+        Decimals.
+
+    Returns
+    -------
+    str
+        ``"mean (low, high)"``, or ``"mean"`` when no interval can be given.
+    """
+    s = stats.summary(values) if len(values) > 1 else {"mean": float(values[0]), "ci": (float("nan"),) * 2}
+    if not np.isfinite(s["ci"][0]):
+        return f"{s['mean']:.{digits}f}"
+    return f"{s['mean']:.{digits}f} ({s['ci'][0]:.{digits}f}, {s['ci'][1]:.{digits}f})"

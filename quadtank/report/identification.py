@@ -1,0 +1,393 @@
+"""The identification chapter's tables and findings: Table III, errors against depth, the studies, the PINNs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .. import evaluation, identification, koopman, pipeline, tuning
+from ..names import short_label
+from .glue import cell, tank_list
+
+__all__ = ["estimate_errors", "dictionary_facts", "spectra_findings",
+           "table_iii", "table_iii_findings", "depth_table", "depth_findings", "study_findings", "default_findings",
+           "default_table", "collocation_findings", "collocation_table", "identification_checks"]
+
+
+def estimate_errors(errors: dict, dt: float, stride: int, horizon: int) -> dict:
+    """The filters' errors against the true levels and the sampling facts the chapter quotes.
+
+    Parameters
+    ----------
+    errors : dict
+        Per-tank RMSE of each filter's estimates [cm] (:func:`quadtank.metrics.rmse`), by filter name.
+    dt : float
+        Sampling period of the record [s].
+    stride : int
+        Data samples per model step.
+    horizon : int
+        NMPC horizon [steps].
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    out = {"period": dt * stride, "horizon-s": dt * stride * horizon}
+    for name, err in errors.items():
+        out[f"kf-{name}"] = ", ".join(f"{e:.3f}" for e in err)
+        out[f"kf-{name}-h1"] = float(err[0])
+    return out
+
+
+def dictionary_facts(dictionary: koopman.Dictionary, h_train) -> dict:
+    """Size and numerical rank of the lifted training data.
+
+    Parameters
+    ----------
+    dictionary : Dictionary
+        The lifting.
+    h_train : array_like, shape (n, 4)
+        Training levels [cm].
+
+    Returns
+    -------
+    dict
+        Findings ``n-obs`` and ``z-rank``.
+    """
+    rank = koopman.lifted_rank(dictionary, h_train)
+    return {"n-obs": dictionary.size, "z-rank": rank}
+
+
+def spectra_findings(runs: dict, spectra: dict) -> dict:
+    """Spectral radii, fit and training times of every identification run.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{key: (Identified, results)}``.
+    spectra : dict
+        :func:`quadtank.identification.spectra` of each run's bilinear model, by the same keys.
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    out = {}
+    for key, (ident, _) in runs.items():
+        bk = ident.models["bilinear_koopman"]
+        sp = spectra[key]
+        out[f"rho-{key}"] = sp["spectral_radius"]
+        out[f"worst-{key}"] = sp["worst_spectral_radius"]
+        out[f"worst-u-{key}"] = "({:.2f}, {:.2f})".format(*sp["worst_input"])
+        out[f"fit-s-{key}"] = ident.timings["bilinear_koopman"]
+        if "pinn" in ident.models:
+            h = ident.models["pinn"].history  # training time as measured when it was trained (it may be cached)
+            out[f"pinn-s-{key}"] = h.adam_seconds + h.lbfgs_seconds
+        out[f"zero-eigs-{key}"] = int(np.sum(np.abs(np.linalg.eigvals(bk.A)) < 1e-6))
+    net = runs["ekf"][0].models["pinn"]
+    out["pinn-params"] = net.n_parameters
+    out["pinn-adam-ms"] = 1e3 * net.history.adam_seconds / max(1, len(net.history.adam["total"]))
+    out["pinn-lbfgs-iters"] = net.history.lbfgs_iterations
+    return out
+
+
+_ROW = {"bilinear_koopman": "Bilinear Koopman (Table II)", "bilinear_tuned": "Bilinear Koopman (tuned)",
+        "bilinear_default": "Bilinear Koopman (default)"}
+#: Rows of the paper's Table III a row of ours is compared with, where the names differ.
+_PAPER_ROW = {"bilinear_default": "bilinear_koopman"}
+
+
+def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
+    """Table III: RMSE [cm] and VAF [%] per model and tank, one pair of columns per fitting.
+
+    Parameters
+    ----------
+    columns : dict
+        ``{column label: {model: {tank: scores}}}`` (see :func:`quadtank.identification.combine`);
+        a model missing from a column shows "–" there.
+    paper : bool
+        Add the paper's values.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    names = list(dict.fromkeys(name for table in columns.values() for name in table))
+    rows = []
+    for name in names:
+        for i, tank in enumerate(evaluation.TANKS):
+            row = {"Model": (_ROW.get(name) or short_label(name)) if i == 0 else "", "Tank": f"$h_{i + 1}$"}
+            for label, table in columns.items():
+                s = table[name][tank] if name in table else None  # a model not fitted for this column
+                row[f"RMSE, {label}"] = cell(s["rmse"], 4) if s else "–"
+                row[f"VAF, {label}"] = cell(s["vaf"], 2) if s else "–"
+            if paper:
+                ref = pipeline.PAPER_TABLE_III.get(_PAPER_ROW.get(name, name))
+                row["paper RMSE"] = f"{ref['rmse'][i]:.4f}" if ref else "–"
+                row["paper VAF"] = f"{ref['vaf'][i]:.2f}" if ref else "–"
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rts: dict, holdout_rw: dict,
+                       holdout_ekf: dict, tuned_hrw: dict, tuned_hekf: dict, configs: dict) -> dict:
+    """The statements of the chapter's Table III paragraphs.
+
+    Parameters
+    ----------
+    paper_rw, paper_rts : dict
+        Paper-protocol results on the random-walk filter and on the smoother.
+    tuned_rw, tuned_rts : dict
+        The tuned bilinear model's, under the paper protocol.
+    holdout_rw, holdout_ekf : dict
+        Hold-out results on the random-walk filter and on the EKF.
+    tuned_hrw, tuned_hekf : dict
+        The tuned bilinear model's, hold-out.
+    configs : dict
+        Tuned :class:`~quadtank.identification.KoopmanConfig` by filter name.
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    out = {}
+    for key, name in (("rw", "random_walk"), ("rts", "rts"), ("ekf", "ekf")):
+        c = configs[name]
+        out[f"tuned-{key}"] = f"M = {c.m}, σ = {c.sigma:.1f}, α = {c.alpha:.1e}"
+    out.update({
+        "p3-bk-min-vaf": cell(evaluation.worst_vaf(paper_rw, "bilinear_koopman"), 2),
+        "p3-pinn-min-vaf": cell(evaluation.worst_vaf(paper_rw, "pinn"), 2),
+        "p3-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_rw, "bilinear_tuned"), 2),
+        "h3-ekf-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_hekf, "bilinear_tuned"), 2),
+        "h3-rw-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_hrw, "bilinear_tuned"), 2),
+        "p3-rts-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_rts, "bilinear_tuned"), 2),
+        "h3-ekf-pinn-min-vaf": cell(evaluation.worst_vaf(holdout_ekf, "pinn"), 2),
+        "pinn-beats": ("below" if pipeline.tanks_at_or_below_paper(paper_rw, "pinn", "pinn") == list(evaluation.TANKS)
+                       else "not below"),
+        "bk-beats": tank_list(pipeline.tanks_at_or_below_paper(paper_rw, "bilinear_koopman")),
+        "tuned-beats": tank_list(pipeline.tanks_at_or_below_paper(tuned_rw, "bilinear_tuned")),
+        "rts-tuned-beats": tank_list(pipeline.tanks_at_or_below_paper(tuned_rts, "bilinear_tuned")),
+        "rts-bk-beats": tank_list(pipeline.tanks_at_or_below_paper(paper_rts, "bilinear_koopman")),
+    })
+    return out
+
+
+def depth_table(columns: dict) -> pd.DataFrame:
+    """Mean RMSE over the tanks [cm] at three depths, one group of columns per fitting.
+
+    Parameters
+    ----------
+    columns : dict
+        ``{label: {depth: {model: {tank: scores}}}}`` with depths
+        ``"one_step"``, ``"horizon"``, ``"free_run"``; a model missing from
+        a column shows "–" there.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    heads = {"one_step": "1 step", "horizon": "horizon", "free_run": "free run"}
+    names = list(dict.fromkeys(name for depths in columns.values() for name in depths["one_step"]))
+    rows = []
+    for name in names:
+        row = {"Model": _ROW.get(name) or ("Oracle (true plant)" if name == "oracle" else short_label(name))}
+        for label, depths in columns.items():
+            for d, head in heads.items():
+                tanks = depths[d].get(name)  # "–": not fitted for this column
+                row[f"{head}, {label}"] = cell(float(np.mean([s["rmse"] for s in tanks.values()])), 3) if tanks else "–"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def depth_findings(columns: dict) -> dict:
+    """The cells of :func:`depth_table` the prose quotes, as ``dep-<key>-<depth>-<model>``.
+
+    Parameters
+    ----------
+    columns : dict
+        ``{key: {depth: {model: {tank: scores}}}}``.
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    return {f"dep-{key}-{d}-{name}": cell(float(np.mean([s["rmse"] for s in tanks.values()])), 3)
+            for key, depths in columns.items() for d, table in depths.items() for name, tanks in table.items()}
+
+
+def study_findings(studies: dict) -> dict:
+    """First and best objective, and trial count, of every study; the PINN study's best settings.
+
+    Parameters
+    ----------
+    studies : dict
+        Optuna studies by name (one named ``"pinn"``).
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    out = {}
+    for name, study in studies.items():
+        s = tuning.summary(study)
+        out.update({f"study-{name}-first": s["first"], f"study-{name}-best": s["best"], f"study-{name}-n": s["n"]})
+    out["study-pinn-params"] = ", ".join(f"{k} = {v:.3g}" for k, v in studies["pinn"].best_params.items())
+    return out
+
+
+def default_findings(study, runs: dict) -> dict:
+    """The statements of the default-identification section.
+
+    Parameters
+    ----------
+    study : optuna.Study
+        The Koopman study over dictionaries (``space="dictionary"``) on the
+        paper's record.
+    runs : dict
+        ``{key: (Identified, evaluate's result)}`` fitted with
+        :meth:`quadtank.identification.Setup.defaults`; a key ``"paper"``
+        is the paper protocol.
+
+    Returns
+    -------
+    dict
+        Findings: the study's pick and whether it is the default
+        (``default-matches``), its trial counts, and per run the worst VAF
+        of the bilinear model (``def-KEY-min-vaf``), its worst spectral
+        radius (``def-KEY-worst``) and the stability action
+        (``def-KEY-action``), and the linear model's spectral radius
+        (``def-KEY-linear-rho``); for ``"paper"`` also the tanks at or below
+        the paper's RMSE (``def-paper-beats``) and, with a PINN, the same and
+        its worst VAF (``def-paper-pinn-beats``, ``def-paper-pinn-min-vaf``).
+    """
+    pick, s = tuning.koopman_config(study), tuning.summary(study)
+    default = identification.DEFAULT_KOOPMAN
+    out = {"default-koopman": default.describe(), "default-study-pick": pick.describe(),
+           "default-matches": "yes" if (pick.families, pick.m) == (default.families, default.m) else "no",
+           "default-study-n": s["n"], "default-study-best": s["best"], "default-study-unstable": s["unstable"],
+           "default-table2-worst": float(study.trials[0].user_attrs["worst_spectral_radius"])}
+    for key, (ident, res) in runs.items():
+        out[f"def-{key}-min-vaf"] = cell(evaluation.worst_vaf(res, "bilinear_koopman"), 2)
+        out[f"def-{key}-worst"] = float(ident.stability["worst_spectral_radius"])
+        out[f"def-{key}-action"] = ident.stability["action"]
+        out[f"def-{key}-n-obs"] = int(ident.models["bilinear_koopman"].n_state)
+        out[f"def-{key}-linear-rho"] = koopman.spectral_radius(ident.models["linear_koopman"].A)
+    if "paper" in runs:
+        res = runs["paper"][1]
+        out["def-paper-beats"] = tank_list(pipeline.tanks_at_or_below_paper(res, "bilinear_koopman"))
+        if "pinn" in res["headline"]:
+            out["def-paper-pinn-beats"] = tank_list(pipeline.tanks_at_or_below_paper(res, "pinn", "pinn"))
+            out["def-paper-pinn-min-vaf"] = cell(evaluation.worst_vaf(res, "pinn"), 2)
+    return out
+
+
+def default_table(runs: dict, labels: dict) -> pd.DataFrame:
+    """Table III's bilinear row for the default identification, one pair of columns per run, beside the paper's.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{key: (Identified, evaluate's result)}`` as for :func:`default_findings`.
+    labels : dict
+        Column label by key, in the order of the columns.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    return table_iii({label: {"bilinear_default": runs[key][1]["headline"]["bilinear_koopman"]}
+                      for key, label in labels.items()}, paper=True)
+
+
+def collocation_findings(runs: dict, splits: dict) -> dict:
+    """Hold-out free-run errors of PINNs inside and beyond the range of levels they were trained on.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{key: (Identified, evaluate's result, ...)}``, hold-out protocol, each with a ``"pinn"``.
+    splits : dict
+        :func:`quadtank.identification.beyond_training` of each run's PINN, by the same keys.
+
+    Returns
+    -------
+    dict
+        Per key: ``col-KEY-min-vaf`` (worst tank), ``col-KEY-in`` and
+        ``col-KEY-beyond`` (RMSE [cm] within, or above, the training range;
+        "–" when no level is above), ``col-KEY-beyond-share`` (their share
+        [%]), ``col-KEY-top`` (the largest level in training and in the
+        scored window, worst tank) and ``col-KEY-train-s`` (training time [s]).
+    """
+    out = {}
+    for key, run in runs.items():
+        ident, res, split = run[0], run[1], splits[key]
+        out[f"col-{key}-min-vaf"] = cell(evaluation.worst_vaf(res, "pinn"), 2)
+        out[f"col-{key}-in"] = split["in"]
+        out[f"col-{key}-beyond"] = split["beyond"] if split["share"] > 0 else "–"  # nothing beyond
+        out[f"col-{key}-beyond-share"] = split["share"]
+        out[f"col-{key}-top"] = (f"{split['top']:.2f} cm in training against {split['reached']:.2f} cm "
+                                 f"on h{split['tank'] + 1}")
+        h = ident.models["pinn"].history
+        out[f"col-{key}-train-s"] = h.adam_seconds + h.lbfgs_seconds
+    return out
+
+
+def collocation_table(findings: dict, labels: dict) -> pd.DataFrame:
+    """The PINNs of :func:`collocation_findings`, one row each.
+
+    Parameters
+    ----------
+    findings : dict
+        :func:`collocation_findings`'s result.
+    labels : dict
+        ``{key: (PINN label, estimates label)}`` in row order.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells.
+    """
+    rows = []
+    for key, (net, est) in labels.items():
+        f = lambda name, key=key: findings[f"col-{key}-{name}"]  # noqa: E731
+        rows.append({"PINN": net, "Estimates": est, "worst VAF [%]": f("min-vaf"),
+                     "RMSE in range [cm]": cell(f("in"), 3),
+                     "RMSE beyond [cm]": f("beyond") if isinstance(f("beyond"), str) else cell(f("beyond"), 3),
+                     "beyond [%]": cell(f("beyond-share"), 1), "training [s]": cell(f("train-s"), 0)})
+    return pd.DataFrame(rows)
+
+
+def identification_checks(errors: dict, runs: dict, ekf_tuned: dict) -> dict:
+    """Figures the chapter's summary rests on that no table shows.
+
+    Parameters
+    ----------
+    errors : dict
+        Per-tank RMSE of each filter's estimates [cm], by filter name.
+    runs : dict
+        ``{key: (Identified, results)}``.
+    ekf_tuned : dict
+        The tuned bilinear model's hold-out result on EKF data.
+
+    Returns
+    -------
+    dict
+        Findings: the largest oracle free-run RMSE over every run, the
+        smoother's error as a fraction of the filter's (worst tank), and the
+        free-run mean RMSE of the tuned bilinear model and of the two baselines.
+    """
+    oracle = max(max(s["rmse"] for s in res["depths"]["free_run"]["oracle"].values()) for _, res in runs.values())
+    ratio = np.asarray(errors["rts"]) / np.asarray(errors["random_walk"])
+    free = {n: float(np.mean([s["rmse"] for s in t.values()]))
+            for n, t in runs["ekf"][1]["depths"]["free_run"].items()}
+    tuned = float(np.mean([s["rmse"] for s in ekf_tuned["depths"]["free_run"]["bilinear_tuned"].values()]))
+    return {"oracle-free-max": float(oracle), "rts-over-rw-max": float(np.max(ratio)),
+            "tuned-free-ekf": tuned, "baseline-free-ekf-min": min(free["linear_koopman"], free["linearization"])}
