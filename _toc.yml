@@ -10,7 +10,11 @@ chapters:
   - file: book/nonminimum
   - file: book/assignments/index
     sections:
+      - file: book/assignments/edmd
       - file: book/assignments/dictionary
       - file: book/assignments/nmpc_tuning
+      - file: book/assignments/significance
+      - file: book/assignments/offset_free
+  - file: book/teaching
   - file: book/execution
   - file: book/bibliography

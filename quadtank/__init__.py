@@ -7,7 +7,7 @@ that no chain of imports is more than ten modules tall)::
 
     report and CLI    plotting  report  __main__
                           |        |       |
-    experiments       identification  tuning  pipeline  batch  robustness  examples  grading
+    experiments       identification  tuning  pipeline  batch  robustness  examples  grading  assignments
                           |
     controllers       pid  controllers (registry, adapters, make_controller)
                           |
@@ -52,7 +52,8 @@ that no chain of imports is more than ten modules tall)::
   :mod:`quadtank.robustness` (plants that are not the model, offset-free
   control), :mod:`quadtank.examples`
   (the theory chapter's small systems), :mod:`quadtank.grading` (the
-  assignments' checks);
+  assignments' checks), :mod:`quadtank.assignments` (release with
+  per-student variants, grading out of process);
 - report and CLI: :mod:`quadtank.plotting` (figures), :mod:`quadtank.report`
   (formats what each chapter quotes: its tables and findings; it computes
   nothing), ``python -m quadtank``.

@@ -14,6 +14,9 @@ batch
     Run (or resume) a multi-seed batch and print Table V (Section V-I).
 cache
     Say what the cache folder holds (``info``), or remove it (``clear``).
+assignments
+    List the graded assignments, release student notebooks (per-student
+    variants with a roster), or grade a class's submissions into a CSV.
 """
 
 from __future__ import annotations
@@ -63,6 +66,56 @@ def _cache(args) -> int:
         print(f"cache folder {info['folder']} (QUADTANK_CACHE); entries are keyed by their data, settings and code")
         for kind, n in info["kinds"].items():
             print(f"  {kind:9s} {n['files']:6d} files {n['bytes'] / 1e6:10.1f} MB")
+    return 0
+
+
+def _assignments(args) -> int:
+    from . import assignments
+
+    if args.action == "list":
+        rows = [{"name": a.name, "title": a.title, "part": a.part, "points": a.points,
+                 "answers": [x.name for x in a.answers]} for a in assignments.ASSIGNMENTS.values()]
+        if args.json:
+            print(json.dumps(rows))
+        else:
+            for r in rows:
+                print(f"{r['name']:14s} {r['part']:15s} {r['points']:g} points  {r['title']}")
+        return 0
+    if args.name is None:
+        raise ValueError(f"NAME: {args.action} needs an assignment, one of {tuple(assignments.ASSIGNMENTS)}")
+    if args.action == "release":
+        if args.out is None:
+            raise ValueError("--out: the folder to write the student notebooks to")
+        if args.submissions:
+            raise ValueError("SUBMISSION: only grade takes submissions")
+        if args.students is not None and not args.secret:
+            raise ValueError("--secret: a roster's variants need the course secret")
+        paths = assignments.release(args.name, args.out, args.students, args.secret)
+        if args.json:
+            print(json.dumps({"assignment": args.name, "notebooks": [str(p) for p in paths]}))
+        else:
+            print(f"released {len(paths)} notebook(s) of {args.name} to {args.out}")
+        return 0
+    if args.out is None:
+        raise ValueError("--out: the grade sheet (CSV) to write")
+    if not args.submissions:
+        raise ValueError("SUBMISSION: give the notebooks to grade")
+    writable_path(args.out, "--out")
+    if args.gradescope is not None:
+        writable_path(args.gradescope, "--gradescope")
+    try:
+        rows = assignments.grade(args.name, args.submissions, args.out, timeout=args.timeout, jobs=args.jobs,
+                                 feedback=args.feedback, memory_mb=args.memory, students=args.students,
+                                 secret=args.secret, gradescope=args.gradescope, progress=not args.json)
+    except RuntimeError as exc:  # the package changed under the grader: no sheet is written
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    keys = ("submission", "student", "assignment", "score", "max_score", "status", "feedback")
+    if args.json:
+        print(json.dumps([{k: r[k] for k in keys} for r in rows]))
+    else:
+        for r in rows:
+            print(f"{r['score']:4g}/{r['max_score']:g}  {r['status']:15s} {r['submission']}")
     return 0
 
 
@@ -551,6 +604,21 @@ def main(argv=None) -> int:
                    help="with clear: only these kinds (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cache)
+
+    p = sub.add_parser("assignments", help="list the assignments, release student notebooks, grade submissions")
+    p.add_argument("action", choices=("list", "release", "grade"))
+    p.add_argument("name", nargs="?", default=None, help="the assignment (see list)")
+    p.add_argument("submissions", nargs="*", help="with grade: the submitted notebooks")
+    p.add_argument("--out", default=None, help="release: the folder; grade: the grade sheet (CSV)")
+    p.add_argument("--students", default=None, help="a roster CSV (a 'student' column): one variant per student")
+    p.add_argument("--secret", default=None, help="the course secret the variants are drawn from")
+    p.add_argument("--timeout", type=float, default=900.0, help="grade: seconds one submission may run (900)")
+    p.add_argument("--memory", type=int, default=8192, help="grade: MiB of memory one submission may use (8192)")
+    p.add_argument("--jobs", type=int, default=1, help="grade: submissions run at once (1)")
+    p.add_argument("--feedback", default=None, help="grade: a folder for each submission's feedback (markdown)")
+    p.add_argument("--gradescope", default=None, help="grade: a Gradescope results.json (one submission)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (progress on stderr)")
+    p.set_defaults(func=_assignments)
     args = parser.parse_args(argv)
     previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
     try:

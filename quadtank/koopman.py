@@ -57,6 +57,8 @@ from .models import Model, check_state
 
 __all__ = [
     "lifted_rank",
+    "FAMILY_NAMES",
+    "dictionary_from",
     "Certificate",
     "certify",
     "Observable",
@@ -1082,3 +1084,51 @@ def lifted_rank(dictionary: Dictionary, h) -> int:
     """
     Z = dictionary.numpy(h)
     return int(np.linalg.matrix_rank(Z / np.sqrt((Z ** 2).mean(0)), tol=1e-9 * len(Z)))
+
+
+#: The elementwise families of Section IV-A by name (those of :data:`PAPER_FAMILIES`).
+FAMILY_NAMES = tuple(f.name for f in PAPER_FAMILIES)
+
+
+def dictionary_from(families, rbf: int, sigma: float, h_train, seed: int = 0) -> Dictionary:
+    """A dictionary from plain data: family names of :data:`FAMILY_NAMES` and a number of RBF centres.
+
+    Parameters
+    ----------
+    families : sequence of str
+        Elementwise families, each at most once, in the order given.
+    rbf : int
+        Gaussian RBF centres (k-means of ``h_train``; 0 for none).
+    sigma : float
+        Their width [cm^2] (the RBF's sigma).
+    h_train : array_like, shape (n, 4)
+        Training levels [cm] (the centres are taken from them).
+    seed : int
+        Seed of the k-means start.
+
+    Returns
+    -------
+    Dictionary
+        The dictionary.
+
+    Examples
+    --------
+    >>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
+    >>> dictionary_from(["h", "sqrt_abs"], 0, 20.0, h).size
+    8
+    """
+    if isinstance(families, str) or not all(isinstance(f, str) for f in families):
+        raise ValueError(f"families must be a list of names of {FAMILY_NAMES}, got {families!r}")
+    unknown = [f for f in families if f not in FAMILY_NAMES]
+    if unknown:
+        raise ValueError(f"families: {unknown[0]!r} is not one of {FAMILY_NAMES}")
+    if len(set(families)) != len(families):
+        raise ValueError("families: a family is listed twice")
+    rbf = non_negative_int(rbf, "rbf")
+    if not families and not rbf:
+        raise ValueError("families: a dictionary needs at least one family or one RBF centre")
+    if rbf and not (np.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"sigma must be a positive width, got {sigma!r}")
+    chosen = tuple(PAPER_FAMILIES[FAMILY_NAMES.index(f)] for f in families)
+    return Dictionary(chosen + ((RBF(kmeans_centres(h_train, rbf, seed), sigma),) if rbf else ()))
+

@@ -342,122 +342,24 @@ class NMPC:
             self._build_sqp(T, x, p, e, J, g)
 
     def _build_sqp(self, T, x, p, e, J, g):
-        """The reference: CasADi's ``sqpmethod`` with qpOASES, behind one packed argument."""
-        c = self.config
-        nlp = {"x": x, "p": p, "f": ca.sumsqr(e), "g": g}
-        opts = {
-            "qpsol": "qpoases",
-            "qpsol_options": {"printLevel": "none", "error_on_fail": False, "sparse": False},
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "print_time": False,
-            "error_on_fail": False,
-            "max_iter": 1 if c.mode == "rti" else int(c.max_iter),
-            "tol_pr": c.tol,
-            "tol_du": c.tol,
-            "min_step_size": 1e-14,
-        }
-        if c.mode == "rti":
-            opts["max_iter_ls"] = 0  # the full step, as real-time iterations take it
-        f = ca.sumsqr(e)
-        fopts = jit_options(self.model.name) if c.jit else {}
-        opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, 2 * ca.mtimes(J.T, e), g, ca.jacobian(g, x)],
-                                     ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], fopts)
-        if c.hessian == "gauss-newton":
-            lam_f = T.sym("lam_f")
-            lam_g = T.sym("lam_g", g.shape[0])
-            hess = 2 * lam_f * ca.mtimes(J.T, J)
-            opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"], fopts)
-        self._solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
-        nx, npar, ng = x.shape[0], p.shape[0], g.shape[0]
-        self._ng = ng
-        # One packed input and one packed output: each numpy <-> DM conversion
-        # costs about 10 us, so the solver is called through this wrapper.
-        a = ca.MX.sym("a", 4 * nx + npar + ng)
-        parts = ca.vertsplit(a, np.cumsum([0, nx, npar, nx, nx, nx, ng]).tolist())
-        r = self._solver(x0=parts[0], p=parts[1], lbx=parts[2], ubx=parts[3], lam_x0=parts[4], lam_g0=parts[5],
-                         lbg=-c.du_max * np.ones(ng), ubg=c.du_max * np.ones(ng))
-        self._packed = ca.Function("nmpc_packed", [a], [ca.vertcat(r["x"], r["f"], r["lam_x"], r["lam_g"])])
-        self._zeros_x = np.zeros(nx)
-        self._zeros_g = np.zeros(ng)
+        """The reference back-end (:func:`_sqp_backend`) and the arrays its calls reuse."""
+        self._packed = _sqp_backend(self.config, self.model.name, T, x, p, e, J, g)
+        self._ng = g.shape[0]
+        self._zeros_x = np.zeros(x.shape[0])
+        self._zeros_g = np.zeros(self._ng)
 
     def _build_fused(self, T, residual: ca.Function):
-        """The fused real-time iteration: ``[h, u_prev, r, previous plan] -> [plan, status code]``."""
+        """The fused back-end (:func:`_fused_backend`), compiled with ``jit``, called through a buffer."""
         c = self.config
-        Nc, nx = c.control_horizon, 2 * c.control_horizon
-        n_in = self._n_par + nx
-        # N_c = 1 stays in the model's own graph type; qpOASES needs an MX graph
-        S = T if Nc == 1 else ca.MX
-        a = S.sym("a", n_in)
-        h0, u_prev, previous = a[:4], a[4:6], a[self._n_par:]
-        r, dist = a[6:6 + self._n_ref], a[6 + self._n_ref:self._n_par]
-        u_prev = ca.fmin(ca.fmax(u_prev, c.u_low), c.u_high)
-        # bounds of the stacked moves (move i, input j at 2 i + j): the first slew limit folded into u_0's
-        lo = [ca.fmax(c.u_low, u_prev[j] - c.du_max) for j in range(2)] + [S(c.u_low)] * (nx - 2)
-        hi = [ca.fmin(c.u_high, u_prev[j] + c.du_max) for j in range(2)] + [S(c.u_high)] * (nx - 2)
-        # warm start: the previous plan shifted by one sample, projected move by move (as _fallback);
-        # with blocks of several samples the plan is kept as it is (its blocks start one sample later)
-        shift = 1 if c.move_block == 1 else 0
-        shifted = [previous[2 * min(i + shift, Nc - 1) + j] for i in range(Nc) for j in range(2)]
-        guess = []
-        for i in range(Nc):
-            for j in range(2):
-                if i == 0:
-                    low, high = lo[j], hi[j]
-                else:
-                    low = ca.fmax(c.u_low, guess[2 * (i - 1) + j] - c.du_max)
-                    high = ca.fmin(c.u_high, guess[2 * (i - 1) + j] + c.du_max)
-                guess.append(ca.fmin(ca.fmax(shifted[2 * i + j], low), high))
-        guess, lo, hi = ca.vertcat(*guess), ca.vertcat(*lo), ca.vertcat(*hi)
-        p = ca.vertcat(h0, u_prev, r, dist)
-        e, J = residual(guess, p)
-        Hq = 2 * ca.mtimes(J.T, J)
-        gq = 2 * ca.mtimes(J.T, e)
-        lbd, ubd = lo - guess, hi - guess
-        if Nc == 1:
-            d, qp_ok = _box_qp_2(Hq, gq, lbd, ubd), S(1)
-        else:
-            d, qp_ok = self._qpoases_step(Hq, gq, guess, lbd, ubd)
-        plan = guess + d
-        # fmin/fmax drop a NaN, so the QP data are checked themselves: a NaN never becomes a bound
-        finite = ca.logic_and(ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf), ca.mmin(ca.fabs(plan) < ca.inf))
-        inside = ca.logic_and(ca.mmin(plan >= lo - BOUND_TOL), ca.mmin(plan <= hi + BOUND_TOL))
-        code = ca.if_else(finite, ca.if_else(qp_ok, ca.if_else(inside, 0, 3), 2), 1)
-        out = ca.if_else(code == 0, ca.fmin(ca.fmax(plan, lo), hi), guess)
-        self._fused = ca.Function(f"{_c_name(self.model.name)}_rti", [a], [ca.vertcat(out, code)], ["a"], ["plan_code"])
+        self._fused = _fused_backend(c, self.model.name, T, residual, self._n_par, self._n_ref)
         if c.jit:  # compiled once per content, then loaded from the cache
             self._fused = compiled(self._fused, cache.cache_dir() / "compiled")
-        self._fused_in = np.zeros(n_in)
-        self._fused_out = np.zeros(nx + 1)
+        self._fused_in = np.zeros(self._n_par + 2 * c.control_horizon)
+        self._fused_out = np.zeros(2 * c.control_horizon + 1)
         # the buffer and its evaluator must live as long as the arrays they point to: keep all four
         self._buffer, self._evaluate = self._fused.buffer()
         self._buffer.set_arg(0, memoryview(self._fused_in))
         self._buffer.set_res(0, memoryview(self._fused_out))
-
-    def _qpoases_step(self, Hq, gq, guess, lbd, ubd):
-        """The condensed QP with the slew rows, solved by qpOASES inside the graph, and its optimality check."""
-        c, Nc = self.config, self.config.control_horizon
-        nx = 2 * Nc
-        A = np.zeros((nx - 2, nx))
-        for k in range(nx - 2):  # u_{i+1, j} - u_{i, j}
-            A[k, k], A[k, k + 2] = -1.0, 1.0
-        Ag = ca.mtimes(A, guess)
-        lba, uba = -c.du_max - Ag, c.du_max - Ag
-        # qpOASES refuses NaN data (the evaluation would fail): give it a harmless QP, the caller rejects the step
-        usable = ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf)
-        Hq, gq = ca.if_else(usable, Hq, ca.DM.eye(nx)), ca.if_else(usable, gq, ca.DM.zeros(nx))
-        qp = ca.conic("rti_qp", "qpoases", {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nx - 2, nx)},
-                      {"printLevel": "none", "error_on_fail": False, "sparse": False})
-        sol = qp(h=Hq, g=gq, a=A, lbx=lbd, ubx=ubd, lba=lba, uba=uba)
-        d = sol["x"]
-        # accepted only at a KKT point: stationarity and feasibility to a relative tolerance
-        scale = 1 + ca.mmax(ca.fabs(gq)) + ca.mmax(ca.fabs(Hq))
-        stationarity = ca.mmax(ca.fabs(ca.mtimes(Hq, d) + gq + ca.mtimes(A.T, sol["lam_a"]) + sol["lam_x"]))
-        Ad = ca.mtimes(A, d)
-        feasible = ca.logic_and(ca.mmin(Ad >= lba - BOUND_TOL), ca.mmin(Ad <= uba + BOUND_TOL))
-        return d, ca.logic_and(stationarity <= KKT_TOL * scale, feasible)
 
     def reset(self, u_prev=None):
         """Forget the previous plan (and its multipliers).
@@ -917,6 +819,122 @@ def effort_offset(config: NMPCConfig | None = None, point: plant.OperatingPoint 
     Q = np.diag(np.asarray(config.q, dtype=float)[:2])
     e = np.linalg.solve(K.T @ Q, config.r * np.asarray(point.v, dtype=float))
     return float(np.max(np.abs(e)))
+
+
+def _sqp_backend(c: NMPCConfig, name: str, T, x, p, e, J, g) -> ca.Function:
+    """The reference back-end: CasADi's ``sqpmethod`` with qpOASES, behind one packed argument.
+
+    ``x`` are the free moves, ``p`` the parameters, ``e`` the residuals (the cost is their sum of squares)
+    with Jacobian ``J``, and ``g`` the slew rows; ``name`` names the JIT-compiled derivatives.
+    """
+    nlp = {"x": x, "p": p, "f": ca.sumsqr(e), "g": g}
+    opts = {
+        "qpsol": "qpoases",
+        "qpsol_options": {"printLevel": "none", "error_on_fail": False, "sparse": False},
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "print_time": False,
+        "error_on_fail": False,
+        "max_iter": 1 if c.mode == "rti" else int(c.max_iter),
+        "tol_pr": c.tol,
+        "tol_du": c.tol,
+        "min_step_size": 1e-14,
+    }
+    if c.mode == "rti":
+        opts["max_iter_ls"] = 0  # the full step, as real-time iterations take it
+    f = ca.sumsqr(e)
+    fopts = jit_options(name) if c.jit else {}
+    opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, 2 * ca.mtimes(J.T, e), g, ca.jacobian(g, x)],
+                                 ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], fopts)
+    if c.hessian == "gauss-newton":
+        lam_f = T.sym("lam_f")
+        lam_g = T.sym("lam_g", g.shape[0])
+        hess = 2 * lam_f * ca.mtimes(J.T, J)
+        opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
+                                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"], fopts)
+    solver = ca.nlpsol("nmpc", "sqpmethod", nlp, opts)
+    nx, npar, ng = x.shape[0], p.shape[0], g.shape[0]
+    # One packed input and one packed output: each numpy <-> DM conversion
+    # costs about 10 us, so the solver is called through this wrapper.
+    a = ca.MX.sym("a", 4 * nx + npar + ng)
+    parts = ca.vertsplit(a, np.cumsum([0, nx, npar, nx, nx, nx, ng]).tolist())
+    r = solver(x0=parts[0], p=parts[1], lbx=parts[2], ubx=parts[3], lam_x0=parts[4], lam_g0=parts[5],
+                     lbg=-c.du_max * np.ones(ng), ubg=c.du_max * np.ones(ng))
+    return ca.Function("nmpc_packed", [a], [ca.vertcat(r["x"], r["f"], r["lam_x"], r["lam_g"])])
+
+
+def _fused_backend(c: NMPCConfig, name: str, T, residual: ca.Function, n_par: int, n_ref: int) -> ca.Function:
+    """The fused real-time iteration: ``[h, u_prev, r, previous plan] -> [plan, status code]``, one CasADi function.
+
+    ``residual`` maps (moves, parameters) to the residuals and their Jacobian; ``n_par`` parameters, of which
+    ``n_ref`` are the references; ``name`` names the function (and its compiled library).
+    """
+    Nc, nx = c.control_horizon, 2 * c.control_horizon
+    n_in = n_par + nx
+    # N_c = 1 stays in the model's own graph type; qpOASES needs an MX graph
+    S = T if Nc == 1 else ca.MX
+    a = S.sym("a", n_in)
+    h0, u_prev, previous = a[:4], a[4:6], a[n_par:]
+    r, dist = a[6:6 + n_ref], a[6 + n_ref:n_par]
+    u_prev = ca.fmin(ca.fmax(u_prev, c.u_low), c.u_high)
+    # bounds of the stacked moves (move i, input j at 2 i + j): the first slew limit folded into u_0's
+    lo = [ca.fmax(c.u_low, u_prev[j] - c.du_max) for j in range(2)] + [S(c.u_low)] * (nx - 2)
+    hi = [ca.fmin(c.u_high, u_prev[j] + c.du_max) for j in range(2)] + [S(c.u_high)] * (nx - 2)
+    # warm start: the previous plan shifted by one sample, projected move by move (as _fallback);
+    # with blocks of several samples the plan is kept as it is (its blocks start one sample later)
+    shift = 1 if c.move_block == 1 else 0
+    shifted = [previous[2 * min(i + shift, Nc - 1) + j] for i in range(Nc) for j in range(2)]
+    guess = []
+    for i in range(Nc):
+        for j in range(2):
+            if i == 0:
+                low, high = lo[j], hi[j]
+            else:
+                low = ca.fmax(c.u_low, guess[2 * (i - 1) + j] - c.du_max)
+                high = ca.fmin(c.u_high, guess[2 * (i - 1) + j] + c.du_max)
+            guess.append(ca.fmin(ca.fmax(shifted[2 * i + j], low), high))
+    guess, lo, hi = ca.vertcat(*guess), ca.vertcat(*lo), ca.vertcat(*hi)
+    p = ca.vertcat(h0, u_prev, r, dist)
+    e, J = residual(guess, p)
+    Hq = 2 * ca.mtimes(J.T, J)
+    gq = 2 * ca.mtimes(J.T, e)
+    lbd, ubd = lo - guess, hi - guess
+    if Nc == 1:
+        d, qp_ok = _box_qp_2(Hq, gq, lbd, ubd), S(1)
+    else:
+        d, qp_ok = _qpoases_step(c, Hq, gq, guess, lbd, ubd)
+    plan = guess + d
+    # fmin/fmax drop a NaN, so the QP data are checked themselves: a NaN never becomes a bound
+    finite = ca.logic_and(ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf), ca.mmin(ca.fabs(plan) < ca.inf))
+    inside = ca.logic_and(ca.mmin(plan >= lo - BOUND_TOL), ca.mmin(plan <= hi + BOUND_TOL))
+    code = ca.if_else(finite, ca.if_else(qp_ok, ca.if_else(inside, 0, 3), 2), 1)
+    out = ca.if_else(code == 0, ca.fmin(ca.fmax(plan, lo), hi), guess)
+    return ca.Function(f"{_c_name(name)}_rti", [a], [ca.vertcat(out, code)], ["a"], ["plan_code"])
+
+
+def _qpoases_step(c: NMPCConfig, Hq, gq, guess, lbd, ubd):
+    """The condensed QP with the slew rows, solved by qpOASES inside the graph, and its optimality check."""
+    Nc = c.control_horizon
+    nx = 2 * Nc
+    A = np.zeros((nx - 2, nx))
+    for k in range(nx - 2):  # u_{i+1, j} - u_{i, j}
+        A[k, k], A[k, k + 2] = -1.0, 1.0
+    Ag = ca.mtimes(A, guess)
+    lba, uba = -c.du_max - Ag, c.du_max - Ag
+    # qpOASES refuses NaN data (the evaluation would fail): give it a harmless QP, the caller rejects the step
+    usable = ca.mmin(ca.fabs(ca.vertcat(ca.vec(Hq), gq)) < ca.inf)
+    Hq, gq = ca.if_else(usable, Hq, ca.DM.eye(nx)), ca.if_else(usable, gq, ca.DM.zeros(nx))
+    qp = ca.conic("rti_qp", "qpoases", {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nx - 2, nx)},
+                  {"printLevel": "none", "error_on_fail": False, "sparse": False})
+    sol = qp(h=Hq, g=gq, a=A, lbx=lbd, ubx=ubd, lba=lba, uba=uba)
+    d = sol["x"]
+    # accepted only at a KKT point: stationarity and feasibility to a relative tolerance
+    scale = 1 + ca.mmax(ca.fabs(gq)) + ca.mmax(ca.fabs(Hq))
+    stationarity = ca.mmax(ca.fabs(ca.mtimes(Hq, d) + gq + ca.mtimes(A.T, sol["lam_a"]) + sol["lam_x"]))
+    Ad = ca.mtimes(A, d)
+    feasible = ca.logic_and(ca.mmin(Ad >= lba - BOUND_TOL), ca.mmin(Ad <= uba + BOUND_TOL))
+    return d, ca.logic_and(stationarity <= KKT_TOL * scale, feasible)
 
 
 def _c_name(name: str) -> str:

@@ -21,7 +21,8 @@ LAYERS = (
     ("methods", {"estimation", "evaluation", "koopman", "pinn", "nmpc", "stats"}),
     ("closed loop", {"results", "simulator"}),
     ("controllers", {"pid", "controllers"}),
-    ("experiments", {"identification", "tuning", "pipeline", "batch", "robustness", "examples", "grading"}),
+    ("experiments", {"identification", "tuning", "pipeline", "batch", "robustness", "examples", "grading",
+                     "assignments"}),
     ("report and CLI", {"plotting", "report", "__main__", "__init__"}),
 )
 LAYER = {module: i for i, (_, modules) in enumerate(LAYERS) for module in modules}

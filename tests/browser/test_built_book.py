@@ -25,8 +25,12 @@ CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 PAGES = sorted(p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.html") if "_static" not in p.parts)
 CHAPTERS = ["book/intro.html", "book/theory.html", "book/plant.html", "book/identification.html", "book/nmpc.html",
             "book/statistics.html", "book/robustness.html", "book/nonminimum.html", "book/assignments/index.html",
-            "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html", "book/execution.html",
-            "book/bibliography.html"]
+            "book/assignments/edmd.html", "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html",
+            "book/assignments/significance.html", "book/assignments/offset_free.html", "book/teaching.html",
+            "book/execution.html", "book/bibliography.html"]
+#: Pages that are notebooks: each offers its .ipynb in the download menu.
+NOTEBOOKS = [p for p in CHAPTERS if p.split("/")[-1] not in ("intro.html", "index.html", "teaching.html",
+                                                             "execution.html", "bibliography.html")]
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +64,19 @@ def test_book_has_its_chapters():
     assert ROOT.is_dir(), f"{ROOT} does not exist: build the book first"
     for page in CHAPTERS:
         assert page in PAGES, f"{page} missing from the build"
+
+
+@pytest.mark.parametrize("page", NOTEBOOKS)
+def test_every_notebook_page_offers_its_notebook(page):
+    import nbformat
+
+    html = (ROOT / page).read_text(encoding="utf-8")
+    link = re.search(r'href="([^"]+\.ipynb)"', html)
+    assert link, f"{page} has no .ipynb download"
+    target = (ROOT / page).parent / unquote(link.group(1))
+    nb = nbformat.read(str(target.resolve()), as_version=4)
+    nbformat.validate(nb)
+    assert sum(c.cell_type == "code" for c in nb.cells) >= 2, f"{target} has no code"
 
 
 def test_the_execution_page_times_every_chapter_of_this_build():
