@@ -106,7 +106,7 @@ def _assignments(args) -> int:
     try:
         rows = assignments.grade(args.name, args.submissions, args.out, timeout=args.timeout, jobs=args.jobs,
                                  feedback=args.feedback, memory_mb=args.memory, students=args.students,
-                                 secret=args.secret, gradescope=args.gradescope, progress=not args.json)
+                                 secret=args.secret, gradescope=args.gradescope, progress=True)
     except RuntimeError as exc:  # the package changed under the grader: no sheet is written
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -569,8 +569,10 @@ def read_roster(path) -> list:
         rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
     if not rows:
         raise ValueError(f"students: {path} is empty")
-    col = [c.strip().lower() for c in rows[0]].index("student") if "student" in [c.strip().lower() for c in rows[0]] else None
-    ids = [r[col].strip() for r in rows[1:]] if col is not None else [r[0].strip() for r in rows]
+    head = [c.strip().lower() for c in rows[0]]
+    col = head.index("student") if "student" in head else None
+    ids = ([(r[col] if col < len(r) else "").strip() for r in rows[1:]] if col is not None
+           else [r[0].strip() for r in rows])
     if not ids or not all(ids):
         raise ValueError(f"students: {path} has an empty student id")
     twice = sorted({i for i in ids if ids.count(i) > 1})
@@ -848,7 +850,7 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
     scale : Scale, optional
         The scale of the checks' records and runs (:func:`quadtank.settings.scale` by default).
     progress : bool
-        A progress bar on stderr.
+        Say on stderr what will run, and show a progress bar there (unless progress bars are disabled).
 
     Returns
     -------
@@ -869,6 +871,12 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
     if roster is not None and not secret:
         raise ValueError("secret: a roster's variants were drawn with the course secret (--secret)")
     scale = settings.scale() if scale is None else scale
+    if feedback is not None:
+        Path(feedback).mkdir(parents=True, exist_ok=True)  # a folder that cannot be made is said before any run
+    progress = progress and not settings.progress_disabled()
+    if progress:
+        print(f"grading {len(paths)} submission(s) of {name}: each runs for up to {timeout:g} s, {jobs} at a time",
+              file=sys.stderr)
     before = _package_digest()
     rows = [None] * len(paths)
     bar = None
