@@ -101,7 +101,7 @@ class ExcitationConfig:
         """
         if not isinstance(scale, Scale):
             raise ValueError(f"scale must be a quadtank.settings.Scale, got {type(scale).__name__}")
-        return cls.fast(**overrides) if scale.short_record else cls(**overrides)
+        return cls.fast(**overrides) if scale.fast else cls(**overrides)
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,6 @@ class Scale:
     """
 
     name: str  # "paper" or "fast"
-    short_record: bool  # identify on the 600 s test record instead of Section V-B's 3000 s
     koopman_trials: int  # Optuna trials of a Koopman study [-]
     pinn_trials: int  # Optuna trials of the PINN study [-]
     pinn_trial_epochs: int  # Adam epochs of each PINN study trial [-]
@@ -66,7 +65,10 @@ class Scale:
 
     @property
     def fast(self) -> bool:
-        """Whether this is the short scale of the notebook tests (never used for a quoted number)."""
+        """Whether this is the short scale of the notebook tests (never used for a quoted number).
+
+        At it the record is the 600 s test record instead of Section V-B's 5000 s one.
+        """
         return self.name == "fast"
 
     def seconds(self, paper: float) -> float:
@@ -130,10 +132,10 @@ class Scale:
 
 
 #: The paper's scale: Section V-B's record, 40 Koopman and 8 PINN trials, 10 seeds, full-length runs.
-PAPER = Scale("paper", short_record=False, koopman_trials=40, pinn_trials=8, pinn_trial_epochs=300,
+PAPER = Scale("paper", koopman_trials=40, pinn_trials=8, pinn_trial_epochs=300,
               pinn_trial_iterations=50, seeds=10, time_fraction=1.0, one_tank_epochs=4000, studied=None)
 #: The notebook tests' scale: a 600 s record, a few trials, two seeds, a fifth of each run, three controllers per study.
-FAST = Scale("fast", short_record=True, koopman_trials=3, pinn_trials=2, pinn_trial_epochs=10,
+FAST = Scale("fast", koopman_trials=3, pinn_trials=2, pinn_trial_epochs=10,
              pinn_trial_iterations=2, seeds=2, time_fraction=0.2, one_tank_epochs=300,
              studied=("bilinear_koopman", "oracle", "dpid"))
 

@@ -37,3 +37,21 @@ def test_a_bad_pinn_seed_is_rejected_naming_the_variable(monkeypatch, value):
     monkeypatch.setenv(settings.PINN_SEED_ENV, value)
     with pytest.raises(ValueError, match="QUADTANK_PINN_SEED"):
         settings.pinn_seed()
+
+
+def test_the_two_scales_and_what_they_refuse():
+    import dataclasses
+
+    from quadtank import dataset
+
+    assert not settings.PAPER.fast and settings.FAST.fast
+    assert dataset.ExcitationConfig.at(settings.PAPER) == dataset.ExcitationConfig()
+    assert dataset.ExcitationConfig.at(settings.FAST, seed=7) == dataset.ExcitationConfig.fast(seed=7)
+    assert settings.PAPER.seconds(675.0) == 675.0 and settings.FAST.seconds(675.0) == 135.0
+    assert settings.PAPER.seed_range() == range(10) and settings.FAST.controllers(("pinn", "dpid")) == ("dpid",)
+    for field, value in (("name", "slow"), ("seeds", 0), ("koopman_trials", True), ("time_fraction", 1.5),
+                         ("studied", ())):
+        with pytest.raises(ValueError, match=field):
+            dataclasses.replace(settings.FAST, **{field: value})
+    with pytest.raises(ValueError, match="paper"):
+        settings.PAPER.seconds(-1.0)
