@@ -32,7 +32,7 @@ from dataclasses import asdict, replace
 from . import __version__, dataset
 from ._checks import terminate_on_sigterm, terminated, writable_path
 from .batch import BATCH_CONTROLLERS
-from .casadi_tools import compiler
+from .casadi_tools import can_compile, compiler
 from .controllers import CONTROLLER_NAMES
 
 
@@ -337,7 +337,7 @@ def _control(args) -> int:
         writable_path(args.save, "--save")
     params = _plant(args)
     if args.controller == "dpid":  # NMPC options the DPID has no use for are refused, never dropped
-        for flag, value, default in (("--mode", args.mode, "rti"), ("--rti", args.rti, "fused"), ("--jit", args.jit, False),
+        for flag, value, default in (("--mode", args.mode, "rti"), ("--rti", args.rti, "fused"), ("--jit", args.jit, None),
                                      ("--steady-weight", args.steady_weight, 0.0)):
             if value != default:
                 raise ValueError(f"{flag}: an NMPC option; the DPID does not take it")
@@ -359,7 +359,7 @@ def _control(args) -> int:
                 "steady_weight": args.steady_weight if args.controller != "dpid" else None,
                 "plant_params": json.loads(args.plant_params) if args.plant_params else {},
                 "rti": (args.rti if args.mode == "rti" else None) if args.controller != "dpid" else None,
-                "jit": args.jit if args.controller != "dpid" else None,
+                "jit": config.compiles if args.controller != "dpid" else can_compile(say=False),
                 "constraint_violation": results.constraint_violation(result)})
     if args.json:
         print(json.dumps(_finite(out)))
@@ -482,9 +482,10 @@ def _add_solver_options(p):
     p.add_argument("--rti", choices=("fused", "sqpmethod"), default="fused",
                    help="real-time iteration: one fused CasADi call per sample (default) or CasADi's sqpmethod "
                         "(the reference)")
-    p.add_argument("--jit", action="store_true",
+    p.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
                    help="compile the fused step, estimator and plant with the system C compiler (cached; the "
-                        "first build of a model takes seconds to half a minute)")
+                        "first build of a model takes seconds to a minute); by default they are compiled when a "
+                        "C compiler is found, and --no-jit runs them on CasADi's virtual machine")
 
 
 def main(argv=None) -> int:

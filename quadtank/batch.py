@@ -48,6 +48,7 @@ from ._checks import (
     sweep_temporaries,
     thread_limit,
 )
+from .casadi_tools import can_compile
 from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 
 #: Seconds to wait for a dask scheduler to answer.
@@ -265,8 +266,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
     try:
-        if todo and config.jit:
-            _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config)
+        if todo and can_compile(say=False):
+            _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config, params, change, gains)
         if todo:
             # the slowest runs first, so the pool stays busy to the end
             order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
@@ -380,13 +381,17 @@ def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("b
             "identical": all(m == metrics[0] for m in metrics)}
 
 
-def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig):
+def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig, params,
+                  change, gains):
     """Compile every library the runs need here, once, so that the workers only load them from the cache."""
     short = dataclasses.replace(loop, duration=2 * loop.dt)
+    if change is not None:  # a sample on either side of the change, so that both plants' steps are built
+        short = dataclasses.replace(loop, duration=change.time + 2 * loop.dt)
     for name in sorted(names):
-        if REGISTRY[name].needs_model:
-            simulator.run(make_controller(name, fitted, config, loop.dt), references.scenario(scenario), short,
-                          progress=False)
+        if REGISTRY[name].needs_model and not config.compiles:
+            continue  # an NMPC on CasADi's virtual machine has nothing to compile
+        ctrl = make_controller(name, fitted if REGISTRY[name].needs_model else None, config, loop.dt, gains)
+        simulator.run(ctrl, references.scenario(scenario), short, params=params, change=change, progress=False)
 
 
 def _cost(controller: str) -> float:

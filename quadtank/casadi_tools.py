@@ -31,11 +31,13 @@ import casadi as ca
 
 from ._checks import atomic_write
 
-__all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "COMPILE_FLAGS"]
+__all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "can_compile",
+           "COMPILE_FLAGS"]
 
 #: Flags of :func:`compiled`: optimised, IEEE arithmetic kept (no -ffast-math, no -march), so the
-#: compiled function computes bit for bit what CasADi's virtual machine computes.
-COMPILE_FLAGS = ("-O2", "-funroll-loops", "-fPIC", "-shared")
+#: compiled function computes what CasADi's virtual machine computes, to rounding. No -funroll-loops:
+#: on the PINN's and the oracle's NMPC it tripled the compile time and made the code no faster.
+COMPILE_FLAGS = ("-O2", "-fPIC", "-shared")
 
 
 @contextlib.contextmanager
@@ -125,6 +127,34 @@ def compiler() -> str:
         if name and shutil.which(name):
             return shutil.which(name)
     raise ValueError("jit: compiling needs a C compiler (gcc or cc on PATH, or $CC); none was found")
+
+
+_SAID_NO_COMPILER = []
+
+
+def can_compile(say: bool = True) -> bool:
+    """Whether :func:`compiled` can work here: a C compiler is on ``PATH``.
+
+    Parameters
+    ----------
+    say : bool
+        Without a compiler, say once per process, in one line on stderr,
+        that CasADi's virtual machine runs the loop instead.
+
+    Returns
+    -------
+    bool
+        True when :func:`compiler` finds one.
+    """
+    try:
+        compiler()
+    except ValueError:
+        if say and not _SAID_NO_COMPILER:
+            _SAID_NO_COMPILER.append(True)
+            print("jit: no C compiler (gcc, cc or $CC) was found: the closed loops run on CasADi's virtual "
+                  "machine, slower but the same", file=sys.stderr)
+        return False
+    return True
 
 
 @functools.lru_cache(maxsize=4)

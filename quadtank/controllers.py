@@ -156,7 +156,7 @@ class NMPCController:
             return None
         if c.offset_free:
             start = np.concatenate([start.ravel(), self.observer.memory()])
-        return Policy(function, start.ravel(), nmpc.STATUS, self._finish, c.jit)
+        return Policy(function, start.ravel(), nmpc.STATUS, self._finish, self.mpc.compiles)
 
     def _finish(self, memory):
         memory = np.asarray(memory, dtype=float).ravel()

@@ -79,6 +79,10 @@ class Model:
     #: for small non-linear maps) or "MX" (matrix graph, best for dense
     #: matrix products such as a lifted model or a network).
     casadi_graph: str = "SX"
+    #: The same hint for a compiled NMPC (None: :attr:`casadi_graph`). A step written out in full as
+    #: scalars compiles slowly when the horizon repeats it; in a matrix graph it is one C function called
+    #: once per step.
+    compiled_graph: str | None = None
 
     # ----- numpy ---------------------------------------------------------
     def lift(self, h) -> np.ndarray:
@@ -313,6 +317,10 @@ class PlantModel(Model):
     name : str
         Name in tables and plots.
     """
+
+    #: Compiled, the horizon calls one C function of the RK4 steps per step: a compile of about a second
+    #: instead of most of a minute for the 25 steps written out in full.
+    compiled_graph = "MX"
 
     def __init__(self, params: plant.QuadTankParams = plant.MINIMUM_PHASE, dt: float = 0.05,
                  substeps: int | None = None, name: str = "oracle"):

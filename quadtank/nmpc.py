@@ -104,7 +104,7 @@ import numpy as np
 
 from . import cache, plant
 from ._checks import as_finite_array, non_negative, positive, positive_int
-from .casadi_tools import compiled, compiler, jit_options, scratch_directory, silenced_stdout
+from .casadi_tools import can_compile, compiled, compiler, jit_options, scratch_directory, silenced_stdout
 from .models import Model
 
 __all__ = ["NMPCConfig", "NMPC", "Solution", "DisturbanceObserver", "objective", "effort_offset", "MODES", "HESSIANS",
@@ -139,7 +139,8 @@ class NMPCConfig:
     tol: float = 1e-8  # primal and dual tolerances in "converged" mode [-]
     hessian: str = "gauss-newton"  # "gauss-newton" or "exact"
     graph: str | None = None  # "SX", "MX", or None for the model's own hint
-    jit: bool = False  # compile with the system C compiler: the fused step (cached), or sqpmethod's derivatives
+    jit: bool | None = None  # compile with the system C compiler: None does so for the fused RTI when one is found
+
     rti: str = "fused"  # RTI implementation: "fused" (one CasADi call per sample) or "sqpmethod" (the reference)
     preview: bool = True  # see the reference N_p samples ahead; False holds the current set-point over the horizon
     offset_free: bool = False  # predict with an estimated level disturbance d, penalise u - u_prev instead of u
@@ -181,9 +182,11 @@ class NMPCConfig:
         if self.level_max is not None:
             positive(self.level_max, "level_max")
         positive(self.level_weight, "level_weight")
-        for name in ("offset_free", "preview", "jit"):
+        for name in ("offset_free", "preview"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.jit is not None and not isinstance(self.jit, bool):
+            raise ValueError(f"jit must be True, False or None (compile when a C compiler is found), got {self.jit!r}")
         if not 0.0 < positive(self.disturbance_gain, "disturbance_gain") <= 1.0:
             raise ValueError(f"disturbance_gain must be in (0, 1], got {self.disturbance_gain!r}")
         if self.mode not in MODES:
@@ -194,6 +197,20 @@ class NMPCConfig:
             raise ValueError(f"hessian must be one of {HESSIANS}, got {self.hessian!r}")
         if self.graph not in (None, "SX", "MX"):
             raise ValueError(f"graph must be 'SX', 'MX' or None, got {self.graph!r}")
+
+    @property
+    def compiles(self) -> bool:
+        """True when the NMPC is compiled: ``jit=True``, or ``jit=None`` with a fused RTI and a C compiler here.
+
+        ``jit=None`` compiles the fused RTI of one free move (its QP in
+        closed form); with several moves, qpOASES inside the graph cannot be
+        compiled, and the virtual machine runs it. Without a compiler,
+        ``jit=None`` says so once, in one line, and runs on CasADi's virtual
+        machine (the same arithmetic, to rounding).
+        """
+        if self.jit is None:
+            return self.fused and self.control_horizon == 1 and can_compile()
+        return self.jit
 
     @property
     def fused(self) -> bool:
@@ -258,9 +275,10 @@ class NMPC:
         self.config = config
         if config.jit:
             compiler()  # a missing compiler is named before anything is built
+        self.compiles = config.compiles
         self.dt = float(model.dt)
         self._tracked = list(config.tracked)
-        with silenced_stdout(), scratch_directory(config.jit):
+        with silenced_stdout(), scratch_directory(self.compiles):
             self._build()
         self._first = True
         self.reset()
@@ -270,7 +288,8 @@ class NMPC:
         c, m = self.config, self.model
         nu, Np, Nc = m.n_input, c.horizon, c.control_horizon
         nt = len(self._tracked)
-        T = ca.MX if c.graph == "MX" or (c.graph is None and m.casadi_graph == "MX") else ca.SX
+        hint = (getattr(m, "compiled_graph", None) or m.casadi_graph) if self.compiles else m.casadi_graph
+        T = ca.MX if c.graph == "MX" or (c.graph is None and hint == "MX") else ca.SX
         self.graph = T.__name__
         # [nlp-start]
         U = T.sym("U", nu, Nc)
@@ -352,7 +371,7 @@ class NMPC:
         """The fused back-end (:func:`_fused_backend`), compiled with ``jit``, called through a buffer."""
         c = self.config
         self._fused = _fused_backend(c, self.model.name, T, residual, self._n_par, self._n_ref)
-        if c.jit:  # compiled once per content, then loaded from the cache
+        if self.compiles:  # compiled once per content, then loaded from the cache
             self._fused = compiled(self._fused, cache.cache_dir() / "compiled")
         self._fused_in = np.zeros(self._n_par + 2 * c.control_horizon)
         self._fused_out = np.zeros(2 * c.control_horizon + 1)

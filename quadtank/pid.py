@@ -35,7 +35,9 @@ Implementation
     The same bounds and slew limit as the NMPC are applied.
 
 :class:`DecentralizedPID` is a :class:`quadtank.roles.Controller` itself,
-so :func:`quadtank.simulator.run` drives it directly, and
+so :func:`quadtank.simulator.run` drives it directly; its
+:meth:`~DecentralizedPID.policy` is the same law as one CasADi function, so
+the simulator fuses each of its samples like an NMPC's, and
 :func:`tune_dpid` picks :math:`\tau_c` by simulating it.
 """
 
@@ -44,11 +46,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from . import plant, references, setting
 from ._checks import as_finite_array, positive
-from .roles import Decision
+from .casadi_tools import can_compile
+from .roles import Decision, Policy
 
 __all__ = ["PIDGains", "DecentralizedPID", "imc_tuning", "pairing_for", "book_gains", "BOOK_TAU_C",
            "BOOK_TAU_C_CROSSED", "TUNING_STEPS", "TUNING_STEPS_CROSSED", "PAIRINGS"]
@@ -252,6 +256,66 @@ class DecentralizedPID:
         start = time.perf_counter()
         u = self.step(h_est, u_prev, r_window[0])
         return Decision(u, True, "ok", time.perf_counter() - start, 0)
+
+    #: Status of each code of :meth:`policy`.
+    STATUS = ("ok", "non-finite estimate, input or set-point")
+
+    def policy(self, width: int) -> Policy | None:
+        """:meth:`step` as one CasADi function, for the simulator's fused loop.
+
+        The same arithmetic in the same order as :meth:`step`; its memory is
+        the last error, the last measured levels, the derivative term and
+        whether a step was taken, ``[e (2), y (2), d (2), started (1)]``. A
+        non-finite estimate, input or set-point holds the last input and
+        keeps the memory, as :meth:`step` refusing it does on the general
+        path. Compiled, with the estimator and the plant, where a C compiler
+        is found.
+
+        Parameters
+        ----------
+        width : int
+            Entries per reference sample (the set-points of h1 and h2 first).
+
+        Returns
+        -------
+        quadtank.roles.Policy or None
+            None when a reference sample has fewer than two entries.
+        """
+        if width < 2:
+            return None
+        a = ca.SX.sym("a", 6 + width + 7)
+        h, u_prev, r, memory = a[:4], a[4:6], a[6:8], a[6 + width:]
+        e_last, y_last, d, started = memory[:2], memory[2:4], memory[4:6], memory[6]
+        y = h[:2]
+        e = r - y
+        e_last = ca.if_else(started, e_last, e)
+        y_last = ca.if_else(started, y_last, y)
+        kp, ti, td = (np.asarray(x, dtype=float) for x in (self.gains.kp, self.gains.ti, self.gains.td))
+        du = kp * ((e - e_last) + (self.dt / ti) * e)
+        d_new = d
+        if np.any(td > 0):
+            tf = td / self.gains.n_filter
+            d_new = (tf * d - (kp * td) * (y - y_last)) / (tf + self.dt)
+            du = du + (d_new - d)
+        du = du[list(PAIRINGS[self.gains.pairing])]
+        du = ca.fmin(ca.fmax(du, -self.du_max), self.du_max)
+        u = ca.fmin(ca.fmax(u_prev + du, self.u_low), self.u_high)
+        finite = ca.SX(1)
+        for x in ca.vertsplit(ca.vertcat(h, u_prev, r)):
+            finite = ca.logic_and(finite, ca.fabs(x) < ca.inf)
+        held = ca.vertcat(u_prev, 1, memory)
+        taken = ca.vertcat(u, 0, e, y, d_new, 1)
+        function = ca.Function("dpid_policy", [a], [ca.if_else(finite, taken, held)])
+        started = self._e_prev is not None
+        start = np.concatenate([self._e_prev if started else np.zeros(2), self._y_prev if started else np.zeros(2),
+                                self._d, [float(started)]])
+        return Policy(function, start, self.STATUS, self._finish, can_compile())
+
+    def _finish(self, memory):
+        memory = np.asarray(memory, dtype=float).ravel()
+        if memory[6]:
+            self._e_prev, self._y_prev = memory[:2].copy(), memory[2:4].copy()
+        self._d = memory[4:6].copy()
 
     def step(self, h, u_prev, r) -> np.ndarray:
         """Next input of the two loops.

@@ -40,9 +40,9 @@ __all__ = ["control_data", "control_setup", "control_models", "rti_speed", "SPEE
 
 #: The implementations :func:`rti_speed` compares: (label, NMPC settings, fused closed loop).
 SPEED_VARIANTS = (
-    ("sqpmethod", {"rti": "sqpmethod"}, False),
-    ("fused step", {}, False),
-    ("fused sample", {}, True),
+    ("sqpmethod", {"rti": "sqpmethod", "jit": False}, False),
+    ("fused step", {"jit": False}, False),
+    ("fused sample", {"jit": False}, True),
     ("fused sample, compiled", {"jit": True}, True),
 )
 

@@ -461,8 +461,10 @@ def horizon_study(fitted: dict, controller: str, variants: dict, scenario: str =
         if not isinstance(form, Formulation):
             raise ValueError(f"variants[{label!r}] must be a Formulation, got {type(form).__name__}")
         lp = replace(loop, estimator=form.estimator)
+        # one run per variant: compiling its NMPC (a 100-step horizon, say) would cost more than the run
+        config = replace(form.config, jit=False) if form.config.jit is None else form.config
         res = batch.run_batch(scenario, {controller: fitted[controller]}, (controller,), [seed], loop=lp,
-                              config=form.config, n_jobs=1, progress=progress, params=plant.NON_MINIMUM_PHASE)
+                              config=config, n_jobs=1, progress=progress, params=plant.NON_MINIMUM_PHASE)
         cell = _measure(res["directory"], (controller,), [seed], form.config.horizon * lp.dt, None, hold, scenario)
         out[label] = {k: v[0] for k, v in cell[controller].items()}
         out[label].update(horizon_s=form.config.horizon * lp.dt, wall_time=res["wall_time"])

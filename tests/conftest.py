@@ -3,7 +3,11 @@
 Progress bars stay silent in tests because this file sets ``TQDM_DISABLE``
 (the package itself never guesses whether it runs under pytest). Every test
 gets its own cache folder, so no test reads a model or a study another test,
-or a previous run, left behind.
+or a previous run, left behind. Only the compiled libraries are shared by
+the session's tests: each is named by the hash of its C source and checked
+against the hash of its bytes before it is loaded, so sharing them changes
+no result, and the NMPCs, compiled by default, are compiled once per
+session instead of once per test.
 """
 
 import os
@@ -20,10 +24,17 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 from quadtank import cache, dataset, models, plant  # noqa: E402
 
 
+@pytest.fixture(scope="session")
+def _compiled_libraries(tmp_path_factory):
+    return tmp_path_factory.mktemp("compiled")
+
+
 @pytest.fixture(autouse=True)
-def _isolated_cache(tmp_path, monkeypatch):
-    """A fresh ``$QUADTANK_CACHE`` for every test."""
-    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+def _isolated_cache(tmp_path_factory, monkeypatch, _compiled_libraries):
+    """A fresh ``$QUADTANK_CACHE`` for every test (beside its ``tmp_path``), its compiled libraries the session's."""
+    folder = tmp_path_factory.mktemp("cache")
+    (folder / "compiled").symlink_to(_compiled_libraries, target_is_directory=True)
+    monkeypatch.setenv(cache.CACHE_ENV, str(folder))
 
 
 @pytest.fixture(scope="module")

@@ -17,10 +17,10 @@ def fitted():
 
 
 def test_batch_runs_every_pair_in_parallel_and_matches_single_runs(tmp_path, fitted):
-    out = batch.run_batch("sine", fitted, ("linearization", "dpid"), seeds=(0, 1, 2), directory=tmp_path,
+    out = batch.run_batch("sine", fitted, ("linearization", "dpid"), seeds=(0, 1, 2), directory=tmp_path / "runs",
                           loop=LOOP, n_jobs=2, progress=False)
     assert out["ran"] == 6 and out["reused"] == 0
-    assert sorted(os.listdir(tmp_path)) == sorted(batch.run_name("sine", c, s)
+    assert sorted(os.listdir(tmp_path / "runs")) == sorted(batch.run_name("sine", c, s)
                                                   for c in ("linearization", "dpid") for s in (0, 1, 2))
     # a run in a worker is the same run as in this process (same seed, same numbers)
     single = simulator.run(controllers.make_controller("linearization", fitted), references.sinusoid,

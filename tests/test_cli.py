@@ -11,6 +11,7 @@ import pytest
 
 from quadtank import (
     cache,
+    casadi_tools,
     dataset,
     identification,
     results,
@@ -143,7 +144,12 @@ def test_cli_control_runs_either_real_time_iteration_with_the_same_result(capsys
     fused = json.loads(capsys.readouterr().out)
     assert main(args + ["--rti", "sqpmethod"]) == 0
     reference = json.loads(capsys.readouterr().out)
-    assert (fused["rti"], reference["rti"], fused["jit"]) == ("fused", "sqpmethod", False)
+    # compiled by default where a C compiler is found; sqpmethod's derivatives only when asked
+    assert (fused["rti"], reference["rti"]) == ("fused", "sqpmethod")
+    assert (fused["jit"], reference["jit"]) == (casadi_tools.can_compile(say=False), False)
+    assert main(args + ["--no-jit"]) == 0
+    interpreted = json.loads(capsys.readouterr().out)
+    assert interpreted["jit"] is False and interpreted["rmse"] == pytest.approx(fused["rmse"], rel=1e-9)
     assert fused["rmse"] == pytest.approx(reference["rmse"], rel=1e-9)
     assert fused["solver_failures"] == reference["solver_failures"] == 0
 
@@ -257,10 +263,12 @@ def test_cli_cache_info_and_clear(capsys, tmp_path, monkeypatch):
     assert capsys.readouterr().err.strip() == "error: --kind: only with clear"
 
 
-@pytest.mark.parametrize("extra", [["--mode", "converged"], ["--rti", "sqpmethod"], ["--jit"], ["--steady-weight", "10"]])
+@pytest.mark.parametrize("extra", [["--mode", "converged"], ["--rti", "sqpmethod"], ["--jit"], ["--no-jit"],
+                                   ["--steady-weight", "10"]])
 def test_cli_refuses_an_nmpc_option_for_the_dpid(extra, capsys):
     assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", *extra]) == 2
-    assert capsys.readouterr().err.strip() == f"error: {extra[0]}: an NMPC option; the DPID does not take it"
+    flag = extra[0].replace("--no-", "--")
+    assert capsys.readouterr().err.strip() == f"error: {flag}: an NMPC option; the DPID does not take it"
 
 
 def test_cli_reports_the_dpid_behind_the_disturbance_ekf_as_offset_free(capsys):

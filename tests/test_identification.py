@@ -60,10 +60,12 @@ def test_smoothed_training_estimates_never_see_the_scored_window(data):
     assert e(est) < 0.5 * e(rw)
 
 
-def test_pinn_is_cached_by_its_settings(data, tmp_path, capsys):
+def test_pinn_is_cached_by_its_settings(data, capsys):
+    from quadtank import cache
+
     setup = identification.Setup(protocol="holdout", pinn=TINY)
     first = identification.fit_models(data, setup, progress=False)
-    files = list((tmp_path / "cache" / "pinn").glob("*.pt"))
+    files = list((cache.cache_dir() / "pinn").glob("*.pt"))
     assert len(files) == 1
     second = identification.fit_models(data, setup, progress=False)
     np.testing.assert_array_equal(first.models["pinn"].weights[0], second.models["pinn"].weights[0])
@@ -73,11 +75,11 @@ def test_pinn_is_cached_by_its_settings(data, tmp_path, capsys):
     np.testing.assert_array_equal(first.models["pinn"].weights[0], third.models["pinn"].weights[0])
     seed1 = identification.Setup(protocol="holdout", pinn=TINY.__class__(**{**TINY.__dict__, "seed": 1}))
     other = identification.fit_models(data, seed1, progress=False)
-    assert len(list((tmp_path / "cache" / "pinn").glob("*.pt"))) == 2
+    assert len(list((cache.cache_dir() / "pinn").glob("*.pt"))) == 2
     assert not np.array_equal(other.models["pinn"].weights[0], first.models["pinn"].weights[0])
     # a file copied under another setting's name is never taken for that setting's network
-    [mine] = [f for f in (tmp_path / "cache" / "pinn").glob("*.pt") if f.name == files[0].name]
-    [theirs] = [f for f in (tmp_path / "cache" / "pinn").glob("*.pt") if f != mine]
+    [mine] = [f for f in (cache.cache_dir() / "pinn").glob("*.pt") if f.name == files[0].name]
+    [theirs] = [f for f in (cache.cache_dir() / "pinn").glob("*.pt") if f != mine]
     capsys.readouterr()
     theirs.write_bytes(mine.read_bytes())
     retrained = identification.fit_models(data, seed1, progress=False)

@@ -368,9 +368,10 @@ def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates
     from quadtank import cache
 
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "own"))  # a compiled folder of its own, empty
     model = surrogates["bilinear_koopman"]
     ref = np.full((25, 2), 14.0)
-    plain = nmpc.NMPC(model).solve(H0, U0, ref)
+    plain = nmpc.NMPC(model, nmpc.NMPCConfig(jit=False)).solve(H0, U0, ref)
     jitted = nmpc.NMPC(model, nmpc.NMPCConfig(jit=True)).solve(H0, U0, ref)
     np.testing.assert_array_equal(jitted.plan, plain.plan)
     libraries = sorted((cache.cache_dir() / "compiled").glob("*.so"))
@@ -381,7 +382,25 @@ def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates
     assert sorted((cache.cache_dir() / "compiled").glob("*")) == sorted(
         libraries + [p.with_name(p.name + ".sha256") for p in libraries])
     assert libraries[0].stat().st_mtime_ns == stamp
-    assert [p for p in tmp_path.iterdir() if p.name != "cache"] == []  # no C source or library in the working folder
+    assert [p for p in tmp_path.iterdir() if p.name not in ("cache", "own")] == []  # no C source or library here
+
+
+def test_by_default_the_fused_nmpc_is_compiled_where_a_compiler_is_found(surrogates, monkeypatch, capsys):
+    from quadtank import casadi_tools
+
+    model = surrogates["bilinear_koopman"]
+    assert nmpc.NMPC(model).compiles == casadi_tools.can_compile(say=False)
+    assert not nmpc.NMPC(model, nmpc.NMPCConfig(jit=False)).compiles
+    assert not nmpc.NMPCConfig(rti="sqpmethod").compiles  # sqpmethod's derivatives only when asked
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(casadi_tools, "_SAID_NO_COMPILER", [])
+    capsys.readouterr()
+    for _ in range(2):  # no compiler: the virtual machine, said once in one line
+        mpc = nmpc.NMPC(model)
+        assert not mpc.compiles and mpc.solve(H0, U0, np.full((25, 2), 14.0)).success
+    err = capsys.readouterr().err
+    assert err.count("jit:") == 1 and len(err.strip().splitlines()) == 1 and "virtual machine" in err
 
 
 def test_a_missing_compiler_is_named_before_anything_is_built(oracle, monkeypatch):

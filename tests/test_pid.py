@@ -1,6 +1,8 @@
 """The decentralised PI baseline and its tuning (quadtank.pid)."""
 
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,42 @@ def test_the_crossed_dpid_holds_the_nonminimum_phase_plant_where_the_diagonal_on
             for pairing in ("crossed", "diagonal")}
     error = {k: float(np.abs(r.r[-250:, :2] - r.h[-250:, :2]).mean()) for k, r in runs.items()}
     assert error["crossed"] < 0.05 < 1.0 < error["diagonal"]
+
+
+@pytest.mark.parametrize("gains, params, estimator", [
+    (pid.book_gains(plant.MINIMUM_PHASE), plant.MINIMUM_PHASE, "ekf"),
+    (pid.PIDGains(kp=(3.0, 2.5), ti=(30.0, 40.0), td=(2.0, 1.0)), plant.MINIMUM_PHASE, "random_walk"),
+    (pid.book_gains(plant.NON_MINIMUM_PHASE), plant.NON_MINIMUM_PHASE, "ekf_disturbance"),
+])
+def test_the_fused_dpid_logs_what_the_general_loop_logs(gains, params, estimator, tmp_path, monkeypatch):
+    """Its policy is the same law, in the same order: every logged series agrees to 1e-12, a plant change included."""
+    monkeypatch.setenv("QUADTANK_CACHE", str(tmp_path))
+    loop = simulator.LoopConfig(duration=120.0, estimator=estimator)
+    change = simulator.PlantChange(60.0, dataclasses.replace(params, k1=0.9 * params.k1))
+    runs = [simulator.run(pid.DecentralizedPID(gains), references.step_cascade, loop, seed=4, params=params,
+                          change=change, fused=fused, progress=False) for fused in (False, True)]
+    for series in ("h", "y", "h_est", "u", "v"):
+        np.testing.assert_allclose(getattr(runs[1], series), getattr(runs[0], series), rtol=0, atol=1e-12)
+    assert runs[0].success.all() and runs[1].success.all()
+    assert np.ptp(runs[1].u, axis=0).min() > 0.1  # the loops moved the pumps
+
+
+def test_the_fused_dpid_carries_its_state_back():
+    """After a fused run the controller holds the last error, levels and derivative term, as after a general one."""
+    ends = []
+    for fused in (False, True):
+        ctrl = pid.DecentralizedPID(pid.PIDGains(kp=(3.0, 2.5), ti=(30.0, 40.0), td=(2.0, 1.0)))
+        simulator.run(ctrl, references.step_cascade, simulator.LoopConfig(duration=20.0), seed=1, fused=fused,
+                      progress=False)
+        ends.append(ctrl.step([12.0, 12.5, 1.8, 1.4], [3.0, 3.0], [13.0, 12.0]))
+    np.testing.assert_allclose(ends[1], ends[0], rtol=0, atol=1e-12)
+
+
+def test_the_dpid_policy_holds_the_last_input_on_a_non_finite_estimate():
+    ctrl = pid.DecentralizedPID()
+    policy = ctrl.policy(2)
+    memory = np.array([0.1, -0.2, 12.0, 12.5, 0.0, 0.0, 1.0])
+    out = np.asarray(policy.function(np.concatenate([[np.nan, 12.5, 1.8, 1.4], [3.0, 2.5], [13.0, 12.0], memory]))).ravel()
+    assert out[:2].tolist() == [3.0, 2.5] and policy.status[int(out[2])] != "ok"
+    np.testing.assert_array_equal(out[3:], memory)
+    assert ctrl.policy(1) is None  # a reference sample without both set-points: the general path

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from quadtank import models, pipeline, settings
+from quadtank import cache, models, pipeline, settings
 
 
 def test_the_papers_tables_are_complete():
@@ -14,20 +14,20 @@ def test_the_papers_tables_are_complete():
     assert pipeline.PAPER_TABLE_V["steps"]["bilinear_koopman"]["nrmse"] == pytest.approx(0.4403 / 6, abs=1e-4)
 
 
-def test_only_the_models_asked_for_are_built(data, tmp_path):
+def test_only_the_models_asked_for_are_built(data):
     only = pipeline.control_models(data, scale=settings.FAST, names=["oracle", "linearization"])
     assert set(only) == {"oracle", "linearization"}
     assert isinstance(only["oracle"], models.PlantModel) and only["oracle"].substeps == 4
     assert np.isclose(only["linearization"].dt, 0.2)
-    assert not (tmp_path / "cache" / "optuna.db").exists() and not (tmp_path / "cache" / "pinn").exists()
+    assert not (cache.cache_dir() / "optuna.db").exists() and not (cache.cache_dir() / "pinn").exists()
     with pytest.raises(ValueError, match="names"):
         pipeline.control_models(data, scale=settings.FAST, names=["lqr"])
 
 
-def test_a_koopman_controller_gets_its_study(data, tmp_path):
+def test_a_koopman_controller_gets_its_study(data):
     fitted = pipeline.control_models(data, scale=settings.FAST, names=["bilinear_koopman"])
     assert set(fitted) == {"bilinear_koopman"} and np.isclose(fitted["bilinear_koopman"].dt, 0.2)
-    assert (tmp_path / "cache" / "optuna.db").exists() and not (tmp_path / "cache" / "pinn").exists()
+    assert (cache.cache_dir() / "optuna.db").exists() and not (cache.cache_dir() / "pinn").exists()
 
 
 def test_the_nonminimum_phase_setting_is_identified_on_its_own_record(tmp_path):
