@@ -233,7 +233,7 @@ def test_every_model_kind_builds_and_solves(oracle):
     net = pinn.train(h[:2001], u[:2000], 0.05, 4, pinn.PINNConfig(hidden_layers=1, width=8, adam_epochs=5,
                                                                   lbfgs_iterations=2), progress=False)
     for model, graph in ((oracle, "SX"), (lin, "SX"), (bk, "MX"), (net, "MX")):
-        mpc = nmpc.NMPC(model)
+        mpc = nmpc.NMPC(model, nmpc.NMPCConfig(jit=False))  # the graph of each model's own hint
         assert mpc.graph == graph
         sol = mpc.solve(H0, U0, np.full((25, 2), 13.0))
         assert sol.success, (model.name, sol.status)
@@ -401,6 +401,16 @@ def test_by_default_the_fused_nmpc_is_compiled_where_a_compiler_is_found(surroga
         assert not mpc.compiles and mpc.solve(H0, U0, np.full((25, 2), 14.0)).success
     err = capsys.readouterr().err
     assert err.count("jit:") == 1 and len(err.strip().splitlines()) == 1 and "virtual machine" in err
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="compiling needs a C compiler")
+def test_the_compiled_oracle_calls_its_rk4_step_instead_of_writing_it_out(oracle):
+    """Compiled, the oracle's horizon is a matrix graph calling one step function; on the virtual machine, scalars."""
+    ref = np.full((25, 2), 14.0)
+    plain = nmpc.NMPC(oracle, nmpc.NMPCConfig(jit=False))
+    compiled = nmpc.NMPC(oracle, nmpc.NMPCConfig(jit=True))
+    assert (plain.graph, compiled.graph) == ("SX", "MX")
+    np.testing.assert_allclose(compiled.solve(H0, U0, ref).u, plain.solve(H0, U0, ref).u, rtol=0, atol=1e-10)
 
 
 def test_a_missing_compiler_is_named_before_anything_is_built(oracle, monkeypatch):
