@@ -484,7 +484,7 @@ def _add_solver_options(p):
                         "(the reference)")
     p.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
                    help="compile the fused step, estimator and plant with the system C compiler (cached; the "
-                        "first build of a model takes seconds to a minute); by default they are compiled when a "
+                        "first build of a model takes seconds); by default they are compiled when a "
                         "C compiler is found, and --no-jit runs them on CasADi's virtual machine")
 
 
