@@ -318,8 +318,8 @@ class PlantModel(Model):
         Name in tables and plots.
     """
 
-    #: Compiled, the horizon calls one C function of the RK4 steps per step: a compile of about a second
-    #: instead of most of a minute for the 25 steps written out in full.
+    #: Compiled, the horizon calls one C function of the RK4 steps per step: a compile of seconds instead
+    #: of one to several minutes for the horizon's steps written out in full as scalars.
     compiled_graph = "MX"
 
     def __init__(self, params: plant.QuadTankParams = plant.MINIMUM_PHASE, dt: float = 0.05,

@@ -140,7 +140,6 @@ class NMPCConfig:
     hessian: str = "gauss-newton"  # "gauss-newton" or "exact"
     graph: str | None = None  # "SX", "MX", or None for the model's own hint
     jit: bool | None = None  # compile with the system C compiler: None does so for the fused RTI when one is found
-
     rti: str = "fused"  # RTI implementation: "fused" (one CasADi call per sample) or "sqpmethod" (the reference)
     preview: bool = True  # see the reference N_p samples ahead; False holds the current set-point over the horizon
     offset_free: bool = False  # predict with an estimated level disturbance d, penalise u - u_prev instead of u
