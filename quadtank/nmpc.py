@@ -287,7 +287,7 @@ class NMPC:
         c, m = self.config, self.model
         nu, Np, Nc = m.n_input, c.horizon, c.control_horizon
         nt = len(self._tracked)
-        hint = (getattr(m, "compiled_graph", None) or m.casadi_graph) if self.compiles else m.casadi_graph
+        hint = (m.compiled_graph or m.casadi_graph) if self.compiles else m.casadi_graph
         T = ca.MX if c.graph == "MX" or (c.graph is None and hint == "MX") else ca.SX
         self.graph = T.__name__
         # [nlp-start]

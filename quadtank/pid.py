@@ -290,19 +290,8 @@ class DecentralizedPID:
         e = r - y
         e_last = ca.if_else(started, e_last, e)
         y_last = ca.if_else(started, y_last, y)
-        kp, ti, td = (np.asarray(x, dtype=float) for x in (self.gains.kp, self.gains.ti, self.gains.td))
-        du = kp * ((e - e_last) + (self.dt / ti) * e)
-        d_new = d
-        if np.any(td > 0):
-            tf = td / self.gains.n_filter
-            d_new = (tf * d - (kp * td) * (y - y_last)) / (tf + self.dt)
-            du = du + (d_new - d)
-        du = du[list(PAIRINGS[self.gains.pairing])]
-        du = ca.fmin(ca.fmax(du, -self.du_max), self.du_max)
-        u = ca.fmin(ca.fmax(u_prev + du, self.u_low), self.u_high)
-        finite = ca.SX(1)
-        for x in ca.vertsplit(ca.vertcat(h, u_prev, r)):
-            finite = ca.logic_and(finite, ca.fabs(x) < ca.inf)
+        u, d_new = self._law(e, e_last, y, y_last, d, u_prev, ca.fmin, ca.fmax)
+        finite = ca.mmin(ca.fabs(ca.vertcat(h, u_prev, r)) < ca.inf)
         held = ca.vertcat(u_prev, 1, memory)
         taken = ca.vertcat(u, 0, e, y, d_new, 1)
         function = ca.Function("dpid_policy", [a], [ca.if_else(finite, taken, held)])
@@ -342,16 +331,24 @@ class DecentralizedPID:
         if self._e_prev is None:
             self._e_prev = e
             self._y_prev = y
+        u, self._d = self._law(e, self._e_prev, y, self._y_prev, self._d, u_prev, np.fmin, np.fmax)
+        self._e_prev = e
+        self._y_prev = y
+        return u
+
+    def _law(self, e, e_last, y, y_last, d, u_prev, fmin, fmax):
+        """The velocity-form law, on numpy arrays (:meth:`step`) or CasADi symbols (:meth:`policy`).
+
+        Returns the input, within the bounds and the slew limit, and the new derivative term.
+        """
         kp, ti, td = (np.asarray(x, dtype=float) for x in (self.gains.kp, self.gains.ti, self.gains.td))
-        du = kp * ((e - self._e_prev) + self.dt / ti * e)  # loop i's change, h_i's loop
+        du = kp * ((e - e_last) + self.dt / ti * e)  # loop i's change, h_i's loop
         if np.any(td > 0):
             # derivative on the measurement, first-order filtered: D = -kp td s / (1 + s td / N) y
             tf = td / self.gains.n_filter
-            d_new = (tf * self._d - kp * td * (y - self._y_prev)) / (tf + self.dt)
-            du = du + (d_new - self._d)
-            self._d = d_new
-        self._e_prev = e
-        self._y_prev = y
+            d_new = (tf * d - kp * td * (y - y_last)) / (tf + self.dt)
+            du = du + (d_new - d)
+            d = d_new
         du = du[list(PAIRINGS[self.gains.pairing])]  # input j takes the change of the loop that drives it
-        du = np.clip(du, -self.du_max, self.du_max)
-        return np.clip(u_prev + du, self.u_low, self.u_high)
+        du = fmin(fmax(du, -self.du_max), self.du_max)
+        return fmin(fmax(u_prev + du, self.u_low), self.u_high), d
