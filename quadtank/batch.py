@@ -40,6 +40,7 @@ from . import cache, nmpc, pid, plant, references, results, settings, simulator,
 from ._checks import (
     MAX_JOBS,
     check_jobs,
+    compute_threads,
     content_hash,
     describe,
     non_negative_int,
@@ -184,7 +185,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     config : NMPCConfig
         NMPC settings of every NMPC.
     n_jobs : int, optional
-        Parallel workers (joblib); by default one per core.
+        Parallel workers (joblib); by default one per core this process may use
+        (``$QUADTANK_THREADS`` when set: see :func:`quadtank._checks.compute_threads`).
     progress : bool, optional
         Progress bar over the runs, advanced as each run finishes.
     scheduler : str, optional
@@ -205,7 +207,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     -------
     dict
         ``{"directory": str, "metrics": {controller: {metric: [value per seed]}},
-        "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s}``.
+        "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s,
+        "workers": local workers (None on a dask cluster)}``.
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
@@ -229,8 +232,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     seeds = [non_negative_int(s, "seeds") for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
-    if n_jobs is not None:
-        check_jobs(n_jobs)
+    workers = compute_threads() if n_jobs is None else check_jobs(n_jobs)
     for name in names:
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")
@@ -279,7 +281,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             backend = joblib.parallel_config(backend="dask", client=client) if client is not None \
                 else contextlib.nullcontext()
             with backend:
-                runner = joblib.Parallel(n_jobs=-1 if client is not None else n_jobs or os.cpu_count() or 1,
+                runner = joblib.Parallel(n_jobs=-1 if client is not None else workers,
                                          return_as="generator_unordered")
                 for name, seed, perf in runner(jobs):
                     done[name, seed] = perf
@@ -294,7 +296,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
                for name in names}
     return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
-            "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start}
+            "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start,
+            "workers": None if client is not None else workers}
 
 
 def _sweep_after_workers(directory: str, wait: float = 10.0) -> None:

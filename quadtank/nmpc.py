@@ -327,17 +327,6 @@ class NMPC:
         steps = ca.horzcat(u_prev, U)
         e_slew = np.sqrt(c.rd) * ca.vec(steps[:, 1:] - steps[:, :-1])
         e = ca.vertcat(e_track, e_effort, e_slew)
-        if c.steady_weight > 0:
-            # the levels the held last move would settle at, G(h_s, u) + d = h_s, by Newton's method from h0
-            # (unrolled in the graph): their error weighs the long run a short horizon cannot see
-            hn, un, dn = T.sym("h", 4), T.sym("u", nu), T.sym("d", dist.shape[0])
-            resid = self._one_step(hn, un) - hn + (dn if c.offset_free else 0)
-            newton = ca.Function("newton", [hn, un, dn], [ca.fmax(hn - ca.solve(ca.jacobian(resid, hn), resid), 1e-3)])
-            hs = h0
-            for _ in range(c.steady_iterations):
-                hs = newton(hs, U[:, Nc - 1], dist)
-            self._steady = ca.Function("steady", [h0, U[:, Nc - 1], dist], [hs])
-            e = ca.vertcat(e, np.sqrt(c.steady_weight) * (hs[self._tracked] - R[:, -1]))
         if c.level_max is not None:
             # soft upper-level limits: the excess over the limit is a residual (a quadratic slack penalty)
             excess = H - c.level_max
@@ -346,10 +335,15 @@ class NMPC:
         p = ca.vertcat(h0, u_prev, ca.vec(R), dist)
         self._n_ref = nt * Np
         g = ca.vec(U[:, 1:] - U[:, :-1]) if Nc > 1 else T(0, 1)
-        # [nlp-end]
         # The residual Jacobian J_e has two columns per free move: forward mode
         # gives it cheaply, and with it the exact gradient 2 J_e' e.
         J = ca.jacobian(e, x)
+        if c.steady_weight > 0:
+            e_steady, J_steady = self._steady_term(T, h0, U[:, Nc - 1], dist, R[:, -1])
+            # the held last move is the last nu entries of x = vec(U)
+            e = ca.vertcat(e, e_steady)
+            J = ca.vertcat(J, ca.horzcat(T(nt, nu * (Nc - 1)), J_steady))
+        # [nlp-end]
         self._n_par = p.shape[0]
         self._cost = ca.Function("cost", [x, p], [ca.sumsqr(e)])
         self._predict = ca.Function("predict", [x, p], [H])
@@ -358,6 +352,35 @@ class NMPC:
             self._build_fused(T, ca.Function("residual", [x, p], [e, J]))
         else:
             self._build_sqp(T, x, p, e, J, g)
+
+    def _steady_term(self, T, h0, u, dist, r):
+        r"""The steady-state term's residual and its Jacobian in the held last move ``u``.
+
+        The levels the held move would settle at, :math:`G(h_s, u) + d = h_s`,
+        come from ``steady_iterations`` Newton steps from ``h0``, unrolled in
+        the graph; their error weighs the long run a short horizon cannot
+        see. The Jacobian is the implicit function's at that point,
+        :math:`\partial h_s / \partial u = -(G_h - I)^{-1} G_u`, instead of
+        forward mode through every Newton step (which would carry second
+        derivatives of the model through the unrolled iteration). Where the
+        iteration has converged the two agree; a level held at the 1e-3 cm
+        floor has no sensitivity.
+        """
+        c, nu = self.config, u.shape[0]
+        hn, un, dn = T.sym("h", 4), T.sym("u", nu), T.sym("d", dist.shape[0])
+        step = self._one_step(hn, un)
+        resid = step - hn + (dn if c.offset_free else 0)
+        newton = ca.Function("newton", [hn, un, dn], [ca.fmax(hn - ca.solve(ca.jacobian(resid, hn), resid), 1e-3)])
+        hs = h0
+        for _ in range(c.steady_iterations):
+            hs = newton(hs, u, dist)
+        self._steady = ca.Function("steady", [h0, u, dist], [hs])
+        jac = ca.Function("steady_jacobian", [hn, un], [ca.jacobian(step, hn) - ca.DM.eye(4), ca.jacobian(step, un)])
+        resid_h, G_u = jac(hs, u)  # G_h - I and G_u at the rest point
+        free = ca.repmat(ca.if_else(hs > 1e-3, 1.0, 0.0), 1, nu)  # the floor's rows have no sensitivity
+        sensitivity = -free * ca.solve(resid_h, G_u)
+        weight = np.sqrt(c.steady_weight)
+        return weight * (hs[self._tracked] - r), weight * sensitivity[self._tracked, :]
 
     def _build_sqp(self, T, x, p, e, J, g):
         """The reference back-end (:func:`_sqp_backend`) and the arrays its calls reuse."""

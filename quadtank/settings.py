@@ -44,7 +44,8 @@ class Scale:
     pinn_trials: int  # Optuna trials of the PINN study [-]
     pinn_trial_epochs: int  # Adam epochs of each PINN study trial [-]
     pinn_trial_iterations: int  # L-BFGS iterations of each PINN study trial [-]
-    seeds: int  # closed-loop noise seeds of a batch or study [-]
+    seeds: int  # closed-loop noise seeds of a batch that reproduces the paper (Table V) [-]
+    study_seeds: int  # closed-loop noise seeds of the book's own studies (robustness, non-minimum phase) [-]
     time_fraction: float  # share of a closed-loop run's paper length that is simulated [-]
     one_tank_epochs: int  # Adam epochs of the theory chapter's one-tank networks [-]
     studied: tuple | None  # the only controllers a study puts in closed loop (None: every one asked for)
@@ -53,10 +54,12 @@ class Scale:
         if self.name not in ("paper", "fast"):
             raise ValueError(f"name must be 'paper' or 'fast', got {self.name!r}")
         for field in ("koopman_trials", "pinn_trials", "pinn_trial_epochs", "pinn_trial_iterations", "seeds",
-                      "one_tank_epochs"):
+                      "study_seeds", "one_tank_epochs"):
             value = getattr(self, field)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{field} must be a positive integer, got {value!r}")
+        if self.study_seeds > self.seeds:
+            raise ValueError(f"study_seeds must be at most seeds ({self.seeds}), got {self.study_seeds!r}")
         if self.studied is not None and not (isinstance(self.studied, tuple) and self.studied
                                              and all(isinstance(n, str) for n in self.studied)):
             raise ValueError(f"studied must be None or a non-empty tuple of names, got {self.studied!r}")
@@ -89,7 +92,7 @@ class Scale:
         return float(paper) if self.time_fraction == 1.0 else float(max(1.0, round(paper * self.time_fraction)))
 
     def seed_range(self) -> range:
-        """The closed-loop noise seeds: ``range(seeds)``.
+        """The closed-loop noise seeds of a batch that reproduces the paper: ``range(seeds)``.
 
         Returns
         -------
@@ -97,6 +100,21 @@ class Scale:
             The seeds.
         """
         return range(self.seeds)
+
+    def study_seed_range(self) -> range:
+        """The closed-loop noise seeds of the book's own studies: ``range(study_seeds)``.
+
+        A study compares formulations whose offsets differ by several times
+        their spread over seeds; five seeds give each mean its confidence
+        interval and let both tests of :func:`quadtank.stats.compare` reject
+        at the 1 % level (the Mann-Whitney test can from five against five).
+
+        Returns
+        -------
+        range
+            The seeds, the first of :meth:`seed_range`'s.
+        """
+        return range(self.study_seeds)
 
     def controllers(self, names) -> tuple:
         """The controllers a study runs at this scale: all of ``names``, or those of :attr:`studied`.
@@ -131,12 +149,14 @@ class Scale:
         return candidates if not self.fast else candidates[::2]
 
 
-#: The paper's scale: Section V-B's record, 40 Koopman and 8 PINN trials, 10 seeds, full-length runs.
+#: The paper's scale: Section V-B's record, 40 Koopman and 8 PINN trials, 10 seeds for Table V and 5 for the
+#: book's own studies, full-length runs.
 PAPER = Scale("paper", koopman_trials=40, pinn_trials=8, pinn_trial_epochs=300,
-              pinn_trial_iterations=50, seeds=10, time_fraction=1.0, one_tank_epochs=4000, studied=None)
+              pinn_trial_iterations=50, seeds=10, study_seeds=5, time_fraction=1.0, one_tank_epochs=4000,
+              studied=None)
 #: The notebook tests' scale: a 600 s record, a few trials, two seeds, a fifth of each run, three controllers per study.
 FAST = Scale("fast", koopman_trials=3, pinn_trials=2, pinn_trial_epochs=10,
-             pinn_trial_iterations=2, seeds=2, time_fraction=0.2, one_tank_epochs=300,
+             pinn_trial_iterations=2, seeds=2, study_seeds=2, time_fraction=0.2, one_tank_epochs=300,
              studied=("bilinear_koopman", "oracle", "dpid"))
 
 #: Environment variable that selects the fast (test-only) mode.

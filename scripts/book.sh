@@ -11,7 +11,7 @@ export QUADTANK_FINDINGS="$ROOT/_build/findings"
 start=$(date +%s)
 # an empty execution cache: every chapter runs now, at paper scale
 rm -rf "$ROOT/_build/html" "$ROOT/_build/.doctrees" "$ROOT/_build/jupyter_execute" "$ROOT/_build/.jupyter_cache" \
-  "$QUADTANK_FINDINGS"
+  "$QUADTANK_FINDINGS" "$ROOT/_build/execution-times.json"
 # every chapter runs now, as many at once as there are cores, into that execution cache ...
 python "$ROOT/scripts/execute_chapters.py"
 # ... and the build reads them from it

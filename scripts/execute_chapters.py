@@ -9,11 +9,18 @@ reads every chapter from the cache instead of running them one after another.
 A chapter's result does not depend on what runs beside it: every training has
 a thread count fixed by the package, and every random draw its own seed.
 
-Chapters that share the machine run slower than alone, so a cell's timeout
+The cores are split between the chapters that run at once (``QUADTANK_THREADS``,
+one each on two cores), so that a chapter's batch pool does not put two
+workers on a core that another chapter's work already uses. Chapters that
+share the machine still run slower than alone, so a cell's timeout
 is the chapter's own (``mystnb: execution_timeout``) times the chapters run at
 once. A chapter that fails stops the others and ends this script with exit status 1
 and the cell's error; SIGTERM or Ctrl-C stops every chapter and its kernel and
 leaves no temporary file.
+
+Each chapter's running time, and each of its code cells', goes into
+``_build/execution-times.json`` (``--times``) as the chapter ends, and the
+slowest cell of each chapter is printed beside its time.
 """
 
 from __future__ import annotations
@@ -106,11 +113,13 @@ def _worker(source: str, out: str, jobs: int) -> int:
     path = Path(source)
     nb = read(path)
     result = single_nb_execution(nb, cwd=str(path.parent), timeout=_timeout(nb, jobs),
-                                 allow_errors=bool(_config()["execute"].get("allow_errors", False)), meta_override=True)
+                                 allow_errors=bool(_config()["execute"].get("allow_errors", False)), meta_override=True,
+                                 record_timing=True)
     if result.err is not None:
         sys.stderr.write(f"{path.relative_to(ROOT)}: {type(result.err).__name__}\n{result.exc_string}\n")
         return 1
     nb.metadata["quadtank_execution_seconds"] = result.time
+    nb.metadata["quadtank_cell_seconds"] = cell_seconds(nb)
     tmp = Path(out).with_name(f".{Path(out).name}.tmp")
     try:
         nbformat.write(nb, str(tmp))
@@ -120,16 +129,59 @@ def _worker(source: str, out: str, jobs: int) -> int:
     return 0
 
 
-def _cache(path: Path, executed: Path, folder: Path) -> None:
+def cell_seconds(nb) -> list:
+    """Each code cell's running time, from nbclient's timing record, which this removes from the cells.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        A notebook executed with ``record_timing=True``.
+
+    Returns
+    -------
+    list of [int, float, str]
+        ``[index among the code cells, seconds, first line of the source]`` for every code cell that ran.
+    """
+    from datetime import datetime
+
+    out = []
+    for i, cell in enumerate(c for c in nb.cells if c.cell_type == "code"):
+        timing = cell.metadata.pop("execution", {})
+        start, end = timing.get("iopub.execute_input"), timing.get("shell.execute_reply")
+        if start and end:
+            seconds = (datetime.fromisoformat(end.replace("Z", "+00:00"))
+                       - datetime.fromisoformat(start.replace("Z", "+00:00"))).total_seconds()
+            lines = [line for line in cell.source.splitlines() if line.strip() and not line.startswith(":")]
+            out.append([i, round(seconds, 1), lines[0][:80] if lines else ""])
+    return out
+
+
+def _record(times: Path, chapter: str, seconds: float, cells: list) -> None:
+    """Add one chapter's running time and its cells' to the build's JSON record (written atomically)."""
+    import json
+
+    record = json.loads(times.read_text()) if times.exists() else {}
+    record[chapter] = {"seconds": round(seconds, 1), "cells": cells}
+    tmp = times.with_name(f".{times.name}.tmp")
+    try:
+        tmp.write_text(json.dumps(record, indent=1) + "\n")
+        tmp.replace(times)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _cache(path: Path, executed: Path, folder: Path) -> list:
     import nbformat
     from jupyter_cache import get_cache
     from jupyter_cache.base import CacheBundleIn
 
     nb = nbformat.read(str(executed), as_version=4)
     seconds = nb.metadata.pop("quadtank_execution_seconds")
+    cells = nb.metadata.pop("quadtank_cell_seconds")
     cache = get_cache(str(folder))
     cache.cache_notebook_bundle(CacheBundleIn(nb, str(path), data={"execution_seconds": seconds}),
                                 check_validity=False, overwrite=True)
+    return cells
 
 
 def main(argv=None) -> int:
@@ -140,6 +192,9 @@ def main(argv=None) -> int:
                         help="execute only these chapters (file names without .md, e.g. robustness)")
     parser.add_argument("--execution-cache", default=None, metavar="DIR",
                         help="jupyter-cache folder to put the executed chapters in (default: the book's, _config.yml)")
+    parser.add_argument("--times", default=None, metavar="FILE",
+                        help="JSON record of each chapter's and each cell's running time, updated as chapters end "
+                             "(default: _build/execution-times.json)")
     parser.add_argument("--worker", nargs=3, metavar=("SOURCE", "OUT", "JOBS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
@@ -158,7 +213,13 @@ def main(argv=None) -> int:
             print(f"error: --only: no chapter named {unknown[0]!r}; choose from {', '.join(sorted(known))}", file=sys.stderr)
             return 2
         todo = [p for p in todo if p.stem in args.only]
-    print(f"== executing {len(todo)} chapters, {jobs} at a time, into {folder}", flush=True)
+    times = Path(args.times) if args.times else ROOT / "_build" / "execution-times.json"
+    times.parent.mkdir(parents=True, exist_ok=True)
+    # the cores are split between the chapters that run at once: each batch's pool and each fit get their share
+    env = dict(os.environ)
+    env.setdefault("QUADTANK_THREADS", str(max(1, cores // jobs)))
+    print(f"== executing {len(todo)} chapters, {jobs} at a time, {env['QUADTANK_THREADS']} compute thread(s) each, "
+          f"into {folder}", flush=True)
     running = {}  # process -> (chapter, executed notebook, start)
     failed = []
     stopping = []
@@ -174,7 +235,8 @@ def main(argv=None) -> int:
                 while todo and len(running) < jobs:
                     path = todo.pop(0)
                     out = Path(tmp) / (str(path.relative_to(ROOT)).replace(os.sep, "__") + ".ipynb")
-                    proc = subprocess.Popen([sys.executable, __file__, "--worker", str(path), str(out), str(jobs)])
+                    proc = subprocess.Popen([sys.executable, __file__, "--worker", str(path), str(out), str(jobs)],
+                                            env=env)
                     running[proc] = (path, out, time.perf_counter())
                 time.sleep(0.5)
                 for proc in [p for p in running if p.poll() is not None]:
@@ -183,9 +245,13 @@ def main(argv=None) -> int:
                     if proc.returncode != 0:
                         failed.append(str(name))
                         continue
-                    _cache(path, out, folder)
+                    cells = _cache(path, out, folder)
                     out.unlink()
-                    print(f"   {name}: executed in {time.perf_counter() - t0:.0f} s", flush=True)
+                    seconds = time.perf_counter() - t0
+                    _record(times, str(name.with_suffix("")), seconds, cells)
+                    slowest = max(cells, key=lambda c: c[1], default=None)
+                    print(f"   {name}: executed in {seconds:.0f} s"
+                          + (f" (slowest cell {slowest[1]:.0f} s: {slowest[2]})" if slowest else ""), flush=True)
         except KeyboardInterrupt:
             stopping.append(signal.SIGINT)
         finally:

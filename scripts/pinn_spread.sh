@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Measure how far the book's figures move with the PINNs' training seed, and store that spread.
 #
-#   bash scripts/pinn_spread.sh [SEED ...]      (default: seeds 1 2 3; the book itself uses 0)
+#   bash scripts/pinn_spread.sh [SEED ...] [--only CHAPTER ...]
+#                                  (default: seeds 1 2 3, the book itself uses 0; every compared chapter)
 #
 # A trained PINN depends on its seed and, in its last digits and then chaotically through L-BFGS,
 # on the CPU that trains it, so another CPU is one more draw of the same spread. For each seed this
@@ -11,11 +12,35 @@
 # _build/spread/seed-SEED, and runs the chapters' statement tests on them. Then it writes
 # tests/reference/spread.json: every figure that moved beyond its kind's tolerance, with the value
 # each seed gave (scripts/store_findings.py --spread; tests/findings_compare.py has the rules).
-# Run it after every change of tests/reference/findings.json, after scripts/book.sh.
+# Run it after every change of tests/reference/findings.json, after scripts/book.sh; with --only, for
+# the chapters whose reference changed (the others keep their stored spread).
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
-seeds=("$@")
+all=(theory plant identification nmpc statistics robustness nonminimum)
+seeds=()
+only=()
+while [ $# -gt 0 ]; do
+  if [ "$1" = "--only" ]; then
+    shift
+    only=("$@")
+    break
+  fi
+  seeds+=("$1")
+  shift
+done
 [ ${#seeds[@]} -eq 0 ] && seeds=(1 2 3)
+for c in "${only[@]}"; do
+  if ! [[ " ${all[*]} " == *" $c "* ]]; then
+    echo "error: --only: no compared chapter named '$c'; choose from ${all[*]}" >&2
+    exit 2
+  fi
+done
+chapters=("${all[@]}")
+tests="not stored_reference and not spread"
+if [ ${#only[@]} -gt 0 ]; then
+  chapters=("${only[@]}")
+  tests="($(printf '%s_statements or ' "${only[@]}" | sed 's/ or $//')) and $tests"
+fi
 for s in "${seeds[@]}"; do
   if ! [[ "$s" =~ ^[1-9][0-9]{0,8}$ ]]; then
     echo "error: seed: each must be a positive integer (the reference uses 0), got '$s'" >&2
@@ -32,17 +57,21 @@ for s in "${seeds[@]}"; do
   # the chapters whose findings the regression tests compare (no HTML is built)
   # (their executed notebooks go to a cache of their own: never into the book's)
   QUADTANK_PINN_SEED="$s" QUADTANK_FINDINGS="$out" python "$ROOT/scripts/execute_chapters.py" \
-    --only theory plant identification nmpc statistics robustness nonminimum --execution-cache "$out/.executed"
+    --only "${chapters[@]}" --execution-cache "$out/.executed" --times "$out/execution-times.json"
   rm -rf "$out/.executed"
   echo "$s" > "$out/pinn-seed.txt"
   folders+=("$out")
   echo "== PINN seed $s: the chapters' statements"
   if ! QUADTANK_FINDINGS="$out" python -m pytest -q tests/test_book.py -p no:cacheprovider \
-       -k "not stored_reference and not spread"; then
+       -k "$tests"; then
     failed+=("$s")
   fi
 done
-python "$ROOT/scripts/store_findings.py" --spread "${folders[@]}"
+if [ ${#only[@]} -gt 0 ]; then
+  python "$ROOT/scripts/store_findings.py" --spread "${folders[@]}" --only "${only[@]}"
+else
+  python "$ROOT/scripts/store_findings.py" --spread "${folders[@]}"
+fi
 if [ ${#failed[@]} -gt 0 ]; then
   echo "error: with PINN seed(s) ${failed[*]} a statement of the chapters does not hold: it depends on the seed" >&2
   exit 1

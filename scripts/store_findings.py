@@ -14,7 +14,9 @@ perturbation of the training, described in a ``variant.txt``) are compared
 with the stored reference, and every figure that moved beyond its kind's
 tolerance in one of them is written to ``tests/reference/spread.json`` with
 the value each build gave (``tests/findings_compare.py`` says how
-``tests/test_book.py`` uses them).
+``tests/test_book.py`` uses them). With ``--only``, the seed builds need
+only those chapters, and the spread of the others is kept as it was; the
+builds each chapter's spread was measured over are listed per chapter.
 """
 
 import argparse
@@ -38,11 +40,8 @@ def main(argv=None) -> int:
                         help="findings folders of builds with other PINN seeds: store the seed spread instead")
     args = parser.parse_args(argv)
     if args.spread:
-        if args.only:
-            print("error: --spread and --only do not go together", file=sys.stderr)
-            return 2
         return store_spread([Path(f) for f in args.spread], Path(args.out) if args.out != parser.get_default("out")
-                            else ROOT / "tests" / "reference" / "findings.json")
+                            else ROOT / "tests" / "reference" / "findings.json", args.only)
     folder, out = Path(args.folder), Path(args.out)
     chapters = args.only or CHAPTERS
     missing = [c for c in chapters if not (folder / f"{c}.json").exists()]
@@ -67,15 +66,20 @@ def _write(out: Path, payload: dict) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def store_spread(folders: list, reference_path: Path) -> int:
-    """Write ``spread.json`` beside the reference from the seed builds' findings folders."""
+def store_spread(folders: list, reference_path: Path, only=None) -> int:
+    """Write ``spread.json`` beside the reference from the seed builds' findings folders (``only``: those chapters)."""
     if not reference_path.exists():
         print(f"error: {reference_path} is missing: store a reference first", file=sys.stderr)
         return 2
+    out = reference_path.with_name("spread.json")
+    if only and not out.exists():
+        print(f"error: --only: {out} is missing: measure every chapter's spread first", file=sys.stderr)
+        return 2
+    measured = tuple(only or CHAPTERS)
     reference = json.loads(reference_path.read_text())
     builds, variants = [], []
     for folder in folders:
-        missing = [c for c in CHAPTERS if not (folder / f"{c}.json").exists()]
+        missing = [c for c in measured if not (folder / f"{c}.json").exists()]
         if missing:
             print(f"error: {folder} has no findings of {', '.join(missing)}: build every chapter", file=sys.stderr)
             return 2
@@ -92,22 +96,27 @@ def store_spread(folders: list, reference_path: Path) -> int:
             print(f"error: {folder} says neither its PINN seed (pinn-seed.txt) nor its variant (variant.txt)",
                   file=sys.stderr)
             return 2
-        builds.append({c: json.loads((folder / f"{c}.json").read_text()) for c in CHAPTERS})
+        builds.append({c: json.loads((folder / f"{c}.json").read_text()) for c in measured})
     if len(set(variants)) != len(variants):
         print(f"error: the builds must differ from each other, got {variants}", file=sys.stderr)
         return 2
-    chapters = {}
-    for c in CHAPTERS:
+    kept = json.loads(out.read_text()) if only else {}
+    chapters, digests = dict(kept.get("chapters", {})), dict(kept.get("reference", {}))
+    # which builds each chapter's spread was measured over (older files name them once, for every chapter)
+    over = dict(kept.get("chapter_variants") or {c: kept.get("variants", []) for c in CHAPTERS if c in chapters})
+    for c in measured:
         try:
             chapters[c] = findings_compare.seed_dependent(reference[c], [b[c] for b in builds])
         except ValueError as exc:
             print(f"error: {c}: {exc}", file=sys.stderr)
             return 2
-    out = reference_path.with_name("spread.json")
-    _write(out, {"variants": variants, "factor": findings_compare.SPREAD_FACTOR,
-                 "reference": {c: findings_compare.digest(reference[c]) for c in CHAPTERS}, "chapters": chapters})
-    total = sum(len(v) for v in chapters.values())
-    print(f"stored the spread of {total} seed-dependent figures ({', '.join(f'{c} {len(v)}' for c, v in chapters.items())}) "
+        digests[c], over[c] = findings_compare.digest(reference[c]), variants
+    order = [c for c in CHAPTERS if c in chapters]
+    _write(out, {"variants": sorted({v for c in order for v in over[c]}), "factor": findings_compare.SPREAD_FACTOR,
+                 "reference": {c: digests[c] for c in order}, "chapters": {c: chapters[c] for c in order},
+                 "chapter_variants": {c: over[c] for c in order}})
+    total = sum(len(chapters[c]) for c in measured)
+    print(f"stored the spread of {total} seed-dependent figures ({', '.join(f'{c} {len(chapters[c])}' for c in measured)}) "
           f"over {'; '.join(variants)} in {out}")
     return 0
 

@@ -24,6 +24,8 @@ from pathlib import Path
 import findings_compare
 import pytest
 
+from quadtank import settings
+
 FOLDER = os.environ.get("QUADTANK_FINDINGS")
 if not FOLDER:
     pytest.skip("QUADTANK_FINDINGS is not set: build the book (scripts/book.sh) and point it at _build/findings",
@@ -37,14 +39,21 @@ SPREAD = Path(__file__).parent / "reference" / "spread.json"
 CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
 
 
+class _Book(dict):
+    """The build's findings by chapter; a test that reads a chapter the build lacks fails, naming it."""
+
+    def __missing__(self, chapter):
+        path = Path(FOLDER) / f"{chapter}.json"
+        if not path.exists():
+            pytest.fail(f"{path} is missing: the {chapter} chapter did not run at paper scale")
+        self[chapter] = json.loads(path.read_text())
+        return self[chapter]
+
+
 @pytest.fixture(scope="module")
 def book():
-    out = {}
-    for chapter in CHAPTERS:
-        path = Path(FOLDER) / f"{chapter}.json"
-        assert path.exists(), f"{path} is missing: the {chapter} chapter did not run at paper scale"
-        out[chapter] = json.loads(path.read_text())
-    return out
+    # read on first use: the seed builds of scripts/pinn_spread.sh --only hold some chapters only
+    return _Book()
 
 
 def num(value) -> float:
@@ -171,7 +180,7 @@ def test_robustness_statements(book):
     assert num(f["rb-steps-offset_free-bilinear_koopman"]) <= 1.05 * 0.3537
     assert f["rb-failures"] == 0 and num(f["rb-violation"]) <= 1e-9
     assert num(f["rb-effort-offset"]) < 1e-4
-    assert f["rb-n-seeds"] == 10 and f["rb-n-cases"] == 7
+    assert f["rb-n-seeds"] == settings.PAPER.study_seeds and f["rb-n-cases"] == 7
     assert f["rb-tests-changed-all"] == "yes"  # significantly lower on every changed plant and the disturbance
     assert num(f["rb-tests-nominal-ratio-min"]) < 1.0 < num(f["rb-tests-nominal-ratio-max"])  # "both ways"
     # the record would spill over a 20 cm rig; the soft limit keeps the NMPC off the rim
@@ -188,12 +197,12 @@ def test_nonminimum_statements(book):
     assert num(f["nmp-hz-2-offset"]) > 1.0  # offset-free alone does not turn the loop around
     assert num(f["nmp-hz-3-offset"]) <= 0.05 and num(f["nmp-hz-4-offset"]) <= 0.05  # the steady-state term does
     assert num(f["nmp-short-offset"]) > 0.1  # 200 s steps are too short for this plant
-    assert num(f["nmp-free-max"]) <= 0.05  # bilinear Koopman and oracle, ten seeds
+    assert num(f["nmp-free-max"]) <= 0.05  # bilinear Koopman and oracle, every seed
     assert num(f["nmp-free-all-max"]) <= 0.05  # "every surrogate stays within 0.05 cm"
     assert num(f["nmp-paper-min"]) > 1.0
     assert f["nmp-tests-all"] == "yes"
     assert f["nmp-failures"] == 0 and num(f["nmp-violation"]) <= 1e-9
-    assert f["nmp-n-seeds"] == 10 and f["nmp-tau-best"] == f["nmp-tau-book"]
+    assert f["nmp-n-seeds"] == settings.PAPER.study_seeds and f["nmp-tau-best"] == f["nmp-tau-book"]
 
 
 def test_statistics_statements(book):

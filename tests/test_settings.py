@@ -49,8 +49,10 @@ def test_the_two_scales_and_what_they_refuse():
     assert dataset.ExcitationConfig.at(settings.FAST, seed=7) == dataset.ExcitationConfig.fast(seed=7)
     assert settings.PAPER.seconds(675.0) == 675.0 and settings.FAST.seconds(675.0) == 135.0
     assert settings.PAPER.seed_range() == range(10) and settings.FAST.controllers(("pinn", "dpid")) == ("dpid",)
+    # the book's own studies run the first seeds of Table V's
+    assert settings.PAPER.study_seed_range() == range(5) and settings.FAST.study_seed_range() == range(2)
     for field, value in (("name", "slow"), ("seeds", 0), ("koopman_trials", True), ("time_fraction", 1.5),
-                         ("studied", ())):
+                         ("studied", ()), ("study_seeds", 0), ("study_seeds", 11)):
         with pytest.raises(ValueError, match=field):
             dataclasses.replace(settings.FAST, **{field: value})
     with pytest.raises(ValueError, match="paper"):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pandas as pd
 
@@ -34,7 +32,8 @@ def batch_findings(batches: dict, controllers, seeds) -> dict:
     failures = sum(int(sum(b["metrics"][c]["solver_failures"])) for b in batches.values() for c in controllers)
     return {"n-runs": len(controllers) * len(seeds) * len(batches), "n-seeds": len(seeds),
             "batch-minutes": f"{sum(b['wall_time'] for b in batches.values()) / 60:.1f}",
-            "batch-ran": sum(b["ran"] for b in batches.values()), "n-cores": os.cpu_count(), "failures": failures}
+            "batch-ran": sum(b["ran"] for b in batches.values()),
+            "n-workers": max(b["workers"] or 1 for b in batches.values()), "failures": failures}
 
 
 def cluster_findings(timing: dict) -> dict:
