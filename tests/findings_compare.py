@@ -49,8 +49,7 @@ __all__ = ["TIMING", "TIMING_COLUMNS", "RTOL", "ATOL", "RADIUS_ATOL", "VAF_ATOL"
            "digest", "flatten", "kind", "number", "numbers", "template", "close", "seed_dependent", "Spread", "compare"]
 
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.
-TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|n-workers|"
-                    r"batch-ran|rb-ran)")
+TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
 #: Table columns that measure this machine's speed.
 TIMING_COLUMNS = re.compile(r"RTF|solve|training")
 #: Keys of spectral radii (not ``worst-u-*``, the input where the worst radius sits).

@@ -139,5 +139,8 @@ def test_compare_formulations_tests_each_plant_and_controller():
     assert tests["pumps-", "oracle"]["ratio"] == pytest.approx(0.016 / 0.23, rel=0.02)
     flipped = robustness.compare_formulations(study, ["pumps-"], first="paper", second="offset_free")
     assert set(flipped) == {("pumps-", "oracle")} and not flipped["pumps-", "oracle"]["a_lower"]
+    # the same difference, seen from the other side: higher, at the same level
+    assert flipped["pumps-", "oracle"]["a_higher"] and not tests["pumps-", "oracle"]["a_higher"]
+    assert not tests["nominal", "oracle"]["a_higher"]
     with pytest.raises(ValueError, match="cases"):
         robustness.compare_formulations(study, ["disturbance"])

@@ -172,11 +172,14 @@ def robustness_tests_table(study: dict, tests: dict) -> pd.DataFrame:
         row = {"Plant": label}
         for name in study["controllers"]:
             t = tests[case, name]
-            verdict = "lower" if t["a_lower"] else ("higher" if t["mean_a"] > t["mean_b"] and t["welch_p"] < 0.01
-                                                    and t["mannwhitney_p"] < 0.01 else "no difference")
-            row[short_label(name)] = f"{t['ratio']:.2f} ({verdict})"
+            row[short_label(name)] = f"{t['ratio']:.2f} ({_verdict(t)})"
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _verdict(test: dict) -> str:
+    """A comparison of :func:`quadtank.stats.compare` in words: lower, higher or no difference."""
+    return "lower" if test["a_lower"] else ("higher" if test["a_higher"] else "no difference")
 
 
 def robustness_tests_findings(study: dict, tests: dict) -> dict:
@@ -199,4 +202,7 @@ def robustness_tests_findings(study: dict, tests: dict) -> dict:
     return {"rb-tests-changed": f"{sum(tests[k]['a_lower'] for k in changed)} of {len(changed)}",
             "rb-tests-changed-all": "yes" if all(tests[k]["a_lower"] for k in changed) else "no",
             "rb-tests-nominal-ratio-max": f"{max(tests[k]['ratio'] for k in nominal):.2f}",
-            "rb-tests-nominal-ratio-min": f"{min(tests[k]['ratio'] for k in nominal):.2f}"}
+            "rb-tests-nominal-ratio-min": f"{min(tests[k]['ratio'] for k in nominal):.2f}",
+            "rb-tests-nominal-differ": f"{sum(_verdict(tests[k]) != 'no difference' for k in nominal)} of {len(nominal)}",
+            "rb-tests-nominal-which": ", ".join(f"{short_label(k[1])} {_verdict(tests[k])}" for k in nominal
+                                                if _verdict(tests[k]) != "no difference") or "none"}

@@ -33,7 +33,7 @@ def batch_findings(batches: dict, controllers, seeds) -> dict:
     return {"n-runs": len(controllers) * len(seeds) * len(batches), "n-seeds": len(seeds),
             "batch-minutes": f"{sum(b['wall_time'] for b in batches.values()) / 60:.1f}",
             "batch-ran": sum(b["ran"] for b in batches.values()),
-            "n-workers": max(b["workers"] or 1 for b in batches.values()), "failures": failures}
+            "n-cores": max(b["workers"] or 1 for b in batches.values()), "failures": failures}
 
 
 def cluster_findings(timing: dict) -> dict:
