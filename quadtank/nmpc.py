@@ -335,6 +335,7 @@ class NMPC:
         p = ca.vertcat(h0, u_prev, ca.vec(R), dist)
         self._n_ref = nt * Np
         g = ca.vec(U[:, 1:] - U[:, :-1]) if Nc > 1 else T(0, 1)
+        # [nlp-end]
         # The residual Jacobian J_e has two columns per free move: forward mode
         # gives it cheaply, and with it the exact gradient 2 J_e' e.
         J = ca.jacobian(e, x)
@@ -343,7 +344,6 @@ class NMPC:
             # the held last move is the last nu entries of x = vec(U)
             e = ca.vertcat(e, e_steady)
             J = ca.vertcat(J, ca.horzcat(T(nt, nu * (Nc - 1)), J_steady))
-        # [nlp-end]
         self._n_par = p.shape[0]
         self._cost = ca.Function("cost", [x, p], [ca.sumsqr(e)])
         self._predict = ca.Function("predict", [x, p], [H])
