@@ -490,9 +490,8 @@ def compare_formulations(study: dict, cases=None, first: str = "offset_free", se
     Returns
     -------
     dict
-        ``{(case, controller): quadtank.stats.compare(first, second)}``, each with
-        ``a_higher``: True when the first formulation's mean is above the
-        second's and both tests reject equality at level ``alpha``.
+        ``{(case, controller): quadtank.stats.compare(first, second)}`` (``a_lower`` and
+        ``a_higher`` give the verdict at level ``alpha``).
     """
     a, b = study["runs"][first], study["runs"][second]
     if cases is None:
@@ -500,10 +499,5 @@ def compare_formulations(study: dict, cases=None, first: str = "offset_free", se
     for c in cases:
         if c not in a or c not in b:
             raise ValueError(f"cases: {c!r} is not a case of the study (it has {sorted(a)})")
-    out = {}
-    for c in cases:
-        for n in study["controllers"]:
-            t = stats.compare(a[c][n]["offset"], b[c][n]["offset"], alpha)
-            t["a_higher"] = bool(t["mean_a"] > t["mean_b"] and t["welch_p"] < alpha and t["mannwhitney_p"] < alpha)
-            out[c, n] = t
-    return out
+    return {(c, n): stats.compare(a[c][n]["offset"], b[c][n]["offset"], alpha)
+            for c in cases for n in study["controllers"]}

@@ -114,9 +114,9 @@ def compare(a, b, alpha: float = 0.01) -> dict:
     dict
         ``mean_a``, ``mean_b``, ``ratio`` (mean_a / mean_b), ``welch_t``,
         ``welch_p`` (two-sided), ``mannwhitney_u``, ``mannwhitney_p``
-        (two-sided), ``hedges_g``, ``rank_biserial``, and ``a_lower``:
-        True when a's mean is below b's and both tests reject equality at
-        level ``alpha``.
+        (two-sided), ``hedges_g``, ``rank_biserial``, ``a_lower``: True
+        when a's mean is below b's and both tests reject equality at level
+        ``alpha``, and ``a_higher``: the same with a's mean above b's.
 
     Parameters
     ----------
@@ -142,5 +142,7 @@ def compare(a, b, alpha: float = 0.01) -> dict:
         "mannwhitney_u": float(mw.statistic), "mannwhitney_p": float(mw.pvalue),
         "hedges_g": hedges_g(a, b), "rank_biserial": rank_biserial(a, b),
     }
-    out["a_lower"] = bool(out["mean_a"] < out["mean_b"] and p_t < alpha and out["mannwhitney_p"] < alpha)
+    differ = p_t < alpha and out["mannwhitney_p"] < alpha
+    out["a_lower"] = bool(differ and out["mean_a"] < out["mean_b"])
+    out["a_higher"] = bool(differ and out["mean_a"] > out["mean_b"])
     return out

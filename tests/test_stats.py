@@ -36,7 +36,8 @@ def test_compare_matches_scipy_welch_and_mann_whitney():
     mw = scipy.stats.mannwhitneyu(A, B, alternative="two-sided")
     assert c["welch_t"] == pytest.approx(welch.statistic) and c["welch_p"] == pytest.approx(welch.pvalue)
     assert c["mannwhitney_u"] == pytest.approx(mw.statistic) and c["mannwhitney_p"] == pytest.approx(mw.pvalue)
-    assert c["a_lower"] and c["ratio"] < 1
+    assert c["a_lower"] and not c["a_higher"] and c["ratio"] < 1
+    assert stats.compare(B, A)["a_higher"] and not stats.compare(B, A)["a_lower"]  # the same tests, the other way
     # every value of A is below every value of B: U = 0, rank-biserial -1
     assert c["mannwhitney_u"] == 0 and c["rank_biserial"] == -1.0
 
