@@ -4,6 +4,7 @@ chapters:
   - file: book/theory
   - file: book/plant
   - file: book/identification
+  - file: book/generalisation
   - file: book/nmpc
   - file: book/statistics
   - file: book/robustness

@@ -601,7 +601,7 @@ def main(argv=None) -> int:
 
     p = sub.add_parser("cache", help="what the cache folder holds (info), or remove it (clear)")
     p.add_argument("action", choices=("info", "clear"))
-    p.add_argument("--kind", nargs="+", default=None, choices=("pinn", "batch", "compiled", "studies"),
+    p.add_argument("--kind", nargs="+", default=None, choices=("pinn", "estimates", "batch", "compiled", "studies"),
                    help="with clear: only these kinds (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cache)

@@ -29,7 +29,8 @@ CACHE_ENV = "QUADTANK_CACHE"
 LIBRARIES = ("numpy", "scipy", "casadi", "torch", "optuna", "filterpy")
 _PACKAGE = Path(__file__).resolve().parent
 #: What the cache holds: kind -> the files of that kind (relative to the cache folder).
-KINDS = {"pinn": ("pinn",), "batch": ("batch",), "compiled": ("compiled",), "studies": ("optuna.db", "optuna.db.lock")}
+KINDS = {"pinn": ("pinn",), "estimates": ("estimates",), "batch": ("batch",), "compiled": ("compiled",),
+         "studies": ("optuna.db", "optuna.db.lock")}
 
 
 def _stat(name: str) -> tuple:

@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from . import cache, dataset, estimation, evaluation, koopman, models, pinn, plant
-from ._checks import content_hash, non_negative, non_negative_int, positive
+from ._checks import atomic_write, content_hash, non_negative, non_negative_int, positive
 from .names import MODEL_NAMES
 from .settings import Scale
 
@@ -207,7 +207,7 @@ class Setup:
 
 
 def estimate(data: dataset.IdentificationData, method: str = "random_walk",
-             params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> np.ndarray:
+             params: plant.QuadTankParams = plant.MINIMUM_PHASE, use_cache: bool = True) -> np.ndarray:
     """Level estimates for a record.
 
     ``"random_walk"`` is the paper's filter, ``"rts"`` the same filter
@@ -229,12 +229,19 @@ def estimate(data: dataset.IdentificationData, method: str = "random_walk",
         The estimate.
     params : QuadTankParams
         The EKF's plant model.
+    use_cache : bool
+        Read the EKF's estimates from the cache folder, and write them there
+        (kind ``"estimates"``, keyed by the record, the plant and the code of
+        :mod:`quadtank.estimation`). The other estimates take seconds and are
+        always computed.
 
     Returns
     -------
     numpy.ndarray, shape (n, 4)
         Level estimates [cm].
     """
+    if not isinstance(use_cache, bool):
+        raise ValueError(f"use_cache must be True or False, got {use_cache!r}")
     if method == "random_walk":
         return estimation.random_walk_filter(data.h)
     if method == "rts":
@@ -242,7 +249,7 @@ def estimate(data: dataset.IdentificationData, method: str = "random_walk",
         parts = [data.h[:cut]] + ([data.h[cut:]] if cut < data.h.shape[0] else [])
         return np.vstack([estimation.random_walk_smoother(part) for part in parts])
     if method == "ekf":
-        return estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
+        return _cached_ekf(data, params) if use_cache else estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
     if method == "none":
         return data.h.copy()
     raise ValueError(f"method must be one of {FILTERS}, got {method!r}")
@@ -352,6 +359,32 @@ def _bilinear(h_fit, u_fit, dt: float, setup: Setup):
     raise ValueError(f"koopman: no stable bilinear model on this record (worst spectral radius {record['requested']:.4f} "
                      f"over the input box with the settings asked for, {worst:.4f} with the default ones); "
                      "use stability='off' to keep an unstable one")
+
+
+def _cached_ekf(data: dataset.IdentificationData, params: plant.QuadTankParams) -> np.ndarray:
+    """The plant EKF's estimates of a record, from the cache when they were computed before with the same code.
+
+    Every chapter that controls the plant filters the same record: this runs the EKF (about 100 000
+    filterpy steps at paper scale) once. A file that does not hold an array of the record's shape is
+    named on stderr and computed again.
+    """
+    if not isinstance(params, plant.QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
+    key = content_hash(data.h, data.v_cmd, dt=data.dt, params=asdict(params), code=cache.code_fingerprint("estimation"))
+    path = cache.entry("estimates", f"ekf-{key}", ".npy")
+    if path.exists():
+        try:
+            out = np.load(path, allow_pickle=False)
+            if out.shape == data.h.shape and out.dtype == np.float64:
+                return out
+            reason = f"it holds an array of shape {out.shape} and type {out.dtype}"
+        except (OSError, ValueError) as exc:  # a truncated or foreign file
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"identification: the cached EKF estimates are computed again: {reason}", file=sys.stderr)
+    out = estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
+    with atomic_write(path) as fh:
+        np.save(fh, out, allow_pickle=False)
+    return out
 
 
 def _cached_pinn(key: str):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -904,7 +905,7 @@ def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM
     """The same simulation as :func:`simulate` with scipy's adaptive DOP853: the reference to check it against.
 
     Each held input is integrated over its sample with :func:`scipy.integrate.solve_ivp`
-    at tight tolerances. It is slow (seconds per thousand samples) and
+    at tight tolerances. It is far slower than :func:`simulate` and
     exists to measure the fixed-step simulator's error.
 
     Parameters
@@ -936,10 +937,22 @@ def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM
     v = as_finite_array(v, "v", last=2)
     positive(dt, "dt")
     check_integrable(params, MAX_SUBSTEP)  # an explicit method on a plant that stiff would take forever
+    if np.any(v < 0):
+        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
     show = not settings.progress_disabled() if progress is None else progress
+
+    def rates(t, h, v1, v2):
+        # the same balances as derivatives(), on Python floats: the inputs are checked once above, and the
+        # integrator calls this some 14 times per sample, where the array path's checks cost ten times the arithmetic
+        return np.array(_balances(h.tolist(), (v1, v2), params, math.sqrt, _float_pos))
+
     out = [h0]
-    for v_k in tqdm(v, desc="reference", disable=not show, mininterval=1.0):
-        sol = solve_ivp(lambda t, h, a, b: derivatives(h, [a, b], params), (0.0, dt), out[-1], method="DOP853",
-                        rtol=rtol, atol=atol, args=tuple(v_k))
+    for v_k in tqdm(v.tolist(), desc="reference", disable=not show, mininterval=1.0):
+        sol = solve_ivp(rates, (0.0, dt), out[-1], method="DOP853", rtol=rtol, atol=atol, args=tuple(v_k))
         out.append(sol.y[:, -1])
     return np.array(out)
+
+
+def _float_pos(x: float) -> float:
+    """``max(x, 0)`` on a Python float (a NaN stays NaN, unlike ``max``)."""
+    return x if x > 0.0 or x != x else 0.0

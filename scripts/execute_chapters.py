@@ -39,9 +39,12 @@ ROOT = Path(__file__).resolve().parent.parent
 #: share no Optuna study; with more at once, two chapters could run the same Koopman study side by side,
 #: and the settings its sampler proposes would then depend on which trials the other had finished.
 DEFAULT_JOBS = 2
-#: Chapters known to take longest, started first so that the last one to finish is a short one.
-LONGEST_FIRST = ("book/robustness", "book/nonminimum", "book/identification", "book/nmpc", "book/statistics",
-                 "book/plant", "book/assignments/nmpc_tuning")
+#: Chapters known to take longest, started first so that the last one to finish is a short one. The order also
+#: shares work: robustness trains the controllers' collocation PINN and runs their Koopman study before
+#: identification reaches its own studies, and identification trains Table II's hold-out PINN well before
+#: generalisation, which starts later, asks for it; each then reads the other's result from the cache.
+LONGEST_FIRST = ("book/robustness", "book/nonminimum", "book/identification", "book/generalisation", "book/nmpc",
+                 "book/statistics", "book/plant", "book/assignments/nmpc_tuning")
 
 
 def _config() -> dict:

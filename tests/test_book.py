@@ -36,7 +36,7 @@ pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a ful
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 #: What builds with other PINN seeds gave for the figures that depend on the seed (scripts/pinn_spread.sh).
 SPREAD = Path(__file__).parent / "reference" / "spread.json"
-CHAPTERS = ("theory", "plant", "identification", "nmpc", "statistics", "robustness", "nonminimum")
+CHAPTERS = ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "nonminimum")
 
 
 class _Book(dict):
@@ -107,8 +107,9 @@ def test_hold_out_statements(book):
     assert f["tuned-free-ekf"] < 0.5 * f["baseline-free-ekf-min"]
 
 
+# ----- identification that generalises ----------------------------------------------------------
 def test_default_identification_statements(book):
-    f = book["identification"]
+    f = book["generalisation"]
     assert f["default-matches"] == "yes"  # the study's pick is the package's default
     assert f["default-study-n"] == 40 and f["default-study-unstable"] >= 1 and f["default-table2-worst"] >= 1.0
     for key in ("holdout", "seed7", "paper"):
@@ -120,7 +121,7 @@ def test_default_identification_statements(book):
 
 
 def test_collocation_statements(book):
-    f = book["identification"]
+    f = book["generalisation"]
     # out of sample, with the default filter and with the EKF, on two records
     for key in ("ekf-col", "rts-col", "rts-col-7"):
         assert num(f[f"col-{key}-min-vaf"]) >= 99.0, key

@@ -195,3 +195,26 @@ def test_refit_scores_the_refitted_model_alone_and_combine_puts_it_beside_the_re
     assert list(identification.combine(res, tuned, "free_run"))[1] == "bilinear_tuned"
     with pytest.raises(ValueError, match="part"):
         identification.combine(res, tuned, "two_steps")
+
+
+def test_the_ekf_estimates_are_cached_for_exactly_their_record(data, capsys):
+    """The plant EKF runs once per record, plant and code; a second call reads the same array back."""
+    from quadtank import cache, plant
+
+    first = identification.estimate(data, "ekf")
+    files = list((cache.cache_dir() / "estimates").glob("*.npy"))
+    assert len(files) == 1 and cache.summary()["kinds"]["estimates"]["files"] == 1
+    np.testing.assert_array_equal(first, identification.estimate(data, "ekf", use_cache=False))
+    files[0].write_bytes(b"not an array")  # a damaged entry: named, computed again, rewritten
+    again = identification.estimate(data, "ekf")
+    assert "cached EKF estimates are computed again" in capsys.readouterr().err
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(np.load(files[0], allow_pickle=False), first)
+    # another plant or another record is another entry, never the first one's estimates
+    other = identification.estimate(data, "ekf", plant.NON_MINIMUM_PHASE)
+    moved = dataclasses.replace(data, h=data.h + 0.01)
+    identification.estimate(moved, "ekf")
+    assert len(list((cache.cache_dir() / "estimates").glob("*.npy"))) == 3
+    assert not np.array_equal(other, first)
+    with pytest.raises(ValueError, match="^use_cache"):
+        identification.estimate(data, "ekf", use_cache="yes")

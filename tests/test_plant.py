@@ -370,3 +370,22 @@ def test_step_responses_start_at_rest_and_the_linearisation_follows_a_small_step
         assert np.abs(nonlinear[name] - linearised[name]).max() < 0.1 * np.abs(nonlinear[name]).max()
     with pytest.raises(ValueError, match="dt"):
         plant.step_responses(dt=0.0)
+
+
+def test_reference_integrates_the_same_balances_as_derivatives():
+    """The reference's float path is derivatives() to the bit, and it checks its inputs once, up front."""
+    rng = np.random.default_rng(3)
+    v = rng.uniform(0.0, 6.0, size=(20, 2))
+    h0 = np.array([12.4, 12.7, 0.0, 1.4])  # an empty tank: the floor of the root is on the path
+    got = plant.simulate_reference(h0, v, dt=0.05, progress=False)
+    expected = [h0]
+    for v_k in v:
+        sol = solve_ivp(lambda t, h, a, b: plant.derivatives(h, [a, b]), (0.0, 0.05), expected[-1], method="DOP853",
+                        rtol=1e-10, atol=1e-12, args=tuple(v_k))
+        expected.append(sol.y[:, -1])
+    np.testing.assert_array_equal(got, np.array(expected))
+    assert np.abs(got - plant.simulate(h0, v, dt=0.05)).max() < 1e-6
+    with pytest.raises(ValueError, match="^v: pump voltages cannot be negative"):
+        plant.simulate_reference(h0, [[3.0, -1.0]], progress=False)
+    with pytest.raises(ValueError, match="^v"):
+        plant.simulate_reference(h0, [[3.0, np.nan]], progress=False)

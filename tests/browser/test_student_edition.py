@@ -15,7 +15,8 @@ STUDENT = os.environ.get("QUADTANK_STUDENT_HTML")
 if not (MAIN and STUDENT):
     pytest.skip("QUADTANK_HTML and QUADTANK_STUDENT_HTML must point at the two builds", allow_module_level=True)
 
-PAGES = ["book/theory.html", "book/identification.html", "book/nmpc.html", "book/statistics.html", "book/robustness.html",
+PAGES = ["book/theory.html", "book/identification.html", "book/generalisation.html",
+         "book/nmpc.html", "book/statistics.html", "book/robustness.html",
          "book/nonminimum.html", "book/assignments/edmd.html", "book/assignments/dictionary.html",
          "book/assignments/nmpc_tuning.html", "book/assignments/significance.html", "book/assignments/offset_free.html"]
 SOLUTION = re.compile(r'<div[^>]*class="[^"]*\bsolution\b')
