@@ -18,7 +18,7 @@ import threading
 
 import numpy as np
 
-__all__ = ["as_finite_array", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
+__all__ = ["as_finite_array", "voltages", "positive", "non_negative", "positive_int", "non_negative_int", "atomic_write",
            "sweep_temporaries", "pending_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred",
            "sigterm_allowed",
            "writable_path", "content_hash", "describe", "nearest_index", "THREADS_ENV", "MAX_JOBS", "compute_threads",
@@ -70,6 +70,41 @@ def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     return arr
+
+
+def voltages(v, name: str = "v") -> np.ndarray:
+    """Return ``v`` as a float array of pump voltages ``(..., 2)``: finite and never negative.
+
+    Parameters
+    ----------
+    v : array_like
+        Voltages [V], the last axis being the two pumps.
+    name : str
+        Argument name used in the error message.
+
+    Returns
+    -------
+    numpy.ndarray
+        The voltages.
+
+    Raises
+    ------
+    ValueError
+        On NaN/inf, a last axis other than 2, or a negative voltage.
+
+    Examples
+    --------
+    >>> voltages([[3.0, 2.5]]).shape
+    (1, 2)
+    >>> voltages([3.0, -1.0])
+    Traceback (most recent call last):
+    ...
+    ValueError: v: pump voltages cannot be negative, got -1 V
+    """
+    v = as_finite_array(v, name, last=2)
+    if np.any(v < 0):
+        raise ValueError(f"{name}: pump voltages cannot be negative, got {v.min():.4g} V")
+    return v
 
 
 def _real(value, name: str) -> float:

@@ -24,7 +24,7 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from tqdm.auto import tqdm
 
 from . import plant, settings
-from ._checks import as_finite_array, positive
+from ._checks import as_finite_array, positive, voltages
 
 __all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter",
            "LoopEKF", "LoopRandomWalk", "LoopRaw", "ESTIMATORS", "DISTURBANCE_Q", "make_estimator"]
@@ -249,9 +249,7 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
         Filtered estimates [cm].
     """
     z = as_finite_array(z, "z", last=4)
-    v = as_finite_array(v, "v", last=2)
-    if np.any(v < 0):
-        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
+    v = voltages(v)
     if z.ndim != 2 or v.shape[0] != z.shape[0]:
         raise ValueError(f"z and v must have shapes (n, 4) and (n, 2), got {z.shape} and {v.shape}")
     ekf = PlantEKF(z[0], dt, params, q, r)

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ._checks import as_finite_array, non_negative, positive, positive_int
+from ._checks import as_finite_array, non_negative, positive, positive_int, voltages
 
 __all__ = [
     "QuadTankParams",
@@ -273,9 +273,7 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
         rates = _balances(h.unbind(-1), v.unbind(-1), params, torch.sqrt, lambda x: torch.clamp(x, min=0.0))
         return torch.stack(torch.broadcast_tensors(*rates), dim=-1)
     h = as_finite_array(h, "h", last=4)
-    v = as_finite_array(v, "v", last=2)
-    if np.any(v < 0):
-        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
+    v = voltages(v)
     rates = _balances(np.moveaxis(h, -1, 0), np.moveaxis(v, -1, 0), params, np.sqrt, lambda x: np.maximum(x, 0.0))
     return np.stack(np.broadcast_arrays(*rates), axis=-1)
 
@@ -934,11 +932,9 @@ def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM
     from . import settings
 
     h0 = as_finite_array(h0, "h0", last=4).reshape(4)
-    v = as_finite_array(v, "v", last=2)
+    v = voltages(v)
     positive(dt, "dt")
     check_integrable(params, MAX_SUBSTEP)  # an explicit method on a plant that stiff would take forever
-    if np.any(v < 0):
-        raise ValueError(f"v: pump voltages cannot be negative, got {v.min():.4g} V")
     show = not settings.progress_disabled() if progress is None else progress
 
     def rates(t, h, v1, v2):

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from quadtank import identification, pinn
+from quadtank import cache, identification, pinn, plant
 
 TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iterations=5, learning_rate=1e-2)
 
@@ -199,8 +199,6 @@ def test_refit_scores_the_refitted_model_alone_and_combine_puts_it_beside_the_re
 
 def test_the_ekf_estimates_are_cached_for_exactly_their_record(data, capsys):
     """The plant EKF runs once per record, plant and code; a second call reads the same array back."""
-    from quadtank import cache, plant
-
     first = identification.estimate(data, "ekf")
     files = list((cache.cache_dir() / "estimates").glob("*.npy"))
     assert len(files) == 1 and cache.summary()["kinds"]["estimates"]["files"] == 1
