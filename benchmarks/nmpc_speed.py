@@ -8,7 +8,7 @@ counted: estimator, solver, plant integration, logging). The DPID's RTF is
 given beside them. With ``--batch`` it also times the 100-run batch
 (2 scenarios x 5 controllers x 10 seeds x 1500 s) on two workers.
 
-Run with ``python benchmarks/nmpc_speed.py [--batch] [--names ...]`` on an
+Run with ``python benchmarks/nmpc_speed.py [--batch] [--offset-free] [--names ...]`` on an
 otherwise idle machine. The compiled variant needs a C compiler; its first
 build of a model is cached and not timed.
 """
@@ -32,12 +32,14 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--names", nargs="+", default=list(controllers.MODEL_NAMES), help="NMPCs to time")
     parser.add_argument("--batch", action="store_true", help="also time the 100-run batch on two workers")
+    parser.add_argument("--offset-free", action="store_true",
+                        help="time the offset-free NMPC (with the EKF of integrating disturbances) instead of the paper's")
     args = parser.parse_args()
     data = dataset.generate()
     h_est = identification.estimate(data, "ekf")
     setup = pipeline.control_setup(data, h_est=h_est)
     fitted = pipeline.control_models(data, setup, h_est=h_est)
-    speed = pipeline.rti_speed(fitted, names=args.names)
+    speed = pipeline.rti_speed(fitted, names=args.names, offset_free=args.offset_free)
     table = report.nmpc.rti_speed_table(speed)
     print(table.to_string(index=False))
     for name in args.names:

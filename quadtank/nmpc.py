@@ -301,8 +301,10 @@ class NMPC:
         moves = [(U[:, i], nb) for i in range(Nc - 1)] + [(U[:, Nc - 1], Np - (Nc - 1) * nb)]
         dist = T.sym("d", 4 if c.offset_free else 0)
         hs, us = T.sym("h", 4), T.sym("u", nu)
-        # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing)
-        self._one_step = ca.Function("one_step", [hs, us], [m.casadi_output(m.casadi_step(m.casadi_lift(hs), us))])
+        # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing). The
+        # horizon and the steady-state term inline it: a call node per step would make each derivative its own call
+        level_step = lambda h, u: m.casadi_output(m.casadi_step(m.casadi_lift(h), u))  # noqa: E731
+        self._one_step = ca.Function("one_step", [hs, us], [level_step(hs, us)])
         # the offset-free NMPC's disturbance observer: d + L (h - G(h_prev, u_prev) - d), u_prev clipped to the bounds
         ho, do = T.sym("h", 4), T.sym("d", 4)
         error = ho - self._one_step(hs, ca.fmin(ca.fmax(us, c.u_low), c.u_high)) - do
@@ -312,7 +314,7 @@ class NMPC:
             levels, hk = [], h0
             for u_i, count in moves:
                 for _ in range(count):
-                    hk = self._one_step(hk, u_i) + dist
+                    hk = level_step(hk, u_i) + dist
                     levels.append(hk)
             H = ca.horzcat(*levels)
         else:
@@ -340,7 +342,7 @@ class NMPC:
         # gives it cheaply, and with it the exact gradient 2 J_e' e.
         J = ca.jacobian(e, x)
         if c.steady_weight > 0:
-            e_steady, J_steady = self._steady_term(T, h0, U[:, Nc - 1], dist, R[:, -1])
+            e_steady, J_steady = self._steady_term(T, level_step, h0, U[:, Nc - 1], dist, R[:, -1])
             # the held last move is the last nu entries of x = vec(U)
             e = ca.vertcat(e, e_steady)
             J = ca.vertcat(J, ca.horzcat(T(nt, nu * (Nc - 1)), J_steady))
@@ -353,7 +355,7 @@ class NMPC:
         else:
             self._build_sqp(T, x, p, e, J, g)
 
-    def _steady_term(self, T, h0, u, dist, r):
+    def _steady_term(self, T, level_step, h0, u, dist, r):
         r"""The steady-state term's residual and its Jacobian in the held last move ``u``.
 
         The levels the held move would settle at, :math:`G(h_s, u) + d = h_s`,
@@ -368,7 +370,7 @@ class NMPC:
         """
         c, nu = self.config, u.shape[0]
         hn, un, dn = T.sym("h", 4), T.sym("u", nu), T.sym("d", dist.shape[0])
-        step = self._one_step(hn, un)
+        step = level_step(hn, un)
         resid = step - hn + (dn if c.offset_free else 0)
         newton = ca.Function("newton", [hn, un, dn], [ca.fmax(hn - ca.solve(ca.jacobian(resid, hn), resid), 1e-3)])
         hs = h0

@@ -217,7 +217,7 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
 
 
 def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.LoopConfig = simulator.LoopConfig(),
-              reference=references.sinusoid, seed: int = 0) -> dict:
+              reference=references.sinusoid, seed: int = 0, offset_free: bool = False) -> dict:
     """Time every real-time-iteration implementation of :data:`SPEED_VARIANTS` in the same closed loop.
 
     - ``sqpmethod``: CasADi's ``sqpmethod`` (one iteration), one Python call
@@ -243,6 +243,9 @@ def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.
         The reference (the sinusoid by default).
     seed : int
         Noise seed.
+    offset_free : bool
+        Time the offset-free NMPC with its estimator (the EKF with
+        integrating disturbances) instead of the paper's.
 
     Returns
     -------
@@ -257,13 +260,17 @@ def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.
         can_compile = True
     except ValueError:  # no C compiler: the compiled variant is left out
         can_compile = False
+    if not isinstance(offset_free, bool):
+        raise ValueError(f"offset_free must be a bool, got {offset_free!r}")
     out = {}
+    if offset_free:
+        loop = replace(loop, estimator=setting.FORMULATION_ESTIMATORS["offset_free"])
     warm = replace(loop, duration=2 * loop.dt)
     for name in names:
         for label, options, fused in SPEED_VARIANTS:
             if options.get("jit") and not can_compile:
                 continue
-            config = nmpc.NMPCConfig(**options)
+            config = nmpc.NMPCConfig(**options, offset_free=offset_free)
             ctrl = controllers.make_controller(name, fitted, config, loop.dt)
             simulator.run(ctrl, reference, warm, seed=seed, progress=False, fused=fused)
             res = simulator.run(ctrl, reference, loop, seed=seed, progress=False, fused=fused)
