@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from quadtank import evaluation, identification, pipeline, report, results, robustness
+from quadtank.report import glue
 
 
 def _scores(rmse, vaf):
@@ -32,6 +33,18 @@ def test_findings_glue_and_write_what_the_chapter_shows(tmp_path, monkeypatch):
     assert [p.name for p in (tmp_path / "findings").iterdir()] == ["demo.json"]  # no temp file left
     with pytest.raises(ValueError, match="chapter"):
         report.Findings("a/b")
+
+
+def test_a_chapter_glues_its_own_execution_time(tmp_path, monkeypatch):
+    monkeypatch.setenv(report.FINDINGS_ENV, str(tmp_path))
+    clock = iter([100.0, 100.0 + 9 * 60 + 3])
+    monkeypatch.setattr(glue.time, "perf_counter", lambda: next(clock))
+    book = report.Findings("demo")
+    assert book.elapsed("demo-exec-minutes") == {"demo-exec-minutes": "9.1"}
+    assert json.loads((tmp_path / "demo.json").read_text()) == {"demo-exec-minutes": "9.1"}
+    for key in ("demo-exec-seconds", 3):
+        with pytest.raises(ValueError, match="key"):
+            book.elapsed(key)
 
 
 def test_findings_write_nothing_without_the_variable(tmp_path, monkeypatch):

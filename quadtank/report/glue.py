@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,7 @@ class Findings:
             raise ValueError(f"chapter must be a plain name, got {chapter!r}")
         self.chapter = chapter
         self.values = {}
+        self.started = time.perf_counter()  # the chapter's set-up cell: the clock of :meth:`elapsed`
 
     def _glue(self, key, value):
         from myst_nb import glue
@@ -82,6 +84,27 @@ class Findings:
             self.values[key] = value
         self._write()
         return values
+
+    def elapsed(self, key: str) -> dict:
+        """Glue and record the minutes since this object was made: the chapter's own execution time.
+
+        Called in a chapter's last cell, it measures the chapter in the build
+        that executes it (from its set-up cell on), so the prose can quote
+        the build's figure instead of a typed one.
+
+        Parameters
+        ----------
+        key : str
+            Glue key; it must name minutes (contain ``minutes``).
+
+        Returns
+        -------
+        dict
+            ``{key: minutes}``, the minutes as text with one decimal.
+        """
+        if not isinstance(key, str) or "minutes" not in key:
+            raise ValueError(f"key must be a glue key that names minutes, got {key!r}")
+        return self.add({key: f"{(time.perf_counter() - self.started) / 60:.1f}"})
 
     def table(self, key: str, frame: pd.DataFrame) -> pd.DataFrame:
         """Glue a whole table as MyST markdown (use ``{glue:md}`` with ``:format: myst``) and record its cells.
