@@ -255,13 +255,13 @@ def rti_speed(fitted: dict, names=("bilinear_koopman", "pinn"), loop: simulator.
         NMPC call in the first two variants and the whole sample's call in
         the fused loops.
     """
+    if not isinstance(offset_free, bool):
+        raise ValueError(f"offset_free must be a bool, got {offset_free!r}")
     try:
         compiler()
         can_compile = True
     except ValueError:  # no C compiler: the compiled variant is left out
         can_compile = False
-    if not isinstance(offset_free, bool):
-        raise ValueError(f"offset_free must be a bool, got {offset_free!r}")
     out = {}
     if offset_free:
         loop = replace(loop, estimator=setting.FORMULATION_ESTIMATORS["offset_free"])

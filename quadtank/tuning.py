@@ -469,7 +469,7 @@ def summary(study: optuna.Study) -> dict:
     Returns
     -------
     dict
-        ``first`` and ``best`` (objective values), ``n`` (complete trials:
+        ``first`` (the first finished trial's) and ``best`` (objective values), ``n`` (complete trials:
         not the ones pruned without work because the study already had its
         trials or another trial had their parameters, which processes that
         share a study leave behind) and ``unstable`` (finished trials at or
@@ -479,7 +479,7 @@ def summary(study: optuna.Study) -> dict:
     if not done:
         raise ValueError(f"study: {study.study_name!r} has no finished trial")
     complete = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
-    return {"first": float(study.trials[0].value), "best": float(study.best_value), "n": complete,
+    return {"first": float(done[0].value), "best": float(study.best_value), "n": complete,
             "unstable": sum(t.value >= PENALTY for t in done)}
 
 

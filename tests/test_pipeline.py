@@ -56,20 +56,21 @@ def test_the_tanks_at_or_below_the_papers_rmse():
     assert pipeline.tanks_at_or_below_paper({"headline": {"m": scores}}, "m") == ["h1", "h3"]
 
 
-@pytest.mark.parametrize("offset_free", [False, True])
-def test_every_real_time_iteration_gives_the_sqpmethod_inputs_in_either_formulation(fitted, offset_free):
+def test_every_real_time_iteration_gives_the_sqpmethod_inputs_in_either_formulation(fitted):
     from quadtank import simulator
 
     loop = simulator.LoopConfig(duration=4.0)
-    speed = pipeline.rti_speed(fitted, names=("oracle",), loop=loop, offset_free=offset_free)
-    base = speed["oracle", "sqpmethod"]["u"]
-    assert base.shape == (20, 2) and {label for _, label in speed} >= {"sqpmethod", "fused step", "fused sample"}
-    for (_, label), value in speed.items():
-        assert np.abs(value["u"] - base).max() < 1e-9, label
-        assert value["rtf"] > 0 and value["step"].shape == (20,)
-    other = pipeline.rti_speed(fitted, names=("oracle",), loop=loop, offset_free=not offset_free)
+    inputs = {}
+    for offset_free in (False, True):
+        speed = pipeline.rti_speed(fitted, names=("oracle",), loop=loop, offset_free=offset_free)
+        base = speed["oracle", "sqpmethod"]["u"]
+        assert base.shape == (20, 2) and {label for _, label in speed} >= {"sqpmethod", "fused step", "fused sample"}
+        for (_, label), value in speed.items():
+            assert np.abs(value["u"] - base).max() < 1e-9, (offset_free, label)
+            assert value["rtf"] > 0 and value["step"].shape == (20,)
+        inputs[offset_free] = base
     # the two formulations are two controllers: the offset-free one weighs departures from the last input
-    assert np.abs(other["oracle", "sqpmethod"]["u"] - base).max() > 1e-6
+    assert np.abs(inputs[True] - inputs[False]).max() > 1e-6
 
 
 def test_rti_speed_refuses_a_formulation_that_is_not_a_bool(fitted):

@@ -4,6 +4,7 @@ import json
 import math
 
 import numpy as np
+import optuna
 import pandas as pd
 import pytest
 
@@ -90,8 +91,6 @@ class _Study:
 
 class _Trial:
     def __init__(self, value, params, worst):
-        import optuna
-
         self.value, self.params, self.user_attrs = value, params, {"worst_spectral_radius": worst}
         self.state = optuna.trial.TrialState.COMPLETE
 

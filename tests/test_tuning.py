@@ -235,5 +235,10 @@ def test_summary_counts_the_penalised_trials():
     # a trial pruned without work (a slot another process took, or a repeated candidate) is not a trial run
     study.add_trial(optuna.trial.create_trial(params={}, distributions={}, state=optuna.trial.TrialState.PRUNED))
     assert tuning.summary(study)["n"] == 4
+    # the first figure is the first finished trial's, even when a pruned slot comes before it
+    late = optuna.create_study()
+    late.add_trial(optuna.trial.create_trial(params={}, distributions={}, state=optuna.trial.TrialState.PRUNED))
+    late.add_trial(optuna.trial.create_trial(params={}, distributions={}, value=2.5))
+    assert tuning.summary(late) == {"first": 2.5, "best": 2.5, "n": 1, "unstable": 0}
     with pytest.raises(ValueError, match="study"):
         tuning.summary(optuna.create_study())
