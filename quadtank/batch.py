@@ -4,7 +4,11 @@ r"""Multi-seed closed-loop batches (Sections V-G to V-I), parallel and resumable
 independent closed loop, in parallel through joblib, and writes each run to
 ``directory`` as soon as it finishes (atomically, :func:`quadtank.results.save`).
 A batch that is interrupted resumes where it stopped: runs already on disk
-are read back, not repeated.
+are read back, not repeated. A batch in the cache (no ``directory`` given)
+also reads back the runs of any other cached batch that made exactly the
+same run: every finished run is filed under its request key
+(:func:`run_key`) in one shared folder of the cache as well, so two
+chapters that ask for the same closed loop run it once.
 
 The parallel engine is joblib's. By default a local process pool (``loky``)
 with ``n_jobs`` workers. With ``scheduler="tcp://HOST:8786"`` the runs go to
@@ -29,6 +33,7 @@ import contextlib
 import dataclasses
 import functools
 import os
+import shutil
 import sys
 import time
 
@@ -39,6 +44,7 @@ from tqdm.auto import tqdm
 from . import cache, nmpc, pid, plant, references, results, settings, simulator, stats
 from ._checks import (
     MAX_JOBS,
+    atomic_write,
     check_jobs,
     compute_threads,
     content_hash,
@@ -56,10 +62,12 @@ from .controllers import CONTROLLER_NAMES, REGISTRY, make_controller
 CONNECT_TIMEOUT = 10
 
 __all__ = ["compare", "connect", "cluster_speedup", "run_batch", "run_key", "summarize", "bands",
-           "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS", "MAX_JOBS"]
+           "METRICS", "BATCH_CONTROLLERS", "run_name", "MAX_SEEDS", "MAX_JOBS", "SHARED_RUNS"]
 
 #: Most seeds one batch may run.
 MAX_SEEDS = 10_000
+#: The folder of the cache's batches where every run made in the cache is also filed under its request key.
+SHARED_RUNS = "runs"
 #: The metrics Table V reports.
 METRICS = ("rmse", "nrmse", "ise", "rtf")
 #: Controllers of the statistics chapter: the paper's three plus two yardsticks.
@@ -84,6 +92,51 @@ def run_name(scenario: str, controller: str, seed: int) -> str:
         ``"{scenario}-{controller}-seed{seed:03d}.npz"``.
     """
     return f"{scenario}-{controller}-seed{int(seed):03d}.npz"
+
+
+def _shared(store: str | None, key: str) -> str | None:
+    """The shared file of the run with request ``key`` (None when the batch shares nothing)."""
+    return None if store is None else os.path.join(store, f"{key}.npz")
+
+
+def _share(path: str, store: str | None, key: str, replace: bool = False) -> None:
+    """File the run at ``path`` in the shared folder too: a hard link, or an atomic copy where links fail.
+
+    With ``replace``, a file already there (one :func:`_adopt` could not trust) is replaced, atomically.
+    """
+    target = _shared(store, key)
+    if target is None or (os.path.exists(target) and not replace):
+        return
+    if not replace:
+        try:
+            os.link(path, target)
+            return
+        except FileExistsError:  # another batch filed the same run meanwhile
+            return
+        except OSError:  # a file system without hard links: copied below
+            pass
+    with open(path, "rb") as src, atomic_write(target) as dst:
+        shutil.copyfileobj(src, dst)
+
+
+def _adopt(store: str | None, key: str, path: str):
+    """The run with request ``key`` from the shared folder, copied to ``path``.
+
+    Returns the run; None when there is none, and False when the file there cannot be trusted (damaged, or
+    answering another request), so that the run made instead replaces it.
+    """
+    source = _shared(store, key)
+    if source is None or not os.path.exists(source):
+        return None
+    try:
+        stored = results.load(source)
+    except ValueError:  # damaged: this batch runs it again and files its own
+        return False
+    if stored.request != key:
+        return False
+    with open(source, "rb") as src, atomic_write(path) as dst:
+        shutil.copyfileobj(src, dst)
+    return stored
 
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
@@ -179,7 +232,11 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         Noise seeds; the same seed gives every controller the same noise.
     directory : path, optional
         Where the runs are written; by default a folder of the cache named
-        after a hash of the models and settings, so a rerun resumes.
+        after a hash of the models and settings, so a rerun resumes. In the
+        cache, a run that another batch already made with the same request
+        (:func:`run_key`) is copied from the cache's shared folder instead of
+        being run again; a batch in a ``directory`` of its own runs everything
+        it does not find there.
     loop : LoopConfig
         Closed-loop settings of every run.
     config : NMPCConfig
@@ -236,19 +293,24 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     for name in names:
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")
+    store = None  # a batch in a folder of its own shares nothing with the cache
     if directory is None:
         directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config, params, change, gains)))
+        store = os.fspath(cache.entry("batch", SHARED_RUNS))
     directory = os.fspath(directory)
     try:
-        os.makedirs(directory, exist_ok=True)
+        for folder in (directory, store) if store is not None else (directory,):
+            os.makedirs(folder, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"directory: cannot create {directory} ({exc.strerror})") from None
+        raise ValueError(f"directory: cannot create {exc.filename} ({exc.strerror})") from None
     if not os.access(directory, os.W_OK | os.X_OK):
         raise ValueError(f"directory: {directory} is not writable")
     client = connect(scheduler) if scheduler is not None else None
     sweep_temporaries(directory)  # what a killed earlier batch left half-written
+    if store is not None:
+        sweep_temporaries(store)
 
-    done, todo = {}, []
+    done, todo, untrusted = {}, [], set()
     for name in names:
         model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
@@ -262,8 +324,15 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
                 else:
                     if stored.request == key:
                         done[name, seed] = results.performance(stored)
+                        _share(path, store, key)
                         continue
                     print(f"batch: {path} is run again: it answers another request", file=sys.stderr)
+            stored = _adopt(store, key, path)  # the same run, made by another batch of the cache
+            if isinstance(stored, results.ClosedLoopResult):
+                done[name, seed] = results.performance(stored)
+                continue
+            if stored is False:
+                untrusted.add(key)
             todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
@@ -283,8 +352,11 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             with backend:
                 runner = joblib.Parallel(n_jobs=-1 if client is not None else workers,
                                          return_as="generator_unordered")
+                filed = {(name, seed): (path, key) for name, seed, path, key in todo}
                 for name, seed, perf in runner(jobs):
                     done[name, seed] = perf
+                    written, request = filed[name, seed]
+                    _share(written, store, request, replace=request in untrusted)
                     bar.update(1)
             bar.close()
     except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file

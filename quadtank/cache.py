@@ -199,6 +199,15 @@ def _files(kind: str) -> list:
     return out
 
 
+def _count(files: list) -> dict:
+    """``{"files", "bytes"}`` of ``files``, a file with several hard links (a batch's run, filed twice) counted once."""
+    sizes = {}
+    for p in files:
+        st = p.lstat()
+        sizes[st.st_dev, st.st_ino] = st.st_size
+    return {"files": len(sizes), "bytes": sum(sizes.values())}
+
+
 def summary() -> dict:
     """What the cache folder holds, by kind.
 
@@ -206,12 +215,10 @@ def summary() -> dict:
     -------
     dict
         ``{"folder": str, "kinds": {kind: {"files": int, "bytes": int}}}``
-        for every kind of :data:`KINDS`.
+        for every kind of :data:`KINDS`; a file linked under two names
+        (a batch's run is also filed in the batches' shared folder) counts once.
     """
-    kinds = {}
-    for kind in KINDS:
-        files = _files(kind)
-        kinds[kind] = {"files": len(files), "bytes": sum(p.lstat().st_size for p in files)}
+    kinds = {kind: _count(_files(kind)) for kind in KINDS}
     return {"folder": str(cache_dir()), "kinds": kinds}
 
 
@@ -238,8 +245,7 @@ def clear(kinds=None) -> dict:
         raise ValueError(f"kinds must be among {tuple(KINDS)}, got {names!r}")
     removed = {}
     for kind in names:
-        files = _files(kind)
-        removed[kind] = {"files": len(files), "bytes": sum(p.lstat().st_size for p in files)}
+        removed[kind] = _count(_files(kind))
         for name in KINDS[kind]:
             path = cache_dir() / name
             if path.is_dir() and not path.is_symlink():

@@ -10,7 +10,12 @@
   once with the system compiler and loads the shared library; the library
   is cached under the content hash of its C source and the compiler, so a
   later process loads it in milliseconds. The generated C and the library
-  live in the cache folder only, never in the source tree.
+  live in the cache folder only, never in the source tree. Before it is
+  compiled, :func:`faster_products` rewrites the loop of CasADi's dense
+  matrix product so that the processor can overlap its steps: every
+  element's terms are still added in the same order, so the compiled
+  function computes the same bits, and the NMPCs of a lifted model or a
+  network run two to three times faster (``benchmarks/nmpc_speed.py``).
 """
 
 from __future__ import annotations
@@ -32,12 +37,62 @@ import casadi as ca
 from ._checks import atomic_write
 
 __all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "can_compile",
-           "COMPILE_FLAGS"]
+           "faster_products", "COMPILE_FLAGS", "DENSE_PRODUCT", "FAST_DENSE_PRODUCT"]
 
 #: Flags of :func:`compiled`: optimised, IEEE arithmetic kept (no -ffast-math, no -march), so the
 #: compiled function computes what CasADi's virtual machine computes, to rounding. No -funroll-loops:
 #: on the PINN's and the oracle's NMPC it tripled the compile time and made the code no faster.
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared")
+
+#: The product ``z += x @ y`` of dense matrices in CasADi's generated C (``casadi_mtimes_dense``, ``x`` not
+#: transposed), as CasADi 3.8 writes it: the inner loop sums along one row of ``x``, and each of its
+#: steps waits for the one before (a load, a multiply and an add on the same element of ``z``).
+DENSE_PRODUCT = """    for (i=0; i<ncol_y; ++i) {
+      for (j=0; j<nrow_x; ++j) {
+        for (k=0; k<ncol_x; ++k) {
+          z[j + i*nrow_x] += x[j + k*nrow_x] * y[k + i*ncol_x];
+        }
+      }
+    }"""
+#: The same sums with the loops turned round: the inner loop runs down four columns of ``x`` at once, and its
+#: steps are independent. Each element of ``z`` still gets ``x[j, k] * y[k]`` added for k = 0, 1, ... in turn,
+#: each product rounded and then added, so the result is the same to the last bit.
+FAST_DENSE_PRODUCT = """    for (i=0; i<ncol_y; ++i) {
+      casadi_real* zi = z + i*nrow_x;
+      const casadi_real* yi = y + i*ncol_x;
+      for (k=0; k+3<ncol_x; k+=4) {
+        const casadi_real *x0 = x + k*nrow_x, *x1 = x0 + nrow_x, *x2 = x1 + nrow_x, *x3 = x2 + nrow_x;
+        casadi_real y0 = yi[k], y1 = yi[k+1], y2 = yi[k+2], y3 = yi[k+3];
+        for (j=0; j<nrow_x; ++j) zi[j] = (((zi[j] + x0[j]*y0) + x1[j]*y1) + x2[j]*y2) + x3[j]*y3;
+      }
+      for (; k<ncol_x; ++k) {
+        const casadi_real* xk = x + k*nrow_x;
+        casadi_real yk = yi[k];
+        for (j=0; j<nrow_x; ++j) zi[j] += xk[j]*yk;
+      }
+    }"""
+
+
+def faster_products(source: str) -> str:
+    """CasADi-generated C with its dense matrix product (:data:`DENSE_PRODUCT`) replaced by :data:`FAST_DENSE_PRODUCT`.
+
+    The two loops add the same terms to every element in the same order,
+    so the function computes the same bits; the new one lets the
+    processor overlap the steps that the old one made wait for each other.
+    Code without that loop (or from a CasADi that writes it otherwise) is
+    returned as it is: a test checks that this CasADi's code has it.
+
+    Parameters
+    ----------
+    source : str
+        C source from :class:`casadi.CodeGenerator`.
+
+    Returns
+    -------
+    str
+        The source to compile.
+    """
+    return source.replace(DENSE_PRODUCT, FAST_DENSE_PRODUCT)
 
 
 @contextlib.contextmanager
@@ -191,7 +246,7 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         gen.add(fun)
         gen.generate(tmp + os.sep)
-        source = Path(tmp, f"{name}.c").read_text()
+        source = faster_products(Path(tmp, f"{name}.c").read_text())
     key = hashlib.sha256("\0".join([source, _compiler_version(cc), *COMPILE_FLAGS]).encode()).hexdigest()[:20]
     target = Path(folder) / f"{name}-{key}.so"
     stamp = target.with_name(target.name + ".sha256")  # the library's own hash, written after it

@@ -836,6 +836,11 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
     n = substep_count(dt, substeps)
     s = dt / n
     check_integrable(params, float(s))
+    if not (_is_casadi(h) or _is_casadi(v) or _is_torch(h)):
+        fast = _rk4_numpy(h, v, s, n, params)
+        if np.all(np.isfinite(fast)):
+            return fast
+        # an overflow on the way: the checked steps below raise where derivatives() meets it
     x = h
     for _ in range(n):
         k1 = derivatives(x, v, params)
@@ -846,6 +851,29 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
         if params.height is not None:  # the tank spills over its rim
             x = _clip_at(x, params.height)
     return x
+
+
+def _rk4_numpy(h, v, s: float, n: int, params: QuadTankParams) -> np.ndarray:
+    """:func:`rk4`'s numpy steps on the four levels as separate arrays, the arguments checked once.
+
+    The operations and their order are those of the checked steps, element by element, so the result
+    is the same to the last bit; only the checks of every intermediate :func:`derivatives` call and
+    the stacking between them are left out.
+    """
+    h, v = as_finite_array(h, "h", last=4), voltages(v)
+    pos = lambda y: np.maximum(y, 0.0)  # noqa: E731
+    us = tuple(np.moveaxis(v, -1, 0))
+    x = tuple(np.moveaxis(h, -1, 0))
+    half, sixth = s / 2, s / 6
+    for _ in range(n):
+        k1 = _balances(x, us, params, np.sqrt, pos)
+        k2 = _balances([a + half * b for a, b in zip(x, k1)], us, params, np.sqrt, pos)
+        k3 = _balances([a + half * b for a, b in zip(x, k2)], us, params, np.sqrt, pos)
+        k4 = _balances([a + s * b for a, b in zip(x, k3)], us, params, np.sqrt, pos)
+        x = [np.maximum(a + sixth * (b1 + 2 * b2 + 2 * b3 + b4), 0.0) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        if params.height is not None:  # the tank spills over its rim
+            x = [np.minimum(a, params.height) for a in x]
+    return np.stack(np.broadcast_arrays(*x), axis=-1)
 
 
 @functools.lru_cache(maxsize=8)

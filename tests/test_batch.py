@@ -117,3 +117,39 @@ def test_compare_tests_each_pair_of_controllers_on_its_scenario():
                                  ([("k", "steps", "a", "b")], "ise", "metric")):
         with pytest.raises(ValueError, match=field):
             batch.compare(batches, pairs, metric)
+
+
+def test_batches_in_the_cache_share_identical_runs_and_nothing_else(tmp_path, fitted):
+    """A run another cached batch made with the same request is read back, not run again; any other is run."""
+    from quadtank import cache, nmpc
+
+    first = batch.run_batch("steps", fitted, ("linearization", "dpid"), seeds=(0, 1), loop=LOOP, n_jobs=1,
+                            progress=False)
+    assert first["ran"] == 4
+    store = cache.entry("batch", batch.SHARED_RUNS)
+    key = {s: batch.run_key("dpid", None, "steps", s, LOOP, nmpc.NMPCConfig()) for s in (0, 1, 2)}
+    assert all((store / f"{key[s]}.npz").exists() for s in (0, 1))
+    # another batch (another folder: other controllers) asks for two of those runs and a new one
+    second = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 1, 2), loop=LOOP, n_jobs=1, progress=False)
+    assert second["directory"] != first["directory"]
+    assert second["ran"] == 1 and second["reused"] == 2
+    assert second["metrics"]["dpid"]["rmse"][:2] == first["metrics"]["dpid"]["rmse"]
+    for s in (0, 1, 2):
+        assert results.load(os.path.join(second["directory"], batch.run_name("steps", "dpid", s))).request == key[s]
+    # a run that differs in anything (here the loop's length) is not one of them
+    shorter = batch.run_batch("steps", fitted, ("dpid",), seeds=(0,), loop=simulator.LoopConfig(duration=30.0),
+                              n_jobs=1, progress=False)
+    assert shorter["ran"] == 1
+    # a damaged shared file is never trusted: the run is made again and its file replaces the damaged one
+    os.remove(os.path.join(second["directory"], batch.run_name("steps", "dpid", 2)))
+    (store / f"{key[2]}.npz").unlink()
+    (store / f"{key[2]}.npz").write_bytes(b"not an npz")
+    again = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 1, 2), loop=LOOP, n_jobs=1, progress=False)
+    assert again["ran"] == 1 and again["reused"] == 2
+    assert results.load(store / f"{key[2]}.npz").request == key[2]
+    # a batch in a folder of its own neither reads the shared runs nor adds to them
+    filed = sorted(os.listdir(store))
+    own = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 3), directory=tmp_path / "own", loop=LOOP, n_jobs=1,
+                          progress=False)
+    assert own["ran"] == 2 and sorted(os.listdir(store)) == filed
+    assert own["metrics"]["dpid"]["rmse"][0] == first["metrics"]["dpid"]["rmse"][0]

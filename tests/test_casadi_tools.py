@@ -3,6 +3,7 @@
 import os
 
 import casadi as ca
+import numpy as np
 import pytest
 
 from quadtank import casadi_tools
@@ -49,3 +50,28 @@ def test_a_damaged_compiled_library_is_built_again_never_loaded(tmp_path, capsys
     again = casadi_tools.compiled(fun, tmp_path)
     assert "does not match its recorded hash; it is built again" in capsys.readouterr().err
     assert float(again([1.0, 2.0])) == 6.0 and library.stat().st_size > 200
+
+
+def test_the_dense_product_is_compiled_with_its_loops_turned_round_and_gives_the_same_bits(tmp_path):
+    """faster_products rewrites the loop this CasADi generates; the compiled products equal CasADi's own, bit for bit."""
+    try:
+        casadi_tools.compiler()
+    except ValueError:
+        pytest.skip("no C compiler on this machine")
+    rng = np.random.default_rng(3)
+    # 6 and 9 columns: blocks of four columns and a remainder; three columns on the right, as a value and two tangents
+    w1, w2 = rng.normal(size=(9, 6)), rng.normal(size=(5, 9))
+    x = ca.MX.sym("x", 6, 3)
+    fun = ca.Function("products", [x], [ca.mtimes(w2, ca.tanh(ca.mtimes(w1, x)))])
+    gen = ca.CodeGenerator("products.c", {"with_header": False})
+    gen.add(fun)
+    gen.generate(str(tmp_path) + os.sep)
+    source = (tmp_path / "products.c").read_text()
+    assert casadi_tools.DENSE_PRODUCT in source  # a CasADi that writes it otherwise would compile it as it is
+    fast = casadi_tools.faster_products(source)
+    assert casadi_tools.DENSE_PRODUCT not in fast and casadi_tools.FAST_DENSE_PRODUCT in fast
+    assert casadi_tools.faster_products("int main(void) { return 0; }") == "int main(void) { return 0; }"
+    built = casadi_tools.compiled(fun, tmp_path / "lib")
+    for _ in range(50):
+        arg = rng.normal(size=(6, 3)) * 10.0 ** rng.uniform(-3, 3)
+        np.testing.assert_array_equal(np.array(built(arg)), np.array(fun(arg)))

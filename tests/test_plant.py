@@ -86,6 +86,46 @@ def test_derivatives_reject_bad_input(h, v, name):
         plant.derivatives(h, v)
 
 
+def _checked_rk4(h, v, dt, params, substeps=None):
+    """RK4 written with the public, checked derivatives() call at every stage: what rk4() computes."""
+    n = plant.substep_count(dt, substeps)
+    s, x = dt / n, np.asarray(h, float)
+    for _ in range(n):
+        k1 = plant.derivatives(x, v, params)
+        k2 = plant.derivatives(x + s / 2 * k1, v, params)
+        k3 = plant.derivatives(x + s / 2 * k2, v, params)
+        k4 = plant.derivatives(x + s * k3, v, params)
+        x = np.maximum(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4), 0.0)
+        if params.height is not None:
+            x = np.minimum(x, params.height)
+    return x
+
+
+@pytest.mark.parametrize("params", [MINIMUM_PHASE, NON_MINIMUM_PHASE,
+                                    dataclasses.replace(MINIMUM_PHASE, height=plant.RIG_HEIGHT)])
+def test_numpy_rk4_is_the_checked_stage_by_stage_map_to_the_last_bit(params):
+    """rk4() checks its arguments once, not at every stage, and gives the same bits, broadcasting as before."""
+    rng = np.random.default_rng(5)
+    for shape_h, shape_v in (((4,), (2,)), ((300, 4), (300, 2)), ((3, 5, 4), (2,)), ((4,), (7, 2)), ((6, 4), (1, 2))):
+        h = rng.uniform(-1.0, 25.0, shape_h)
+        h.flat[:3] = (0.0, 1e-7, 30.0)  # an empty tank, one inside the root's floor, one above the rim
+        v = rng.uniform(0.0, 10.0, shape_v)
+        for dt, substeps in ((0.2, None), (0.05, None), (0.2, 4), (1.0, None)):
+            fast, checked = plant.rk4(h, v, dt, params, substeps), _checked_rk4(h, v, dt, params, substeps)
+            assert fast.shape == checked.shape
+            np.testing.assert_array_equal(fast, checked)
+
+
+def test_numpy_rk4_rejects_what_its_stages_would_and_an_overflow_on_the_way():
+    with pytest.raises(ValueError, match="^h "):
+        plant.rk4([np.nan, 1, 1, 1], [1, 1], 0.2)
+    with pytest.raises(ValueError, match="^v: pump voltages cannot be negative"):
+        plant.rk4([1, 1, 1, 1], [-1, 1], 0.2)
+    # finite voltages whose flows overflow: a stage meets inf, as the checked steps always said
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError, match="^h must be finite"):
+        plant.rk4([1, 1, 1, 1], [1e308, 1e308], 0.2)
+
+
 def test_casadi_and_torch_backends_share_the_definition():
     rng = np.random.default_rng(2)
     h = rng.uniform(0, 20, (20, 4))

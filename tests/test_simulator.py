@@ -130,12 +130,13 @@ class _NaNAbove(models.Model):
 
     name = "nan_above"
     dt = 0.2
+    compiled_graph = "MX"  # compiled in seconds, as the oracle is: written out as scalars it takes most of a minute
 
     def step(self, z, u):
         return np.asarray(z, float)
 
     def casadi_step(self, z, u):
-        return plant.rk4(z, u, 0.2, substeps=4) + 1e-9 * ca.sqrt(3.3 - u[0])
+        return plant.step_function(dt=0.2, substeps=4)(z, u) + 1e-9 * ca.sqrt(3.3 - u[0])
 
 
 def test_a_non_finite_plan_in_the_fused_loop_is_counted_and_never_reaches_the_plant():
