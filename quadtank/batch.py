@@ -139,12 +139,33 @@ def _adopt(store: str | None, key: str, path: str):
     return stored
 
 
+#: NMPC controllers this process has built for batch runs, by what they are built from: a later run that asks for
+#: the same one takes it again, and every run starts it afresh (``reset``), so it computes what a new one would.
+_BUILT: dict = {}
+#: Controllers :data:`_BUILT` keeps at most (the oldest is let go first).
+MAX_BUILT = 32
+
+
+def _controller(controller: str, fitted: dict | None, config: nmpc.NMPCConfig, dt: float,
+                gains: pid.PIDGains | None):
+    """The run's controller: an NMPC built before by this process for the same model and settings, or a new one."""
+    if not REGISTRY[controller].needs_model:  # the DPID is built in microseconds
+        return make_controller(controller, fitted, config, dt, gains=gains)
+    model = (fitted or {}).get(controller)
+    key = content_hash(controller=controller, model=describe(model), nmpc=describe(config), dt=float(dt))
+    if key not in _BUILT:
+        if len(_BUILT) >= MAX_BUILT:
+            del _BUILT[next(iter(_BUILT))]
+        _BUILT[key] = make_controller(controller, fitted, config, dt, gains=gains)
+    return _BUILT[key]
+
+
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
          config: nmpc.NMPCConfig, path: str, request: str, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
          change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
     with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
-        ctrl = make_controller(controller, fitted, config, loop.dt, gains=gains)
+        ctrl = _controller(controller, fitted, config, loop.dt, gains)
         res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False,
                             params=params, change=change)
     res.request = request
@@ -465,7 +486,7 @@ def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, conf
     for name in sorted(names):
         if REGISTRY[name].needs_model and not config.compiles:
             continue  # an NMPC on CasADi's virtual machine has nothing to compile
-        ctrl = make_controller(name, fitted if REGISTRY[name].needs_model else None, config, loop.dt, gains)
+        ctrl = _controller(name, fitted if REGISTRY[name].needs_model else None, config, loop.dt, gains)
         simulator.run(ctrl, references.scenario(scenario), short, params=params, change=change, progress=False)
 
 

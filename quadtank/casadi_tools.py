@@ -242,6 +242,13 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
     """
     cc = compiler()
     name = fun.name()
+    memo = _memo_key(fun, folder, cc)
+    if memo in _LOADED:  # built or loaded before by this process: its library is checked again, not regenerated
+        target, stamp, loaded = _LOADED[memo]
+        if target.exists() and stamp.exists() and \
+                stamp.read_text().strip() == hashlib.sha256(target.read_bytes()).hexdigest():
+            return loaded
+        del _LOADED[memo]
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         gen.add(fun)
@@ -273,4 +280,30 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
                 fh.write(library)
             with atomic_write(stamp, "w") as fh:
                 fh.write(hashlib.sha256(library).hexdigest())
-    return ca.external(name, str(target))
+    loaded = ca.external(name, str(target))
+    if memo is not None:
+        if len(_LOADED) >= MAX_LOADED:
+            del _LOADED[next(iter(_LOADED))]
+        _LOADED[memo] = (target, stamp, loaded)
+    return loaded
+
+
+#: Libraries :func:`compiled` keeps loaded in a process, at most (the oldest is let go first).
+MAX_LOADED = 256
+#: What :func:`compiled` has loaded in this process: ``{key: (library, its hash file, function)}``.
+_LOADED: dict = {}
+
+
+def _memo_key(fun: ca.Function, folder, cc: str):
+    """A key of everything the library of ``fun`` depends on, from its serialised graph (None if it has none).
+
+    Serialising a graph takes a fraction of the time of generating its C code, so a process that builds
+    the same function again (a batch builds each run's NMPC anew) finds its library without regenerating it.
+    """
+    try:
+        graph = fun.serialize()
+    except RuntimeError:  # a function CasADi cannot serialise (a Python callback inside): no shortcut
+        return None
+    digest = hashlib.sha256(graph.encode()).hexdigest()
+    return (digest, fun.name(), os.path.abspath(os.fspath(folder)), _compiler_version(cc), COMPILE_FLAGS,
+            FAST_DENSE_PRODUCT)

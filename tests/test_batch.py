@@ -153,3 +153,24 @@ def test_batches_in_the_cache_share_identical_runs_and_nothing_else(tmp_path, fi
                           progress=False)
     assert own["ran"] == 2 and sorted(os.listdir(store)) == filed
     assert own["metrics"]["dpid"]["rmse"][0] == first["metrics"]["dpid"]["rmse"][0]
+
+
+@pytest.mark.parametrize("offset_free", [False, True])
+def test_a_controller_a_worker_builds_again_gives_the_run_a_new_one_would(tmp_path, offset_free):
+    """A batch takes an NMPC it built for an earlier run again; every run starts it afresh, so the bits are the same."""
+    from quadtank import nmpc
+
+    fitted = {"oracle": models.PlantModel(dt=0.2, substeps=4)}
+    config = nmpc.NMPCConfig(offset_free=offset_free)
+    loop = simulator.LoopConfig(duration=40.0, estimator="ekf_disturbance" if offset_free else "ekf")
+    # seed 1 runs first on a new controller, seed 0 then on the same one, in this process (one worker); offset-free,
+    # a disturbance estimate left over from the last run would change every input
+    out = batch.run_batch("sine", fitted, ("oracle",), seeds=(1, 0), directory=tmp_path, loop=loop,
+                          config=config, n_jobs=1, progress=False)
+    assert out["ran"] == 2
+    for seed in (0, 1):
+        fresh = simulator.run(controllers.make_controller("oracle", fitted, config), references.sinusoid, loop,
+                              seed=seed, scenario="sine")
+        again = results.load(tmp_path / batch.run_name("sine", "oracle", seed))
+        np.testing.assert_array_equal(again.u, fresh.u)
+        np.testing.assert_array_equal(again.h, fresh.h)
