@@ -35,15 +35,17 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: Chapters at once by default, at most. The first two (robustness and the non-minimum-phase plant)
+#: Chapters at once by default, at most. The first two (identification and the non-minimum-phase plant)
 #: share no Optuna study; with more at once, two chapters could run the same Koopman study side by side,
 #: and the settings its sampler proposes would then depend on which trials the other had finished.
 DEFAULT_JOBS = 2
 #: Chapters known to take longest, started first so that the last one to finish is a short one. The order also
-#: shares work: robustness trains the controllers' collocation PINN and runs their Koopman study before
-#: identification reaches its own studies, and identification trains Table II's hold-out PINN well before
-#: generalisation, which starts later, asks for it; each then reads the other's result from the cache.
-LONGEST_FIRST = ("book/robustness", "book/nonminimum", "book/identification", "book/generalisation", "book/nmpc",
+#: shares work: identification trains Table II's hold-out PINN before generalisation, which starts after it
+#: ends, asks for it; robustness, which starts when the non-minimum-phase plant ends, runs the controllers'
+#: Koopman study within its first minute, while identification is still training the PINNs it fits before its
+#: own studies, and it trains the controllers' collocation PINN, which generalisation, the NMPC and the
+#: statistics chapters read back; the statistics chapter reads the runs of robustness's step cascade.
+LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation", "book/nmpc",
                  "book/statistics", "book/plant", "book/assignments/nmpc_tuning")
 
 
