@@ -35,6 +35,7 @@ import functools
 import os
 import shutil
 import sys
+import threading
 import time
 
 import joblib
@@ -152,7 +153,9 @@ def _controller(controller: str, fitted: dict | None, config: nmpc.NMPCConfig, d
     if not REGISTRY[controller].needs_model:  # the DPID is built in microseconds
         return make_controller(controller, fitted, config, dt, gains=gains)
     model = (fitted or {}).get(controller)
-    key = content_hash(controller=controller, model=describe(model), nmpc=describe(config), dt=float(dt))
+    # per thread too: a dask worker started with several threads never hands one controller to two runs at once
+    key = (threading.get_ident(), content_hash(controller=controller, model=describe(model), nmpc=describe(config),
+                                               dt=float(dt)))
     if key not in _BUILT:
         if len(_BUILT) >= MAX_BUILT:
             del _BUILT[next(iter(_BUILT))]
