@@ -22,7 +22,7 @@ __all__ = ["as_finite_array", "voltages", "positive", "non_negative", "positive_
            "sweep_temporaries", "pending_temporaries", "terminate_on_sigterm", "terminated", "sigterm_deferred",
            "sigterm_allowed",
            "writable_path", "content_hash", "describe", "nearest_index", "THREADS_ENV", "MAX_JOBS", "compute_threads",
-           "thread_limit", "check_jobs"]
+           "thread_limit", "check_jobs", "keep_freed_memory"]
 
 #: Mark in the name of every temporary file the package writes (only such files are ever swept).
 TEMPORARY_MARK = "quadtank-tmp-"
@@ -723,3 +723,46 @@ def thread_limit(threads: int):
         _LIMITS.pop()
         if torch is not None:
             torch.set_num_threads(before)
+
+
+#: glibc's ``mallopt`` parameters and the values :func:`keep_freed_memory` sets.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+KEPT_HEAP = 256 << 20  # freed memory at the top of the heap that is kept, not returned to the system [bytes]
+MMAP_ABOVE = 32 << 20  # blocks at least this large are still mapped on their own (glibc's largest automatic value) [bytes]
+_KEPT = []  # whether this process's allocator was set (True), or cannot be (False); empty: not tried
+
+
+def keep_freed_memory() -> bool:
+    """Let this process reuse the memory it frees instead of returning it to the system at once.
+
+    A full-batch training allocates and frees the same large tensors at
+    every iteration. glibc's allocator returns the top of its heap to the
+    system whenever more than twice the largest recent block lies free
+    there, so every iteration faults its tensors' pages in again and has
+    the kernel zero them: about a seventh of a PINN's epoch on the book's
+    record. This keeps up to :data:`KEPT_HEAP` bytes of freed heap, and
+    leaves blocks from :data:`MMAP_ABOVE` bytes up mapped on their own, as
+    glibc itself does at most. Only where the memory comes from changes:
+    every result stays the same to the last bit.
+
+    The setting holds for the rest of the process (glibc has no way back
+    to its automatic thresholds). Where the C library is not glibc it does
+    nothing.
+
+    Returns
+    -------
+    bool
+        Whether the allocator is (now) set so.
+    """
+    if not _KEPT:
+        ok = False
+        try:
+            os.confstr("CS_GNU_LIBC_VERSION")  # raises where the C library is not glibc
+            import ctypes
+
+            libc = ctypes.CDLL(None)
+            ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_ABOVE)) and bool(libc.mallopt(_M_TRIM_THRESHOLD, KEPT_HEAP))
+        except (ValueError, OSError, AttributeError):
+            ok = False
+        _KEPT.append(ok)
+    return _KEPT[0]

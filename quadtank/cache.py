@@ -30,7 +30,7 @@ LIBRARIES = ("numpy", "scipy", "casadi", "torch", "optuna", "filterpy")
 _PACKAGE = Path(__file__).resolve().parent
 #: What the cache holds: kind -> the files of that kind (relative to the cache folder).
 KINDS = {"pinn": ("pinn",), "estimates": ("estimates",), "batch": ("batch",), "compiled": ("compiled",),
-         "studies": ("optuna.db", "optuna.db.lock")}
+         "studies": ("optuna.db", "optuna.db.lock", "optuna-locks")}
 
 
 def _stat(name: str) -> tuple:

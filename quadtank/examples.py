@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import koopman, plant, signals
-from ._checks import positive
+from . import koopman, pinn, plant, signals
+from ._checks import positive, thread_limit
 
 __all__ = ["slow_manifold", "slow_manifold_koopman", "edmd", "control_affine_toy", "STATE_ONLY", "one_tank_pinn",
            "OneTankResult"]
@@ -209,7 +209,9 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
     idx = np.round(np.linspace(0, np.searchsorted(t, t_data_end), n_data)).astype(int)
     t_data = t[idx]
     h_data = h_true[idx] + rng.normal(0.0, noise, n_data)
-    with torch.random.fork_rng():
+    # on the PINNs' fixed thread count: a second thread only waits on tensors this small, and it stalls the
+    # training whenever another process holds the other core
+    with torch.random.fork_rng(), thread_limit(pinn.TRAINING_THREADS):
         torch.manual_seed(seed)
         net = torch.nn.Sequential(torch.nn.Linear(1, 20), torch.nn.Tanh(), torch.nn.Linear(20, 20), torch.nn.Tanh(),
                                   torch.nn.Linear(20, 1)).double()

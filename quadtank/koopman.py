@@ -52,11 +52,12 @@ import numpy as np
 import scipy.cluster.vq
 
 from . import dataset
-from ._checks import as_finite_array, non_negative, non_negative_int, positive, positive_int
+from ._checks import as_finite_array, non_negative, non_negative_int, positive, positive_int, thread_limit
 from .models import Model, check_state
 
 __all__ = [
     "lifted_rank",
+    "FIT_THREADS",
     "FAMILY_NAMES",
     "dictionary_from",
     "Certificate",
@@ -1144,6 +1145,12 @@ def _fit_info(regressor, X, W, z1) -> _Fit:
                 float(np.sqrt(np.mean((X @ W - z1) ** 2))))
 
 
+#: BLAS and LAPACK threads of a fit's regressions, whatever the machine: a threaded SVD of the lifted record
+#: rounds differently, so another count would give another model in its last bits (and the same on any core count
+#: is what a fixed count buys; the regressions take a fraction of a second).
+FIT_THREADS = 1
+
+
 def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_out: float | None = None,
                  dt: float = 0.05, stride: int = 1, regressor=None, output_regressor=None) -> BilinearKoopman:
     r"""Fit a :class:`BilinearKoopman` to a record of states ``h`` and inputs ``u``.
@@ -1198,12 +1205,13 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n, m = z0.shape[1], uk.shape[1]
     X = np.concatenate([z0] + [z0 * uk[:, j:j + 1] for j in range(m)] + [uk], axis=1)
-    W = dyn.fit(X, z1)
+    with thread_limit(FIT_THREADS):
+        W = dyn.fit(X, z1)
+        C = out.fit(Z, h).T
     Wt = W.T  # (n, n + m n + m)
     A = Wt[:, :n]
     B = np.stack([Wt[:, n * (j + 1): n * (j + 2)] for j in range(m)])
     D = Wt[:, n * (m + 1):]
-    C = out.fit(Z, h).T
     model = BilinearKoopman(dictionary, A, B, D, C, positive(dt, "dt") * dataset.check_stride(stride))
     model.fit_info = _fit_info(dyn, X, W, z1)
     return model
@@ -1244,8 +1252,9 @@ def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_o
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n = z0.shape[1]
     X = np.concatenate([z0, uk], axis=1)
-    W = dyn.fit(X, z1)
-    C = out.fit(Z, h).T
+    with thread_limit(FIT_THREADS):
+        W = dyn.fit(X, z1)
+        C = out.fit(Z, h).T
     model = LinearKoopman(dictionary, W.T[:, :n], W.T[:, n:], C, positive(dt, "dt") * dataset.check_stride(stride))
     model.fit_info = _fit_info(dyn, X, W, z1)
     return model

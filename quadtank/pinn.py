@@ -76,6 +76,7 @@ from . import dataset, plant, settings
 from ._checks import (
     as_finite_array,
     atomic_write,
+    keep_freed_memory,
     non_negative,
     non_negative_int,
     positive,
@@ -401,8 +402,12 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
     cores or its load. (Another count changes them in their last bits, and
     L-BFGS turns that into a different network; two threads that wait on
     each other also stall as soon as another process takes a core.)
+    The process keeps the memory a training frees
+    (:func:`quadtank._checks.keep_freed_memory`), so that an iteration
+    does not fault in its tensors' pages again: the weights are the same.
     """
     _torch()
+    keep_freed_memory()  # each iteration reuses the last one's memory: faster, the same bits
     with thread_limit(TRAINING_THREADS):
         return _train(h, u, dt, stride, config, params, progress)
 

@@ -192,9 +192,26 @@ def _measure(directory: str, controllers, seeds, before: float, change: simulato
     return out
 
 
+def _formulations(names) -> tuple:
+    """The :data:`FORMULATIONS` named by ``names`` (all for None), in their order there; checked."""
+    known = [form.name for form in FORMULATIONS]
+    if names is None:
+        return FORMULATIONS
+    if isinstance(names, str):
+        names = (names,)
+    try:
+        names = list(names)
+    except TypeError:
+        raise ValueError(f"formulations must be a sequence of names from {known}, got {names!r}") from None
+    wrong = [n for n in names if n not in known]
+    if not names or wrong or len(set(names)) != len(names):
+        raise ValueError(f"formulations must name each of {known} at most once, and one at least, got {names!r}")
+    return tuple(form for form in FORMULATIONS if form.name in names)
+
+
 def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig = simulator.LoopConfig(),
               cases: dict | None = None, change: simulator.PlantChange | None = None, n_jobs: int | None = None,
-              progress: bool | None = None) -> dict:
+              progress: bool | None = None, formulations=None) -> dict:
     """Every case, formulation, controller and seed on the plateaus: offsets, recovery times and run counts.
 
     The offset of a run is :func:`quadtank.results.steady_offset` over the
@@ -221,6 +238,10 @@ def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator
         Parallel workers of every batch.
     progress : bool, optional
         Progress bars.
+    formulations : sequence of str, optional
+        Names of the :data:`FORMULATIONS` to run, in their order there
+        (all by default). A study of one formulation and then of all
+        reads the first one's runs back from their batches.
 
     Returns
     -------
@@ -234,11 +255,12 @@ def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator
     change = disturbance() if change is None else change
     seeds = list(seeds)
     controllers = tuple(controllers)
+    chosen = _formulations(formulations)
     hold = references.plateaus.hold
     if loop.duration < hold:
         raise ValueError(f"loop: the run must cover at least one plateau ({hold:g} s), got {loop.duration:g} s")
     runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
-    for form in FORMULATIONS:
+    for form in chosen:
         lp = replace(loop, estimator=form.estimator)
         before = form.config.horizon * lp.dt
         per, folders[form.name] = {}, {}

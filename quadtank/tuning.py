@@ -20,13 +20,17 @@ resumes where it stopped and only the missing trials run. Pass ``storage``
 (for example ``postgresql://user@host/db``) to run the same study from many
 workers at once; each stops when the study holds ``n_trials`` completed
 trials. The study name includes a hash of the data and settings, so studies
-of different data never mix.
+of different data never mix. In the default cache file a study runs in one
+process at a time: another process that asks for the same study waits for it
+and then reads it, so its trials are those one process alone would run,
+whatever else runs beside it (two chapters executed side by side, say).
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import os
 import sys
 import time
@@ -216,6 +220,38 @@ def _creation_lock(url: str):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+#: Folder of the cache's per-study locks, beside its study file.
+STUDY_LOCKS = "optuna-locks"
+
+
+@contextlib.contextmanager
+def _sole(storage: str | None, name: str):
+    """Hold the lock of the cache's study ``name``: one process runs it at a time; others wait, then read it.
+
+    Processes that share a study split its trials (see :func:`_run`), and
+    which trial each proposes depends on when each asks, so the study would
+    depend on what else runs at that moment. The cache's own studies
+    (``storage`` None) are therefore run by one process at a time. A
+    storage of the caller's own (a server, a journal or SQLite file) keeps
+    the sharing, which is what spreading a study over workers needs.
+    """
+    if storage is not None:
+        yield
+        return
+    folder = cache.cache_dir() / STUDY_LOCKS
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"), "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"study {name}: another process is running it; waiting for it to finish", file=sys.stderr)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None, first: dict):
     """Create or resume the study of ``kind`` on the data and settings hashed in ``key``.
 
@@ -375,7 +411,6 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
     key = content_hash(h_fit, u_fit, grid.h_est, kind="koopman", stride=setup.stride, seed=setup.koopman.centres_seed,
                        code=cache.code_fingerprint("tuning"), **({"space": space} if wide else {}))
     first = {"m": koopman.PAPER_M, "sigma": koopman.PAPER_SIGMA, "alpha": koopman.PAPER_ALPHA}
-    study, heartbeat = _study("koopman", key, storage, seed, study_name, {"families": "paper", **first} if wide else first)
 
     def objective(trial):
         families = trial.suggest_categorical("families", sorted(koopman.FAMILY_SETS)) if wide else "paper"
@@ -394,7 +429,10 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
                 value += PENALTY
         return value
 
-    return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
+    with _sole(storage, study_name or f"koopman-{key}"):
+        study, heartbeat = _study("koopman", key, storage, seed, study_name,
+                                  {"families": "paper", **first} if wide else first)
+        return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
 
 def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup: Setup = Setup(),
@@ -440,9 +478,6 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
                        lbfgs=lbfgs_iterations, base=asdict(setup.pinn), code=cache.code_fingerprint("tuning"))
     base = setup.pinn
-    study, heartbeat = _study("pinn", key, storage, seed, study_name,
-                   {"hidden_layers": base.hidden_layers, "width": base.width, "learning_rate": base.learning_rate,
-                    "w_phys": base.w_phys, "w_ic": base.w_ic})
 
     def objective(trial):
         cfg = replace(base, hidden_layers=trial.suggest_int("hidden_layers", 2, 5),
@@ -455,7 +490,11 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
         model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
         return _objective_value(model, grid)
 
-    return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
+    with _sole(storage, study_name or f"pinn-{key}"):
+        study, heartbeat = _study("pinn", key, storage, seed, study_name,
+                                  {"hidden_layers": base.hidden_layers, "width": base.width,
+                                   "learning_rate": base.learning_rate, "w_phys": base.w_phys, "w_ic": base.w_ic})
+        return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
 
 
 def summary(study: optuna.Study) -> dict:

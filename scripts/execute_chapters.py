@@ -10,8 +10,9 @@ A chapter's result does not depend on what runs beside it: every training has
 a thread count fixed by the package, and every random draw its own seed.
 
 The cores are split between the chapters that run at once (``QUADTANK_THREADS``,
-one each on two cores), so that a chapter's batch pool does not put two
-workers on a core that another chapter's work already uses. Chapters that
+one each on two cores, and the OpenMP and BLAS thread counts with it), so that
+neither a chapter's batch pool nor its matrix products put two threads on a
+core that another chapter's work already uses. Chapters that
 share the machine still run slower than alone, so a cell's timeout
 is the chapter's own (``mystnb: execution_timeout``) times the chapters run at
 once. A chapter that fails stops the others and ends this script with exit status 1
@@ -35,16 +36,22 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: Chapters at once by default, at most. The first two (identification and the non-minimum-phase plant)
-#: share no Optuna study; with more at once, two chapters could run the same Koopman study side by side,
-#: and the settings its sampler proposes would then depend on which trials the other had finished.
+#: Chapters at once by default, at most. Two chapters that ask for the same Optuna study at once do not
+#: share its trials: the cache's study runs in one process at a time, and the other waits for it and reads it
+#: (quadtank.tuning), so the order below changes what a build costs, never what it finds.
 DEFAULT_JOBS = 2
 #: Chapters known to take longest, started first so that the last one to finish is a short one. The order also
 #: shares work: identification trains Table II's hold-out PINN before generalisation, which starts after it
 #: ends, asks for it; robustness, which starts when the non-minimum-phase plant ends, runs the controllers'
 #: Koopman study within its first minute, while identification is still training the PINNs it fits before its
-#: own studies, and it trains the controllers' collocation PINN, which generalisation, the NMPC and the
-#: statistics chapters read back; the statistics chapter reads the runs of robustness's step cascade.
+#: own studies (so neither waits for the other), and it trains the controllers' collocation PINN, which
+#: generalisation, the NMPC and the statistics chapters read back; the statistics chapter reads the runs of
+#: robustness's step cascade.
+#: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
+#: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second
+#: thread of a matrix product waits whenever the chapter beside it holds the other core, and a numpy-heavy
+#: cell (a PINN's or a Koopman model's predictions from every start) takes about twice as long.
+BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation", "book/nmpc",
                  "book/statistics", "book/plant", "book/assignments/nmpc_tuning")
 
@@ -223,6 +230,8 @@ def main(argv=None) -> int:
     # the cores are split between the chapters that run at once: each batch's pool and each fit get their share
     env = dict(os.environ)
     env.setdefault("QUADTANK_THREADS", str(max(1, cores // jobs)))
+    for name in BLAS_THREADS:  # numpy's and torch's own threads too: never more than the chapter's share
+        env.setdefault(name, env["QUADTANK_THREADS"])
     print(f"== executing {len(todo)} chapters, {jobs} at a time, {env['QUADTANK_THREADS']} compute thread(s) each, "
           f"into {folder}", flush=True)
     running = {}  # process -> (chapter, executed notebook, start)

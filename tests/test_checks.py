@@ -167,3 +167,11 @@ def test_only_the_package_s_own_stale_temporaries_are_swept(tmp_path):
     assert not stale.exists() and mine.read_text() == "keep" and live.exists()
     assert (tmp_path / "out.csv").read_text() == "whole"
     assert _checks.sweep_temporaries(tmp_path) == 0
+
+
+def test_keep_freed_memory_is_set_once_and_says_whether_it_holds():
+    glibc = hasattr(os, "confstr") and "CS_GNU_LIBC_VERSION" in os.confstr_names
+    first = _checks.keep_freed_memory()
+    assert first is _checks.keep_freed_memory()
+    if glibc:
+        assert first is True

@@ -35,3 +35,26 @@ def test_the_residual_lets_the_one_tank_network_extrapolate():
     beyond = {w: np.abs(r.h_pred - r.h_true)[r.t > 60.0].max() for w, r in runs.items()}
     assert beyond[1.0] < 0.5 * beyond[0.0]
     assert runs[1.0].residual_rms < runs[0.0].residual_rms
+
+
+def test_the_one_tank_pinn_trains_on_the_pinns_thread_count_whatever_the_budget(monkeypatch):
+    """Its tensors are tiny: a second torch thread only waits, and stalls when another process takes a core."""
+    import torch
+
+    from quadtank import pinn, plant
+
+    seen, derivatives = [], plant.derivatives
+
+    def counted(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return derivatives(*args, **kwargs)
+
+    monkeypatch.setattr(plant, "derivatives", counted)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        examples.one_tank_pinn(w_phys=1.0, epochs=3)
+        assert seen and set(seen) == {pinn.TRAINING_THREADS}
+        assert torch.get_num_threads() == 2  # and the caller's count is back afterwards
+    finally:
+        torch.set_num_threads(before)

@@ -334,3 +334,22 @@ def test_stable_ridge_refuses_regressors_it_cannot_read_or_too_many_observables(
     n = koopman.MAX_STABLE_OBSERVABLES + 1
     with pytest.raises(ValueError, match=f"at most {koopman.MAX_STABLE_OBSERVABLES} observables, got {n}"):
         reg.fit(np.ones((10, 3 * n + 2)), np.ones((10, n)))
+
+
+def test_a_fit_is_the_same_whatever_the_machines_thread_budget():
+    """The regressions run on FIT_THREADS BLAS threads: a two-thread budget gives the same model to the last bit."""
+    import threadpoolctl
+
+    rng = np.random.default_rng(3)
+    h = 10.0 + np.cumsum(rng.normal(0.0, 0.05, (30001, 4)), axis=0)
+    u = rng.uniform(0.0, 6.0, (30000, 2))
+    d = koopman.paper_dictionary(h, m=8, sigma=20.0, seed=0)
+    fits = {}
+    for threads in (1, 2):
+        with threadpoolctl.threadpool_limits(threads):
+            fits[threads] = (koopman.fit_bilinear(h, u, d, dt=0.2), koopman.fit_linear(h, u, d, dt=0.2))
+    assert koopman.FIT_THREADS == 1
+    for one, two in zip(fits[1], fits[2]):
+        for name in ("A", "C"):
+            np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+    np.testing.assert_array_equal(fits[1][0].B, fits[2][0].B)

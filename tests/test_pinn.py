@@ -1,5 +1,9 @@
 """The PINN surrogate (Sections II-D, IV-B, V-C)."""
 
+import os
+import subprocess
+import sys
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -203,3 +207,38 @@ def test_casadi_pinn_expression_is_differentiable(trained):
     J = ca.Function("J", [z, u], [ca.jacobian(trained.casadi_step(z, u), u)])
     h = (trained.x_low + trained.x_high) / 2
     assert np.all(np.isfinite(np.array(J(h, [3.0, 3.0]))))
+
+
+_TRAIN_IN_A_PROCESS = """
+import resource, sys
+import numpy as np
+from quadtank import _checks, dataset, pinn
+if sys.argv[1] == "default":
+    _checks._KEPT.append(False)  # as if the allocator could not be set: glibc's own thresholds
+record = dataset.generate(dataset.ExcitationConfig(duration=600.0, split=300.0, seed=4))
+config = pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=30, lbfgs_iterations=10)
+pinn.train(record.h_true, record.v, record.dt, 1, pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=3,
+           lbfgs_iterations=0), progress=False)  # torch's first-use set-up faults its own pages in
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+net = pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+np.savez(sys.argv[2], faults=faults, *net.weights, *net.biases)
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "confstr") or "CS_GNU_LIBC_VERSION" not in os.confstr_names,
+                    reason="the allocator setting is glibc's")
+def test_keeping_freed_memory_changes_where_memory_comes_from_not_the_weights(tmp_path):
+    """A training in a process that keeps its freed heap faults far fewer pages in, and gives the same bits."""
+    out = {}
+    for mode in ("default", "kept"):
+        out[mode] = tmp_path / f"{mode}.npz"
+        subprocess.run([sys.executable, "-c", _TRAIN_IN_A_PROCESS, mode, str(out[mode])], check=True,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=300)
+    default, kept = (np.load(out[m]) for m in ("default", "kept"))
+    names = [k for k in default.files if k != "faults"]
+    assert len(names) == 6  # three layers: weights and biases
+    for name in names:
+        np.testing.assert_array_equal(default[name], kept[name])
+    # each of the 30 + ~10 iterations faulted its activations in again (6000 x 48 float32: 280 pages a tensor)
+    assert int(kept["faults"]) < 0.5 * int(default["faults"]), (int(kept["faults"]), int(default["faults"]))

@@ -216,6 +216,11 @@ def test_the_robustness_findings_quote_the_worst_cases():
     assert f["rb-recovery-max"] == "22.0" and f["rb-recovery-paper"] == "never"
     assert f["rb-steps-ratio-max"] == f"{0.365 / 0.355:.3f}" and f["rb-failures"] == 0
     assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and f["rb-dpid-mismatch-max"] == "0.15"
+    study["wall_time"] = 90.0
+    split = report.robustness.robustness_findings(study, {"paper": metrics([0.35, 0.36]),
+                                                          "offset_free": metrics([0.36, 0.37])}, wall_time=150.0)
+    assert split["rb-minutes"] == "2.5" and report.robustness.robustness_findings(
+        study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])})["rb-minutes"] == "1.5"
 
 
 def test_the_robustness_tests_compare_the_formulations_per_plant():

@@ -69,8 +69,12 @@ def test_a_small_study_measures_the_offset_the_fix_removes_and_resumes(fitted):
     loop = simulator.LoopConfig(duration=300.0)
     kwargs = dict(seeds=range(2), loop=loop, cases=cases, change=robustness.disturbance(200.0), n_jobs=1,
                   progress=False)
-    study = robustness.run_study(fitted, ("linearization", "dpid"), **kwargs)
-    assert study["ran"] == 2 * 3 * 2 * 2 and study["reused"] == 0
+    half = robustness.run_study(fitted, ("linearization", "dpid"), formulations=("paper",), **kwargs)
+    assert list(half["runs"]) == ["paper"] and half["ran"] == 3 * 2 * 2 and half["reused"] == 0
+    study = robustness.run_study(fitted, ("linearization", "dpid"), **kwargs)  # reads the paper's runs back
+    assert list(study["runs"]) == ["paper", "offset_free"]
+    assert study["ran"] == 3 * 2 * 2 and study["reused"] == 3 * 2 * 2
+    assert study["runs"]["paper"] == half["runs"]["paper"]
     paper, free = study["runs"]["paper"], study["runs"]["offset_free"]
     assert min(paper["pumps-"]["linearization"]["offset"]) > 0.1
     assert max(free["pumps-"]["linearization"]["offset"]) < 0.03
@@ -91,6 +95,9 @@ def test_a_small_study_measures_the_offset_the_fix_removes_and_resumes(fitted):
         robustness.load_run(study, "paper", "pumps-", "dpid", 5)
     with pytest.raises(ValueError, match="plateau"):
         robustness.run_study(fitted, ("dpid",), seeds=range(2), loop=simulator.LoopConfig(duration=100.0))
+    for wrong in ((), ("paper", "paper"), ("offset-free",), 3):
+        with pytest.raises(ValueError, match="formulations"):
+            robustness.run_study(fitted, ("dpid",), seeds=range(2), loop=loop, formulations=wrong)
 
 
 def test_the_formulations_pair_each_nmpc_with_its_estimator():

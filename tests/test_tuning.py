@@ -143,6 +143,37 @@ def test_two_processes_creating_the_study_cache_at_once_both_finish(tmp_path):
     assert len(studies) == 1 and studies[0].n_trials >= 2
 
 
+_ALONE = _RACE.replace("tuning.tune_koopman(data, h_est, n_trials=2, progress=False)\n", """import json
+study = tuning.tune_koopman(data, h_est, n_trials=5, progress=False)
+print(json.dumps([t.params for t in study.trials]))
+""")
+
+
+def test_two_processes_asking_for_one_cached_study_get_the_study_one_process_alone_runs(tmp_path):
+    """The cache's study runs in one process at a time: its trials do not depend on what ran beside it."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from quadtank import cache
+
+    def start(folder, when):
+        env = {**os.environ, cache.CACHE_ENV: str(tmp_path / folder)}
+        return subprocess.Popen([sys.executable, "-c", _ALONE, str(when)], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+
+    when = time.time() + 12.0  # after every import, even on a busy machine
+    procs = [start("shared", when), start("shared", when), start("alone", 0.0)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [err[-500:] for _, err in outs]
+    trials = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+    assert len(trials[2]) == 5
+    assert trials[0] == trials[1] == trials[2]  # not split between the two: the sequence one process alone runs
+    assert sum("waiting for it to finish" in err for _, err in outs[:2]) == 1
+    assert list((tmp_path / "shared" / tuning.STUDY_LOCKS).glob("*.lock"))
+
+
 def _tune_cmd(url, trials):
     import sys
 

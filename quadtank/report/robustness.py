@@ -64,7 +64,8 @@ def recovery_table(study: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", "pinn", "oracle")) -> dict:
+def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", "pinn", "oracle"),
+                        wall_time: float | None = None) -> dict:
     """What the robustness chapter quotes: offsets, recovery, failures, and the cost on the step cascade.
 
     Parameters
@@ -75,6 +76,9 @@ def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", 
         ``{"paper": batch, "offset_free": batch}`` (:func:`quadtank.batch.run_batch` results) on the step cascade, nominal plant.
     models : sequence of str
         The NMPCs the headline figures are about (those present).
+    wall_time : float, optional
+        Seconds the study took in all, where it ran in parts (the study's
+        own ``wall_time`` by default).
 
     Returns
     -------
@@ -90,7 +94,7 @@ def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", 
     out = {
         "rb-n-seeds": len(study["seeds"]), "rb-n-cases": len(study["cases"]),
         "rb-n-runs": sum(len(names) * len(study["seeds"]) * (len(study["cases"]) + 1) for _ in study["runs"]),
-        "rb-minutes": f"{study['wall_time'] / 60:.1f}", "rb-ran": study["ran"],
+        "rb-minutes": f"{(study['wall_time'] if wall_time is None else wall_time) / 60:.1f}", "rb-ran": study["ran"],
         "rb-paper-nominal": ", ".join(f"{mean(paper['nominal'][n]['offset']):.3f}" for n in names),
         "rb-paper-mismatch-min": f"{min(mean(paper[c][n]['offset']) for c in mismatch for n in nmpcs):.2f}",
         "rb-paper-mismatch-max": f"{max(mean(paper[c][n]['offset']) for c in mismatch for n in nmpcs):.2f}",
