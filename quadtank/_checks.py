@@ -739,7 +739,7 @@ def keep_freed_memory() -> bool:
     every iteration. glibc's allocator returns the top of its heap to the
     system whenever more than twice the largest recent block lies free
     there, so every iteration faults its tensors' pages in again and has
-    the kernel zero them: about a seventh of a PINN's epoch on the book's
+    the kernel zero them, a part of every PINN epoch on the book's
     record. This keeps up to :data:`KEPT_HEAP` bytes of freed heap, and
     leaves blocks from :data:`MMAP_ABOVE` bytes up mapped on their own, as
     glibc itself does at most. Only where the memory comes from changes:

@@ -40,6 +40,11 @@ ROOT = Path(__file__).resolve().parent.parent
 #: share its trials: the cache's study runs in one process at a time, and the other waits for it and reads it
 #: (quadtank.tuning), so the order below changes what a build costs, never what it finds.
 DEFAULT_JOBS = 2
+#: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
+#: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second
+#: thread of a matrix product waits whenever the chapter beside it holds the other core, and a numpy-heavy
+#: cell (a PINN's or a Koopman model's predictions from every start) takes far longer than alone.
+BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Chapters known to take longest, started first so that the last one to finish is a short one. The order also
 #: shares work: identification trains Table II's hold-out PINN before generalisation, which starts after it
 #: ends, asks for it; robustness, which starts when the non-minimum-phase plant ends, runs the controllers'
@@ -47,11 +52,6 @@ DEFAULT_JOBS = 2
 #: own studies (so neither waits for the other), and it trains the controllers' collocation PINN, which
 #: generalisation, the NMPC and the statistics chapters read back; the statistics chapter reads the runs of
 #: robustness's step cascade.
-#: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
-#: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second
-#: thread of a matrix product waits whenever the chapter beside it holds the other core, and a numpy-heavy
-#: cell (a PINN's or a Koopman model's predictions from every start) takes about twice as long.
-BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation", "book/nmpc",
                  "book/statistics", "book/plant", "book/assignments/nmpc_tuning")
 
