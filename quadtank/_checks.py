@@ -755,7 +755,6 @@ def keep_freed_memory() -> bool:
         Whether the allocator is (now) set so.
     """
     if not _KEPT:
-        ok = False
         try:
             os.confstr("CS_GNU_LIBC_VERSION")  # raises where the C library is not glibc
             import ctypes

@@ -212,8 +212,20 @@ def _creation_lock(url: str):
     if not os.path.isdir(os.path.dirname(os.path.abspath(path))):  # the storage itself reports the bad folder
         yield
         return
-    with open(path + ".lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with _locked(path + ".lock"):
+        yield
+
+
+@contextlib.contextmanager
+def _locked(path, waiting: str | None = None):
+    """Hold an exclusive ``flock`` on the file ``path`` (created if missing); print ``waiting`` if it must wait."""
+    with open(path, "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if waiting:
+                print(waiting, file=sys.stderr)
+            fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             yield
         finally:
@@ -240,16 +252,14 @@ def _sole(storage: str | None, name: str):
         return
     folder = cache.cache_dir() / STUDY_LOCKS
     folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"), "a") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            print(f"study {name}: another process is running it; waiting for it to finish", file=sys.stderr)
-            fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    with _locked(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"),
+                 f"study {name}: another process is running it; waiting for it to finish"):
+        yield
+
+
+def _study_name(kind: str, key: str, study_name: str | None) -> str:
+    """The name of the study of ``kind`` on the data and settings hashed in ``key``: ``study_name`` if given."""
+    return study_name or f"{kind}-{key}"
 
 
 def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str | None, first: dict):
@@ -265,7 +275,7 @@ def _study(kind: str, key: str, storage: str | None, seed: int, study_name: str 
     :data:`GRACE` seconds old; then Optuna marks them failed and queues them
     again (RDB storages; Optuna's journal storage has no heartbeat).
     """
-    name = study_name or f"{kind}-{key}"
+    name = _study_name(kind, key, study_name)
     url = cache.optuna_storage(storage)
     with _creation_lock(url):  # two processes creating one SQLite file would collide
         store = _storage(storage)
@@ -429,7 +439,7 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
                 value += PENALTY
         return value
 
-    with _sole(storage, study_name or f"koopman-{key}"):
+    with _sole(storage, _study_name("koopman", key, study_name)):
         study, heartbeat = _study("koopman", key, storage, seed, study_name,
                                   {"families": "paper", **first} if wide else first)
         return _run(study, heartbeat, objective, n_trials, n_jobs, progress)
@@ -490,7 +500,7 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
         model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
         return _objective_value(model, grid)
 
-    with _sole(storage, study_name or f"pinn-{key}"):
+    with _sole(storage, _study_name("pinn", key, study_name)):
         study, heartbeat = _study("pinn", key, storage, seed, study_name,
                                   {"hidden_layers": base.hidden_layers, "width": base.width,
                                    "learning_rate": base.learning_rate, "w_phys": base.w_phys, "w_ic": base.w_ic})
