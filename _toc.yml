@@ -8,7 +8,9 @@ chapters:
   - file: book/nmpc
   - file: book/statistics
   - file: book/robustness
+  - file: book/offsetfree
   - file: book/nonminimum
+  - file: book/nonminimum_study
   - file: book/assignments/index
     sections:
       - file: book/assignments/edmd

@@ -15,22 +15,25 @@ read back with ``torch.load(..., weights_only=True)``).
 from __future__ import annotations
 
 import ast
+import contextlib
+import fcntl
 import functools
 import hashlib
 import os
+import sys
 from importlib import metadata
 from pathlib import Path
 
 __all__ = ["CACHE_ENV", "LIBRARIES", "KINDS", "cache_dir", "code_fingerprint", "import_closure", "entry", "optuna_storage",
-           "summary", "clear"]
+           "locked", "claim", "summary", "clear"]
 
 CACHE_ENV = "QUADTANK_CACHE"
 #: Libraries whose version is part of every code fingerprint: an upgrade of one changes what they compute.
 LIBRARIES = ("numpy", "scipy", "casadi", "torch", "optuna", "filterpy")
 _PACKAGE = Path(__file__).resolve().parent
 #: What the cache holds: kind -> the files of that kind (relative to the cache folder).
-KINDS = {"pinn": ("pinn",), "estimates": ("estimates",), "batch": ("batch",), "compiled": ("compiled",),
-         "studies": ("optuna.db", "optuna.db.lock", "optuna-locks")}
+KINDS = {"pinn": ("pinn", "pinn-locks"), "estimates": ("estimates", "estimates-locks"), "batch": ("batch",),
+         "compiled": ("compiled",), "studies": ("optuna.db", "optuna.db.lock", "optuna-locks")}
 
 
 def _stat(name: str) -> tuple:
@@ -172,6 +175,71 @@ def entry(kind: str, key: str, suffix: str = "") -> Path:
     return cache_dir() / kind / f"{key}{suffix}"
 
 
+@contextlib.contextmanager
+def locked(path, waiting: str | None = None):
+    """Hold an exclusive ``flock`` on the file ``path`` (created if missing).
+
+    The lock ends with the block, or with the process that holds it, however it ends.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The lock file.
+    waiting : str, optional
+        Printed on stderr if another process holds the lock and this one must wait.
+
+    Yields
+    ------
+    None
+        While the lock is held.
+    """
+    with open(path, "a") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if waiting:
+                print(waiting, file=sys.stderr)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@contextlib.contextmanager
+def claim(kind: str, key: str, what: str):
+    """Compute the entry ``key`` of one kind in one process at a time.
+
+    The caller looks the entry up again inside the block: a process that
+    had to wait finds what the other one stored, and reads it instead of
+    computing it a second time. Two chapters that ask for the same PINN at
+    once thus train it once. The lock files live in the kind's
+    ``<kind>-locks`` folder, which :func:`clear` removes with the kind.
+
+    Parameters
+    ----------
+    kind : {"pinn", "estimates"}
+        A kind of :data:`KINDS` with a lock folder.
+    key : str
+        The entry's key (as for :func:`entry`).
+    what : str
+        What is computed, for the line printed on stderr when this process waits.
+
+    Yields
+    ------
+    None
+        While this process alone may compute the entry.
+    """
+    folder = f"{kind}-locks"
+    if folder not in KINDS.get(kind, ()):
+        raise ValueError(f"kind must be one with locks ({', '.join(k for k in KINDS if f'{k}-locks' in KINDS[k])}), "
+                         f"got {kind!r}")
+    path = entry(folder, key, ".lock")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with locked(path, f"{what}: another process is computing it; waiting for it to finish"):
+        yield
+
+
 def optuna_storage(url: str | None = None) -> str:
     """Optuna storage URL: ``url`` if given, else a SQLite file in the cache folder.
 
@@ -200,9 +268,14 @@ def _files(kind: str) -> list:
 
 
 def _count(files: list) -> dict:
-    """``{"files", "bytes"}`` of ``files``, a file with several hard links (a batch's run, filed twice) counted once."""
+    """``{"files", "bytes"}`` of ``files``, a file with several hard links (a batch's run, filed twice) counted once.
+
+    Lock files (``*.lock``, see :func:`locked`) hold nothing and are not counted.
+    """
     sizes = {}
     for p in files:
+        if p.name.endswith(".lock"):
+            continue
         st = p.lstat()
         sizes[st.st_dev, st.st_ino] = st.st_size
     return {"files": len(sizes), "bytes": sum(sizes.values())}
@@ -216,7 +289,8 @@ def summary() -> dict:
     dict
         ``{"folder": str, "kinds": {kind: {"files": int, "bytes": int}}}``
         for every kind of :data:`KINDS`; a file linked under two names
-        (a batch's run is also filed in the batches' shared folder) counts once.
+        (a batch's run is also filed in the batches' shared folder) counts
+        once, and lock files are not counted.
     """
     kinds = {kind: _count(_files(kind)) for kind in KINDS}
     return {"folder": str(cache_dir()), "kinds": kinds}

@@ -339,11 +339,15 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
         key = content_hash(h_fit, u_fit, dt=data.dt, stride=setup.stride, config=asdict(setup.pinn),
                            params=asdict(setup.params), code=cache.code_fingerprint("pinn"))
         start = time.perf_counter()
-        net = _cached_pinn(key) if use_cache else None
-        if net is None:
-            net = pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)
-            if use_cache:
-                pinn.save(net, cache.entry("pinn", key, ".pt"), key=key)
+        train = lambda: pinn.train(h_fit, u_fit, data.dt, setup.stride, setup.pinn, setup.params, progress)  # noqa: E731
+        if not use_cache:
+            net = train()
+        elif (net := _cached_pinn(key)) is None:
+            with cache.claim("pinn", key, "identification: this PINN"):  # another process may be training it
+                net = _cached_pinn(key)  # it was, if this one waited: read what it stored
+                if net is None:
+                    net = train()
+                    pinn.save(net, cache.entry("pinn", key, ".pt"), key=key)
         timings["pinn"] = time.perf_counter() - start
         fitted["pinn"] = net
     return Identified(setup, fitted, h_est, fit_stop, float(data.split), timings, stability)
@@ -402,19 +406,31 @@ def _cached_ekf(data: dataset.IdentificationData, params: plant.QuadTankParams) 
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
     key = content_hash(data.h, data.v_cmd, dt=data.dt, params=asdict(params), code=cache.code_fingerprint("estimation"))
     path = cache.entry("estimates", f"ekf-{key}", ".npy")
-    if path.exists():
-        try:
-            out = np.load(path, allow_pickle=False)
-            if out.shape == data.h.shape and out.dtype == np.float64:
-                return out
-            reason = f"it holds an array of shape {out.shape} and type {out.dtype}"
-        except (OSError, ValueError) as exc:  # a truncated or foreign file
-            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"identification: the cached EKF estimates are computed again: {reason}", file=sys.stderr)
-    out = estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
-    with atomic_write(path) as fh:
-        np.save(fh, out, allow_pickle=False)
+    out = _stored_estimates(path, data.h.shape, say=True)
+    if out is None:
+        with cache.claim("estimates", f"ekf-{key}", "identification: these EKF estimates"):
+            out = _stored_estimates(path, data.h.shape)  # another process computed them if this one waited
+            if out is None:
+                out = estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
+                with atomic_write(path) as fh:
+                    np.save(fh, out, allow_pickle=False)
     return out
+
+
+def _stored_estimates(path, shape: tuple, say: bool = False):
+    """The estimates stored at ``path`` if it holds a float array of ``shape``, else None (named on stderr if ``say``)."""
+    if not path.exists():
+        return None
+    try:
+        out = np.load(path, allow_pickle=False)
+        if out.shape == shape and out.dtype == np.float64:
+            return out
+        reason = f"it holds an array of shape {out.shape} and type {out.dtype}"
+    except (OSError, ValueError) as exc:  # a truncated or foreign file
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if say:
+        print(f"identification: the cached EKF estimates are computed again: {reason}", file=sys.stderr)
+    return None
 
 
 def _cached_pinn(key: str):

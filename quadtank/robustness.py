@@ -1,4 +1,4 @@
-"""The book's controllers on plants that are not their models: the robustness chapter's study.
+"""The book's controllers on plants that are not their models: the robustness and offset-free chapters' study.
 
 The models were identified on the nominal plant; here the loop runs them on
 a changed one, as a real rig differs from its data sheet:

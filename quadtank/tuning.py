@@ -29,7 +29,6 @@ whatever else runs beside it (two chapters executed side by side, say).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import os
 import sys
@@ -212,24 +211,8 @@ def _creation_lock(url: str):
     if not os.path.isdir(os.path.dirname(os.path.abspath(path))):  # the storage itself reports the bad folder
         yield
         return
-    with _locked(path + ".lock"):
+    with cache.locked(path + ".lock"):
         yield
-
-
-@contextlib.contextmanager
-def _locked(path, waiting: str | None = None):
-    """Hold an exclusive ``flock`` on the file ``path`` (created if missing); print ``waiting`` if it must wait."""
-    with open(path, "a") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            if waiting:
-                print(waiting, file=sys.stderr)
-            fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 #: Folder of the cache's per-study locks, beside its study file.
@@ -252,7 +235,7 @@ def _sole(storage: str | None, name: str):
         return
     folder = cache.cache_dir() / STUDY_LOCKS
     folder.mkdir(parents=True, exist_ok=True)
-    with _locked(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"),
+    with cache.locked(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"),
                  f"study {name}: another process is running it; waiting for it to finish"):
         yield
 

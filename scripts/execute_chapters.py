@@ -38,7 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 #: Chapters at once by default, at most. Two chapters that ask for the same Optuna study at once do not
 #: share its trials: the cache's study runs in one process at a time, and the other waits for it and reads it
-#: (quadtank.tuning), so the order below changes what a build costs, never what it finds.
+#: (quadtank.tuning), so the order below changes what a build costs, never what it finds. A PINN or the EKF
+#: estimates of a record that two chapters ask for at once are computed once the same way (quadtank.cache.claim).
 DEFAULT_JOBS = 2
 #: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
 #: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second
@@ -46,14 +47,17 @@ DEFAULT_JOBS = 2
 #: cell (a PINN's or a Koopman model's predictions from every start) takes far longer than alone.
 BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Chapters known to take longest, started first so that the last one to finish is a short one. The order also
-#: shares work: identification trains Table II's hold-out PINN before generalisation, which starts after it
-#: ends, asks for it; robustness, which starts when the non-minimum-phase plant ends, runs the controllers'
-#: Koopman study within its first minute, while identification is still training the PINNs it fits before its
-#: own studies (so neither waits for the other), and it trains the controllers' collocation PINN, which
-#: generalisation, the NMPC and the statistics chapters read back; the statistics chapter reads the runs of
-#: robustness's step cascade.
-LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation", "book/nmpc",
-                 "book/statistics", "book/plant", "book/assignments/nmpc_tuning")
+#: shares work. Robustness, which starts when the non-minimum-phase plant ends, runs the controllers' Koopman
+#: study within its first minute, while identification is still training the PINNs it fits before its own
+#: studies (so neither waits for the other), and it trains the controllers' collocation PINN, which the
+#: chapters after it read back. Generalisation starts when the first of identification and robustness ends (by
+#: then identification has trained Table II's hold-out PINN, which generalisation asks for), and the offset-free
+#: chapter when the second ends, so after robustness, whose paper-formulation runs it reads back. The study on
+#: the non-minimum-phase plant reads back the models its chapter identified, and the statistics chapter the
+#: runs of the offset-free chapter's step cascade.
+LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation",
+                 "book/offsetfree", "book/nonminimum_study", "book/nmpc", "book/statistics", "book/plant",
+                 "book/assignments/nmpc_tuning")
 
 
 def _config() -> dict:

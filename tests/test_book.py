@@ -36,7 +36,8 @@ pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a ful
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 #: What builds with other PINN seeds gave for the figures that depend on the seed (scripts/pinn_spread.sh).
 SPREAD = Path(__file__).parent / "reference" / "spread.json"
-CHAPTERS = ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "nonminimum")
+CHAPTERS = ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "offsetfree",
+            "nonminimum", "nonminimum_study")
 
 
 class _Book(dict):
@@ -180,11 +181,21 @@ def test_horizon_statements(book):
     assert num(f["hor-sine-10-var"]) > 1.5
 
 
-# ----- statistics ---------------------------------------------------------------------------------
+# ----- robustness and offset-free control --------------------------------------------------------
 def test_robustness_statements(book):
     f = book["robustness"]
     assert num(f["rb-paper-mismatch-min"]) > 0.1  # every NMPC of the paper stays off on every changed plant
     assert num(f["rb-dpid-mismatch-max"]) > 0.05  # and so does the DPID, behind the nominal EKF
+    assert num(f["rb-effort-offset"]) < 1e-4
+    assert f["rb-n-seeds"] == settings.PAPER.study_seeds and f["rb-n-cases"] == 7
+    # the record would spill over a 20 cm rig; the soft limit keeps the NMPC off the rim
+    assert num(f["rim-record-max"]) > 20.0 and num(f["rim-record-share"]) > 1.0
+    assert f["rim-nolimit-spill"] > 0 and f["rim-limit-spill"] == 0 and num(f["rim-limit-max"]) < 20.0
+    assert f["rim-limit-failures"] == 0
+
+
+def test_offsetfree_statements(book):
+    f = book["offsetfree"]
     assert num(f["rb-free-max"]) <= 0.02  # offset-free: bilinear Koopman, PINN and oracle, every plant
     assert num(f["rb-free-all-max"]) <= 0.02  # and every other NMPC
     assert num(f["rb-free-seed-max"]) <= 0.025  # no single run overshoots: the worst seed stays near the mean
@@ -192,14 +203,12 @@ def test_robustness_statements(book):
     assert num(f["rb-steps-ratio-max"]) <= 1.05  # no worse on the nominal step cascade
     assert num(f["rb-steps-offset_free-bilinear_koopman"]) <= 1.05 * 0.3537
     assert f["rb-failures"] == 0 and num(f["rb-violation"]) <= 1e-9
-    assert num(f["rb-effort-offset"]) < 1e-4
     assert f["rb-n-seeds"] == settings.PAPER.study_seeds and f["rb-n-cases"] == 7
+    assert f["rb-n-runs"] == 2 * 6 * settings.PAPER.study_seeds * (7 + 1)  # both formulations, every plant and controller
     assert f["rb-tests-changed-all"] == "yes"  # significantly lower on every changed plant and the disturbance
     assert num(f["rb-tests-nominal-ratio-min"]) < 1.0 < num(f["rb-tests-nominal-ratio-max"])  # "both ways"
-    # the record would spill over a 20 cm rig; the soft limit keeps the NMPC off the rim
-    assert num(f["rim-record-max"]) > 20.0 and num(f["rim-record-share"]) > 1.0
-    assert f["rim-nolimit-spill"] > 0 and f["rim-limit-spill"] == 0 and num(f["rim-limit-max"]) < 20.0
-    assert f["rim-limit-failures"] == 0
+    # the same study: the chapter before read the paper formulation's runs of these batches
+    assert f["rb-change-time"] == book["robustness"]["rb-change-time"]
 
 
 def test_nonminimum_statements(book):
@@ -210,12 +219,18 @@ def test_nonminimum_statements(book):
     assert num(f["nmp-hz-2-offset"]) > 1.0  # offset-free alone does not turn the loop around
     assert num(f["nmp-hz-3-offset"]) <= 0.05 and num(f["nmp-hz-4-offset"]) <= 0.05  # the steady-state term does
     assert num(f["nmp-short-offset"]) > 0.1  # 200 s steps are too short for this plant
+    assert f["nmp-tau-best"] == f["nmp-tau-book"]
+
+
+def test_nonminimum_study_statements(book):
+    f = book["nonminimum_study"]
     assert num(f["nmp-free-max"]) <= 0.05  # bilinear Koopman and oracle, every seed
     assert num(f["nmp-free-all-max"]) <= 0.05  # "every surrogate stays within 0.05 cm"
     assert num(f["nmp-paper-min"]) > 1.0
     assert f["nmp-tests-all"] == "yes"
     assert f["nmp-failures"] == 0 and num(f["nmp-violation"]) <= 1e-9
-    assert f["nmp-n-seeds"] == settings.PAPER.study_seeds and f["nmp-tau-best"] == f["nmp-tau-book"]
+    assert f["nmp-n-seeds"] == settings.PAPER.study_seeds
+    assert f["nmp-tau-book"] == book["nonminimum"]["nmp-tau-best"]  # "the best of the sweep" in the chapter before
 
 
 def test_statistics_statements(book):

@@ -1,5 +1,6 @@
 """Where trained models, studies and batches live (quadtank.cache)."""
 
+import time
 from pathlib import Path
 
 import pytest
@@ -96,3 +97,28 @@ def test_info_and_clear_say_what_is_cached_and_remove_only_that(tmp_path, monkey
     assert (cache.cache_dir() / "notes.txt").read_text() == "mine"
     with pytest.raises(ValueError, match="kinds"):
         cache.clear(["models"])
+
+
+def test_a_claimed_entry_is_computed_by_one_process_at_a_time_and_its_lock_goes_with_its_kind(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
+    hold = ("import sys, time\nfrom quadtank import cache\nwith cache.claim('pinn', 'k', 'the test'):\n"
+            "    print('held', flush=True)\n    time.sleep(3.0)\n")
+    other = subprocess.Popen([sys.executable, "-c", hold], stdout=subprocess.PIPE, text=True)
+    assert other.stdout.readline().strip() == "held"
+    start = time.perf_counter()
+    with cache.claim("pinn", "k", "the test"):  # waits for the other process's block to end
+        waited = time.perf_counter() - start
+    other.wait(timeout=60)
+    assert waited > 1.0, waited
+    with cache.claim("pinn", "k", "the test"):  # free again: no wait
+        pass
+    assert list((cache.cache_dir() / "pinn-locks").glob("k.lock"))
+    assert cache.summary()["kinds"]["pinn"] == {"files": 0, "bytes": 0}  # a lock is not an entry
+    cache.clear(["pinn"])
+    assert not (cache.cache_dir() / "pinn-locks").exists()
+    for kind, key in (("batch", "k"), ("pinn", "../k")):
+        with pytest.raises(ValueError, match="kind|key"), cache.claim(kind, key, "the test"):
+            pass

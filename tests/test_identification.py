@@ -260,3 +260,36 @@ def test_the_ekf_estimates_are_cached_for_exactly_their_record(data, capsys):
     assert not np.array_equal(other, first)
     with pytest.raises(ValueError, match="^use_cache"):
         identification.estimate(data, "ekf", use_cache="yes")
+
+
+_TWO_AT_ONCE = """
+import sys, time
+import numpy as np
+from quadtank import dataset, identification, pinn
+data = dataset.generate(dataset.ExcitationConfig.fast(seed=7))
+setup = identification.Setup(protocol="holdout", pinn=pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=400,
+                                                                      lbfgs_iterations=100))
+start = float(sys.argv[1])
+while time.time() < start:  # both processes ask for the PINN at the same moment
+    time.sleep(0.001)
+net = identification.fit_models(data, setup, progress=False).models["pinn"]
+print(float(np.sum([np.sum(w) for w in net.weights])).hex())
+"""
+
+
+def test_two_processes_asking_for_one_uncached_pinn_train_it_once(tmp_path):
+    """The second process waits for the first one's training and reads its network back: the same weights."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "c")}
+    when = time.time() + 12.0  # after every import, even on a busy machine
+    procs = [subprocess.Popen([sys.executable, "-c", _TWO_AT_ONCE, str(when)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    assert outs[0][0].split()[-1] == outs[1][0].split()[-1]
+    assert sum("this PINN: another process is computing it; waiting" in err for _, err in outs) == 1
+    assert len(list((tmp_path / "c" / "pinn").glob("*.pt"))) == 1

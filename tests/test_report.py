@@ -206,21 +206,33 @@ def test_the_robustness_tables_give_mean_and_interval_per_plant_and_controller()
     assert rec.iloc[0, 3].startswith("21.0 (")
 
 
-def test_the_robustness_findings_quote_the_worst_cases():
+def test_the_robustness_findings_quote_the_paper_formulations_worst_cases():
+    study = _study()
+    f = report.robustness.robustness_findings(study)
+    assert f["rb-paper-mismatch-min"] == "0.23" and f["rb-dpid-mismatch-max"] == "0.15"
+    assert f["rb-paper-nominal"] == "0.013, 0.012" and f["rb-n-seeds"] == 3 and f["rb-n-cases"] == 2
+    assert not any(k.startswith(("rb-free", "rb-steps", "rb-recovery")) for k in f)  # the offset-free chapter's
+    paper_only = dict(study, runs={"paper": study["runs"]["paper"]})  # the chapter's study: one formulation
+    assert report.robustness.robustness_findings(paper_only) == f
+    assert report.robustness.robustness_findings(paper_only, wall_time=150.0)["rb-minutes"] == "2.5"
+    assert f["rb-minutes"] == "1.5"
+    with pytest.raises(ValueError, match="study: it has no 'paper' formulation"):
+        report.robustness.robustness_findings(dict(study, runs={"offset_free": study["runs"]["offset_free"]}))
+
+
+def test_the_offset_free_findings_quote_the_worst_cases():
     study = _study()
     metrics = lambda v: {"metrics": {"oracle": {"rmse": v}, "dpid": {"rmse": [0.46, 0.47]}}}  # noqa: E731
-    f = report.robustness.robustness_findings(study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])},
-                                   models=("oracle",))
-    assert f["rb-paper-mismatch-min"] == "0.23" and f["rb-free-max"] == "0.0160"
+    cascade = {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])}
+    f = report.robustness.offset_free_findings(study, cascade, models=("oracle",))
+    assert f["rb-free-max"] == "0.0160"
     assert f["rb-free-seed-max"] == "0.0170"  # the worst single run of an NMPC, not the mean
     assert f["rb-recovery-max"] == "22.0" and f["rb-recovery-paper"] == "never"
     assert f["rb-steps-ratio-max"] == f"{0.365 / 0.355:.3f}" and f["rb-failures"] == 0
-    assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and f["rb-dpid-mismatch-max"] == "0.15"
-    study["wall_time"] = 90.0
-    split = report.robustness.robustness_findings(study, {"paper": metrics([0.35, 0.36]),
-                                                          "offset_free": metrics([0.36, 0.37])}, wall_time=150.0)
-    assert split["rb-minutes"] == "2.5" and report.robustness.robustness_findings(
-        study, {"paper": metrics([0.35, 0.36]), "offset_free": metrics([0.36, 0.37])})["rb-minutes"] == "1.5"
+    assert f["rb-n-runs"] == 2 * 3 * 3 * 2 and "rb-paper-mismatch-min" not in f
+    assert report.robustness.offset_free_findings(study, cascade, wall_time=150.0)["rb-minutes"] == "2.5"
+    with pytest.raises(ValueError, match=r"study: it lacks the formulations \['offset_free'\]"):
+        report.robustness.offset_free_findings(dict(study, runs={"paper": study["runs"]["paper"]}), cascade)
 
 
 def test_the_robustness_tests_compare_the_formulations_per_plant():

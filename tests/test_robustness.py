@@ -128,6 +128,16 @@ def test_the_nonminimum_phase_study_runs_both_formulations_and_resumes(tmp_path)
                                         progress=False)
     assert horizons["steady"]["offset"] == pytest.approx(np.asarray(free["oracle"]["offset"])[0])
     assert list(report.nonminimum.horizon_table(horizons)["NMPC"]) == ["steady"]
+    # the two chapters' findings: the horizons in one, the study over seeds in the other
+    f = report.nonminimum.nonminimum_findings(study, robustness.compare_formulations(study))
+    assert f["nmp-n-runs"] == 8 and f["nmp-n-seeds"] == 2 and f["nmp-failures"] == 0
+    assert float(f["nmp-paper-min"]) > 1.0 > 0.1 > float(f["nmp-free-max"]) == float(f["nmp-free-oracle"])
+    assert not any(k.startswith(("nmp-hz", "nmp-short")) for k in f)
+    offset = horizons["steady"]["offset"]
+    assert report.nonminimum.horizon_findings(horizons, horizons) == {
+        "nmp-hz-0-offset": f"{offset:.4f}" if offset < 0.1 else f"{offset:.2f}", "nmp-short-offset": f"{offset:.2f}"}
+    with pytest.raises(ValueError, match="short: one variant"):
+        report.nonminimum.horizon_findings(horizons, {})
     with pytest.raises(ValueError, match="controller"):
         robustness.horizon_study(fitted, "pinn", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop)
     with pytest.raises(ValueError, match="loop"):

@@ -1,15 +1,15 @@
-"""The non-minimum-phase chapter's findings: the setting, the offsets per formulation, the horizons."""
+"""The non-minimum-phase chapters' findings: the setting, the horizons, the offsets per formulation."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
-from .. import robustness
+from .. import pid, robustness
 from ..names import short_label
 from .glue import mean_ci
 
-__all__ = ["nonminimum_setting", "nonminimum_table", "horizon_table", "nonminimum_findings"]
+__all__ = ["nonminimum_setting", "nonminimum_table", "horizon_table", "horizon_findings", "nonminimum_findings"]
 
 
 def nonminimum_setting(analysis, volts) -> dict:
@@ -74,9 +74,32 @@ def horizon_table(runs: dict) -> pd.DataFrame:
                           "RMSE [cm]": f"{c['rmse']:.3f}", "failures": int(c["failures"])} for label, c in runs.items()])
 
 
-def nonminimum_findings(study: dict, tests: dict, horizons: dict, short: dict,
-                        models=("bilinear_koopman", "oracle")) -> dict:
-    """What the non-minimum-phase chapter states, computed.
+def horizon_findings(horizons: dict, short: dict) -> dict:
+    """What the non-minimum-phase chapter states about the NMPC's settings: the offset of each variant.
+
+    Parameters
+    ----------
+    horizons : dict
+        :func:`quadtank.robustness.horizon_study` on the long steps.
+    short : dict
+        The same with the chosen NMPC on the step cascade's 200 s steps (one variant).
+
+    Returns
+    -------
+    dict
+        Findings: ``nmp-hz-<i>-offset`` per variant in order, and ``nmp-short-offset``.
+    """
+    if len(short) != 1:
+        raise ValueError(f"short: one variant on the 200 s steps, got {len(short)}")
+    out = {f"nmp-hz-{i}-offset": f"{c['offset']:.4f}" if c["offset"] < 0.1 else f"{c['offset']:.2f}"
+           for i, c in enumerate(horizons.values())}
+    (c200,) = short.values()
+    out["nmp-short-offset"] = f"{c200['offset']:.2f}"
+    return out
+
+
+def nonminimum_findings(study: dict, tests: dict, models=("bilinear_koopman", "oracle")) -> dict:
+    """What the chapter on every controller over seeds on the non-minimum-phase plant states, computed.
 
     Parameters
     ----------
@@ -84,10 +107,6 @@ def nonminimum_findings(study: dict, tests: dict, horizons: dict, short: dict,
         :func:`quadtank.robustness.nonminimum_study`.
     tests : dict
         :func:`quadtank.robustness.compare_formulations` on the study.
-    horizons : dict
-        :func:`quadtank.robustness.horizon_study` on the long steps.
-    short : dict
-        The same with the chosen NMPC on the step cascade's 200 s steps.
     models : sequence of str
         The NMPCs whose offset the chapter bounds first.
 
@@ -112,8 +131,5 @@ def nonminimum_findings(study: dict, tests: dict, horizons: dict, short: dict,
     out["nmp-violation"] = f"{max(max(c['violation']) for c in everything):.1e}"
     out["nmp-n-seeds"] = len(study["seeds"])
     out["nmp-n-runs"] = sum(len(c["offset"]) for c in everything)
-    for i, c in enumerate(horizons.values()):
-        out[f"nmp-hz-{i}-offset"] = f"{c['offset']:.4f}" if c["offset"] < 0.1 else f"{c['offset']:.2f}"
-    (c200,) = short.values()
-    out["nmp-short-offset"] = f"{c200['offset']:.2f}"
+    out["nmp-tau-book"] = f"{pid.BOOK_TAU_C_CROSSED:g}"  # the crossed DPID's time constant [s]
     return out

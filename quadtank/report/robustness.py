@@ -1,4 +1,4 @@
-"""The robustness chapter's findings and tables: offsets per plant and formulation, recovery, the tests."""
+"""The robustness and offset-free chapters' findings and tables: offsets per plant and formulation, recovery, the tests."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from .. import nmpc, plant
 from ..names import short_label
 from .glue import mean_ci
 
-__all__ = ["robustness_table", "recovery_table", "robustness_findings", "rim_findings", "robustness_tests_table",
-           "robustness_tests_findings"]
+__all__ = ["robustness_table", "recovery_table", "robustness_findings", "offset_free_findings", "rim_findings",
+           "robustness_tests_table", "robustness_tests_findings"]
 
 
 def robustness_table(study: dict, formulation: str) -> pd.DataFrame:
@@ -64,47 +64,83 @@ def recovery_table(study: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", "pinn", "oracle"),
-                        wall_time: float | None = None) -> dict:
-    """What the robustness chapter quotes: offsets, recovery, failures, and the cost on the step cascade.
+def robustness_findings(study: dict, wall_time: float | None = None) -> dict:
+    """What the robustness chapter quotes: the paper formulation's offsets on every plant.
 
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study`.
-    cascade : dict
-        ``{"paper": batch, "offset_free": batch}`` (:func:`quadtank.batch.run_batch` results) on the step cascade, nominal plant.
-    models : sequence of str
-        The NMPCs the headline figures are about (those present).
+        :func:`quadtank.robustness.run_study` with the ``"paper"`` formulation
+        (alone or beside others).
     wall_time : float, optional
-        Seconds the study took in all, where it ran in parts (the study's
-        own ``wall_time`` by default).
+        Seconds the study took (its own ``wall_time`` by default).
 
     Returns
     -------
     dict
         Findings.
     """
+    if "paper" not in study["runs"]:
+        raise ValueError(f"study: it has no 'paper' formulation (it has {sorted(study['runs'])})")
     names = study["controllers"]
     nmpcs = [n for n in names if n != "dpid"]
-    heads = [n for n in models if n in names]
-    paper, free = study["runs"]["paper"], study["runs"]["offset_free"]
+    paper = study["runs"]["paper"]
     mismatch = [c for c in study["cases"] if c != "nominal"]
     mean = lambda v: float(np.mean(v))  # noqa: E731
-    out = {
-        "rb-n-seeds": len(study["seeds"]), "rb-n-cases": len(study["cases"]),
-        "rb-n-runs": sum(len(names) * len(study["seeds"]) * (len(study["cases"]) + 1) for _ in study["runs"]),
-        "rb-minutes": f"{(study['wall_time'] if wall_time is None else wall_time) / 60:.1f}", "rb-ran": study["ran"],
+    return {
+        **_study_facts(study, wall_time),
         "rb-paper-nominal": ", ".join(f"{mean(paper['nominal'][n]['offset']):.3f}" for n in names),
         "rb-paper-mismatch-min": f"{min(mean(paper[c][n]['offset']) for c in mismatch for n in nmpcs):.2f}",
         "rb-paper-mismatch-max": f"{max(mean(paper[c][n]['offset']) for c in mismatch for n in nmpcs):.2f}",
         "rb-dpid-mismatch-max": (f"{max(mean(paper[c]['dpid']['offset']) for c in mismatch):.2f}"
                                  if "dpid" in names else "–"),
+        "rb-effort-offset": f"{nmpc.effort_offset():.1e}",
+    }
+
+
+def _study_facts(study: dict, wall_time: float | None) -> dict:
+    """The figures both chapters quote about a study: its seeds, plants, time and change."""
+    return {"rb-n-seeds": len(study["seeds"]), "rb-n-cases": len(study["cases"]),
+            "rb-minutes": f"{(study['wall_time'] if wall_time is None else wall_time) / 60:.1f}",
+            "rb-ran": study["ran"], "rb-change-time": f"{study['change'].time:g}"}
+
+
+def offset_free_findings(study: dict, cascade: dict, models=("bilinear_koopman", "pinn", "oracle"),
+                         wall_time: float | None = None) -> dict:
+    """What the offset-free chapter quotes: offsets, recovery, failures, and the cost on the step cascade.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`quadtank.robustness.run_study` with both formulations,
+        ``"paper"`` and ``"offset_free"``.
+    cascade : dict
+        ``{"paper": batch, "offset_free": batch}`` (:func:`quadtank.batch.run_batch` results) on the step cascade, nominal plant.
+    models : sequence of str
+        The NMPCs the headline figures are about (those present).
+    wall_time : float, optional
+        Seconds the study took (its own ``wall_time`` by default).
+
+    Returns
+    -------
+    dict
+        Findings.
+    """
+    missing = sorted({"paper", "offset_free"} - set(study["runs"]))
+    if missing:
+        raise ValueError(f"study: it lacks the formulations {missing}: run both (robustness.run_study without formulations)")
+    names = study["controllers"]
+    nmpcs = [n for n in names if n != "dpid"]
+    heads = [n for n in models if n in names]
+    paper, free = study["runs"]["paper"], study["runs"]["offset_free"]
+    mean = lambda v: float(np.mean(v))  # noqa: E731
+    out = {
+        **_study_facts(study, wall_time),
+        "rb-n-runs": sum(len(names) * len(study["seeds"]) * (len(study["cases"]) + 1) for _ in study["runs"]),
         "rb-free-max": f"{max(mean(free[c][n]['offset']) for c in study['cases'] for n in heads):.4f}",
         "rb-free-all-max": f"{max(mean(free[c][n]['offset']) for c in study['cases'] for n in nmpcs):.4f}",
         "rb-free-seed-max": f"{max(max(free[c][n]['offset']) for c in study['cases'] for n in nmpcs):.4f}",
         "rb-free-last-max": f"{max(mean(free[c][n]['offset_last']) for c in study['cases'] for n in heads):.3f}",
-        "rb-effort-offset": f"{nmpc.effort_offset():.1e}",
         "rb-failures": sum(int(sum(per[c][n]["failures"])) for per in study["runs"].values()
                            for c in per for n in names),
         "rb-violation": f"{max(max(per[c][n]['violation']) for per in study['runs'].values() for c in per for n in names):.1e}",
@@ -113,7 +149,6 @@ def robustness_findings(study: dict, cascade: dict, models=("bilinear_koopman", 
     out["rb-recovery-max"] = f"{max(rec):.1f}" if np.all(np.isfinite(rec)) else "inf"
     out["rb-recovery-paper"] = ("never" if not any(np.isfinite(r) for n in nmpcs
                                                    for r in paper["disturbance"][n]["recovery"]) else "sometimes")
-    out["rb-change-time"] = f"{study['change'].time:g}"
     for form, b in cascade.items():
         for n in names:
             out[f"rb-steps-{form}-{n}"] = f"{mean(b['metrics'][n]['rmse']):.4f}"

@@ -17,7 +17,8 @@ if not (MAIN and STUDENT):
 
 PAGES = ["book/theory.html", "book/identification.html", "book/generalisation.html",
          "book/nmpc.html", "book/statistics.html", "book/robustness.html",
-         "book/nonminimum.html", "book/assignments/edmd.html", "book/assignments/dictionary.html",
+         "book/offsetfree.html", "book/nonminimum.html",
+         "book/nonminimum_study.html", "book/assignments/edmd.html", "book/assignments/dictionary.html",
          "book/assignments/nmpc_tuning.html", "book/assignments/significance.html", "book/assignments/offset_free.html"]
 SOLUTION = re.compile(r'<div[^>]*class="[^"]*\bsolution\b')
 EXERCISE = re.compile(r'<div[^>]*class="[^"]*\bexercise\b')
