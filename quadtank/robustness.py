@@ -192,11 +192,11 @@ def _measure(directory: str, controllers, seeds, before: float, change: simulato
     return out
 
 
-def _formulations(names) -> tuple:
-    """The :data:`FORMULATIONS` named by ``names`` (all for None), in their order there; checked."""
-    known = [form.name for form in FORMULATIONS]
+def _formulations(names, among: tuple = FORMULATIONS) -> tuple:
+    """The formulations of ``among`` named by ``names`` (all for None), in their order there; checked."""
+    known = [form.name for form in among]
     if names is None:
-        return FORMULATIONS
+        return among
     if isinstance(names, str):
         names = (names,)
     try:
@@ -206,7 +206,7 @@ def _formulations(names) -> tuple:
     wrong = [n for n in names if n not in known]
     if not names or wrong or len(set(names)) != len(names):
         raise ValueError(f"formulations must name each of {known} at most once, and one at least, got {names!r}")
-    return tuple(form for form in FORMULATIONS if form.name in names)
+    return tuple(form for form in among if form.name in names)
 
 
 def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig = simulator.LoopConfig(),
@@ -392,7 +392,7 @@ def nonminimum_loop(duration: float | None = None, **fields) -> simulator.LoopCo
 
 
 def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig | None = None,
-                     n_jobs: int | None = None, progress: bool | None = None) -> dict:
+                     n_jobs: int | None = None, progress: bool | None = None, formulations=None) -> dict:
     """Every controller and seed on the non-minimum-phase plant, both formulations of
     :data:`NONMINIMUM_FORMULATIONS`, on the long steps.
 
@@ -415,12 +415,17 @@ def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: si
         Parallel workers of every batch.
     progress : bool, optional
         Progress bars.
+    formulations : sequence of str, optional
+        The names of the :data:`NONMINIMUM_FORMULATIONS` to run (all by
+        default), as for :func:`run_study`: a study of one formulation and
+        then of both runs the first one's batches once.
 
     Returns
     -------
     dict
         As :func:`run_study`, with the one case ``"nonminimum"`` and no disturbance.
     """
+    chosen = _formulations(formulations, NONMINIMUM_FORMULATIONS)
     loop = nonminimum_loop() if loop is None else loop
     seeds, controllers = list(seeds), tuple(controllers)
     hold = references.scenario(NONMINIMUM_SCENARIO).hold
@@ -428,7 +433,7 @@ def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: si
         raise ValueError(f"loop: the run must cover at least one step ({hold:g} s), got {loop.duration:g} s")
     params = plant.NON_MINIMUM_PHASE
     runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
-    for form in NONMINIMUM_FORMULATIONS:
+    for form in chosen:
         lp = replace(loop, estimator=form.estimator)
         out = batch.run_batch(NONMINIMUM_SCENARIO, fitted, controllers, seeds, loop=lp, config=form.config,
                               n_jobs=n_jobs, progress=progress, params=params, gains=pid.book_gains(params))

@@ -113,8 +113,12 @@ def test_the_nonminimum_phase_study_runs_both_formulations_and_resumes(tmp_path)
     fitted = {"oracle": models.PlantModel(plant.NON_MINIMUM_PHASE, dt=0.2, substeps=4)}
     loop = robustness.nonminimum_loop(1200.0)
     np.testing.assert_allclose(loop.h0, plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE))
+    half = robustness.nonminimum_study(fitted, ("oracle", "dpid"), seeds=range(2), loop=loop, n_jobs=1, progress=False,
+                                       formulations=("paper",))
+    assert list(half["runs"]) == ["paper"] and (half["ran"], half["reused"]) == (4, 0)
     study = robustness.nonminimum_study(fitted, ("oracle", "dpid"), seeds=range(2), loop=loop, n_jobs=1, progress=False)
-    assert study["ran"] == 8 and study["reused"] == 0
+    assert (study["ran"], study["reused"]) == (4, 4)  # the paper formulation's runs are read back
+    assert study["runs"]["paper"] == half["runs"]["paper"]
     free, paper = (study["runs"][f]["nonminimum"] for f in ("offset_free", "paper"))
     # the paper's NMPC runs into an input corner; the offset-free one with the steady-state term settles
     assert min(paper["oracle"]["offset"]) > 1.0 > 0.1 > max(free["oracle"]["offset"])
@@ -142,6 +146,9 @@ def test_the_nonminimum_phase_study_runs_both_formulations_and_resumes(tmp_path)
         robustness.horizon_study(fitted, "pinn", {"steady": robustness.NONMINIMUM_FORMULATIONS[1]}, loop=loop)
     with pytest.raises(ValueError, match="loop"):
         robustness.nonminimum_study(fitted, ("oracle",), loop=robustness.nonminimum_loop(300.0))
+    for wrong in ((), ("paper", "paper"), ("paper-steady",)):
+        with pytest.raises(ValueError, match="formulations"):
+            robustness.nonminimum_study(fitted, ("oracle",), loop=loop, formulations=wrong)
 
 
 def test_compare_formulations_tests_each_plant_and_controller():
