@@ -213,12 +213,13 @@ def claim(kind: str, key: str, what: str):
     The caller looks the entry up again inside the block: a process that
     had to wait finds what the other one stored, and reads it instead of
     computing it a second time. Two chapters that ask for the same PINN at
-    once thus train it once. The lock files live in the kind's
-    ``<kind>-locks`` folder, which :func:`clear` removes with the kind.
+    once thus train it once. The lock files live in the kind's lock folder
+    (its entry of :data:`KINDS` that ends in ``-locks``), which :func:`clear`
+    removes with the kind.
 
     Parameters
     ----------
-    kind : {"pinn", "estimates"}
+    kind : {"pinn", "estimates", "studies"}
         A kind of :data:`KINDS` with a lock folder.
     key : str
         The entry's key (as for :func:`entry`).
@@ -230,11 +231,11 @@ def claim(kind: str, key: str, what: str):
     None
         While this process alone may compute the entry.
     """
-    folder = f"{kind}-locks"
-    if folder not in KINDS.get(kind, ()):
-        raise ValueError(f"kind must be one with locks ({', '.join(k for k in KINDS if f'{k}-locks' in KINDS[k])}), "
-                         f"got {kind!r}")
-    path = entry(folder, key, ".lock")
+    folders = [name for name in KINDS.get(kind, ()) if name.endswith("-locks")]
+    if not folders:
+        with_locks = [k for k, names in KINDS.items() if any(n.endswith("-locks") for n in names)]
+        raise ValueError(f"kind must be one with locks ({', '.join(with_locks)}), got {kind!r}")
+    path = entry(folders[0], key, ".lock")
     path.parent.mkdir(parents=True, exist_ok=True)
     with locked(path, f"{what}: another process is computing it; waiting for it to finish"):
         yield

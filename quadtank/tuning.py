@@ -215,8 +215,8 @@ def _creation_lock(url: str):
         yield
 
 
-#: Folder of the cache's per-study locks, beside its study file.
-STUDY_LOCKS = "optuna-locks"
+#: Folder of the cache's per-study locks, beside its study file (the lock folder of the cache's "studies" kind).
+STUDY_LOCKS = next(name for name in cache.KINDS["studies"] if name.endswith("-locks"))
 
 
 @contextlib.contextmanager
@@ -233,10 +233,7 @@ def _sole(storage: str | None, name: str):
     if storage is not None:
         yield
         return
-    folder = cache.cache_dir() / STUDY_LOCKS
-    folder.mkdir(parents=True, exist_ok=True)
-    with cache.locked(folder / (hashlib.sha256(name.encode()).hexdigest()[:24] + ".lock"),
-                 f"study {name}: another process is running it; waiting for it to finish"):
+    with cache.claim("studies", hashlib.sha256(name.encode()).hexdigest()[:24], f"study {name}"):
         yield
 
 
