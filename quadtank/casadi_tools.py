@@ -16,6 +16,9 @@
   element's terms are still added in the same order, so the compiled
   function computes the same bits, and the NMPCs of a lifted model or a
   network run two to three times faster (``benchmarks/nmpc_speed.py``).
+  :func:`compile_flags` are the flags: ``-O3``, with AVX2 where the
+  processor has it, and IEEE arithmetic kept (no fused multiply-add, no
+  reordering), so the vectorised code computes the same bits too.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import functools
 import hashlib
 import io
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -37,12 +41,18 @@ import casadi as ca
 from ._checks import atomic_write
 
 __all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "can_compile",
-           "faster_products", "COMPILE_FLAGS", "DENSE_PRODUCT", "FAST_DENSE_PRODUCT"]
+           "faster_products", "COMPILE_FLAGS", "VECTOR_FLAGS", "compile_flags", "DENSE_PRODUCT", "FAST_DENSE_PRODUCT"]
 
-#: Flags of :func:`compiled`: optimised, IEEE arithmetic kept (no -ffast-math, no -march), so the
-#: compiled function computes what CasADi's virtual machine computes, to rounding. No -funroll-loops:
-#: on the PINN's and the oracle's NMPC it tripled the compile time and made the code no faster.
-COMPILE_FLAGS = ("-O2", "-fPIC", "-shared")
+#: Flags of :func:`compiled`: optimised and vectorised (``-O3``), with IEEE arithmetic kept: no -ffast-math,
+#: no -march, and no multiply and add contracted into one rounding (``-ffp-contract=off``). Vectorising
+#: only runs independent elements side by side, each with its own operations in their own order, so the
+#: compiled function computes what CasADi's virtual machine computes, to rounding, and the same bits with
+#: or without :data:`VECTOR_FLAGS`. No -funroll-loops: on the PINN's and the oracle's NMPC it tripled the
+#: compile time and made the code no faster.
+COMPILE_FLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
+#: Added to :data:`COMPILE_FLAGS` on an x86-64 processor with AVX2 (:func:`compile_flags`): four doubles
+#: per vector instead of two. AVX2 does not bring FMA with it (that is ``-mfma``), so no product is fused.
+VECTOR_FLAGS = ("-mavx2",)
 
 #: The product ``z += x @ y`` of dense matrices in CasADi's generated C (``casadi_mtimes_dense``, ``x`` not
 #: transposed), as CasADi 3.8 writes it: the inner loop sums along one row of ``x``, and each of its
@@ -212,6 +222,47 @@ def can_compile(say: bool = True) -> bool:
     return True
 
 
+def _has_avx2() -> bool:
+    """Whether this is an x86-64 processor that reports AVX2 (Linux's ``/proc/cpuinfo``; elsewhere: no)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            return any(line.startswith("flags") and "avx2" in line.split() for line in fh)
+    except OSError:
+        return False
+
+
+@functools.lru_cache(maxsize=4)
+def compile_flags(cc: str | None = None) -> tuple:
+    """The flags :func:`compiled` gives the compiler ``cc`` (:func:`compiler` by default).
+
+    :data:`COMPILE_FLAGS`, with :data:`VECTOR_FLAGS` in front where the
+    processor has AVX2 and ``cc`` accepts them (a one-line program is
+    compiled once per process to find out). The library's cache key holds
+    the flags, so a machine without AVX2 never loads a library built for one.
+
+    Parameters
+    ----------
+    cc : str, optional
+        Path of the compiler.
+
+    Returns
+    -------
+    tuple of str
+        The flags.
+    """
+    cc = compiler() if cc is None else cc
+    if not _has_avx2():
+        return COMPILE_FLAGS
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp, "probe.c")
+        src.write_text("int quadtank_probe(int x) { return x + 1; }\n")
+        run = subprocess.run([cc, *VECTOR_FLAGS, *COMPILE_FLAGS, str(src), "-o", str(Path(tmp, "probe.so"))],
+                             capture_output=True, text=True, check=False)
+    return VECTOR_FLAGS + COMPILE_FLAGS if run.returncode == 0 else COMPILE_FLAGS
+
+
 @functools.lru_cache(maxsize=4)
 def _compiler_version(path: str) -> str:
     out = subprocess.run([path, "--version"], capture_output=True, text=True, check=False)
@@ -254,7 +305,8 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
         gen.add(fun)
         gen.generate(tmp + os.sep)
         source = faster_products(Path(tmp, f"{name}.c").read_text())
-    key = hashlib.sha256("\0".join([source, _compiler_version(cc), *COMPILE_FLAGS]).encode()).hexdigest()[:20]
+    flags = compile_flags(cc)
+    key = hashlib.sha256("\0".join([source, _compiler_version(cc), *flags]).encode()).hexdigest()[:20]
     target = Path(folder) / f"{name}-{key}.so"
     stamp = target.with_name(target.name + ".sha256")  # the library's own hash, written after it
     build = not target.exists()
@@ -270,7 +322,7 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
             src = Path(tmp, f"{name}.c")
             src.write_text(source)
             out = Path(tmp, f"{name}.so")
-            run = subprocess.run([cc, *COMPILE_FLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True,
+            run = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True,
                                  check=False)
             if run.returncode != 0:
                 first = (run.stderr.strip().splitlines() or ["no output"])[0][:200]
@@ -305,5 +357,5 @@ def _memo_key(fun: ca.Function, folder, cc: str):
     except RuntimeError:  # a function CasADi cannot serialise (a Python callback inside): no shortcut
         return None
     digest = hashlib.sha256(graph.encode()).hexdigest()
-    return (digest, fun.name(), os.path.abspath(os.fspath(folder)), _compiler_version(cc), COMPILE_FLAGS,
+    return (digest, fun.name(), os.path.abspath(os.fspath(folder)), _compiler_version(cc), compile_flags(cc),
             FAST_DENSE_PRODUCT)

@@ -293,7 +293,7 @@ def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, p
         raise ValueError(f"policy: its function must map one input of {6 + n_window + nm} entries (estimate, last "
                          f"input, reference window, memory) to one output of {3 + nm} (input, code, memory)")
     carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
-    per = ca.MX.sym("sample", 6 + n_window + 2)
+    per = ca.MX.sym("sample", 6 + n_window + 2)  # sensor and actuator noise, reference window, changed, first
     hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
     ny, nu, window, changed, first = per[:4], per[4:6], per[6:6 + n_window], per[-2], per[-1]
     y = ca.fmax(hk + ny, 0.0)
@@ -316,55 +316,70 @@ def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, p
             u, code, mem_new = up, ca.MX(n_codes + 3), mem
         v = ca.fmin(ca.fmax(u + nu, config.u_low), config.u_high)
         h_next = step(hk, v) if step_after is None else ca.if_else(changed, step_after(hk, v), step(hk, v))
-        return ca.Function(name, [ca.vertcat(carry, per)],
-                           [ca.vertcat(h_next, s_new, u, mem_new, hk, y, x, u, v, code)])
+        # (carry, sample) -> (the next carry, the logged h, y, x, u, v and the code)
+        return ca.Function(name, [carry, per], [ca.vertcat(h_next, s_new, u, mem_new), ca.vertcat(hk, y, x, u, v, code)])
 
+    # The carry goes back and forth between two arrays: the sample of an even k reads ``carries[0]`` and writes
+    # ``carries[1]``, an odd one the other way round, so nothing is copied from one sample to the next.
     nc = carry.shape[0]
-    inp = np.zeros(nc + per.shape[0])
-    res = np.zeros(nc + 17)  # the carry, then h, y, x, u, v (16) and the code
-    buffers = []  # each buffer and its evaluator stay alive while the arrays are in use
-    for fun in (sample(True, "fused_sample"), sample(False, "fused_hold")):
-        buffer, evaluate = fun.buffer()
-        buffer.set_arg(0, memoryview(inp))
-        buffer.set_res(0, memoryview(res))
-        buffers.append((buffer, evaluate))
-    (buffer, evaluate), (_, hold) = buffers
-    inp[:nc] = np.concatenate([h, state, u_prev, policy.memory])
+    carries = (np.concatenate([h, state, u_prev, policy.memory]).astype(float), np.zeros(nc))
+    inp = np.zeros(per.shape[0])
+    row = np.zeros(17)  # h, y, x, u, v (16) and the code
+    functions = (sample(True, "fused_sample"), sample(False, "fused_hold"))
+    buffers = []  # each buffer and its evaluator stay alive while the arrays are in use: [parity][decide, hold]
+    for parity in (0, 1):
+        pair = []
+        for fun in functions:
+            buffer, evaluate = fun.buffer()
+            buffer.set_arg(0, memoryview(carries[parity]))
+            buffer.set_arg(1, memoryview(inp))
+            buffer.set_res(0, memoryview(carries[1 - parity]))
+            buffer.set_res(1, memoryview(row))
+            pair.append((buffer, evaluate))
+        buffers.append(pair)
     noise = np.hstack([noise_y, noise_u])
     flat = np.ascontiguousarray(r_grid).ravel()
+    windows = np.lib.stride_tricks.sliding_window_view(flat, n_window)[::width]  # row k: sample k's window (a view)
     log = np.empty((n, 17))
     solve_time = np.empty(n)
-    w0, w1 = nc + 6, nc + 6 + n_window
-    inp[-1] = 1.0
-    for k in range(n):
-        inp[nc:w0] = noise[k]
-        inp[w0:w1] = flat[k * width: k * width + n_window]
-        inp[w1] = float(k >= k_change)
-        start = time.perf_counter()
-        try:
-            if k == 0:
-                with silenced_stdout():  # a QP solver's banner on its first solve
+    perf = time.perf_counter
+    chunk = 250  # samples per progress update; their per-sample inputs are assembled at once
+    for begin in range(0, n, chunk):
+        end = min(n, begin + chunk)
+        rows = np.empty((end - begin, inp.size))
+        rows[:, :6] = noise[begin:end]
+        rows[:, 6:6 + n_window] = windows[begin:end]
+        rows[:, -2] = np.arange(begin, end) >= k_change
+        rows[:, -1] = 0.0
+        if begin == 0:
+            rows[0, -1] = 1.0
+        for j in range(end - begin):
+            k = begin + j
+            (buffer, evaluate), (_, hold) = buffers[k & 1]
+            inp[:] = rows[j]
+            start = perf()
+            try:
+                if k == 0:
+                    with silenced_stdout():  # a QP solver's banner on its first solve
+                        evaluate()
+                else:
                     evaluate()
-            else:
-                evaluate()
-            failed = buffer.ret() != 0
-        except RuntimeError:  # a Python callback inside the graph raised
-            failed = True
-        if failed:  # the controller's output is not used
-            hold()
-        solve_time[k] = time.perf_counter() - start
-        inp[-1] = 0.0
-        log[k] = res[nc:]
-        inp[:nc] = res[:nc]
-        if (k + 1) % 250 == 0 or k == n - 1:
-            bar.update(k + 1 - bar.n)
+                failed = buffer.ret() != 0
+            except RuntimeError:  # a Python callback inside the graph raised
+                failed = True
+            if failed:  # the controller's output is not used
+                hold()
+            solve_time[k] = perf() - start
+            log[k] = row
+        bar.update(end - bar.n)
+    final = carries[n & 1]
     H, Y, X, U, V = logs
     H[:], Y[:], X[:], U[:], V[:] = log[:, :4], log[:, 4:8], log[:, 8:12], log[:, 12:14], log[:, 14:16]
     raw = log[:, 16]
     texts = tuple(policy.status) + LOOP_STATUS
     known = np.isfinite(raw) & (raw == np.round(raw)) & (raw >= 0) & (raw < len(texts))
     status = [texts[int(c)] if ok else "controller returned an unknown status code" for c, ok in zip(raw, known)]
-    policy.finish(res[6 + ne: 6 + ne + nm].copy())
+    policy.finish(final[6 + ne: 6 + ne + nm].copy())
     return solve_time, raw == 0, status
 
 

@@ -75,3 +75,49 @@ def test_the_dense_product_is_compiled_with_its_loops_turned_round_and_gives_the
     for _ in range(50):
         arg = rng.normal(size=(6, 3)) * 10.0 ** rng.uniform(-3, 3)
         np.testing.assert_array_equal(np.array(built(arg)), np.array(fun(arg)))
+
+
+def test_the_compile_flags_keep_ieee_arithmetic():
+    """No flag of compiled() lets the compiler reorder, fuse or approximate a floating-point operation."""
+    try:
+        cc = casadi_tools.compiler()
+    except ValueError:
+        pytest.skip("no C compiler on this machine")
+    flags = casadi_tools.compile_flags(cc)
+    assert flags[-len(casadi_tools.COMPILE_FLAGS):] == casadi_tools.COMPILE_FLAGS
+    assert "-ffp-contract=off" in flags
+    for flag in flags:
+        assert not flag.startswith(("-ffast-math", "-Ofast", "-march", "-mfma", "-funsafe", "-fassociative")), flag
+
+
+def test_a_compiled_function_gives_the_virtual_machines_bits_with_and_without_vector_instructions(tmp_path,
+                                                                                                   monkeypatch):
+    """Products, exp, sqrt, divisions and branches: the same bits compiled with AVX2, without it, and in the VM."""
+    try:
+        cc = casadi_tools.compiler()
+    except ValueError:
+        pytest.skip("no C compiler on this machine")
+    rng = np.random.default_rng(5)
+    w1, w2 = rng.normal(size=(48, 6)), rng.normal(size=(4, 48))
+    x = ca.MX.sym("x", 6)
+    a = ca.mtimes(w1, x) + 0.1
+    a = a / (1 + ca.exp(-a))  # a SiLU layer, as the PINN's
+    y = ca.mtimes(w2, a)
+    z = ca.if_else(y[0] > 0, ca.sqrt(ca.fabs(y)) / (1 + y ** 2), ca.fmin(y, 0.5) * x[:4])
+    fun = ca.Function("mixed", [x], [ca.vertcat(z, ca.jacobian(z, x)[:, :2].reshape((8, 1)))])
+    with_avx2 = casadi_tools.compile_flags(cc) != casadi_tools.COMPILE_FLAGS
+    built = [casadi_tools.compiled(fun, tmp_path / "native")]
+    monkeypatch.setattr(casadi_tools, "_has_avx2", lambda: False)
+    casadi_tools.compile_flags.cache_clear()
+    try:
+        assert casadi_tools.compile_flags(cc) == casadi_tools.COMPILE_FLAGS
+        built.append(casadi_tools.compiled(fun, tmp_path / "plain"))
+    finally:
+        casadi_tools.compile_flags.cache_clear()
+    libraries = sorted(p.name for p in tmp_path.rglob("*.so"))
+    assert len(libraries) == 2 and (libraries[0] != libraries[1]) == with_avx2  # the flags are in the key
+    for _ in range(200):
+        arg = rng.normal(size=6) * 10.0 ** rng.uniform(-2, 2)
+        expected = np.array(fun(arg))
+        for compiled_fun in built:
+            np.testing.assert_array_equal(np.array(compiled_fun(arg)), expected)
