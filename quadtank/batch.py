@@ -165,15 +165,29 @@ def _controller(controller: str, fitted: dict | None, config: nmpc.NMPCConfig, d
 
 def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
          config: nmpc.NMPCConfig, path: str, request: str, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-         change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None) -> tuple:
-    """Worker: build the controller, run the loop, write the run with its request key, return its metrics."""
-    with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
-        ctrl = _controller(controller, fitted, config, loop.dt, gains)
-        res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario, progress=False,
-                            params=params, change=change)
-    res.request = request
-    results.save(res, path)
-    return controller, seed, results.performance(res)
+         change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None,
+         store: str | None = None) -> tuple:
+    """Worker: build the controller, run the loop, write the run with its request key, return its metrics.
+
+    In the cache (``store`` given), the run is made under a lock of its request in the shared folder, and
+    filed there before the lock ends: a batch of another process that asks for the same run meanwhile
+    waits, then copies it instead of running it again. Returns ``(controller, seed, metrics, ran)``.
+    """
+    guard = cache.locked(os.path.join(store, f"{request}.lock"),
+                         f"batch: run {run_name(scenario, controller, seed)}: another process is making it; "
+                         "waiting for it to finish") if store is not None else contextlib.nullcontext()
+    with guard:
+        stored = _adopt(store, request, path)  # made by another process while this one waited
+        if isinstance(stored, results.ClosedLoopResult):
+            return controller, seed, results.performance(stored), False
+        with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
+            ctrl = _controller(controller, fitted, config, loop.dt, gains)
+            res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario,
+                                progress=False, params=params, change=change)
+        res.request = request
+        results.save(res, path)
+        _share(path, store, request, replace=stored is False)
+    return controller, seed, results.performance(res), True
 
 
 def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
@@ -259,8 +273,10 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         after a hash of the models and settings, so a rerun resumes. In the
         cache, a run that another batch already made with the same request
         (:func:`run_key`) is copied from the cache's shared folder instead of
-        being run again; a batch in a ``directory`` of its own runs everything
-        it does not find there.
+        being run again, and a run that a batch of another process is making
+        is waited for and copied (each run is made under a lock of its key);
+        a batch in a ``directory`` of its own runs everything it does not
+        find there.
     loop : LoopConfig
         Closed-loop settings of every run.
     config : NMPCConfig
@@ -288,7 +304,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     -------
     dict
         ``{"directory": str, "metrics": {controller: {metric: [value per seed]}},
-        "seeds": [...], "ran": n_new_runs, "reused": n_runs_read_back, "wall_time": s,
+        "seeds": [...], "ran": runs made here, "reused": runs read back or copied, "wall_time": s,
         "workers": local workers (None on a dask cluster)}``.
     """
     if not isinstance(params, plant.QuadTankParams):
@@ -334,7 +350,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     if store is not None:
         sweep_temporaries(store)
 
-    done, todo, untrusted = {}, [], set()
+    done, todo = {}, []
     for name in names:
         model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
@@ -355,11 +371,10 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             if isinstance(stored, results.ClosedLoopResult):
                 done[name, seed] = results.performance(stored)
                 continue
-            if stored is False:
-                untrusted.add(key)
             todo.append((name, seed, path, key))
     show = not settings.progress_disabled() if progress is None else progress
     start = time.perf_counter()
+    ran = 0  # runs made here (a run another process made while this one waited for it is read back)
     try:
         if todo and can_compile(say=False):
             _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config, params, change, gains)
@@ -368,7 +383,7 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
             todo = [todo[i] for i in order]
             jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
-                                         config, path, key, params, change, gains)
+                                         config, path, key, params, change, gains, store)
                     for name, seed, path, key in todo]
             bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
             backend = joblib.parallel_config(backend="dask", client=client) if client is not None \
@@ -376,11 +391,9 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             with backend:
                 runner = joblib.Parallel(n_jobs=-1 if client is not None else workers,
                                          return_as="generator_unordered")
-                filed = {(name, seed): (path, key) for name, seed, path, key in todo}
-                for name, seed, perf in runner(jobs):
+                for name, seed, perf, made in runner(jobs):
                     done[name, seed] = perf
-                    written, request = filed[name, seed]
-                    _share(written, store, request, replace=request in untrusted)
+                    ran += made
                     bar.update(1)
             bar.close()
     except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file
@@ -391,8 +404,8 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
             client.close()
     metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
                for name in names}
-    return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": len(todo),
-            "reused": len(names) * len(seeds) - len(todo), "wall_time": time.perf_counter() - start,
+    return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": ran,
+            "reused": len(names) * len(seeds) - ran, "wall_time": time.perf_counter() - start,
             "workers": None if client is not None else workers}
 
 

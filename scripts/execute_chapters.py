@@ -39,7 +39,8 @@ ROOT = Path(__file__).resolve().parent.parent
 #: Chapters at once by default, at most. Two chapters that ask for the same Optuna study at once do not
 #: share its trials: the cache's study runs in one process at a time, and the other waits for it and reads it
 #: (quadtank.tuning), so the order below changes what a build costs, never what it finds. A PINN or the EKF
-#: estimates of a record that two chapters ask for at once are computed once the same way (quadtank.cache.claim).
+#: estimates of a record that two chapters ask for at once are computed once the same way (quadtank.cache.claim),
+#: and so is a closed-loop run of a batch in the cache (quadtank.batch: the chapter that waits copies it).
 DEFAULT_JOBS = 2
 #: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
 #: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second
@@ -52,7 +53,8 @@ BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: studies (so neither waits for the other), and it trains the controllers' collocation PINN, which the
 #: chapters after it read back. Generalisation starts when the first of identification and robustness ends (by
 #: then identification has trained Table II's hold-out PINN, which generalisation asks for), and the offset-free
-#: chapter when the second ends, so after robustness, whose paper-formulation runs it reads back. The study on
+#: chapter when the second ends, so after robustness, whose paper-formulation runs it reads back (started at
+#: the same time, it would wait for each of those runs in turn rather than make it again). The study on
 #: the non-minimum-phase plant reads back the models its chapter identified, and the statistics chapter the
 #: runs of the offset-free chapter's step cascade.
 LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation",

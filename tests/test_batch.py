@@ -174,3 +174,36 @@ def test_a_controller_a_worker_builds_again_gives_the_run_a_new_one_would(tmp_pa
         again = results.load(tmp_path / batch.run_name("sine", "oracle", seed))
         np.testing.assert_array_equal(again.u, fresh.u)
         np.testing.assert_array_equal(again.h, fresh.h)
+
+
+_SAME_BATCH = """
+import json, sys, time
+from quadtank import batch, simulator
+start = float(sys.argv[1])
+while time.time() < start:  # both processes ask for the batch at the same moment
+    time.sleep(0.001)
+out = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1, 2), loop=simulator.LoopConfig(duration=4000.0),
+                      n_jobs=1, progress=False)
+print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metrics"]["dpid"]["rmse"]}))
+"""
+
+
+def test_two_processes_asking_for_one_batch_in_the_cache_make_each_run_once(tmp_path):
+    """Each run is made under a lock of its request: the process that waited copies it, and both get its numbers."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    from quadtank import cache
+
+    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "c")}
+    when = time.time() + 12.0  # after every import, even on a busy machine
+    procs = [subprocess.Popen([sys.executable, "-c", _SAME_BATCH, str(when)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    got = [json.loads(out.splitlines()[-1]) for out, _ in outs]
+    assert sum(g["ran"] for g in got) == 3 and sum(g["reused"] for g in got) == 3
+    assert got[0]["rmse"] == got[1]["rmse"]
+    assert any("another process is making it; waiting for it to finish" in err for _, err in outs)

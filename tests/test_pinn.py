@@ -217,8 +217,9 @@ if sys.argv[1] == "default":
     _checks._KEPT.append(False)  # as if the allocator could not be set: glibc's own thresholds
 record = dataset.generate(dataset.ExcitationConfig(duration=600.0, split=300.0, seed=4))
 config = pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=30, lbfgs_iterations=10)
-pinn.train(record.h_true, record.v, record.dt, 1, pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=3,
-           lbfgs_iterations=0), progress=False)  # torch's first-use set-up faults its own pages in
+# the same training once before: torch's first-use set-up faults its own pages in, and the heap reaches the
+# largest size the training needs (L-BFGS's included), which the kept heap then holds
+pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 net = pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
@@ -240,5 +241,6 @@ def test_keeping_freed_memory_changes_where_memory_comes_from_not_the_weights(tm
     assert len(names) == 6  # three layers: weights and biases
     for name in names:
         np.testing.assert_array_equal(default[name], kept[name])
-    # each of the 30 + ~10 iterations faulted its activations in again (6000 x 48 float32: 280 pages a tensor)
-    assert int(kept["faults"]) < 0.5 * int(default["faults"]), (int(kept["faults"]), int(default["faults"]))
+    # each of the 30 + ~10 iterations faulted its activations in again (6000 x 48 float32: 280 pages a tensor);
+    # with the heap kept, the second training finds them all in place
+    assert int(kept["faults"]) < 0.25 * int(default["faults"]), (int(kept["faults"]), int(default["faults"]))
