@@ -11,6 +11,9 @@ session instead of once per test.
 """
 
 import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -35,6 +38,27 @@ def _isolated_cache(tmp_path_factory, monkeypatch, _compiled_libraries):
     folder = tmp_path_factory.mktemp("cache")
     (folder / "compiled").symlink_to(_compiled_libraries, target_is_directory=True)
     monkeypatch.setenv(cache.CACHE_ENV, str(folder))
+
+
+@pytest.fixture
+def at_once():
+    """Run a Python script in several processes that start its work at the same moment, each on its own cache.
+
+    The script waits until the time (``time.time()``) given as its first argument, after its imports. The
+    fixture is a function ``run(script, caches, timeout=300)``: one process per cache folder of ``caches``,
+    all of which must succeed; it returns their ``(stdout, stderr)``.
+    """
+
+    def run(script: str, caches, timeout: float = 300.0) -> list:
+        when = time.time() + 12.0  # after every import, even on a busy machine
+        procs = [subprocess.Popen([sys.executable, "-c", script, str(when)],
+                                  env={**os.environ, cache.CACHE_ENV: os.fspath(folder)}, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for folder in caches]
+        outs = [p.communicate(timeout=timeout) for p in procs]
+        assert [p.returncode for p in procs] == [0] * len(procs), [err[-500:] for _, err in outs]
+        return outs
+
+    return run
 
 
 @pytest.fixture(scope="module")

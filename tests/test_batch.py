@@ -188,21 +188,11 @@ print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metri
 """
 
 
-def test_two_processes_asking_for_one_batch_in_the_cache_make_each_run_once(tmp_path):
+def test_two_processes_asking_for_one_batch_in_the_cache_make_each_run_once(tmp_path, at_once):
     """Each run is made under a lock of its request: the process that waited copies it, and both get its numbers."""
     import json
-    import subprocess
-    import sys
-    import time
 
-    from quadtank import cache
-
-    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "c")}
-    when = time.time() + 12.0  # after every import, even on a busy machine
-    procs = [subprocess.Popen([sys.executable, "-c", _SAME_BATCH, str(when)], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
-    outs = [p.communicate(timeout=300) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    outs = at_once(_SAME_BATCH, [tmp_path / "c"] * 2)
     got = [json.loads(out.splitlines()[-1]) for out, _ in outs]
     assert sum(g["ran"] for g in got) == 3 and sum(g["reused"] for g in got) == 3
     assert got[0]["rmse"] == got[1]["rmse"]

@@ -277,19 +277,9 @@ print(float(np.sum([np.sum(w) for w in net.weights])).hex())
 """
 
 
-def test_two_processes_asking_for_one_uncached_pinn_train_it_once(tmp_path):
+def test_two_processes_asking_for_one_uncached_pinn_train_it_once(tmp_path, at_once):
     """The second process waits for the first one's training and reads its network back: the same weights."""
-    import os
-    import subprocess
-    import sys
-    import time
-
-    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "c")}
-    when = time.time() + 12.0  # after every import, even on a busy machine
-    procs = [subprocess.Popen([sys.executable, "-c", _TWO_AT_ONCE, str(when)], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
-    outs = [p.communicate(timeout=300) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    outs = at_once(_TWO_AT_ONCE, [tmp_path / "c"] * 2)
     assert outs[0][0].split()[-1] == outs[1][0].split()[-1]
     assert sum("this PINN: another process is computing it; waiting" in err for _, err in outs) == 1
     assert len(list((tmp_path / "c" / "pinn").glob("*.pt"))) == 1

@@ -124,20 +124,9 @@ tuning.tune_koopman(data, h_est, n_trials=2, progress=False)
 """
 
 
-def test_two_processes_creating_the_study_cache_at_once_both_finish(tmp_path):
+def test_two_processes_creating_the_study_cache_at_once_both_finish(tmp_path, at_once):
     """Optuna's first use of a SQLite file creates its tables; two processes doing it at once must not collide."""
-    import os
-    import subprocess
-    import sys
-
-    from quadtank import cache
-
-    env = {**os.environ, cache.CACHE_ENV: str(tmp_path / "shared")}
-    start = time.time() + 8.0
-    procs = [subprocess.Popen([sys.executable, "-c", _RACE, str(start)], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
-    outs = [p.communicate(timeout=300) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    at_once(_RACE, [tmp_path / "shared"] * 2)
     assert not list((tmp_path / "shared").glob("optuna.db.damaged-*"))
     studies = optuna.get_all_study_summaries(f"sqlite:///{tmp_path / 'shared' / 'optuna.db'}")
     assert len(studies) == 1 and studies[0].n_trials >= 2
@@ -149,24 +138,12 @@ print(json.dumps([t.params for t in study.trials]))
 """)
 
 
-def test_two_processes_asking_for_one_cached_study_get_the_study_one_process_alone_runs(tmp_path):
+def test_two_processes_asking_for_one_cached_study_get_the_study_one_process_alone_runs(tmp_path, at_once):
     """The cache's study runs in one process at a time: its trials do not depend on what ran beside it."""
     import json
-    import os
-    import subprocess
-    import sys
 
-    from quadtank import cache
-
-    def start(folder, when):
-        env = {**os.environ, cache.CACHE_ENV: str(tmp_path / folder)}
-        return subprocess.Popen([sys.executable, "-c", _ALONE, str(when)], env=env, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
-
-    when = time.time() + 12.0  # after every import, even on a busy machine
-    procs = [start("shared", when), start("shared", when), start("alone", 0.0)]
-    outs = [p.communicate(timeout=300) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0, 0], [err[-500:] for _, err in outs]
+    # the third process has a cache of its own: it runs the study alone
+    outs = at_once(_ALONE, [tmp_path / "shared", tmp_path / "shared", tmp_path / "alone"])
     trials = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
     assert len(trials[2]) == 5
     assert trials[0] == trials[1] == trials[2]  # not split between the two: the sequence one process alone runs
