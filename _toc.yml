@@ -5,6 +5,7 @@ chapters:
   - file: book/plant
   - file: book/identification
   - file: book/generalisation
+  - file: book/collocation
   - file: book/nmpc
   - file: book/statistics
   - file: book/robustness

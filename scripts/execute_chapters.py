@@ -51,15 +51,16 @@ BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: shares work. Robustness, which starts when the non-minimum-phase plant ends, runs the controllers' Koopman
 #: study within its first minute, while identification is still training the PINNs it fits before its own
 #: studies (so neither waits for the other), and it trains the controllers' collocation PINN, which the
-#: chapters after it read back. Generalisation starts when the first of identification and robustness ends (by
-#: then identification has trained Table II's hold-out PINN, which generalisation asks for), and the offset-free
-#: chapter when the second ends, so after robustness, whose paper-formulation runs it reads back (started at
-#: the same time, it would wait for each of those runs in turn rather than make it again). The study on
-#: the non-minimum-phase plant reads back the models its chapter identified, and the statistics chapter the
-#: runs of the offset-free chapter's step cascade.
+#: chapters after it read back. Generalisation, which reads nothing another chapter makes, starts when
+#: robustness ends. The collocation chapter starts when the first of identification and generalisation ends:
+#: by then identification has trained Table II's hold-out PINN and robustness the controllers' PINN, which
+#: it reads back. The offset-free chapter starts after robustness too, whose paper-formulation runs it reads
+#: back (started at the same time, it would wait for each of those runs in turn rather than make it again).
+#: The study on the non-minimum-phase plant reads back the models its chapter identified, and the statistics
+#: chapter the runs of the offset-free chapter's step cascade.
 LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "book/generalisation",
-                 "book/offsetfree", "book/nonminimum_study", "book/nmpc", "book/statistics", "book/plant",
-                 "book/assignments/nmpc_tuning")
+                 "book/collocation", "book/offsetfree", "book/nonminimum_study", "book/nmpc", "book/statistics",
+                 "book/plant", "book/assignments/nmpc_tuning")
 
 
 def _config() -> dict:

@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 import findings_compare  # noqa: E402 - the comparison rules of tests/test_book.py
 
-CHAPTERS = ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "offsetfree",
-            "nonminimum", "nonminimum_study")
+CHAPTERS = ("theory", "plant", "identification", "generalisation", "collocation", "nmpc", "statistics", "robustness",
+            "offsetfree", "nonminimum", "nonminimum_study")
 
 
 def main(argv=None) -> int:

@@ -36,8 +36,8 @@ pytestmark = pytest.mark.paper  # paper-scale regression checks: they read a ful
 REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 #: What builds with other PINN seeds gave for the figures that depend on the seed (scripts/pinn_spread.sh).
 SPREAD = Path(__file__).parent / "reference" / "spread.json"
-CHAPTERS = ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "offsetfree",
-            "nonminimum", "nonminimum_study")
+CHAPTERS = ("theory", "plant", "identification", "generalisation", "collocation", "nmpc", "statistics", "robustness",
+            "offsetfree", "nonminimum", "nonminimum_study")
 
 
 class _Book(dict):
@@ -134,7 +134,7 @@ def test_checked_and_proven_statements(book):
 
 
 def test_collocation_statements(book):
-    f = book["generalisation"]
+    f = book["collocation"]
     # out of sample, with the default filter and with the EKF, on two records
     for key in ("ekf-col", "rts-col", "rts-col-7"):
         assert num(f[f"col-{key}-min-vaf"]) >= 99.0, key

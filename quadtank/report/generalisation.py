@@ -1,4 +1,5 @@
-"""The generalisation chapter's tables and findings: the default identification, its certificate, the collocation PINN."""
+"""The tables and findings of the generalisation chapter (the default identification, its certificate) and of
+the collocation chapter (the collocation PINN)."""
 
 from __future__ import annotations
 

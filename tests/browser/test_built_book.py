@@ -24,7 +24,7 @@ ROOT = Path(HTML).resolve()
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 PAGES = sorted(p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.html") if "_static" not in p.parts)
 CHAPTERS = ["book/intro.html", "book/theory.html", "book/plant.html", "book/identification.html",
-            "book/generalisation.html", "book/nmpc.html",
+            "book/generalisation.html", "book/collocation.html", "book/nmpc.html",
             "book/statistics.html", "book/robustness.html", "book/offsetfree.html",
             "book/nonminimum.html", "book/nonminimum_study.html", "book/assignments/index.html",
             "book/assignments/edmd.html", "book/assignments/dictionary.html", "book/assignments/nmpc_tuning.html",
@@ -84,8 +84,8 @@ def test_every_notebook_page_offers_its_notebook(page):
 def test_the_execution_page_times_every_chapter_of_this_build():
     html = (ROOT / "book" / "execution.html").read_text(encoding="utf-8")
     assert "Run Time (s)" in html
-    for chapter in ("theory", "plant", "identification", "generalisation", "nmpc", "statistics", "robustness", "offsetfree",
-                    "nonminimum", "nonminimum_study"):
+    for chapter in ("theory", "plant", "identification", "generalisation", "collocation", "nmpc", "statistics", "robustness",
+                    "offsetfree", "nonminimum", "nonminimum_study"):
         row = re.search(rf">book/{chapter}</span>.*?</tr>", html, re.S)
         assert row, f"{chapter} has no row in the execution table"
         times = re.findall(r"<td[^>]*>\s*(?:<p>)?\s*([0-9]+\.?[0-9]*)\s*(?:</p>)?\s*</td>", row.group(0))

@@ -16,6 +16,7 @@ if not (MAIN and STUDENT):
     pytest.skip("QUADTANK_HTML and QUADTANK_STUDENT_HTML must point at the two builds", allow_module_level=True)
 
 PAGES = ["book/theory.html", "book/identification.html", "book/generalisation.html",
+         "book/collocation.html",
          "book/nmpc.html", "book/statistics.html", "book/robustness.html",
          "book/offsetfree.html", "book/nonminimum.html",
          "book/nonminimum_study.html", "book/assignments/edmd.html", "book/assignments/dictionary.html",
