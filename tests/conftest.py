@@ -51,10 +51,18 @@ def at_once():
 
     def run(script: str, caches, timeout: float = 300.0) -> list:
         when = time.time() + 12.0  # after every import, even on a busy machine
-        procs = [subprocess.Popen([sys.executable, "-c", script, str(when)],
-                                  env={**os.environ, cache.CACHE_ENV: os.fspath(folder)}, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True) for folder in caches]
-        outs = [p.communicate(timeout=timeout) for p in procs]
+        procs = []
+        try:
+            for folder in caches:
+                procs.append(subprocess.Popen([sys.executable, "-c", script, str(when)],
+                                              env={**os.environ, cache.CACHE_ENV: os.fspath(folder)},
+                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+            outs = [p.communicate(timeout=timeout) for p in procs]
+        finally:  # a timeout or a failed start leaves no process behind
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
         assert [p.returncode for p in procs] == [0] * len(procs), [err[-500:] for _, err in outs]
         return outs
 
