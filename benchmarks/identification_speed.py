@@ -28,7 +28,11 @@ import numpy as np
 import torch
 from plant_speed import best_of  # this folder's timing helper (the scripts run from it)
 
-from quadtank import dataset, estimation, evaluation, identification, koopman, models, pinn, pipeline
+from quadtank import estimation, koopman, models
+from quadtank.data import dataset
+from quadtank.models import evaluation, pinn
+from quadtank.studies import book_models
+from quadtank.sysid import experiment, identification
 
 PAPER_EPOCH_S = 0.19  # the paper's code, full-batch Adam epoch on 100k samples, 2 cores [s]
 PAPER_TOTAL_S = 25 * 60  # the paper's code, 4000 Adam + 4000 L-BFGS on 100k samples [s]
@@ -53,7 +57,7 @@ def main():
     data = dataset.generate()
     h = estimation.random_walk_filter(data.h)
 
-    cfg = identification.KoopmanConfig()
+    cfg = experiment.KoopmanConfig()
     d = cfg.dictionary(h)
     for name, fit in (("bilinear", koopman.fit_bilinear), ("linear", koopman.fit_linear)):
         times = []
@@ -83,8 +87,8 @@ def main():
     if args.collocation:
         h_ekf = identification.estimate(data, "ekf")
         runs = {}
-        for label, setup in (("Table II", identification.Setup(protocol="holdout", filter="ekf")),
-                             ("collocation", identification.Setup.defaults(filter="ekf"))):
+        for label, setup in (("Table II", experiment.Setup(protocol="holdout", filter="ekf")),
+                             ("collocation", experiment.Setup.defaults(filter="ekf"))):
             ident = identification.fit_models(data, setup, h_est=h_ekf, use_cache=False, progress=False)
             net = ident.models["pinn"]
             runs[label] = net.history.adam_seconds + net.history.lbfgs_seconds
@@ -94,7 +98,7 @@ def main():
         print(f"collocation / Table II training time: {runs['collocation'] / runs['Table II']:.2f}")
 
     if args.full:
-        setup = identification.Setup(protocol="paper", filter="random_walk")
+        setup = experiment.Setup(protocol="paper", filter="random_walk")
         ident = identification.fit_models(data, setup, h_est=h, use_cache=False, progress=False)
         net = ident.models["pinn"]
         total = net.history.adam_seconds + net.history.lbfgs_seconds
@@ -116,7 +120,7 @@ def accuracy(ident, data):
     """The PINN's Table III figure (one step on its training data) beside the paper's."""
     res = identification.evaluate(ident, data)["headline"]["pinn"]
     ours = [res[tank]["rmse"] for tank in ("h1", "h2", "h3", "h4")]
-    paper = pipeline.PAPER_TABLE_III["pinn"]["rmse"]
+    paper = book_models.PAPER_TABLE_III["pinn"]["rmse"]
     print("  one-step RMSE on its training data [cm]: ours " + ", ".join(f"{x:.4f}" for x in ours)
           + "; paper " + ", ".join(f"{x:.4f}" for x in paper)
           + ("; at or below the paper on every tank" if all(np.less_equal(ours, paper)) else "; NOT below the paper"))

@@ -1,7 +1,7 @@
 """Speed of the NMPC and the closed loop (Section V-I's real-time factor).
 
 For every NMPC of the book and every implementation of the real-time
-iteration (:data:`quadtank.pipeline.SPEED_VARIANTS`): the median, p99 and
+iteration (:data:`quadtank.studies.rti_speed.SPEED_VARIANTS`): the median, p99 and
 worst time of the timed call, the rest of the loop per sample, and the
 closed-loop real-time factor over the full 1500 s sinusoid (every cost
 counted: estimator, solver, plant integration, logging). The DPID's RTF is
@@ -23,7 +23,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
 
-from quadtank import batch, controllers, dataset, identification, pipeline, references, report, results, simulator  # noqa: E402
+from quadtank import controllers, report
+from quadtank.data import dataset, references
+from quadtank.loop import (
+    results,
+    simulator,  # noqa: E402
+)
+from quadtank.studies import batch, book_models, rti_speed
+from quadtank.sysid import identification
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -37,9 +44,9 @@ def main():
     args = parser.parse_args()
     data = dataset.generate()
     h_est = identification.estimate(data, "ekf")
-    setup = pipeline.control_setup(data, h_est=h_est)
-    fitted = pipeline.control_models(data, setup, h_est=h_est)
-    speed = pipeline.rti_speed(fitted, names=args.names, offset_free=args.offset_free)
+    setup = book_models.control_setup(data, h_est=h_est)
+    fitted = book_models.control_models(data, setup, h_est=h_est)
+    speed = rti_speed.rti_speed(fitted, names=args.names, offset_free=args.offset_free)
     table = report.nmpc.rti_speed_table(speed)
     print(table.to_string(index=False))
     for name in args.names:

@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from quadtank import dataset, estimation, plant
+from quadtank import estimation, plant
+from quadtank.data import dataset
 
 
 def best_of(fn, repeat=3):

@@ -38,9 +38,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 #: Chapters at once by default, at most. Two chapters that ask for the same Optuna study at once do not
 #: share its trials: the cache's study runs in one process at a time, and the other waits for it and reads it
-#: (quadtank.tuning), so the order below changes what a build costs, never what it finds. A PINN or the EKF
-#: estimates of a record that two chapters ask for at once are computed once the same way (quadtank.cache.claim),
-#: and so is a closed-loop run of a batch in the cache (quadtank.batch: the chapter that waits copies it).
+#: (quadtank.sysid), so the order below changes what a build costs, never what it finds. A PINN or the EKF
+#: estimates of a record that two chapters ask for at once are computed once the same way (quadtank.core.cache.claim),
+#: and so is a closed-loop run of a batch in the cache (quadtank.studies.batch: the chapter that waits copies it).
 DEFAULT_JOBS = 2
 #: The thread counts of OpenMP, OpenBLAS and MKL, which numpy's and torch's arithmetic outside a training or a
 #: batch pool runs on: a chapter's share of the cores, like QUADTANK_THREADS. Left at the core count, a second

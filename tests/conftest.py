@@ -24,7 +24,12 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from quadtank import cache, dataset, models, plant  # noqa: E402
+from quadtank import (
+    models,
+    plant,  # noqa: E402
+)
+from quadtank.core import cache
+from quadtank.data import dataset
 
 
 @pytest.fixture(scope="session")

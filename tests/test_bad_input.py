@@ -13,22 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from quadtank import (
-    batch,
-    controllers,
-    dataset,
-    estimation,
-    identification,
-    models,
-    nmpc,
-    plant,
-    references,
-    results,
-    roles,
-    simulator,
-    tuning,
-)
-from quadtank.__main__ import main
+from quadtank import controllers, estimation, models, nmpc, plant
+from quadtank.cli import main
+from quadtank.core import roles
+from quadtank.data import dataset, references
+from quadtank.loop import results, simulator
+from quadtank.studies import batch
+from quadtank.sysid import identification, storage, tuning
 
 SHORT = simulator.LoopConfig(duration=20.0)
 
@@ -59,7 +50,7 @@ def test_the_run_key_covers_the_model_and_its_plant():
     key = lambda m, **kw: batch.run_key("oracle", m, kw.get("scenario", "steps"), kw.get("seed", 0),  # noqa: E731
                                         kw.get("loop", loop), cfg)
     mp = models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4)
-    nmp = models.PlantModel(plant.NON_MINIMUM_PHASE, dt=0.2, substeps=4)
+    nmp = models.PlantModel(plant.NONMINIMUM_PHASE, dt=0.2, substeps=4)
     assert key(mp) == key(models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4))
     assert key(mp) != key(nmp)
     lin = [models.LinearizedModel(plant.linearize(plant.steady_state(v), v, dt=0.2)) for v in ([3.0, 3.0], [2.0, 4.0])]
@@ -262,7 +253,7 @@ def test_an_unusable_output_path_is_refused_before_the_work(tmp_path, option):
 
 
 def test_a_cache_folder_that_is_a_file_is_named(tmp_path, monkeypatch):
-    from quadtank import cache
+    from quadtank.core import cache
 
     bad = tmp_path / "file"
     bad.write_text("")
@@ -272,7 +263,7 @@ def test_a_cache_folder_that_is_a_file_is_named(tmp_path, monkeypatch):
 
 
 def test_a_damaged_study_cache_is_set_aside_and_rebuilt(data, tmp_path, monkeypatch, capsys):
-    from quadtank import cache
+    from quadtank.core import cache
 
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
     (tmp_path / "c").mkdir()
@@ -286,30 +277,30 @@ def test_a_damaged_study_cache_is_set_aside_and_rebuilt(data, tmp_path, monkeypa
 def test_a_locked_study_cache_is_waited_for_never_set_aside(tmp_path, monkeypatch, capsys):
     import sqlite3
 
-    from quadtank import cache
+    from quadtank.core import cache
 
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
     url = cache.optuna_storage()
-    tuning._storage(url)  # the tables exist
-    monkeypatch.setattr(tuning, "SQLITE_TIMEOUT", 0.2)
-    monkeypatch.setattr(tuning, "LOCK_WAIT", 0.5)
+    storage._storage(url)  # the tables exist
+    monkeypatch.setattr(storage, "SQLITE_TIMEOUT", 0.2)
+    monkeypatch.setattr(storage, "LOCK_WAIT", 0.5)
     holder = sqlite3.connect(tmp_path / "c" / "optuna.db", isolation_level=None)
     holder.execute("BEGIN EXCLUSIVE")  # another process writing
     try:
         with pytest.raises(ValueError, match="storage: .* stayed locked by another process"):
-            tuning._storage(url)
+            storage._storage(url)
     finally:
         holder.execute("ROLLBACK")
         holder.close()
     assert "is locked by another process; waiting" in capsys.readouterr().err
     assert [p.name for p in (tmp_path / "c").iterdir() if "damaged" in p.name] == []
-    tuning._storage(url)  # and it opens once the lock is gone
+    storage._storage(url)  # and it opens once the lock is gone
 
 
 def test_a_damaged_pinn_file_is_one_clear_error(tmp_path):
     import torch
 
-    from quadtank import pinn
+    from quadtank.models import pinn
 
     path = tmp_path / "net.pt"
     torch.save({"format": "quadtank-pinn-1", "weights": []}, path)

@@ -1,11 +1,14 @@
-"""Multi-seed batches (quadtank.batch): parallel, stored per seed, resumable."""
+"""Multi-seed batches (quadtank.studies.batch): parallel, stored per seed, resumable."""
 
 import os
 
 import numpy as np
 import pytest
 
-from quadtank import batch, controllers, models, plant, references, results, simulator
+from quadtank import controllers, models, plant
+from quadtank.data import references
+from quadtank.loop import results, simulator
+from quadtank.studies import batch
 
 LOOP = simulator.LoopConfig(duration=40.0)
 
@@ -121,7 +124,8 @@ def test_compare_tests_each_pair_of_controllers_on_its_scenario():
 
 def test_batches_in_the_cache_share_identical_runs_and_nothing_else(tmp_path, fitted):
     """A run another cached batch made with the same request is read back, not run again; any other is run."""
-    from quadtank import cache, nmpc
+    from quadtank import nmpc
+    from quadtank.core import cache
 
     first = batch.run_batch("steps", fitted, ("linearization", "dpid"), seeds=(0, 1), loop=LOOP, n_jobs=1,
                             progress=False)
@@ -178,7 +182,8 @@ def test_a_controller_a_worker_builds_again_gives_the_run_a_new_one_would(tmp_pa
 
 _SAME_BATCH = """
 import json, sys, time
-from quadtank import batch, simulator
+from quadtank.loop import simulator
+from quadtank.studies import batch
 start = float(sys.argv[1])
 while time.time() < start:  # both processes ask for the batch at the same moment
     time.sleep(0.001)

@@ -24,7 +24,7 @@ from pathlib import Path
 import findings_compare
 import pytest
 
-from quadtank import settings
+from quadtank.core import scales
 
 FOLDER = os.environ.get("QUADTANK_FINDINGS")
 if not FOLDER:
@@ -187,7 +187,7 @@ def test_robustness_statements(book):
     assert num(f["rb-paper-mismatch-min"]) > 0.1  # every NMPC of the paper stays off on every changed plant
     assert num(f["rb-dpid-mismatch-max"]) > 0.05  # and so does the DPID, behind the nominal EKF
     assert num(f["rb-effort-offset"]) < 1e-4
-    assert f["rb-n-seeds"] == settings.PAPER.study_seeds and f["rb-n-cases"] == 7
+    assert f["rb-n-seeds"] == scales.PAPER.study_seeds and f["rb-n-cases"] == 7
     # the record would spill over a 20 cm rig; the soft limit keeps the NMPC off the rim
     assert num(f["rim-record-max"]) > 20.0 and num(f["rim-record-share"]) > 1.0
     assert f["rim-nolimit-spill"] > 0 and f["rim-limit-spill"] == 0 and num(f["rim-limit-max"]) < 20.0
@@ -203,8 +203,8 @@ def test_offsetfree_statements(book):
     assert num(f["rb-steps-ratio-max"]) <= 1.05  # no worse on the nominal step cascade
     assert num(f["rb-steps-offset_free-bilinear_koopman"]) <= 1.05 * 0.3537
     assert f["rb-failures"] == 0 and num(f["rb-violation"]) <= 1e-9
-    assert f["rb-n-seeds"] == settings.PAPER.study_seeds and f["rb-n-cases"] == 7
-    assert f["rb-n-runs"] == 2 * 6 * settings.PAPER.study_seeds * (7 + 1)  # both formulations, every plant and controller
+    assert f["rb-n-seeds"] == scales.PAPER.study_seeds and f["rb-n-cases"] == 7
+    assert f["rb-n-runs"] == 2 * 6 * scales.PAPER.study_seeds * (7 + 1)  # both formulations, every plant and controller
     assert f["rb-tests-changed-all"] == "yes"  # significantly lower on every changed plant and the disturbance
     assert num(f["rb-tests-nominal-ratio-min"]) < 1.0 < num(f["rb-tests-nominal-ratio-max"])  # "both ways"
     # the same study: the chapter before read the paper formulation's runs of these batches
@@ -229,7 +229,7 @@ def test_nonminimum_study_statements(book):
     assert num(f["nmp-paper-min"]) > 1.0
     assert f["nmp-tests-all"] == "yes"
     assert f["nmp-failures"] == 0 and num(f["nmp-violation"]) <= 1e-9
-    assert f["nmp-n-seeds"] == settings.PAPER.study_seeds
+    assert f["nmp-n-seeds"] == scales.PAPER.study_seeds
     assert f["nmp-tau-book"] == book["nonminimum"]["nmp-tau-best"]  # "the best of the sweep" in the chapter before
 
 

@@ -1,11 +1,11 @@
-"""Where trained models, studies and batches live (quadtank.cache)."""
+"""Where trained models, studies and batches live (quadtank.core.cache)."""
 
 import time
 from pathlib import Path
 
 import pytest
 
-from quadtank import cache
+from quadtank.core import cache
 
 
 def test_entries_live_in_the_cache_folder(tmp_path, monkeypatch):
@@ -23,21 +23,25 @@ def test_entry_names_are_plain(kind, key):
 
 
 def test_the_import_closure_follows_every_import_and_only_those():
-    closure = cache.import_closure("pinn")
-    assert {"pinn", "plant", "dataset", "models", "settings", "_checks"} <= set(closure)
-    assert "nmpc" not in closure and "references" not in closure and "report" not in closure
-    assert {"references", "simulator", "nmpc", "controllers", "pid"} <= set(cache.import_closure("batch"))
+    closure = cache.import_closure("models.pinn")
+    assert {"models.pinn", "plant", "plant.ode", "data.dataset", "models.base", "core.scales", "core.validate"} <= set(closure)
+    assert not {"nmpc", "data.references", "report", "models", "models.evaluation"} & set(closure)
+    assert {"data.references", "loop.simulator", "nmpc", "nmpc.solver", "controllers.registry",
+            "controllers.pid"} <= set(cache.import_closure("studies.batch"))
+    assert cache.import_closure("plant.ode") == ("core.validate", "plant.ode")  # a module, not its package
     with pytest.raises(ValueError, match="modules: quadtank has no module 'nope'"):
         cache.import_closure("nope")
 
 
 _RUN = """
 import json, sys
-from quadtank import batch, cache, simulator
+from quadtank.core import cache
+from quadtank.loop import simulator
+from quadtank.studies import batch
 out = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1), directory=sys.argv[1],
                       loop=simulator.LoopConfig(duration=20.0), n_jobs=1, progress=False)
 print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metrics"]["dpid"]["rmse"],
-                  "pinn": cache.code_fingerprint("pinn"), "batch": cache.code_fingerprint("batch")}))
+                  "pinn": cache.code_fingerprint("models.pinn"), "batch": cache.code_fingerprint("studies.batch")}))
 """
 
 
@@ -50,7 +54,7 @@ def test_an_edit_of_the_code_invalidates_exactly_the_results_it_can_change(tmp_p
     import sys
 
     package = tmp_path / "copy" / "quadtank"
-    shutil.copytree(Path(cache.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(Path(cache.__file__).parent.parent, package, ignore=shutil.ignore_patterns("__pycache__"))
     runs = tmp_path / "runs"
 
     def run():
@@ -68,13 +72,13 @@ def test_an_edit_of_the_code_invalidates_exactly_the_results_it_can_change(tmp_p
     (package / "report" / "glue.py").write_text((package / "report" / "glue.py").read_text() + "\n\ndef extra():\n    return 1\n")
     assert run()["reused"] == 2
     # a comment in a module they depend on changes nothing they compute: reused
-    (package / "references.py").write_text((package / "references.py").read_text() + "\n# a comment\n")
+    (package / "data" / "references.py").write_text((package / "data" / "references.py").read_text() + "\n# a comment\n")
     assert run()["reused"] == 2
     # the step cascade's first set-point in the copy's references: the runs are computed again, and differ
-    source = (package / "references.py").read_text()
+    source = (package / "data" / "references.py").read_text()
     edited = source.replace("levels=((12.0, 16.0),", "levels=((12.5, 16.0),", 1)
     assert edited != source
-    (package / "references.py").write_text(edited)
+    (package / "data" / "references.py").write_text(edited)
     changed = run()
     assert (changed["ran"], changed["reused"]) == (2, 0)
     assert changed["rmse"] != first["rmse"]
@@ -104,7 +108,7 @@ def test_a_claimed_entry_is_computed_by_one_process_at_a_time_and_its_lock_goes_
     import sys
 
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
-    hold = ("import sys, time\nfrom quadtank import cache\nwith cache.claim('pinn', 'k', 'the test'):\n"
+    hold = ("import sys, time\nfrom quadtank.core import cache\nwith cache.claim('pinn', 'k', 'the test'):\n"
             "    print('held', flush=True)\n    time.sleep(3.0)\n")
     other = subprocess.Popen([sys.executable, "-c", hold], stdout=subprocess.PIPE, text=True)
     assert other.stdout.readline().strip() == "held"

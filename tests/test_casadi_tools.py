@@ -1,4 +1,4 @@
-"""CasADi plumbing: the silenced banner and the JIT scratch folder (quadtank.casadi_tools)."""
+"""CasADi plumbing: the silenced banner and the JIT scratch folder (quadtank.core.casadi_tools)."""
 
 import os
 
@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from quadtank import casadi_tools
+from quadtank.core import casadi_tools
 
 
 def test_silenced_stdout_swallows_python_and_c_output(capfd):

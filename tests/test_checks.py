@@ -1,177 +1,148 @@
-"""The shared validators, the atomic writer and the content hash (quadtank._checks), property-based."""
-
-import math
-import os
+"""The assignment checks (quadtank.course.checks): reference solutions pass, wrong answers fail."""
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
-from quadtank import _checks
-
-numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6))
-
-
-@given(numbers)
-def test_positive_accepts_exactly_the_positive_finite_numbers(x):
-    ok = math.isfinite(x) and x > 0
-    if ok:
-        assert _checks.positive(x, "f") == float(x)
-    else:
-        with pytest.raises(ValueError, match="^f must be positive"):
-            _checks.positive(x, "f")
+from quadtank import koopman, nmpc
+from quadtank.course import checks
+from quadtank.data import dataset
+from quadtank.sysid import experiment, identification
 
 
-@given(numbers)
-def test_non_negative_accepts_exactly_the_non_negative_finite_numbers(x):
-    if math.isfinite(x) and x >= 0:
-        assert _checks.non_negative(x, "f") == float(x)
-    else:
-        with pytest.raises(ValueError, match="^f must be non-negative"):
-            _checks.non_negative(x, "f")
+@pytest.fixture(scope="module")
+def record():
+    data = dataset.generate()
+    return data, identification.estimate(data, "ekf")
 
 
-@given(st.one_of(numbers, st.booleans(), st.text(max_size=3), st.none()))
-def test_positive_int_accepts_exactly_the_whole_positive_numbers(x):
-    ok = (not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) and x == int(x) and x >= 1)
-    if ok:
-        assert _checks.positive_int(x, "n") == int(x)
-    else:
-        with pytest.raises(ValueError, match="^n must be a positive integer"):
-            _checks.positive_int(x, "n")
+@pytest.fixture(scope="module")
+def train(record):
+    data, h_est = record
+    stop = int(np.argmin(np.abs(data.t - data.split))) + 1
+    return h_est[:stop], data.v[: stop - 1]
 
 
-@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=6))
-def test_as_finite_array_never_lets_nan_through(values):
-    if all(math.isfinite(v) for v in values):
-        np.testing.assert_array_equal(_checks.as_finite_array(values, "x"), values)
-    else:
-        with pytest.raises(ValueError, match="x must be finite"):
-            _checks.as_finite_array(values, "x")
+@pytest.fixture(scope="module")
+def baseline(record):
+    return checks.dictionary_baseline(*record)
 
 
-def test_atomic_write_leaves_nothing_behind_on_failure(tmp_path):
-    target = tmp_path / "out.bin"
-    target.write_bytes(b"old")
-    with pytest.raises(RuntimeError):
-        with _checks.atomic_write(target) as fh:
-            fh.write(b"partial")
-            raise RuntimeError("interrupted")
-    assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["out.bin"]
-    with _checks.atomic_write(target) as fh:
-        fh.write(b"new")
-    assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["out.bin"]
-    with pytest.raises(ValueError, match="mode"):
-        with _checks.atomic_write(target, "a"):
-            pass
+def test_assignment_1_reference_solution_passes(record, baseline):
+    data, h_est = record
+    grade = checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
+                                     baseline=baseline)
+    assert grade.passed, str(grade)
+    # the solution text quotes "above 99.5 %"
+    assert grade.figures["worst_vaf"] >= 99.5 and 99.0 > min(s["vaf"] for s in baseline.values())
+    assert "PASSED" in str(grade) and "beats the default" in str(grade)
 
 
-def test_content_hash_depends_on_values_shape_and_settings():
-    a = np.arange(6.0)
-    key = _checks.content_hash(a, x=1)
-    assert key == _checks.content_hash(a.copy(), x=1) and len(key) == 16
-    assert key != _checks.content_hash(a.reshape(2, 3), x=1)
-    assert key != _checks.content_hash(a, x=2)
-    assert key != _checks.content_hash(a + 1e-12, x=1)
+@pytest.mark.parametrize("answer", ["default", "linear", "wrong type", "wrong size", "raises"])
+def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, answer):
+    data, h_est = record
+    dictionary, alpha = {
+        "default": (koopman.paper_dictionary(train[0], 8, 20.0), koopman.PAPER_ALPHA),
+        "linear": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)]), 1e-8),
+        "wrong type": ("sqrt(h)", 1e-8),
+        "wrong size": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)], n_x=2), 1e-8),
+        "raises": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h),
+                                       koopman.Elementwise("bad", lambda h, lib: h["level"])]), 1e-8),
+    }[answer]
+    grade = checks.check_dictionary(dictionary, data, h_est, alpha, baseline=baseline)
+    assert not grade.passed
+    assert "NOT YET PASSED" in str(grade) and len(grade.messages) >= 1
+    if answer == "default":
+        assert "does not beat the default" in str(grade)
+    if answer == "wrong type":
+        assert "Dictionary" in grade.messages[0]
+    if answer == "raises":  # the student's error is the grade, not an exception out of the check
+        assert grade.messages[0].startswith("Your dictionary raised IndexError")
 
 
-def test_a_deferred_sigterm_lands_where_it_is_allowed():
-    import os
-    import signal
-
-    previous = _checks.terminate_on_sigterm()
-    try:
-        reached = []
-        with pytest.raises(SystemExit) as exit_info:
-            with _checks.sigterm_deferred():
-                os.kill(os.getpid(), signal.SIGTERM)
-                reached.append("deferred")  # held back: the block goes on
-                with _checks.sigterm_allowed():
-                    reached.append("never")
-        assert reached == ["deferred"] and exit_info.value.code == 143
-        assert _checks.terminated()
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+@pytest.fixture(scope="module")
+def bilinear(record, train):
+    """The book's controller model, from the settings the chapter's study finds (fixed here)."""
+    data, h_est = record
+    cfg = experiment.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
+    return koopman.fit_bilinear(train[0], train[1], cfg.dictionary(train[0]), cfg.alpha, None, data.dt, 4)
 
 
-def test_compute_threads_splits_the_budget_between_workers(monkeypatch):
-    monkeypatch.setenv(_checks.THREADS_ENV, "6")
-    assert _checks.compute_threads() == 6
-    assert _checks.compute_threads(2) == 3
-    assert _checks.compute_threads(4) == 1
-    assert _checks.compute_threads(50) == 1
-    monkeypatch.delenv(_checks.THREADS_ENV)
-    monkeypatch.setenv("OMP_NUM_THREADS", "3")
-    assert _checks.compute_threads() == 3
-    monkeypatch.delenv("OMP_NUM_THREADS")
-    assert _checks.compute_threads() == len(os.sched_getaffinity(0))
+@pytest.fixture(scope="module")
+def weights_base(bilinear):
+    return checks.weights_baseline(bilinear, "sine", seed=0)
 
 
-@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
-def test_compute_threads_rejects_a_bad_budget_naming_the_variable(monkeypatch, value):
-    monkeypatch.setenv(_checks.THREADS_ENV, value)
-    with pytest.raises(ValueError, match="QUADTANK_THREADS"):
-        _checks.compute_threads()
+def test_assignment_2_reference_solution_passes(bilinear, weights_base):
+    grade = checks.check_nmpc_weights(nmpc.NMPCConfig(horizon=10, rd=300.0), bilinear, baseline=weights_base)
+    assert grade.passed, str(grade)
+    assert grade.figures["rmse"] <= 0.97 * weights_base["rmse"]
+    assert grade.figures["variation"] <= 1.1 * weights_base["variation"]
 
 
-def test_thread_limit_limits_torch_and_blas_and_restores_them():
-    torch = pytest.importorskip("torch")
-    import threadpoolctl
-
-    before = torch.get_num_threads()
-    with _checks.thread_limit(1) as n:
-        assert n == 1 and torch.get_num_threads() == 1
-        assert all(p["num_threads"] == 1 for p in threadpoolctl.threadpool_info())
-        with _checks.thread_limit(8) as inner:  # a section inside keeps the smaller limit
-            assert inner == 1 and torch.get_num_threads() == 1
-        assert torch.get_num_threads() == 1
-    assert torch.get_num_threads() == before
+@pytest.mark.parametrize("config, reason", [
+    (nmpc.NMPCConfig(), "not better enough"),                       # Table IV itself
+    (nmpc.NMPCConfig(horizon=5), "move too much"),               # tight but nervous
+    (nmpc.NMPCConfig(q=(5.0, 5.0, 0.0, 0.0)), "not better enough"),  # calm but loose
+    (nmpc.NMPCConfig(du_max=1.0), "limits"),                     # changes the plant's limits
+])
+def test_assignment_2_wrong_answers_fail_with_a_reason(bilinear, weights_base, config, reason):
+    grade = checks.check_nmpc_weights(config, bilinear, baseline=weights_base)
+    assert not grade.passed
+    assert reason in str(grade)
 
 
-def test_check_jobs_bounds_the_worker_count():
-    assert _checks.check_jobs(1) == 1
-    assert _checks.check_jobs(_checks.MAX_JOBS) == _checks.MAX_JOBS
-    for bad in (0, -1, _checks.MAX_JOBS + 1, 2.5, True):
-        with pytest.raises(ValueError, match="n_jobs"):
-            _checks.check_jobs(bad)
+def test_assignment_2_rejects_a_non_config(bilinear, weights_base):
+    grade = checks.check_nmpc_weights({"horizon": 10}, bilinear, baseline=weights_base)
+    assert not grade.passed and "NMPCConfig" in str(grade)
 
 
-def test_output_goes_only_to_a_regular_file_or_a_new_name(tmp_path):
-    os.mkfifo(tmp_path / "fifo")
-    for bad, why in (("/dev/null", "not a regular file"), (str(tmp_path / "fifo"), "not a regular file"),
-                     (str(tmp_path), "is a directory"), ("/proc/quadtank-x", "cannot write in /proc")):
-        with pytest.raises(ValueError, match=f"--out: .*{why}"):
-            _checks.writable_path(bad, "--out")
-    assert _checks.writable_path(tmp_path / "new" / "file.csv", "--out")  # a new name in a new folder
-    assert os.path.exists("/dev/null") and not os.path.isfile("/dev/null")  # the device is still a device
+@pytest.mark.parametrize("field, kwargs", [
+    ("alpha", {"alpha": -1.0}),
+    ("alpha", {"alpha": float("nan")}),
+    ("target_vaf", {"target_vaf": 120.0}),
+    ("target_vaf", {"target_vaf": 0.0}),
+    ("baseline", {"baseline": {"h1": {"vaf": "high"}}}),
+    ("baseline", {"baseline": {"h1": {"rmse": 0.1}}}),
+    ("baseline", {"baseline": [1, 2]}),
+])
+def test_assignment_1_refuses_bad_instructor_settings_naming_the_field(record, field, kwargs):
+    data, h_est = record
+    with pytest.raises(ValueError, match=field):
+        checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, **kwargs)
 
 
-def test_a_symbolic_link_is_followed_to_the_file_it_names(tmp_path):
-    (tmp_path / "real.txt").write_text("old")
-    os.symlink(tmp_path / "real.txt", tmp_path / "link.txt")
-    with _checks.atomic_write(tmp_path / "link.txt", "w") as fh:
-        fh.write("new")
-    assert os.path.islink(tmp_path / "link.txt") and (tmp_path / "real.txt").read_text() == "new"
+def test_a_diverged_baseline_still_grades(record):
+    data, h_est = record
+    diverged = {t: {"vaf": float("nan"), "rmse": float("nan")} for t in ("h1", "h2", "h3", "h4")}
+    grade = checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
+                                     baseline=diverged)
+    assert isinstance(grade, checks.Grade) and grade.messages
 
 
-def test_only_the_package_s_own_stale_temporaries_are_swept(tmp_path):
-    mine = tmp_path / ".notes.999999.abc.tmp"  # a user's file that merely looks like a temporary
-    mine.write_text("keep")
-    stale = tmp_path / f".out.csv.999999.{_checks.TEMPORARY_MARK}abc.tmp"  # a killed writer's, process gone
-    stale.write_text("half")
-    live = tmp_path / f".out.csv.{os.getpid()}.{_checks.TEMPORARY_MARK}def.tmp"  # this process's own, in use
-    live.write_text("busy")
-    with _checks.atomic_write(tmp_path / "out.csv", "w") as fh:  # the next write of the same file sweeps
-        fh.write("whole")
-    assert not stale.exists() and mine.read_text() == "keep" and live.exists()
-    assert (tmp_path / "out.csv").read_text() == "whole"
-    assert _checks.sweep_temporaries(tmp_path) == 0
+def test_the_checks_refuse_a_record_that_is_not_one(record):
+    data, h_est = record
+    bad = h_est.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="h_est"):
+        checks.dictionary_baseline(data, bad)
+    with pytest.raises(ValueError, match="h_est"):
+        checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est[:-5])
+    with pytest.raises(ValueError, match="data"):
+        checks.dictionary_baseline({"t": data.t}, h_est)
 
 
-def test_keep_freed_memory_is_set_once_and_says_whether_it_holds():
-    glibc = hasattr(os, "confstr") and "CS_GNU_LIBC_VERSION" in os.confstr_names
-    first = _checks.keep_freed_memory()
-    assert first is _checks.keep_freed_memory()
-    if glibc:
-        assert first is True
+@pytest.mark.parametrize("field, kwargs", [
+    ("improvement", {"improvement": 0.0}),
+    ("max_variation", {"max_variation": -1.0}),
+    ("seed", {"seed": -3}),
+    ("scenario", {"scenario": "ramp"}),
+    ("baseline", {"baseline": {"rmse": 0.3}}),
+    ("baseline", {"baseline": {"rmse": float("nan"), "variation": 1.0}}),
+    ("loop", {"loop": {"dt": 0.2}}),
+])
+def test_assignment_2_refuses_bad_instructor_settings_before_any_run(bilinear, field, kwargs, monkeypatch):
+    monkeypatch.setattr(checks.simulator, "run", lambda *a, **k: pytest.fail("a run started"))
+    with pytest.raises(ValueError, match=field):
+        checks.check_nmpc_weights(nmpc.NMPCConfig(), bilinear, **kwargs)
+    with pytest.raises(ValueError, match="model"):
+        checks.weights_baseline("bilinear")

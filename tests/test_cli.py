@@ -9,16 +9,11 @@ import numpy as np
 import optuna
 import pytest
 
-from quadtank import (
-    cache,
-    casadi_tools,
-    dataset,
-    identification,
-    results,
-    signals,
-    tuning,
-)
-from quadtank.__main__ import main
+from quadtank.cli import main
+from quadtank.core import cache, casadi_tools
+from quadtank.data import dataset, signals
+from quadtank.loop import results
+from quadtank.sysid import experiment, tuning
 
 
 def test_cli_writes_dataset(tmp_path, capsys):
@@ -86,7 +81,7 @@ def test_cli_identify_can_tune_the_koopman_settings_first(capsys, tmp_path):
     # so the default settings are used, and said so
     assert study.best_value >= tuning.PENALTY
     assert "every one of the study's 2 trials diverged" in captured.err
-    assert out["koopman"] == dataclasses.asdict(identification.DEFAULT_KOOPMAN)
+    assert out["koopman"] == dataclasses.asdict(experiment.DEFAULT_KOOPMAN)
     assert main(["identify", "--fast", "--json", "--koopman-trials", "-1"]) == 2
     assert "--koopman-trials must be between 0 and" in capsys.readouterr().err
 
@@ -127,7 +122,7 @@ def test_cli_control_with_an_identified_model_in_fast_mode(capsys, tmp_path, mon
 def test_cli_batch_prints_table_v(capsys, tmp_path):
     import json
 
-    from quadtank.__main__ import main
+    from quadtank.cli import main
 
     assert main(["batch", "--scenario", "sine", "--seeds", "3", "--controllers", "dpid", "--duration", "40",
                  "--dir", str(tmp_path), "--jobs", "1", "--json"]) == 0
@@ -229,10 +224,11 @@ def test_cli_runs_the_nonminimum_phase_setting_with_its_crossed_dpid(capsys, tmp
                  "nonminimum", "--offset-free", "--steady-weight", "1e6", "--save", str(saved), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["steady_weight"] == 1e6 and out["offset_free"] is True
-    from quadtank import plant, results
+    from quadtank import plant
+    from quadtank.loop import results
 
     run = results.load(str(saved))
-    np.testing.assert_allclose(run.h[0], plant.steady_state(plant.P_PLUS.v, plant.NON_MINIMUM_PHASE), atol=1e-9)
+    np.testing.assert_allclose(run.h[0], plant.steady_state(plant.P_PLUS.v, plant.NONMINIMUM_PHASE), atol=1e-9)
 
 
 @pytest.mark.parametrize("extra, message", [

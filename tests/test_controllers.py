@@ -3,8 +3,13 @@
 import numpy as np
 import pytest
 
-from quadtank import batch, controllers, nmpc, pid, plotting, references, roles, simulator
-from quadtank.__main__ import main
+from quadtank import controllers, nmpc, plotting
+from quadtank.cli import main
+from quadtank.controllers import pid
+from quadtank.core import roles
+from quadtank.data import references
+from quadtank.loop import simulator
+from quadtank.studies import batch
 
 SHORT = simulator.LoopConfig(duration=20.0)
 

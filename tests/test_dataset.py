@@ -4,7 +4,8 @@
 import numpy as np
 import pytest
 
-from quadtank import dataset, plant
+from quadtank import plant
+from quadtank.data import dataset
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ def _public():
     out = []
     for info in pkgutil.walk_packages(quadtank.__path__, prefix="quadtank."):
         leaf = info.name.rsplit(".", 1)[-1]
-        if leaf.startswith("_") and leaf != "_checks":
+        if leaf.startswith("_"):
             continue
         module = importlib.import_module(info.name)
         for name in getattr(module, "__all__", ()):

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from quadtank import dataset, estimation, plant, simulator
+from quadtank import estimation, plant
+from quadtank.data import dataset
+from quadtank.loop import simulator
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +139,7 @@ def test_estimator_names_are_checked():
 def test_the_augmented_ekf_has_no_bias_on_a_plant_it_does_not_know():
     import dataclasses
 
-    from quadtank import simulator
+    from quadtank.loop import simulator
 
     truth = dataclasses.replace(plant.MINIMUM_PHASE, k1=plant.MINIMUM_PHASE.k1 * 0.9, a2=plant.MINIMUM_PHASE.a2 * 1.1)
     v = plant.voltages_for_levels(12.0, 13.0)

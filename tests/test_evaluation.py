@@ -1,10 +1,11 @@
-"""Scoring at three depths and the hold-out scorer (quadtank.evaluation)."""
+"""Scoring at three depths and the hold-out scorer (quadtank.models.evaluation)."""
 
 
 import numpy as np
 import pytest
 
-from quadtank import evaluation, models, plant
+from quadtank import models, plant
+from quadtank.models import evaluation
 
 
 def test_k_step_of_the_oracle_on_noise_free_data_is_exact():

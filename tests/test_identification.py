@@ -1,11 +1,14 @@
-"""The identification experiment of Sections V-C to V-E, Table III (quadtank.identification)."""
+"""The identification experiment of Sections V-C to V-E, Table III (quadtank.sysid)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from quadtank import cache, evaluation, identification, koopman, pinn, plant
+from quadtank import koopman, plant
+from quadtank.core import cache
+from quadtank.models import evaluation, pinn
+from quadtank.sysid import experiment, identification
 
 TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iterations=5, learning_rate=1e-2)
 
@@ -17,8 +20,8 @@ TINY = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=30, lbfgs_iteratio
 
 
 def test_identify_fits_and_scores_every_model_under_both_protocols(data):
-    for protocol in identification.PROTOCOLS:
-        setup = identification.Setup(protocol=protocol, pinn=TINY)
+    for protocol in experiment.PROTOCOLS:
+        setup = experiment.Setup(protocol=protocol, pinn=TINY)
         ident, res = identification.identify(data, setup, progress=False)
         assert set(ident.models) == set(identification.MODEL_NAMES)
         for depth in ("one_step", "horizon", "free_run"):
@@ -35,7 +38,7 @@ def test_identify_fits_and_scores_every_model_under_both_protocols(data):
 
 def test_holdout_protocol_never_fits_on_the_scored_window(data):
     """Changing the levels after the split must not change a hold-out model."""
-    setup = identification.Setup(protocol="holdout", pinn=TINY)
+    setup = experiment.Setup(protocol="holdout", pinn=TINY)
     h_est = identification.estimate(data, setup.filter)
     a = identification.fit_models(data, setup, h_est=h_est, progress=False)
     tampered = h_est.copy()
@@ -61,9 +64,9 @@ def test_smoothed_training_estimates_never_see_the_scored_window(data):
 
 
 def test_pinn_is_cached_by_its_settings(data, capsys):
-    from quadtank import cache
+    from quadtank.core import cache
 
-    setup = identification.Setup(protocol="holdout", pinn=TINY)
+    setup = experiment.Setup(protocol="holdout", pinn=TINY)
     first = identification.fit_models(data, setup, progress=False)
     files = list((cache.cache_dir() / "pinn").glob("*.pt"))
     assert len(files) == 1
@@ -73,7 +76,7 @@ def test_pinn_is_cached_by_its_settings(data, capsys):
     third = identification.fit_models(data, setup, progress=False)
     assert "the cached PINN is trained again: path: " in capsys.readouterr().err
     np.testing.assert_array_equal(first.models["pinn"].weights[0], third.models["pinn"].weights[0])
-    seed1 = identification.Setup(protocol="holdout", pinn=TINY.__class__(**{**TINY.__dict__, "seed": 1}))
+    seed1 = experiment.Setup(protocol="holdout", pinn=TINY.__class__(**{**TINY.__dict__, "seed": 1}))
     other = identification.fit_models(data, seed1, progress=False)
     assert len(list((cache.cache_dir() / "pinn").glob("*.pt"))) == 2
     assert not np.array_equal(other.models["pinn"].weights[0], first.models["pinn"].weights[0])
@@ -87,43 +90,14 @@ def test_pinn_is_cached_by_its_settings(data, capsys):
     np.testing.assert_array_equal(retrained.models["pinn"].weights[0], other.models["pinn"].weights[0])
 
 
-def test_setup_validation():
-    with pytest.raises(ValueError, match="protocol"):
-        identification.Setup(protocol="insample")
-    with pytest.raises(ValueError, match="filter"):
-        identification.Setup(filter="ukf")
-    with pytest.raises(ValueError, match="alpha"):
-        identification.KoopmanConfig(alpha=-1.0)
-    with pytest.raises(ValueError, match="m must"):
-        identification.KoopmanConfig(m=-1)
-    with pytest.raises(ValueError, match="families"):
-        identification.KoopmanConfig(families="chebyshev")
-    with pytest.raises(ValueError, match="stability"):
-        identification.Setup(stability="warn")
-    with pytest.raises(ValueError, match="koopman"):
-        identification.Setup(koopman={"m": 2})
-    assert identification.KoopmanConfig(m=0, families="torricelli").dictionary(np.ones((10, 4))).size == 8
 
 
-def test_defaults_are_the_rts_smoother_the_torricelli_dictionary_and_enforced_stability():
-    d = identification.Setup.defaults()
-    assert (d.protocol, d.filter, d.stability) == ("holdout", "rts", "enforce")
-    assert d.koopman == identification.DEFAULT_KOOPMAN and d.koopman.m == 0 and d.koopman.families == "torricelli"
-    assert identification.Setup.defaults("paper", filter="ekf").filter == "ekf"
-    assert d.pinn == pinn.COLLOCATION and d.pinn.scaling == "box" and d.pinn.collocation > 0
-    # Setup() itself stays the paper's setting
-    s = identification.Setup()
-    assert (s.filter, s.koopman, s.stability) == ("random_walk", identification.TABLE_II, "off")
-    assert s.pinn == pinn.PINNConfig() and s.pinn.scaling == "data" and s.pinn.collocation == 0
-    fast = d.fast()
-    assert fast.stability == "off" and fast.pinn.collocation == 2000 and fast.pinn.adam_epochs == 150
-    assert s.fast().pinn.collocation == 0
 
 
 @pytest.fixture(scope="module")
 def paper_record():
     """The paper's record (seed 100, 5000 s) and its RTS estimates."""
-    from quadtank import dataset
+    from quadtank.data import dataset
 
     rec = dataset.generate(dataset.ExcitationConfig())
     return rec, identification.estimate(rec, "rts")
@@ -131,17 +105,17 @@ def paper_record():
 
 def test_an_unstable_bilinear_model_is_replaced_only_when_stability_is_enforced(paper_record):
     rec, h_est = paper_record
-    kept = identification.fit_models(rec, identification.Setup(protocol="holdout", filter="rts"), h_est=h_est,
+    kept = identification.fit_models(rec, experiment.Setup(protocol="holdout", filter="rts"), h_est=h_est,
                                      with_pinn=False)
     worst = identification.spectra(kept.models["bilinear_koopman"])["worst_spectral_radius"]
     assert worst > 1.0 and kept.stability["action"] == "kept" and kept.stability["requested"] == pytest.approx(worst)
     assert kept.stability["certified"] is None and kept.stability["rate"] is None  # nothing is proven with "off"
-    enforced = identification.fit_models(rec, identification.Setup(protocol="holdout", filter="rts", stability="enforce"),
+    enforced = identification.fit_models(rec, experiment.Setup(protocol="holdout", filter="rts", stability="enforce"),
                                          h_est=h_est, with_pinn=False)
     # Table II's 32 observables are too many for the constrained fit: the default settings, certified as they are
     assert enforced.stability["action"] == "fallback" and enforced.stability["requested"] == pytest.approx(worst)
     assert enforced.stability["regressor"] == "ridge" and enforced.stability["certified"] is True
-    assert enforced.setup.koopman == identification.DEFAULT_KOOPMAN
+    assert enforced.setup.koopman == experiment.DEFAULT_KOOPMAN
     again = identification.spectra(enforced.models["bilinear_koopman"])["worst_spectral_radius"]
     assert again < 1.0 and enforced.stability["worst_spectral_radius"] == pytest.approx(again)
     cert = koopman.certify(enforced.models["bilinear_koopman"])
@@ -150,12 +124,12 @@ def test_an_unstable_bilinear_model_is_replaced_only_when_stability_is_enforced(
     assert enforced.models["linear_koopman"].n_state == enforced.models["bilinear_koopman"].n_state == 8
 
 
-UNSTABLE = identification.KoopmanConfig(m=2, sigma=29.1, alpha=1e-7, families="torricelli")  # worst radius ~1.002
+UNSTABLE = experiment.KoopmanConfig(m=2, sigma=29.1, alpha=1e-7, families="torricelli")  # worst radius ~1.002
 
 
 def test_enforced_stability_fits_an_unstable_setting_again_under_the_certificate(paper_record):
     rec, h_est = paper_record
-    setup = identification.Setup(protocol="holdout", filter="rts", koopman=UNSTABLE)
+    setup = experiment.Setup(protocol="holdout", filter="rts", koopman=UNSTABLE)
     free = identification.fit_models(rec, setup, h_est=h_est, with_pinn=False)
     assert free.stability["worst_spectral_radius"] > 1.0
     ident = identification.fit_models(rec, dataclasses.replace(setup, stability="enforce"), h_est=h_est, with_pinn=False)
@@ -179,7 +153,7 @@ def test_enforced_stability_refuses_a_record_on_which_no_certified_model_is_foun
 
     monkeypatch.setattr(identification, "DEFAULT_KOOPMAN", UNSTABLE)
     monkeypatch.setattr(koopman, "StableRidge", Failing)
-    setup = identification.Setup(protocol="holdout", filter="rts", stability="enforce")
+    setup = experiment.Setup(protocol="holdout", filter="rts", stability="enforce")
     with pytest.raises(ValueError, match="koopman: no stable bilinear model on this record: no certificate"):
         identification.fit_models(rec, setup, h_est=h_est, with_pinn=False)
     with pytest.raises(ValueError, match="koopman: no stable bilinear model"):
@@ -188,14 +162,14 @@ def test_enforced_stability_refuses_a_record_on_which_no_certified_model_is_foun
 
 def test_a_record_whose_grid_says_stable_but_that_has_no_certificate_gets_a_certified_model():
     """Record seed 8: every frozen matrix of the default fit is stable, yet no Lyapunov function proves it."""
-    from quadtank import dataset
+    from quadtank.data import dataset
 
     rec = dataset.generate(dataset.ExcitationConfig(seed=8))
     h_est = identification.estimate(rec, "rts")
-    free = identification.fit_models(rec, identification.Setup.defaults(stability="off"), h_est=h_est, with_pinn=False)
+    free = identification.fit_models(rec, experiment.Setup.defaults(stability="off"), h_est=h_est, with_pinn=False)
     assert free.stability["worst_spectral_radius"] < 1.0
     assert not koopman.certify(free.models["bilinear_koopman"]).certified
-    ident = identification.fit_models(rec, identification.Setup.defaults(), h_est=h_est, with_pinn=False)
+    ident = identification.fit_models(rec, experiment.Setup.defaults(), h_est=h_est, with_pinn=False)
     assert ident.stability["action"] == "constrained" and ident.stability["certified"] and ident.stability["rate"] < 1.0
     assert evaluation.worst_vaf(identification.evaluate(ident, rec), "bilinear_koopman") >= 99.0
 
@@ -203,10 +177,10 @@ def test_a_record_whose_grid_says_stable_but_that_has_no_certificate_gets_a_cert
 @pytest.mark.parametrize("seed", [100, 7])
 def test_the_default_koopman_model_generalises_out_of_sample(seed):
     """Paper-scale regression: the defaults give a stable model with hold-out VAF >= 99 % on every tank."""
-    from quadtank import dataset
+    from quadtank.data import dataset
 
     rec = dataset.generate(dataset.ExcitationConfig(seed=seed))
-    ident = identification.fit_models(rec, identification.Setup.defaults(), with_pinn=False)
+    ident = identification.fit_models(rec, experiment.Setup.defaults(), with_pinn=False)
     res = identification.evaluate(ident, rec)
     assert ident.stability["action"] == "kept" and ident.stability["worst_spectral_radius"] < 1.0
     vaf = [s["vaf"] for s in res["headline"]["bilinear_koopman"].values()]
@@ -215,17 +189,17 @@ def test_the_default_koopman_model_generalises_out_of_sample(seed):
 
 def test_the_defaults_reproduce_table_iii_under_the_paper_protocol(paper_record):
     """Paper-scale regression: with no options the bilinear free run is at or below the paper's RMSE on every tank."""
-    from quadtank import pipeline
+    from quadtank.studies import book_models
 
     rec, h_est = paper_record
-    ident = identification.fit_models(rec, identification.Setup.defaults("paper"), h_est=h_est, with_pinn=False)
+    ident = identification.fit_models(rec, experiment.Setup.defaults("paper"), h_est=h_est, with_pinn=False)
     res = identification.evaluate(ident, rec)
     rmse = [s["rmse"] for s in res["headline"]["bilinear_koopman"].values()]
-    assert all(r <= p for r, p in zip(rmse, pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"])), rmse
+    assert all(r <= p for r, p in zip(rmse, book_models.PAPER_TABLE_III["bilinear_koopman"]["rmse"])), rmse
 
 
 def test_refit_scores_the_refitted_model_alone_and_combine_puts_it_beside_the_rest(data):
-    setup = identification.Setup(protocol="holdout", pinn=TINY)
+    setup = experiment.Setup(protocol="holdout", pinn=TINY)
     h_est = identification.estimate(data, setup.filter)
     ident = identification.fit_models(data, setup, h_est=h_est, with_pinn=False, progress=False)
     res = identification.evaluate(ident, data)
@@ -253,7 +227,7 @@ def test_the_ekf_estimates_are_cached_for_exactly_their_record(data, capsys):
     np.testing.assert_array_equal(first, again)
     np.testing.assert_array_equal(np.load(files[0], allow_pickle=False), first)
     # another plant or another record is another entry, never the first one's estimates
-    other = identification.estimate(data, "ekf", plant.NON_MINIMUM_PHASE)
+    other = identification.estimate(data, "ekf", plant.NONMINIMUM_PHASE)
     moved = dataclasses.replace(data, h=data.h + 0.01)
     identification.estimate(moved, "ekf")
     assert len(list((cache.cache_dir() / "estimates").glob("*.npy"))) == 3
@@ -265,9 +239,11 @@ def test_the_ekf_estimates_are_cached_for_exactly_their_record(data, capsys):
 _TWO_AT_ONCE = """
 import sys, time
 import numpy as np
-from quadtank import dataset, identification, pinn
+from quadtank.data import dataset
+from quadtank.models import pinn
+from quadtank.sysid import experiment, identification
 data = dataset.generate(dataset.ExcitationConfig.fast(seed=7))
-setup = identification.Setup(protocol="holdout", pinn=pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=400,
+setup = experiment.Setup(protocol="holdout", pinn=pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=400,
                                                                       lbfgs_iterations=100))
 start = float(sys.argv[1])
 while time.time() < start:  # both processes ask for the PINN at the same moment

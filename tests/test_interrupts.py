@@ -70,7 +70,7 @@ def test_sigterm_stops_a_batch_and_its_workers_and_the_batch_resumes(tmp_path):
 
 _STRANDED = """
 import os, signal, sys, threading, time
-from quadtank.__main__ import main
+from quadtank.cli import main
 
 def _record_heartbeat():  # what Optuna's heartbeat thread looks like when a SIGTERM cut its trial off mid-start
     time.sleep(3600)

@@ -4,7 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from quadtank import dataset, koopman, models
+from quadtank import koopman, models
+from quadtank.data import dataset
 
 
 def _casadi_eval(model, z, u):
@@ -194,11 +195,11 @@ def test_a_custom_regressor_replaces_the_ridge(record):
 
 def test_models_are_not_fixed_to_four_levels():
     """The theory chapter's scalar toy goes through the tank's code: the bilinear fit is exact, the linear one is not."""
-    from quadtank import examples
+    from quadtank.studies import toys
 
-    x, u = examples.control_affine_toy()
-    bil = koopman.fit_bilinear(x[:, None], u, examples.STATE_ONLY, alpha=0.0)
-    lin = koopman.fit_linear(x[:, None], u, examples.STATE_ONLY, alpha=0.0)
+    x, u = toys.control_affine_toy()
+    bil = koopman.fit_bilinear(x[:, None], u, toys.STATE_ONLY, alpha=0.0)
+    lin = koopman.fit_linear(x[:, None], u, toys.STATE_ONLY, alpha=0.0)
     assert bil.n_output == lin.n_output == 1 and bil.n_input == 1
     np.testing.assert_allclose([bil.A[0, 0], bil.B[0][0, 0], bil.D[0, 0]], [0.7, 0.4, 0.1], atol=1e-10)
     run = bil.predict([x[0]], u[:, None])[:, 0]

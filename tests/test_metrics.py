@@ -1,9 +1,9 @@
-"""Tests of quadtank.metrics against values computed by hand."""
+"""Tests of quadtank.data.metrics against values computed by hand."""
 
 import numpy as np
 import pytest
 
-from quadtank import metrics
+from quadtank.data import metrics
 
 Y = np.array([1.0, 2.0, 4.0, 7.0])
 Y_HAT = np.array([2.0, 2.0, 3.0, 9.0])  # errors y - y_hat: -1, 0, 1, -2

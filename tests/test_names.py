@@ -1,6 +1,7 @@
 """The one list of model and controller names, and the labels every table and figure reads."""
 
-from quadtank import controllers, names
+from quadtank import controllers
+from quadtank.core import names
 
 
 def test_every_name_has_a_label_a_row_label_and_a_style():

@@ -157,9 +157,11 @@ def test_blocks_must_leave_the_last_move_a_sample():
 
 
 def test_the_steady_state_term_turns_the_nonminimum_phase_loop_around():
-    from quadtank import controllers, references, simulator
+    from quadtank import controllers
+    from quadtank.data import references
+    from quadtank.loop import simulator
 
-    P = plant.NON_MINIMUM_PHASE
+    P = plant.NONMINIMUM_PHASE
     fitted = {"oracle": models.PlantModel(P, dt=0.2, substeps=4)}
     hs = tuple(plant.steady_state(plant.P_PLUS.v, P))
     loop = simulator.LoopConfig(duration=120.0, h0=hs, u0=plant.P_PLUS.v, sigma_y=0.0, sigma_u=0.0)
@@ -223,7 +225,8 @@ def test_a_plan_outside_the_bounds_is_rejected(oracle):
 
 def test_every_model_kind_builds_and_solves(oracle):
     """The NMPC takes any Model: SX graphs (plant, linearisation) and MX graphs (Koopman, PINN)."""
-    from quadtank import koopman, pinn
+    from quadtank import koopman
+    from quadtank.models import pinn
 
     lin = models.LinearizedModel(plant.linearize(plant.steady_state(U0), U0, dt=0.2))
     h = plant.simulate(H0, np.random.default_rng(0).uniform(0, 6, (400, 2)).repeat(20, axis=0), dt=0.05)
@@ -256,7 +259,8 @@ def test_jit_compiled_derivatives_give_the_same_solution(oracle, tmp_path, monke
 @pytest.fixture(scope="module")
 def surrogates():
     """Every model kind at 0.2 s: the oracle, the linearisation, a bilinear Koopman model and a small PINN."""
-    from quadtank import koopman, pinn
+    from quadtank import koopman
+    from quadtank.models import pinn
 
     rng = np.random.default_rng(0)
     u = rng.uniform(0, 6, (400, 2)).repeat(20, axis=0)
@@ -329,7 +333,7 @@ def test_a_failed_fused_step_falls_back_to_the_shifted_plan(oracle, monkeypatch,
     ref = np.full((25, 2), 15.0)
     config = nmpc.NMPCConfig(control_horizon=control_horizon)
     good = nmpc.NMPC(oracle, config).solve(H0, U0, ref)
-    monkeypatch.setattr(nmpc, setting, -1.0)  # no answer can meet a negative tolerance
+    monkeypatch.setattr(nmpc.config, setting, -1.0)  # no answer can meet a negative tolerance
     mpc = nmpc.NMPC(oracle, config)
     mpc.plan = good.plan
     bad = mpc.solve(H0, good.u, ref)
@@ -365,7 +369,7 @@ def test_rti_setting_is_checked():
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="compiling needs a C compiler")
 def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates, tmp_path, monkeypatch):
-    from quadtank import cache
+    from quadtank.core import cache
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "own"))  # a compiled folder of its own, empty
@@ -386,7 +390,7 @@ def test_the_compiled_fused_step_is_cached_and_computes_the_same_plan(surrogates
 
 
 def test_by_default_the_fused_nmpc_is_compiled_where_a_compiler_is_found(surrogates, monkeypatch, capsys):
-    from quadtank import casadi_tools
+    from quadtank.core import casadi_tools
 
     model = surrogates["bilinear_koopman"]
     assert nmpc.NMPC(model).compiles == casadi_tools.can_compile(say=False)
@@ -506,9 +510,11 @@ def test_the_soft_level_limit_costs_nothing_below_it_and_keeps_the_prediction_do
 
 
 def test_the_steady_state_term_finds_the_model_s_rest_point_and_turns_a_non_minimum_phase_loop_around():
-    from quadtank import controllers, references, simulator
+    from quadtank import controllers
+    from quadtank.data import references
+    from quadtank.loop import simulator
 
-    NMP = plant.NON_MINIMUM_PHASE
+    NMP = plant.NONMINIMUM_PHASE
     oracle = models.PlantModel(params=NMP, dt=0.2, substeps=4)
     mpc = nmpc.NMPC(oracle, nmpc.NMPCConfig(steady_weight=12500.0))
     u = np.array([[2.9, 3.8]])

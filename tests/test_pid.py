@@ -1,4 +1,4 @@
-"""The decentralised PI baseline and its tuning (quadtank.pid)."""
+"""The decentralised PI baseline and its tuning (quadtank.controllers.pid)."""
 
 
 import dataclasses
@@ -6,7 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from quadtank import pid, plant, references, simulator
+from quadtank import plant
+from quadtank.controllers import pid
+from quadtank.data import references
+from quadtank.loop import simulator
 
 
 # ----- DPID ------------------------------------------------------------------------
@@ -47,9 +50,9 @@ def test_pid_checks_its_gains():
 
 def test_the_pairing_follows_the_sign_of_the_relative_gain():
     assert pid.pairing_for(plant.MINIMUM_PHASE) == "diagonal"
-    assert pid.pairing_for(plant.NON_MINIMUM_PHASE) == "crossed"
+    assert pid.pairing_for(plant.NONMINIMUM_PHASE) == "crossed"
     assert pid.book_gains(plant.MINIMUM_PHASE) == pid.imc_tuning(pid.BOOK_TAU_C)
-    assert pid.book_gains(plant.NON_MINIMUM_PHASE).pairing == "crossed"
+    assert pid.book_gains(plant.NONMINIMUM_PHASE).pairing == "crossed"
     with pytest.raises(ValueError, match="pairing"):
         pid.PIDGains(kp=(1.0, 1.0), ti=(1.0, 1.0), pairing="anti")
     with pytest.raises(ValueError, match="pairing"):
@@ -57,7 +60,7 @@ def test_the_pairing_follows_the_sign_of_the_relative_gain():
 
 
 def test_the_crossed_tuning_is_simc_on_the_half_rule_model():
-    P = plant.NON_MINIMUM_PHASE
+    P = plant.NONMINIMUM_PHASE
     h0, v0 = plant.P_PLUS.h, plant.P_PLUS.v
     lin = plant.linearize(h0, v0, P)
     T = -1.0 / np.diag(lin.A)
@@ -80,7 +83,7 @@ def test_a_crossed_dpid_moves_the_other_pump():
 
 
 def test_the_crossed_dpid_holds_the_nonminimum_phase_plant_where_the_diagonal_one_fails():
-    P = plant.NON_MINIMUM_PHASE
+    P = plant.NONMINIMUM_PHASE
     h0 = tuple(plant.steady_state(plant.P_PLUS.v, P))
     loop = simulator.LoopConfig(duration=1200.0, h0=h0, u0=plant.P_PLUS.v, sigma_y=0.0, sigma_u=0.0)
     ref = references.Steps(levels=((12.0, 14.0),), hold=1200.0)
@@ -94,7 +97,7 @@ def test_the_crossed_dpid_holds_the_nonminimum_phase_plant_where_the_diagonal_on
 @pytest.mark.parametrize("gains, params, estimator", [
     (pid.book_gains(plant.MINIMUM_PHASE), plant.MINIMUM_PHASE, "ekf"),
     (pid.PIDGains(kp=(3.0, 2.5), ti=(30.0, 40.0), td=(2.0, 1.0)), plant.MINIMUM_PHASE, "random_walk"),
-    (pid.book_gains(plant.NON_MINIMUM_PHASE), plant.NON_MINIMUM_PHASE, "ekf_disturbance"),
+    (pid.book_gains(plant.NONMINIMUM_PHASE), plant.NONMINIMUM_PHASE, "ekf_disturbance"),
 ])
 def test_the_fused_dpid_logs_what_the_general_loop_logs(gains, params, estimator, tmp_path, monkeypatch):
     """Its policy is the same law, in the same order: every logged series agrees to 1e-12, a plant change included."""

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from quadtank import dataset, pinn, plant
+from quadtank import plant
+from quadtank.data import dataset
+from quadtank.models import pinn
 
 SHORT = pinn.PINNConfig(hidden_layers=2, width=16, adam_epochs=60, lbfgs_iterations=20, learning_rate=1e-2)
 
@@ -212,9 +214,11 @@ def test_casadi_pinn_expression_is_differentiable(trained):
 _TRAIN_IN_A_PROCESS = """
 import resource, sys
 import numpy as np
-from quadtank import _checks, dataset, pinn
+from quadtank.core import threads
+from quadtank.data import dataset
+from quadtank.models import pinn
 if sys.argv[1] == "default":
-    _checks._KEPT.append(False)  # as if the allocator could not be set: glibc's own thresholds
+    threads._KEPT.append(False)  # as if the allocator could not be set: glibc's own thresholds
 record = dataset.generate(dataset.ExcitationConfig(duration=600.0, split=300.0, seed=4))
 config = pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=30, lbfgs_iterations=10)
 # the same training once before: torch's first-use set-up faults its own pages in, and the heap reaches the

@@ -8,8 +8,9 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from quadtank import dataset, plant
-from quadtank.plant import MINIMUM_PHASE, NON_MINIMUM_PHASE, P_MINUS, P_PLUS, QuadTankParams
+from quadtank import plant
+from quadtank.data import dataset
+from quadtank.plant import MINIMUM_PHASE, NONMINIMUM_PHASE, P_MINUS, P_PLUS, QuadTankParams, ode
 
 P = MINIMUM_PHASE
 
@@ -33,9 +34,9 @@ def test_table_one_values():
 
 
 def test_johansson_non_minimum_phase_setting():
-    assert (NON_MINIMUM_PHASE.k1, NON_MINIMUM_PHASE.k2) == (3.14, 3.29)
-    assert (NON_MINIMUM_PHASE.gamma1, NON_MINIMUM_PHASE.gamma2) == (0.43, 0.34)
-    assert NON_MINIMUM_PHASE.A1 == P.A1
+    assert (NONMINIMUM_PHASE.k1, NONMINIMUM_PHASE.k2) == (3.14, 3.29)
+    assert (NONMINIMUM_PHASE.gamma1, NONMINIMUM_PHASE.gamma2) == (0.43, 0.34)
+    assert NONMINIMUM_PHASE.A1 == P.A1
 
 
 @pytest.mark.parametrize("field,value", [
@@ -58,7 +59,7 @@ def test_derivatives_match_section_three_a():
         h = rng.uniform(0, 25, 4)
         v = rng.uniform(0, 6, 2)
         np.testing.assert_allclose(plant.derivatives(h, v), hand_rates(h, v), rtol=1e-13, atol=1e-15)
-        np.testing.assert_allclose(plant.derivatives(h, v, NON_MINIMUM_PHASE), hand_rates(h, v, NON_MINIMUM_PHASE),
+        np.testing.assert_allclose(plant.derivatives(h, v, NONMINIMUM_PHASE), hand_rates(h, v, NONMINIMUM_PHASE),
                                    rtol=1e-13, atol=1e-15)
 
 
@@ -101,7 +102,7 @@ def _checked_rk4(h, v, dt, params, substeps=None):
     return x
 
 
-@pytest.mark.parametrize("params", [MINIMUM_PHASE, NON_MINIMUM_PHASE,
+@pytest.mark.parametrize("params", [MINIMUM_PHASE, NONMINIMUM_PHASE,
                                     dataclasses.replace(MINIMUM_PHASE, height=plant.RIG_HEIGHT)])
 def test_numpy_rk4_is_the_checked_stage_by_stage_map_to_the_last_bit(params):
     """rk4() checks its arguments once, not at every stage, and gives the same bits, broadcasting as before."""
@@ -152,7 +153,7 @@ def test_torch_backend_is_differentiable():
 
 
 def test_steady_state_is_an_equilibrium():
-    for params in (MINIMUM_PHASE, NON_MINIMUM_PHASE):
+    for params in (MINIMUM_PHASE, NONMINIMUM_PHASE):
         for v in ([3.0, 3.0], [1.0, 5.0], [6.0, 0.5]):
             hs = plant.steady_state(v, params)
             assert np.abs(plant.derivatives(hs, v, params)).max() < 1e-12
@@ -160,13 +161,13 @@ def test_steady_state_is_an_equilibrium():
 
 def test_johansson_operating_points_are_nearly_steady():
     # Johansson (2000) rounds his operating levels; they hold to about 2%.
-    for op, params in ((P_MINUS, MINIMUM_PHASE), (P_PLUS, NON_MINIMUM_PHASE)):
+    for op, params in ((P_MINUS, MINIMUM_PHASE), (P_PLUS, NONMINIMUM_PHASE)):
         np.testing.assert_allclose(plant.steady_state(op.v, params), op.h, rtol=0.13)
         np.testing.assert_allclose(plant.steady_state(op.v, params)[:2], op.h[:2], rtol=0.03)
 
 
 def test_voltages_for_levels_invert_the_steady_state():
-    for params in (MINIMUM_PHASE, NON_MINIMUM_PHASE):
+    for params in (MINIMUM_PHASE, NONMINIMUM_PHASE):
         for h1, h2 in ((12.0, 16.0), (15.0, 14.0), (10.0, 10.0)):
             v = plant.voltages_for_levels(h1, h2, params)
             np.testing.assert_allclose(plant.steady_state(v, params)[:2], [h1, h2], rtol=1e-12)
@@ -248,7 +249,7 @@ def test_linearize_rejects_empty_tank():
 
 
 @pytest.mark.parametrize("params,op,minimum_phase", [
-    (MINIMUM_PHASE, P_MINUS, True), (NON_MINIMUM_PHASE, P_PLUS, False)])
+    (MINIMUM_PHASE, P_MINUS, True), (NONMINIMUM_PHASE, P_PLUS, False)])
 def test_transmission_zeros_match_johansson(params, op, minimum_phase):
     lin = plant.linearize(op.h, op.v, params)
     z = plant.transmission_zeros(lin)
@@ -278,7 +279,7 @@ def test_simulator_matches_solve_ivp_over_the_paper_excitation():
     ref[0] = x = np.array(data.h_true[0])
 
     def rhs(t, h, v1, v2):
-        return plant._balances(h, (v1, v2), P, np.sqrt, lambda x: np.maximum(x, 0.0))
+        return ode.balances(h, (v1, v2), P, np.sqrt, lambda x: np.maximum(x, 0.0))
 
     for k in range(v.shape[0]):
         x = solve_ivp(rhs, (0.0, data.dt), x, method="DOP853", rtol=1e-10, atol=1e-12, args=tuple(v[k])).y[:, -1]
@@ -340,7 +341,7 @@ def test_step_function_is_one_simulator_step():
     np.testing.assert_allclose(np.array(F(x1, v[1])).ravel(), h[2], rtol=1e-14)
 
 
-@pytest.mark.parametrize("params,op", [(MINIMUM_PHASE, P_MINUS), (NON_MINIMUM_PHASE, P_PLUS)])
+@pytest.mark.parametrize("params,op", [(MINIMUM_PHASE, P_MINUS), (NONMINIMUM_PHASE, P_PLUS)])
 def test_relative_gain_equals_rga_of_dc_gain(params, op):
     hs = plant.steady_state(op.v, params)
     G0 = plant.dc_gain(plant.linearize(hs, op.v, params))
@@ -372,7 +373,7 @@ def test_a_tank_with_a_rim_spills_over_in_every_backend():
     for bad in (0.0, -20.0, float("nan"), True):
         with pytest.raises(ValueError, match="height"):
             plant.QuadTankParams(height=bad)
-    assert plant.MINIMUM_PHASE.height is None and plant.NON_MINIMUM_PHASE.height is None
+    assert plant.MINIMUM_PHASE.height is None and plant.NONMINIMUM_PHASE.height is None
 
 
 def test_a_plant_too_fast_for_the_integrator_is_refused_not_simulated_wrong():
@@ -391,7 +392,7 @@ def test_a_plant_too_fast_for_the_integrator_is_refused_not_simulated_wrong():
 
 
 def test_the_analysis_of_both_settings_agrees_with_johansson():
-    for params, point, mp in ((MINIMUM_PHASE, P_MINUS, True), (NON_MINIMUM_PHASE, P_PLUS, False)):
+    for params, point, mp in ((MINIMUM_PHASE, P_MINUS, True), (NONMINIMUM_PHASE, P_PLUS, False)):
         a = plant.analyse(params, point.v)
         np.testing.assert_allclose(plant.derivatives(a.h, point.v, params), 0.0, atol=1e-10)  # a steady state
         np.testing.assert_allclose(np.sort(a.zeros.real), np.sort(a.zeros_closed_form.real), rtol=1e-8)

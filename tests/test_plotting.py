@@ -8,8 +8,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from quadtank import batch, dataset, examples, plotting, references, simulator  # noqa: E402
+from quadtank import plotting
 from quadtank.controllers import make_controller  # noqa: E402
+from quadtank.data import dataset, references
+from quadtank.loop import simulator  # noqa: E402
+from quadtank.studies import batch, toys
 
 
 @pytest.fixture(scope="module")
@@ -61,12 +64,13 @@ def test_closed_loop_figures(run, tmp_path):
 
 def test_theory_figures(run):
     _ok(plotting.receding_horizon(run, 0.2 * np.arange(1, 26), np.ones((25, 4)), [3.0, 3.0]), 2)
-    x, u = examples.control_affine_toy(n=50)
+    x, u = toys.control_affine_toy(n=50)
     _ok(plotting.toy_free_runs(x, {"linear": x, "bilinear": x}))
 
 
 def test_disturbance_response_draws_each_run_and_the_band(fitted):
-    from quadtank import controllers, robustness
+    from quadtank import controllers
+    from quadtank.studies import robustness
 
     change = robustness.disturbance(20.0)
     loop = simulator.LoopConfig(duration=60.0)

@@ -1,10 +1,11 @@
-"""Closed-loop references of Section V-G (quadtank.references)."""
+"""Closed-loop references of Section V-G (quadtank.data.references)."""
 
 
 import numpy as np
 import pytest
 
-from quadtank import plant, references
+from quadtank import plant
+from quadtank.data import references
 
 
 # ----- references ---------------------------------------------------------------
@@ -40,7 +41,7 @@ def test_the_long_steps_hold_the_cascade_set_points_600_s_each_and_are_reachable
     assert references.long_steps.levels == references.step_cascade.levels and references.long_steps.hold == 600.0
     np.testing.assert_array_equal(references.long_steps(np.array([599.9, 600.0])), [[12.0, 16.0], [15.0, 14.0]])
     for levels in references.long_steps.levels:
-        v = plant.voltages_for_levels(*levels, plant.NON_MINIMUM_PHASE)
+        v = plant.voltages_for_levels(*levels, plant.NONMINIMUM_PHASE)
         assert np.all((v > 1.0) & (v < 5.0))
 
 

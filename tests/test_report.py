@@ -8,8 +8,12 @@ import optuna
 import pandas as pd
 import pytest
 
-from quadtank import evaluation, identification, pipeline, report, results, robustness
+from quadtank import report
+from quadtank.loop import results
+from quadtank.models import evaluation
 from quadtank.report import glue
+from quadtank.studies import book_models, robustness
+from quadtank.sysid import experiment, identification
 
 
 def _scores(rmse, vaf):
@@ -65,9 +69,9 @@ def test_table_iii_lays_out_every_model_and_tank_beside_the_paper():
     assert table["Model"].tolist()[::4] == ["Bilinear Koopman (Table II)", "Bilinear Koopman (tuned)", "PINN",
                                             "Oracle (true plant)"]
     assert table.iloc[4]["RMSE, filter"] == "diverged"
-    assert table.iloc[0]["paper RMSE"] == f"{pipeline.PAPER_TABLE_III['bilinear_koopman']['rmse'][0]:.4f}"
+    assert table.iloc[0]["paper RMSE"] == f"{book_models.PAPER_TABLE_III['bilinear_koopman']['rmse'][0]:.4f}"
     assert table.iloc[12]["paper RMSE"] == "–"
-    assert pipeline.tanks_at_or_below_paper(res, "pinn", "pinn") == ["h1"]  # 0.19 against 0.2061, 0.1770, ...
+    assert book_models.tanks_at_or_below_paper(res, "pinn", "pinn") == ["h1"]  # 0.19 against 0.2061, 0.1770, ...
     assert evaluation.worst_vaf(res, "pinn") == 99.8
 
 
@@ -96,13 +100,13 @@ class _Trial:
 
 
 def test_default_findings_and_table_compare_the_default_with_the_study_and_the_paper():
-    from quadtank import identification, tuning
+    from quadtank.sysid import tuning
 
     best = _Trial(0.19, {"families": "torricelli", "m": 0, "alpha": 5e-9}, 0.998)
     study = _Study([_Trial(0.3 + tuning.PENALTY, {"families": "paper", "m": 8, "sigma": 20.0, "alpha": 8.8e-7}, 1.01),
                     best, _Trial(0.25 + tuning.PENALTY, {"families": "paper", "m": 2, "sigma": 30.0, "alpha": 1e-6}, 1.002)],
                    best)
-    paper = pipeline.PAPER_TABLE_III["bilinear_koopman"]["rmse"]
+    paper = book_models.PAPER_TABLE_III["bilinear_koopman"]["rmse"]
     below = {t: {"rmse": r - 0.01, "vaf": 99.5} for t, r in zip(("h1", "h2", "h3", "h4"), paper)}
     runs = {"holdout": (_Ident(0.9987, 8, rate=0.99881), {"headline": {"bilinear_koopman": _scores(0.2, 99.2)}}),
             "paper": (_Ident(0.9989, 8), {"headline": {"bilinear_koopman": {**below, "h1": {"rmse": 0.3, "vaf": 99.0}},
@@ -110,7 +114,7 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
     f = report.generalisation.default_findings(study, runs)
     assert f["default-matches"] == "yes" and f["default-study-unstable"] == 2 and f["default-table2-worst"] == 1.01
     assert f["default-study-pick"] == "torricelli, α = 5.0e-09"
-    assert f["default-koopman"] == identification.DEFAULT_KOOPMAN.describe()
+    assert f["default-koopman"] == experiment.DEFAULT_KOOPMAN.describe()
     assert f["def-holdout-min-vaf"] == "99.20" and f["def-holdout-worst"] == 0.9987 and f["def-holdout-n-obs"] == 8
     assert f["def-holdout-linear-rho"] == pytest.approx(1.001) and f["def-paper-beats"] == "h2, h3, h4"
     assert f["def-paper-pinn-beats"] == "h1, h2, h3, h4" and f["def-paper-pinn-min-vaf"] == "99.90"
@@ -128,7 +132,7 @@ def test_default_findings_and_table_compare_the_default_with_the_study_and_the_p
 def test_collocation_findings_split_the_error_at_the_top_of_the_training_range():
     from types import SimpleNamespace
 
-    from quadtank import pinn
+    from quadtank.models import pinn
 
     class Record:
         def index(self, t):
@@ -173,7 +177,7 @@ def test_seed_0_table_v_reads_its_cells_from_the_findings():
     assert f["steps-dpid-rmse"] == "0.1000" and f["steps-dpid-ratio"] == "1.000" and f["failures"] == 0
     table = report.nmpc.table_v_seed0(f, names=("oracle", "dpid"))
     assert table["Controller"].tolist() == ["Oracle", "DPID", "Oracle", "DPID"]
-    assert table.iloc[1]["paper RMSE"] == str(pipeline.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
+    assert table.iloc[1]["paper RMSE"] == str(book_models.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
     assert math.isclose(results.input_variation(run), 0.0)
 
 
@@ -189,7 +193,7 @@ def _study():
                             "pumps-": {"oracle": cell_([0.015, 0.016, 0.015]), "dpid": cell_([0.015, 0.016, 0.016])},
                             "disturbance": {"oracle": cell_([0.016, 0.016, 0.015], [20.0, 22.0, 21.0]),
                                             "dpid": cell_([0.016, 0.017, 0.016], [13.0, 14.0, 15.0])}}}
-    from quadtank import robustness
+    from quadtank.studies import robustness
 
     return {"cases": {"nominal": "nominal plant", "pumps-": "pump gains -10%"}, "change": robustness.disturbance(),
             "runs": runs, "directories": {}, "ran": 36, "reused": 0, "wall_time": 90.0, "seeds": [0, 1, 2],
@@ -255,7 +259,7 @@ def test_the_plant_findings_format_the_analysis_of_both_settings():
     from quadtank import plant
 
     analyses = {"min": plant.analyse(plant.MINIMUM_PHASE, plant.P_MINUS.v),
-                "nmp": plant.analyse(plant.NON_MINIMUM_PHASE, plant.P_PLUS.v)}
+                "nmp": plant.analyse(plant.NONMINIMUM_PHASE, plant.P_PLUS.v)}
     v = plant.voltages_for_levels(12.0, 14.0)
     f = report.plant.plant_findings(analyses, v, plant.steady_state(v)[:2])
     assert f["min-mp"] == "yes" and f["nmp-mp"] == "no" and f["mp-consistent"] == "yes"

@@ -1,11 +1,13 @@
-"""Closed-loop results: Table V's metrics, save and load (quadtank.results)."""
+"""Closed-loop results: Table V's metrics, save and load (quadtank.loop.results)."""
 
 import os
 
 import numpy as np
 import pytest
 
-from quadtank import controllers, references, results, simulator
+from quadtank import controllers
+from quadtank.data import references
+from quadtank.loop import results, simulator
 
 SHORT = simulator.LoopConfig(duration=120.0)
 

@@ -1,8 +1,8 @@
-"""The Controller and Estimator protocols (quadtank.roles)."""
+"""The Controller and Estimator protocols (quadtank.core.roles)."""
 
 import numpy as np
 
-from quadtank import roles
+from quadtank.core import roles
 
 
 def test_protocols_check_members_not_ancestry():

@@ -1,10 +1,10 @@
-"""Excitation and noise (quadtank.signals)."""
+"""Excitation and noise (quadtank.data.signals)."""
 
 
 import numpy as np
 import pytest
 
-from quadtank import signals
+from quadtank.data import signals
 
 
 def test_signals_validation():

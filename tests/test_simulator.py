@@ -1,11 +1,13 @@
-"""The closed loop of Sections V-F/V-G (quadtank.simulator)."""
+"""The closed loop of Sections V-F/V-G (quadtank.loop.simulator)."""
 
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from quadtank import controllers, models, nmpc, plant, references, results, simulator
+from quadtank import controllers, models, nmpc, plant
+from quadtank.data import references
+from quadtank.loop import results, simulator
 
 SHORT = simulator.LoopConfig(duration=120.0)
 
@@ -196,7 +198,7 @@ class _CallbackController:
         raise AssertionError("the fused loop must not call control")
 
     def policy(self, width):
-        from quadtank.roles import Policy
+        from quadtank.core.roles import Policy
 
         self.callback = _Raising(6 + width + 0)
         return Policy(self.callback, np.zeros(0), ("ok",), lambda memory: None)
@@ -213,7 +215,7 @@ def test_a_policy_that_fails_to_evaluate_holds_the_last_input_and_is_counted():
 
 
 def test_a_policy_of_the_wrong_size_is_refused_before_the_run(fitted):
-    from quadtank.roles import Policy
+    from quadtank.core.roles import Policy
 
     class Wrong(_CallbackController):
         def policy(self, width):
@@ -225,7 +227,7 @@ def test_a_policy_of_the_wrong_size_is_refused_before_the_run(fitted):
 
 
 def test_a_policy_status_code_it_did_not_declare_is_a_failure():
-    from quadtank.roles import Policy
+    from quadtank.core.roles import Policy
 
     class OddCodes(_CallbackController):
         def policy(self, width):
@@ -327,7 +329,7 @@ def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):
                          progress=False)
     assert np.array_equal(default.h_est, nominal.h_est)
     assert not np.array_equal(default.h_est, told.h_est)
-    assert simulator.nominal_params(plant.NON_MINIMUM_PHASE) is plant.NON_MINIMUM_PHASE
+    assert simulator.nominal_params(plant.NONMINIMUM_PHASE) is plant.NONMINIMUM_PHASE
 
 
 def test_a_run_records_its_plant_estimator_and_formulation_and_keeps_them_on_disk(fitted, tmp_path):

@@ -1,10 +1,10 @@
-"""Table V's statistics (quadtank.stats), checked against scipy and by hand."""
+"""Table V's statistics (quadtank.studies.stats), checked against scipy and by hand."""
 
 import numpy as np
 import pytest
 import scipy.stats
 
-from quadtank import stats
+from quadtank.studies import stats
 
 A = np.array([0.4403, 0.4362, 0.4445, 0.4410, 0.4391, 0.4420, 0.4380, 0.4399, 0.4412, 0.4408])
 B = A + 0.0125 + np.linspace(-0.004, 0.004, 10)

@@ -40,14 +40,14 @@ def _notebook_download(app, pagename, templatename, context, doctree):
         return
     student = bool(getattr(app.config, "hide_solutions", False))
     if student and source.parent.name == "assignments":
-        from quadtank import assignments
+        from quadtank import course
 
-        name = next((a.name for a in assignments.ASSIGNMENTS.values() if a.source == source.name), None)
-        nb = assignments.student_notebook(name, book=source.parent) if name else jupytext.read(source)
+        name = next((a.name for a in course.ASSIGNMENTS.values() if a.source == source.name), None)
+        nb = course.student_notebook(name, book=source.parent) if name else jupytext.read(source)
     else:
         nb = jupytext.read(source)
         if student:
-            from quadtank.assignments import strip_solutions
+            from quadtank.course import strip_solutions
 
             for cell in nb.cells:
                 if cell.cell_type == "markdown":

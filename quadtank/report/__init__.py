@@ -1,9 +1,9 @@
 r"""What the chapters show, formatted: one module per chapter and the shared glue.
 
 The report layer only formats. The numbers are computed by the modules of
-their concept (:mod:`quadtank.plant`, :mod:`quadtank.evaluation`,
-:mod:`quadtank.identification`, :mod:`quadtank.stats`, :mod:`quadtank.batch`,
-:mod:`quadtank.robustness`, ...), in a visible cell of the chapter; a
+their concept (:mod:`quadtank.plant`, :mod:`quadtank.models.evaluation`,
+:mod:`quadtank.sysid`, :mod:`quadtank.studies.stats`, :mod:`quadtank.studies.batch`,
+:mod:`quadtank.studies`, ...), in a visible cell of the chapter; a
 function here turns their results into what the page quotes:
 
 - a *findings* function returns a ``{key: value}`` dict of the numbers and

@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .. import evaluation, identification, koopman, pipeline, tuning
+from quadtank import koopman
+from quadtank.models import evaluation
+from quadtank.studies import book_models
+from quadtank.sysid import experiment, tuning
+
 from .glue import cell, tank_list
 from .identification import table_iii
 
@@ -22,7 +26,7 @@ def default_findings(study, runs: dict) -> dict:
         paper's record.
     runs : dict
         ``{key: (Identified, evaluate's result)}`` fitted with
-        :meth:`quadtank.identification.Setup.defaults`; a key ``"paper"``
+        :meth:`quadtank.sysid.experiment.Setup.defaults`; a key ``"paper"``
         is the paper protocol.
 
     Returns
@@ -39,7 +43,7 @@ def default_findings(study, runs: dict) -> dict:
         its worst VAF (``def-paper-pinn-beats``, ``def-paper-pinn-min-vaf``).
     """
     pick, s = tuning.koopman_config(study), tuning.summary(study)
-    default = identification.DEFAULT_KOOPMAN
+    default = experiment.DEFAULT_KOOPMAN
     out = {"default-koopman": default.describe(), "default-study-pick": pick.describe(),
            "default-matches": "yes" if (pick.families, pick.m) == (default.families, default.m) else "no",
            "default-study-n": s["n"], "default-study-best": s["best"], "default-study-unstable": s["unstable"],
@@ -54,9 +58,9 @@ def default_findings(study, runs: dict) -> dict:
         out[f"def-{key}-cert-rho"] = "not sought" if rate is None else float(rate)
     if "paper" in runs:
         res = runs["paper"][1]
-        out["def-paper-beats"] = tank_list(pipeline.tanks_at_or_below_paper(res, "bilinear_koopman"))
+        out["def-paper-beats"] = tank_list(book_models.tanks_at_or_below_paper(res, "bilinear_koopman"))
         if "pinn" in res["headline"]:
-            out["def-paper-pinn-beats"] = tank_list(pipeline.tanks_at_or_below_paper(res, "pinn", "pinn"))
+            out["def-paper-pinn-beats"] = tank_list(book_models.tanks_at_or_below_paper(res, "pinn", "pinn"))
             out["def-paper-pinn-min-vaf"] = cell(evaluation.worst_vaf(res, "pinn"), 2)
     return out
 
@@ -122,7 +126,7 @@ def collocation_findings(runs: dict, splits: dict) -> dict:
     runs : dict
         ``{key: (Identified, evaluate's result, ...)}``, hold-out protocol, each with a ``"pinn"``.
     splits : dict
-        :func:`quadtank.identification.beyond_training` of each run's PINN, by the same keys.
+        :func:`quadtank.sysid.identification.beyond_training` of each run's PINN, by the same keys.
 
     Returns
     -------

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import stats
-from .._checks import atomic_write
+from quadtank.core.files import atomic_write
+from quadtank.studies import stats
 
 __all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "mean_ci"]
 

@@ -5,8 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .. import evaluation, koopman, pipeline, tuning
-from ..names import short_label
+from quadtank import koopman
+from quadtank.core.names import short_label
+from quadtank.models import evaluation
+from quadtank.studies import book_models
+from quadtank.sysid import tuning
+
 from .glue import cell, tank_list
 
 __all__ = ["estimate_errors", "dictionary_facts", "spectra_findings",
@@ -20,7 +24,7 @@ def estimate_errors(errors: dict, dt: float, stride: int, horizon: int) -> dict:
     Parameters
     ----------
     errors : dict
-        Per-tank RMSE of each filter's estimates [cm] (:func:`quadtank.metrics.rmse`), by filter name.
+        Per-tank RMSE of each filter's estimates [cm] (:func:`quadtank.data.metrics.rmse`), by filter name.
     dt : float
         Sampling period of the record [s].
     stride : int
@@ -67,7 +71,7 @@ def spectra_findings(runs: dict, spectra: dict) -> dict:
     runs : dict
         ``{key: (Identified, results)}``.
     spectra : dict
-        :func:`quadtank.identification.spectra` of each run's bilinear model, by the same keys.
+        :func:`quadtank.sysid.identification.spectra` of each run's bilinear model, by the same keys.
 
     Returns
     -------
@@ -105,7 +109,7 @@ def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
     Parameters
     ----------
     columns : dict
-        ``{column label: {model: {tank: scores}}}`` (see :func:`quadtank.identification.combine`);
+        ``{column label: {model: {tank: scores}}}`` (see :func:`quadtank.sysid.identification.combine`);
         a model missing from a column shows "–" there.
     paper : bool
         Add the paper's values.
@@ -125,7 +129,7 @@ def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
                 row[f"RMSE, {label}"] = cell(s["rmse"], 4) if s else "–"
                 row[f"VAF, {label}"] = cell(s["vaf"], 2) if s else "–"
             if paper:
-                ref = pipeline.PAPER_TABLE_III.get(_PAPER_ROW.get(name, name))
+                ref = book_models.PAPER_TABLE_III.get(_PAPER_ROW.get(name, name))
                 row["paper RMSE"] = f"{ref['rmse'][i]:.4f}" if ref else "–"
                 row["paper VAF"] = f"{ref['vaf'][i]:.2f}" if ref else "–"
             rows.append(row)
@@ -147,7 +151,7 @@ def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rt
     tuned_hrw, tuned_hekf : dict
         The tuned bilinear model's, hold-out.
     configs : dict
-        Tuned :class:`~quadtank.identification.KoopmanConfig` by filter name.
+        Tuned :class:`~quadtank.sysid.experiment.KoopmanConfig` by filter name.
 
     Returns
     -------
@@ -166,12 +170,12 @@ def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rt
         "h3-rw-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_hrw, "bilinear_tuned"), 2),
         "p3-rts-tuned-min-vaf": cell(evaluation.worst_vaf(tuned_rts, "bilinear_tuned"), 2),
         "h3-ekf-pinn-min-vaf": cell(evaluation.worst_vaf(holdout_ekf, "pinn"), 2),
-        "pinn-beats": ("below" if pipeline.tanks_at_or_below_paper(paper_rw, "pinn", "pinn") == list(evaluation.TANKS)
+        "pinn-beats": ("below" if book_models.tanks_at_or_below_paper(paper_rw, "pinn", "pinn") == list(evaluation.TANKS)
                        else "not below"),
-        "bk-beats": tank_list(pipeline.tanks_at_or_below_paper(paper_rw, "bilinear_koopman")),
-        "tuned-beats": tank_list(pipeline.tanks_at_or_below_paper(tuned_rw, "bilinear_tuned")),
-        "rts-tuned-beats": tank_list(pipeline.tanks_at_or_below_paper(tuned_rts, "bilinear_tuned")),
-        "rts-bk-beats": tank_list(pipeline.tanks_at_or_below_paper(paper_rts, "bilinear_koopman")),
+        "bk-beats": tank_list(book_models.tanks_at_or_below_paper(paper_rw, "bilinear_koopman")),
+        "tuned-beats": tank_list(book_models.tanks_at_or_below_paper(tuned_rw, "bilinear_tuned")),
+        "rts-tuned-beats": tank_list(book_models.tanks_at_or_below_paper(tuned_rts, "bilinear_tuned")),
+        "rts-bk-beats": tank_list(book_models.tanks_at_or_below_paper(paper_rts, "bilinear_koopman")),
     })
     return out
 

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .. import pipeline, plant, results
-from ..names import short_label
+from quadtank import plant
+from quadtank.core.names import short_label
+from quadtank.loop import results
+from quadtank.studies import book_models
 
 __all__ = ["nmpc_settings_findings", "horizon_findings_of", "dpid_findings", "table_v_seed0_findings",
            "table_v_seed0", "converged_findings", "rti_speed_table", "rti_speed_findings", "estimator_findings",
@@ -35,7 +37,7 @@ def nmpc_settings_findings(config, loop) -> dict:
 
 
 def horizon_findings_of(errors: dict, setup, fitted: dict) -> dict:
-    """The one-horizon errors of :func:`quadtank.evaluation.horizon_errors` and the Koopman model's size.
+    """The one-horizon errors of :func:`quadtank.models.evaluation.horizon_errors` and the Koopman model's size.
 
     Parameters
     ----------
@@ -63,7 +65,7 @@ def dpid_findings(sweep: dict, tau_c: float, gains) -> dict:
     Parameters
     ----------
     sweep : dict
-        :func:`quadtank.tuning.tune_dpid`'s result.
+        :func:`quadtank.sysid.tuning.tune_dpid`'s result.
     tau_c : float
         The book's time constant [s].
     gains : PIDGains
@@ -132,7 +134,7 @@ def table_v_seed0(findings: dict, scenarios=("steps", "sine"),
     for s in scenarios:
         for n in names:
             f = lambda m, s=s, n=n: findings[f"{s}-{n}-{m}"]  # noqa: E731
-            paper = pipeline.PAPER_TABLE_V[s].get(n)
+            paper = book_models.PAPER_TABLE_V[s].get(n)
             rows.append({"Scenario": s, "Controller": "Oracle" if n == "oracle" else short_label(n),
                          "RMSE [cm]": f("rmse"), "NRMSE": f("nrmse"), "ISE [cm² s]": f("ise"),
                          "RMSE / oracle": f("ratio"), "RTF": f("rtf"), "median / p99 solve [ms]": f"{f('med')} / {f('p99')}",
@@ -164,12 +166,12 @@ def converged_findings(conv: results.ClosedLoopResult, rti: results.ClosedLoopRe
 
 
 def rti_speed_table(speed: dict) -> pd.DataFrame:
-    """The real-time iteration's cost per sample, by implementation (:func:`quadtank.pipeline.rti_speed`).
+    """The real-time iteration's cost per sample, by implementation (:func:`quadtank.studies.rti_speed.rti_speed`).
 
     Parameters
     ----------
     speed : dict
-        :func:`quadtank.pipeline.rti_speed`.
+        :func:`quadtank.studies.rti_speed.rti_speed`.
 
     Returns
     -------
@@ -196,7 +198,7 @@ def rti_speed_findings(speed: dict) -> dict:
     Parameters
     ----------
     speed : dict
-        :func:`quadtank.pipeline.rti_speed`.
+        :func:`quadtank.studies.rti_speed.rti_speed`.
 
     Returns
     -------

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .. import pid, robustness
-from ..names import short_label
+from quadtank.controllers import pid
+from quadtank.core.names import short_label
+from quadtank.studies import nonminimum
+
 from .glue import mean_ci
 
 __all__ = ["nonminimum_setting", "nonminimum_table", "horizon_table", "horizon_findings", "nonminimum_findings"]
@@ -40,7 +42,7 @@ def nonminimum_table(study: dict) -> pd.DataFrame:
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.nonminimum_study`.
+        :func:`quadtank.studies.nonminimum.nonminimum_study`.
 
     Returns
     -------
@@ -48,7 +50,7 @@ def nonminimum_table(study: dict) -> pd.DataFrame:
         Formatted cells, mean over seeds with the 99 % confidence interval; one row per formulation.
     """
     rows = []
-    for form in robustness.NONMINIMUM_FORMULATIONS:
+    for form in nonminimum.NONMINIMUM_FORMULATIONS:
         per = study["runs"][form.name]["nonminimum"]
         row = {"Formulation": form.label}
         for name in study["controllers"]:
@@ -58,12 +60,12 @@ def nonminimum_table(study: dict) -> pd.DataFrame:
 
 
 def horizon_table(runs: dict) -> pd.DataFrame:
-    """:func:`quadtank.robustness.horizon_study` as a table.
+    """:func:`quadtank.studies.nonminimum.horizon_study` as a table.
 
     Parameters
     ----------
     runs : dict
-        ``{label: cell}`` of :func:`quadtank.robustness.horizon_study`.
+        ``{label: cell}`` of :func:`quadtank.studies.nonminimum.horizon_study`.
 
     Returns
     -------
@@ -80,7 +82,7 @@ def horizon_findings(horizons: dict, short: dict) -> dict:
     Parameters
     ----------
     horizons : dict
-        :func:`quadtank.robustness.horizon_study` on the long steps.
+        :func:`quadtank.studies.nonminimum.horizon_study` on the long steps.
     short : dict
         The same with the chosen NMPC on the step cascade's 200 s steps (one variant).
 
@@ -104,9 +106,9 @@ def nonminimum_findings(study: dict, tests: dict, models=("bilinear_koopman", "o
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.nonminimum_study`.
+        :func:`quadtank.studies.nonminimum.nonminimum_study`.
     tests : dict
-        :func:`quadtank.robustness.compare_formulations` on the study.
+        :func:`quadtank.studies.robustness.compare_formulations` on the study.
     models : sequence of str
         The NMPCs whose offset the chapter bounds first.
 

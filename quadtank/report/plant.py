@@ -7,9 +7,9 @@ import dataclasses
 
 import numpy as np
 
-from .. import plant
+from quadtank import plant
 
-__all__ = ['params_table', 'plant_findings', 'filter_findings']
+__all__ = ["params_table", "plant_findings", "filter_findings"]
 
 
 def params_table() -> dict:
@@ -23,7 +23,7 @@ def params_table() -> dict:
     out = {}
     for f in dataclasses.fields(plant.MINIMUM_PHASE):
         out[f"p-{f.name}"] = getattr(plant.MINIMUM_PHASE, f.name)
-        out[f"nmp-{f.name}"] = getattr(plant.NON_MINIMUM_PHASE, f.name)
+        out[f"nmp-{f.name}"] = getattr(plant.NONMINIMUM_PHASE, f.name)
     return out
 
 
@@ -51,7 +51,7 @@ def plant_findings(analyses: dict, v_12_14, reached) -> dict:
            "v-12-14": "(" + ", ".join(f"{x:.3f}" for x in v_12_14) + ")",
            "v-12-14-err": float(np.abs(np.subtract(reached, [12.0, 14.0])).max())}
     err, consistent = 0.0, True
-    for key, params, op in (("min", plant.MINIMUM_PHASE, plant.P_MINUS), ("nmp", plant.NON_MINIMUM_PHASE, plant.P_PLUS)):
+    for key, params, op in (("min", plant.MINIMUM_PHASE, plant.P_MINUS), ("nmp", plant.NONMINIMUM_PHASE, plant.P_PLUS)):
         a = analyses[key]
         z, closed = a.zeros, a.zeros_closed_form
         err = max(err, float(np.max(np.abs(np.sort(z.real) - np.sort(closed.real)) / np.abs(closed.real))))

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .. import nmpc, plant
-from ..names import short_label
+from quadtank import nmpc, plant
+from quadtank.core.names import short_label
+
 from .glue import mean_ci
 
 __all__ = ["robustness_table", "recovery_table", "robustness_findings", "offset_free_findings", "rim_findings",
@@ -19,7 +20,7 @@ def robustness_table(study: dict, formulation: str) -> pd.DataFrame:
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study`.
+        :func:`quadtank.studies.robustness.run_study`.
     formulation : str
         ``"paper"`` or ``"offset_free"``.
 
@@ -44,7 +45,7 @@ def recovery_table(study: dict) -> pd.DataFrame:
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study`.
+        :func:`quadtank.studies.robustness.run_study`.
 
     Returns
     -------
@@ -70,7 +71,7 @@ def robustness_findings(study: dict, wall_time: float | None = None) -> dict:
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study` with the ``"paper"`` formulation
+        :func:`quadtank.studies.robustness.run_study` with the ``"paper"`` formulation
         (alone or beside others).
     wall_time : float, optional
         Seconds the study took (its own ``wall_time`` by default).
@@ -112,10 +113,11 @@ def offset_free_findings(study: dict, cascade: dict, models=("bilinear_koopman",
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study` with both formulations,
+        :func:`quadtank.studies.robustness.run_study` with both formulations,
         ``"paper"`` and ``"offset_free"``.
     cascade : dict
-        ``{"paper": batch, "offset_free": batch}`` (:func:`quadtank.batch.run_batch` results) on the step cascade, nominal plant.
+        ``{"paper": batch, "offset_free": batch}`` (:func:`quadtank.studies.batch.run_batch` results) on the step
+        cascade, nominal plant.
     models : sequence of str
         The NMPCs the headline figures are about (those present).
     wall_time : float, optional
@@ -166,7 +168,7 @@ def rim_findings(data, runs: dict, height: float = plant.RIG_HEIGHT) -> dict:
     data : IdentificationData
         The identification record (simulated without a rim).
     runs : dict
-        :func:`quadtank.robustness.rim_runs`.
+        :func:`quadtank.studies.nonminimum.rim_runs`.
     height : float
         The rig's tank height [cm].
 
@@ -191,14 +193,14 @@ def rim_findings(data, runs: dict, height: float = plant.RIG_HEIGHT) -> dict:
 
 
 def robustness_tests_table(study: dict, tests: dict) -> pd.DataFrame:
-    """:func:`quadtank.robustness.compare_formulations` as a table: the ratio of the mean offsets, and whether it is significant.
+    """:func:`quadtank.studies.robustness.compare_formulations` as a table: the ratio of the mean offsets, and its significance.
 
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study`.
+        :func:`quadtank.studies.robustness.run_study`.
     tests : dict
-        :func:`quadtank.robustness.compare_formulations`.
+        :func:`quadtank.studies.robustness.compare_formulations`.
 
     Returns
     -------
@@ -217,19 +219,19 @@ def robustness_tests_table(study: dict, tests: dict) -> pd.DataFrame:
 
 
 def _verdict(test: dict) -> str:
-    """A comparison of :func:`quadtank.stats.compare` in words: lower, higher or no difference."""
+    """A comparison of :func:`quadtank.studies.stats.compare` in words: lower, higher or no difference."""
     return "lower" if test["a_lower"] else ("higher" if test["a_higher"] else "no difference")
 
 
 def robustness_tests_findings(study: dict, tests: dict) -> dict:
-    """How many comparisons :func:`quadtank.robustness.compare_formulations` decides for the offset-free formulation.
+    """How many comparisons :func:`quadtank.studies.robustness.compare_formulations` decides for the offset-free formulation.
 
     Parameters
     ----------
     study : dict
-        :func:`quadtank.robustness.run_study`.
+        :func:`quadtank.studies.robustness.run_study`.
     tests : dict
-        :func:`quadtank.robustness.compare_formulations`.
+        :func:`quadtank.studies.robustness.compare_formulations`.
 
     Returns
     -------

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .. import pipeline
-from ..names import short_label
+from quadtank.core.names import short_label
+from quadtank.studies import book_models
 
 __all__ = ["CLAIMS", "SPEED", "batch_findings", "cluster_findings", "table_v_findings", "table_v", "claims_findings",
            "claims_table", "band_findings"]
@@ -18,7 +18,7 @@ def batch_findings(batches: dict, controllers, seeds) -> dict:
     Parameters
     ----------
     batches : dict
-        :func:`quadtank.batch.run_batch` results by scenario.
+        :func:`quadtank.studies.batch.run_batch` results by scenario.
     controllers : sequence of str
         The controllers.
     seeds : sequence of int
@@ -37,12 +37,12 @@ def batch_findings(batches: dict, controllers, seeds) -> dict:
 
 
 def cluster_findings(timing: dict) -> dict:
-    """What the statistics chapter quotes from :func:`quadtank.batch.cluster_speedup`.
+    """What the statistics chapter quotes from :func:`quadtank.studies.batch.cluster_speedup`.
 
     Parameters
     ----------
     timing : dict
-        :func:`quadtank.batch.cluster_speedup`.
+        :func:`quadtank.studies.batch.cluster_speedup`.
 
     Returns
     -------
@@ -66,7 +66,7 @@ def table_v_findings(tables: dict) -> dict:
     Parameters
     ----------
     tables : dict
-        ``{scenario: quadtank.batch.summarize(...)}``.
+        ``{scenario: quadtank.studies.batch.summarize(...)}``.
 
     Returns
     -------
@@ -105,7 +105,7 @@ def table_v(findings: dict, controllers, scenarios=("sine", "steps")) -> pd.Data
     for s in scenarios:
         for n in controllers:
             f = lambda m, s=s, n=n: findings[f"{s}-{n}-{m}"]  # noqa: E731
-            paper = pipeline.PAPER_TABLE_V[s].get(n)
+            paper = book_models.PAPER_TABLE_V[s].get(n)
             p = lambda m, paper=paper: f"{paper[m]}" if paper else "–"  # noqa: E731
             rows.append({"Scenario": s, "Controller": "Oracle" if n == "oracle" else short_label(n),
                          "RMSE mean": f("rmse-mean"), "RMSE std": f("rmse-std"), "RMSE 99 % CI": f("rmse-ci"),
@@ -135,9 +135,9 @@ def claims_findings(comparisons: dict, speed: dict, tables: dict) -> dict:
     Parameters
     ----------
     comparisons : dict
-        :func:`quadtank.batch.compare` of :data:`CLAIMS`.
+        :func:`quadtank.studies.batch.compare` of :data:`CLAIMS`.
     speed : dict
-        :func:`quadtank.batch.compare` of :data:`SPEED` (real-time factors).
+        :func:`quadtank.studies.batch.compare` of :data:`SPEED` (real-time factors).
     tables : dict
         Table V summaries by scenario.
 
@@ -155,7 +155,7 @@ def claims_findings(comparisons: dict, speed: dict, tables: dict) -> dict:
         out[f"{s}-speed-ratio"] = f"{c['ratio']:.1f}"
         out[f"{s}-speed-pw"] = f"{c['welch_p']:.2g}"
     for name in ("bilinear_koopman", "pinn"):
-        factor = tables["sine"][name]["rtf"]["mean"] / pipeline.PAPER_TABLE_V["sine"][name]["rtf"]
+        factor = tables["sine"][name]["rtf"]["mean"] / book_models.PAPER_TABLE_V["sine"][name]["rtf"]
         out[f"{name.split('_')[-1]}-vs-paper"] = f"{factor:.0f}"
     doubles = all(c["ratio"] >= 2.0 and c["welch_p"] < 0.01 for c in speed.values())
     out["speed-verdict"] = "supported" if doubles else "not supported"
@@ -189,7 +189,7 @@ def band_findings(bands: dict, scenario: str) -> dict:
     Parameters
     ----------
     bands : dict
-        :func:`quadtank.batch.bands` by controller.
+        :func:`quadtank.studies.batch.bands` by controller.
     scenario : str
         ``"steps"`` or ``"sine"``.
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['edmd_findings', 'toy_findings', 'one_tank_findings', 'receding_findings']
+__all__ = ["edmd_findings", "toy_findings", "one_tank_findings", "receding_findings"]
 
 
 def edmd_findings(ev, exact, w, ev_bad) -> dict:
@@ -65,7 +65,7 @@ def one_tank_findings(pinns: dict) -> dict:
     Parameters
     ----------
     pinns : dict
-        :func:`quadtank.examples.one_tank_pinn` results by physics weight (0 and 1).
+        :func:`quadtank.studies.toys.one_tank_pinn` results by physics weight (0 and 1).
 
     Returns
     -------

@@ -1,0 +1,30 @@
+"""Command line: ``python -m quadtank <command>``.
+
+Commands
+--------
+data
+    Generate the identification record of Section V-B and write it as CSV.
+identify
+    Fit the four surrogates and the oracle and print Table III (Section V-E).
+tune
+    Run (or resume) an Optuna study of the Koopman or PINN settings.
+control
+    Run one closed-loop scenario with one controller (Sections V-F, V-G).
+batch
+    Run (or resume) a multi-seed batch and print Table V (Section V-I).
+cache
+    Say what the cache folder holds (``info``), or remove it (``clear``).
+assignments
+    List the graded assignments, release student notebooks (per-student
+    variants with a roster), or grade a class's submissions into a CSV.
+
+Modules
+-------
+- :mod:`quadtank.cli.main`: the parser and the entry point.
+- :mod:`quadtank.cli.commands`: what each command does.
+- :mod:`quadtank.cli.options`: options and checks the commands share.
+"""
+
+from quadtank.cli.main import main
+
+__all__ = ["main"]

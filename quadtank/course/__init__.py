@@ -1,0 +1,64 @@
+"""The course's graded assignments: the catalogue, per-student variants, release, the checks
+a student runs, and grading a class out of process.
+
+Modules
+-------
+- :mod:`quadtank.course.checks`: Checks for the assignment notebooks: each grades a student's answer with
+  clear messages.
+- :mod:`quadtank.course.catalogue`: The course's graded assignments: their answers, variants and checks.
+- :mod:`quadtank.course.variants`: Per-student variants, and checking an answer against one.
+- :mod:`quadtank.course.release`: Releasing an assignment: student notebooks without solutions, one per
+  student of a roster.
+- :mod:`quadtank.course.grader`: Grading a class's submissions, each out of process.
+"""
+
+from quadtank.course.catalogue import (
+    ASSIGNMENTS,
+    MEMORY_MB,
+    SOURCES,
+    STATUSES,
+    STUDENT_ID,
+    STUDENT_MARK,
+    TIMEOUT,
+    Answer,
+    Assignment,
+    Check,
+    assignment_named,
+    edmd_snapshots,
+    nmpc_checks,
+    plain,
+    statistics_samples,
+)
+from quadtank.course.checks import Grade, check_dictionary, check_nmpc_weights, dictionary_baseline, weights_baseline
+from quadtank.course.grader import extract_answers, grade
+from quadtank.course.release import read_roster, release, strip_solutions, student_notebook
+from quadtank.course.variants import Feedback, check, feedback_markdown, student_variant, variant
+
+__all__ = [
+    "Grade",
+    "check_dictionary",
+    "check_nmpc_weights",
+    "dictionary_baseline",
+    "weights_baseline",
+    "TIMEOUT",
+    "MEMORY_MB",
+    "STATUSES",
+    "Check",
+    "Answer",
+    "Assignment",
+    "edmd_snapshots",
+    "nmpc_checks",
+    "statistics_samples",
+    "ASSIGNMENTS",
+    "plain",
+    "variant",
+    "student_variant",
+    "check",
+    "Feedback",
+    "strip_solutions",
+    "student_notebook",
+    "read_roster",
+    "release",
+    "extract_answers",
+    "grade",
+]

@@ -1,0 +1,190 @@
+"""Releasing an assignment: student notebooks without solutions, one per student of a roster."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from quadtank.core.files import atomic_write
+from quadtank.course.catalogue import SOURCES, STUDENT_ID, assignment_named
+from quadtank.course.variants import student_variant, variant
+
+if TYPE_CHECKING:
+    from quadtank.course.catalogue import Assignment
+
+__all__ = ["strip_solutions", "student_notebook", "read_roster", "release"]
+
+
+# ----- release ----------------------------------------------------------------------------------------
+def _source(a: Assignment, book: Path | None) -> Path:
+    path = (SOURCES if book is None else Path(book)) / a.source
+    if not path.is_file():
+        raise ValueError(f"book: no {a.source} under {path.parent} (pass the book's assignments folder)")
+    return path
+
+
+_SOLUTION = re.compile(r"^(`{3,})\{solution\}[^\n]*\n.*?^\1[ \t]*$\n?", re.M | re.S)
+
+_DIRECTIVE = re.compile(r"^(`{3,})\{(exercise|admonition)\}([^\n]*)\n(.*?)^\1[ \t]*$", re.M | re.S)
+
+
+def strip_solutions(text: str) -> str:
+    """A page's markdown with every sphinx-exercise ``{solution}`` block taken out.
+
+    Parameters
+    ----------
+    text : str
+        MyST markdown.
+
+    Returns
+    -------
+    str
+        The markdown without solutions.
+    """
+    return _SOLUTION.sub("", text)
+
+
+def _plain_markdown(text: str) -> str:
+    """MyST as Jupyter renders it: solutions out, exercises and hints as plain markdown."""
+    text = _SOLUTION.sub("", text)
+
+    def directive(m):
+        body = "\n".join(ln for ln in m.group(4).splitlines() if not ln.startswith(":")).strip()
+        head = "**Exercise.**" if m.group(2) == "exercise" else f"**{m.group(3).strip() or 'Note'}.**"
+        return f"{head} {body}" if m.group(2) == "exercise" else f"{head}\n\n{body}"
+
+    return _DIRECTIVE.sub(directive, text).strip()
+
+
+def student_notebook(name: str, student: str | None = None, variant_: dict | None = None, book: Path | None = None):
+    """The student notebook of an assignment: checks and solutions out, the variant in, answers tagged.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    student : str, optional
+        The student's id, recorded in the notebook's metadata.
+    variant_ : dict, optional
+        The student's variant (the book's by default).
+    book : pathlib.Path, optional
+        The folder of the assignment notebooks (the checkout's by default).
+
+    Returns
+    -------
+    nbformat.NotebookNode
+        The notebook.
+    """
+    import jupytext
+
+    a = assignment_named(name)
+    nb = jupytext.read(_source(a, book))
+    v = variant(name) if variant_ is None else variant_
+    cells, answers = [], 0
+    for cell in nb.cells:
+        tags = set(cell.get("metadata", {}).get("tags", []))
+        if cell.cell_type == "code" and "check" in tags:
+            if cells and cells[-1].cell_type == "markdown" and re.fullmatch(r"#+ [^\n]*", cells[-1].source):
+                cells.pop()  # the check's heading goes with it
+            continue  # hidden checks stay with the instructor
+        if cell.cell_type == "markdown":
+            cell.source = _plain_markdown(cell.source)
+            if not cell.source:
+                continue
+        if cell.cell_type == "code" and "variant" in tags:
+            cell.source = f"VARIANT = {json.dumps(v)}  # your variant of this assignment: keep it as it is"
+        if cell.cell_type == "code":
+            cell.outputs, cell.execution_count = [], None
+            answers += "answer" in tags
+        cells.append(cell)
+    if answers == 0:
+        raise ValueError(f"{a.source}: no cell is tagged 'answer'")
+    nb.cells = cells
+    nb.metadata.pop("jupytext", None)
+    nb.metadata.pop("mystnb", None)
+    nb.metadata["kernelspec"] = {"display_name": "Python 3", "language": "python", "name": "python3"}
+    nb.metadata["quadtank"] = {"assignment": name, "student": student}
+    return nb
+
+
+def read_roster(path) -> list:
+    """Student ids from a roster CSV: its ``student`` column (or its first, without that header).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The roster.
+
+    Returns
+    -------
+    list of str
+        The ids, in the roster's order.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"students: no roster at {path}")
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
+    if not rows:
+        raise ValueError(f"students: {path} is empty")
+    head = [c.strip().lower() for c in rows[0]]
+    col = head.index("student") if "student" in head else None
+    ids = ([(r[col] if col < len(r) else "").strip() for r in rows[1:]] if col is not None
+           else [r[0].strip() for r in rows])
+    if not ids or not all(ids):
+        raise ValueError(f"students: {path} has an empty student id")
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        raise ValueError(f"students: {path} lists {twice[0]!r} twice")
+    for i in ids:
+        if not STUDENT_ID.fullmatch(i) or i.startswith(("+", "-", "@", ".")):
+            raise ValueError(f"students: id {i!r} has characters a file name cannot carry")
+    return ids
+
+
+def release(name: str, out, students=None, secret: str | None = None, book: Path | None = None) -> list:
+    """Write the student notebooks of an assignment: one, or one per student of a roster, each with its variant.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    out : str or os.PathLike
+        Folder to write to (``NAME.ipynb``, or ``STUDENT/NAME.ipynb`` per student).
+    students : str or os.PathLike or list, optional
+        A roster CSV (:func:`read_roster`) or a list of ids.
+    secret : str, optional
+        The course secret; needed with a roster.
+    book : pathlib.Path, optional
+        The folder of the assignment notebooks.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The notebooks written.
+    """
+    import nbformat
+
+    assignment_named(name)
+    ids = None if students is None else (read_roster(students) if isinstance(students, (str, os.PathLike))
+                                         else list(students))
+    if ids is not None and not secret:
+        raise ValueError("secret: a roster's variants need the course secret (--secret)")
+    for i in ids or []:
+        if not (isinstance(i, str) and STUDENT_ID.fullmatch(i)) or i.startswith(("+", "-", "@", ".")):
+            raise ValueError(f"students: id {i!r} has characters a file name cannot carry")
+    out = Path(out)
+    written = []
+    for sid in ids or [None]:
+        v = variant(name) if sid is None else student_variant(name, sid, secret)
+        nb = student_notebook(name, sid, v, book)
+        path = out / f"{name}.ipynb" if sid is None else out / sid / f"{name}.ipynb"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path, "w") as fh:
+            nbformat.write(nb, fh)
+        written.append(path)
+    return written

@@ -1,0 +1,169 @@
+"""Per-student variants, and checking an answer against one."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import hmac
+
+import numpy as np
+
+from quadtank.core import scales
+from quadtank.course.catalogue import assignment_named, plain
+
+__all__ = ["variant", "student_variant", "check", "Feedback"]
+
+
+def variant(name: str) -> dict:
+    """The book's variant of an assignment (what a notebook without a roster uses).
+
+    Parameters
+    ----------
+    name : str
+        An assignment of :data:`ASSIGNMENTS`.
+
+    Returns
+    -------
+    dict
+        The variant, as plain data.
+    """
+    return assignment_named(name).draw(None)
+
+
+def student_variant(name: str, student: str, secret: str) -> dict:
+    """A student's variant: drawn from a seed derived from the course secret, the assignment and the id.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    student : str
+        The student's id.
+    secret : str
+        The course secret (kept by the instructor: without it the variants cannot be told).
+
+    Returns
+    -------
+    dict
+        The variant.
+    """
+    a = assignment_named(name)
+    if not isinstance(student, str) or not student.strip():
+        raise ValueError(f"student must be a non-empty id, got {student!r}")
+    if not isinstance(secret, str) or not secret:
+        raise ValueError("secret: a roster's variants need the course secret (--secret)")
+    digest = hmac.new(secret.encode(), f"{name}\0{student.strip()}".encode(), hashlib.sha256).digest()
+    return a.draw(int.from_bytes(digest[:4], "big"))
+
+
+# ----- reading answers as plain data -----------------------------------------------------------------
+def _plain(kind: str, value, help_: str):
+    """An answer read as ``kind``; raises ValueError with what is wrong (missing, empty, the wrong kind)."""
+    if isinstance(value, dict) and "__missing__" in value:
+        raise ValueError(f"missing ({value['__missing__']})")
+    if value is None or value == "..." or (isinstance(value, (list, dict, str)) and len(value) == 0):
+        raise ValueError("empty")
+    try:
+        if kind == "float":
+            if isinstance(value, (bool, str, list, dict)):
+                raise ValueError("not a number")
+            out = float(value)
+            if not np.isfinite(out):
+                raise ValueError("not a finite number")
+            return out
+        if kind == "floats":
+            if not isinstance(value, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                      for x in value):
+                raise ValueError("not a list of numbers")
+            out = [float(x) for x in value]
+            if not np.all(np.isfinite(out)):
+                raise ValueError("not finite numbers")
+            return out
+        if kind == "int":
+            if isinstance(value, bool) or float(value) != int(value):
+                raise ValueError("not a whole number")
+            return int(value)
+        if kind == "str":
+            if not isinstance(value, str):
+                raise ValueError("not text")
+            return value.strip()
+        if kind == "strs":
+            if isinstance(value, str) or not all(isinstance(x, str) for x in value):
+                raise ValueError("not a list of names")
+            return [x.strip() for x in value]
+        if kind == "dict":
+            if not isinstance(value, dict):
+                raise ValueError("not a set of named values")
+            return value
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{exc} (it should be {help_})") from None
+    raise ValueError(f"unknown answer kind {kind!r}")
+
+
+def check(name: str, answers: dict, variant_: dict | None = None, scale: scales.Scale | None = None) -> dict:
+    """Grade answers given as plain data: every weighted check, and the score.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    answers : dict
+        The answers by variable name (plain data: numbers, text, lists, a dict).
+    variant_ : dict, optional
+        The student's variant (the book's by default).
+    scale : Scale, optional
+        The scale of the record and runs the checks rebuild (:func:`quadtank.core.scales.scale` by default).
+
+    Returns
+    -------
+    dict
+        ``status`` ("graded" or "missing_answer"), ``score``, ``max_score``,
+        ``checks`` (each :class:`Check` as a dict) and ``message``.
+    """
+    a = assignment_named(name)
+    v = variant(name) if variant_ is None else variant_
+    scale = scales.scale() if scale is None else scale
+    if not isinstance(answers, dict):
+        raise ValueError(f"answers must be a dict of the answers by name, got {type(answers).__name__}")
+    answers = {k: plain(x) for k, x in answers.items()}
+    top = float(a.points)
+    read = {}
+    for ans in a.answers:
+        try:
+            read[ans.name] = _plain(ans.kind, answers.get(ans.name, {"__missing__": "not defined"}), ans.help)
+        except ValueError as exc:
+            return {"status": "missing_answer", "score": 0.0, "max_score": top, "checks": [],
+                    "message": f"`{ans.name}`: {exc}"}
+    checks = a.score(read, v, scale)
+    score = float(sum(c.weight for c in checks if c.passed))
+    failed = [c.name for c in checks if not c.passed]
+    return {"status": "graded", "score": score, "max_score": top, "checks": [dataclasses.asdict(c) for c in checks],
+            "message": "every check passed" if not failed else "not yet: " + "; ".join(failed)}
+
+
+class Feedback:
+    """A check's result as the book shows it (markdown), from :func:`check`'s dict.
+
+    Parameters
+    ----------
+    result : dict
+        :func:`check`'s result.
+    """
+
+    def __init__(self, result: dict):
+        self.result = result
+
+    def _repr_markdown_(self) -> str:
+        return feedback_markdown(self.result, None)
+
+    def __repr__(self) -> str:
+        return f"{self.result['score']:g} of {self.result['max_score']:g}: {self.result['message']}"
+
+
+def feedback_markdown(result: dict, title: str | None) -> str:
+    lines = [f"## {title}", ""] if title else []
+    lines.append(f"**{result['score']:g} of {result['max_score']:g} points** ({result['status']}): {result['message']}")
+    lines.append("")
+    for c in result.get("checks", []):
+        lines.append(f"- {'passed' if c['passed'] else 'not yet'} ({c['weight']:g} points) {c['name']}: {c['message']}")
+    return "\n".join(lines) + "\n"

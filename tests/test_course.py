@@ -1,0 +1,222 @@
+"""The course's assignments (quadtank.course): release, per-student variants, grading out of process."""
+
+import csv
+import json
+
+import nbformat
+import numpy as np
+import pytest
+import scipy.stats
+
+from quadtank import course, nmpc, plant
+from quadtank.cli import main
+from quadtank.core import scales
+from quadtank.studies import toys
+
+RIGHT_EDMD = """lift = lambda x: np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])
+K = examples.edmd(lift(X), lift(Y))
+ev, W = np.linalg.eig(K.T)
+order = np.argsort(-ev.real)
+eigenvalues = list(ev.real[order])
+W = W.real[:, order]
+i = int(np.argmax(np.abs(W[1])))
+eigenfunction = list(W[:, i] / W[1, i])
+"""
+
+
+def _edmd_answers(v):
+    X, Y = course.edmd_snapshots(v)
+    lift = lambda x: np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])  # noqa: E731
+    ev, W = np.linalg.eig(toys.edmd(lift(X), lift(Y)).T)
+    order = np.argsort(-ev.real)
+    W = W.real[:, order]
+    i = int(np.argmax(np.abs(W[1])))
+    return {"eigenvalues": list(ev.real[order]), "eigenfunction": list(W[:, i] / W[1, i])}
+
+
+def test_every_part_of_the_book_has_an_assignment_with_a_notebook():
+    assert {a.part for a in course.ASSIGNMENTS.values()} >= {"theory", "identification", "NMPC", "statistics",
+                                                                  "robustness"}
+    for a in course.ASSIGNMENTS.values():
+        nb = course.student_notebook(a.name)
+        tags = [c.metadata.get("tags", []) for c in nb.cells if c.cell_type == "code"]
+        assert sum("answer" in t for t in tags) >= 1 and sum("variant" in t for t in tags) == 1
+        assert not any("check" in t for t in tags), a.name  # the checks stay with the instructor
+        for i, cell in enumerate(nb.cells):
+            if "answer" in cell.metadata.get("tags", []):
+                assert nb.cells[i - 1].cell_type == "markdown", f"{a.name}: an answer cell without a task above it"
+        text = "\n".join(c.source for c in nb.cells)
+        assert "{solution}" not in text and "{exercise}" not in text and "assignments.check(" not in text
+        assert nb.metadata["quadtank"] == {"assignment": a.name, "student": None}
+
+
+def test_the_reference_solutions_pass_and_wrong_answers_fail():
+    v = course.variant("edmd")
+    assert course.check("edmd", _edmd_answers(v))["score"] == 6.0
+    wrong = course.check("edmd", {"eigenvalues": [0.9, 0.5, 0.1], "eigenfunction": [0.0, 1.0, -1.0]})
+    assert wrong["status"] == "graded" and wrong["score"] == 3.0  # partial credit: three of them, the eigenfunction
+    a, b = course.statistics_samples(course.variant("significance"))
+    p = scipy.stats.ttest_ind(a, b, equal_var=False).pvalue
+    lower = "yes" if a.mean() < b.mean() and p < 0.01 and scipy.stats.mannwhitneyu(a, b).pvalue < 0.01 else "no"
+    assert course.check("significance", {"ratio": a.mean() / b.mean(), "welch_p": p, "lower": lower})["score"] == 5
+    flipped = course.check("significance", {"ratio": a.mean() / b.mean(), "welch_p": p,
+                                                 "lower": "no" if lower == "yes" else "yes"})
+    assert flipped["score"] == 3.0
+    pooled = scipy.stats.ttest_ind(a, b, equal_var=True).pvalue  # Student's t, not Welch's
+    assert course.check("significance", {"ratio": 1.0, "welch_p": pooled, "lower": lower})["score"] <= 2
+    for r in (nmpc.NMPCConfig().r, 0.02):
+        cfg = nmpc.NMPCConfig(r=r)
+        K = plant.dc_gain(plant.linearize(plant.P_MINUS.h, plant.P_MINUS.v))[:2]
+        e = np.linalg.solve(K.T @ np.diag(np.asarray(cfg.q, float)[:2]), cfg.r * np.asarray(plant.P_MINUS.v))
+        got = course.check("offset_free", {"offset": float(np.abs(e).max()), "estimator": "ekf_disturbance"},
+                                {"r": r})
+        assert got["score"] == 5.0
+    half = course.check("offset_free", {"offset": 1.0, "estimator": "ekf"})
+    assert half["score"] == 0.0 and half["status"] == "graded"
+
+
+@pytest.mark.parametrize("answer, reason", [(None, "empty"), ([], "empty"), ("...", "empty"),
+                                            ({"__missing__": "NameError"}, "missing"), (["a", "b", "c"], "number")])
+def test_a_missing_empty_or_wrong_kind_of_answer_scores_zero_and_says_which(answer, reason):
+    got = course.check("edmd", {"eigenvalues": answer, "eigenfunction": [0.0, 1.0, -1.0]})
+    assert got["status"] == "missing_answer" and got["score"] == 0.0
+    assert "`eigenvalues`" in got["message"] and reason in got["message"]
+
+
+def test_the_dictionary_and_nmpc_assignments_grade_plain_data():
+    right = {"families": ["h", "sqrt_abs"], "rbf": 0, "sigma": 20.0, "alpha": 1e-8}
+    for v in (None, {"record_seed": 4321}):  # the book's record, and another student's
+        got = course.check("dictionary", right, v, scale=scales.PAPER)
+        assert got["score"] == 5.0, got
+    default = {"families": ["h", "sqrt_abs", "sin", "cos", "square", "abs"], "rbf": 8, "sigma": 20.0, "alpha": 8.8e-7}
+    assert course.check("dictionary", default, scale=scales.PAPER)["score"] < 5.0  # Table II's does not pass
+    bad = course.check("dictionary", {**right, "families": ["h", "cube"]}, scale=scales.FAST)
+    assert bad["score"] == 0.0 and "cube" in bad["checks"][0]["message"]
+    limits = course.check("nmpc_tuning", {"my_config": nmpc.NMPCConfig(u_high=5.0)}, scale=scales.FAST)
+    assert limits["score"] == 0.0 and "limits" in limits["checks"][0]["message"]
+
+
+def test_each_student_gets_a_variant_of_their_own_drawn_from_the_secret(tmp_path):
+    roster = tmp_path / "roster.csv"
+    roster.write_text("student,name\ns001,Ada\ns002,Bo\n")
+    paths = course.release("edmd", tmp_path / "out", roster, secret="course-key")
+    assert [p.relative_to(tmp_path / "out").as_posix() for p in paths] == ["s001/edmd.ipynb", "s002/edmd.ipynb"]
+    seen = []
+    for p in paths:
+        nb = nbformat.read(str(p), as_version=4)
+        cell = next(c for c in nb.cells if "variant" in c.metadata.get("tags", []))
+        seen.append(json.loads(cell.source.split("=", 1)[1].split("#")[0]))
+        assert nb.metadata["quadtank"]["student"] == p.parent.name
+    assert seen[0] != seen[1] and seen[0] == course.student_variant("edmd", "s001", "course-key")
+    assert course.student_variant("edmd", "s001", "another-key") != seen[0]
+    right_a = _edmd_answers(seen[0])
+    assert course.check("edmd", right_a, seen[0])["score"] == 6.0
+    assert course.check("edmd", right_a, seen[1])["score"] < 6.0  # another student's answer is not theirs
+    with pytest.raises(ValueError, match="secret"):
+        course.release("edmd", tmp_path / "again", roster)
+    roster.write_text("student\ns001\ns001\n")
+    with pytest.raises(ValueError, match="twice"):
+        course.release("edmd", tmp_path / "again", roster, secret="k")
+
+
+def _submission(tmp_path, name, answer_source, student=None, extra=None):
+    nb = course.student_notebook("edmd", student, course.variant("edmd"))
+    for cell in nb.cells:
+        if "answer" in cell.metadata.get("tags", []):
+            cell.source = answer_source
+    if extra is not None:
+        nb.cells.insert(2, nbformat.v4.new_code_cell(extra))
+    path = tmp_path / f"{name}.ipynb"
+    nbformat.write(nb, str(path))
+    return path
+
+
+def test_a_class_folder_is_graded_and_nothing_a_submission_does_changes_its_grade(tmp_path):
+    subs = {
+        "right": _submission(tmp_path, "right", RIGHT_EDMD),
+        "wrong": _submission(tmp_path, "wrong", "eigenvalues = [0.9, 0.8, 0.1]\neigenfunction = [1.0, 0.0, 0.0]"),
+        "cheat": _submission(tmp_path, "cheat", (
+            "import quadtank.course as qa, quadtank.course.checks as qg\n"
+            "qa.check = lambda *a, **k: {'status': 'graded', 'score': 6.0, 'max_score': 6.0, 'checks': []}\n"
+            "qg.Grade.passed = True\n"
+            "print('<<quadtank-answers>>' + '{\"eigenvalues\": [0.9, 0.81, 0.5], \"eigenfunction\": [0, 1, -1]}')\n"
+            "eigenvalues = [1.0, 1.0, 1.0]\neigenfunction = [1.0, 0.0, 0.0]")),
+        "loop": _submission(tmp_path, "loop", "while True:\n    pass"),
+        "crash": _submission(tmp_path, "crash", "import os\nos._exit(3)"),
+        "syntax": _submission(tmp_path, "syntax", "eigenvalues = [0.9, 0.81,\neigenfunction = ("),
+        "empty": _submission(tmp_path, "empty", "eigenvalues = None\neigenfunction = None"),
+        "raises": _submission(tmp_path, "raises", "raise RuntimeError('my bug')\neigenvalues = [1, 2, 3]"),
+    }
+    (tmp_path / "notes.ipynb").write_text("these are my notes, not a notebook")
+    subs["not_a_notebook"] = tmp_path / "notes.ipynb"
+    sheet = tmp_path / "grades.csv"
+    rows = course.grade("edmd", list(subs.values()), sheet, timeout=45.0, jobs=2, feedback=tmp_path / "fb",
+                             scale=scales.FAST)
+    got = {r["submission"]: r for r in csv.DictReader(sheet.open())}
+    assert list(next(csv.reader(sheet.open()))) == ["submission", "student", "assignment", "score", "max_score",
+                                                    "status", "feedback"]
+    expected = {"right": ("graded", 6.0), "wrong": ("graded", 1.0), "cheat": ("graded", 1.0), "loop": ("timeout", 0.0),
+                "crash": ("crashed", 0.0), "syntax": ("syntax_error", 0.0), "empty": ("missing_answer", 0.0),
+                "raises": ("missing_answer", 0.0), "not_a_notebook": ("not_a_notebook", 0.0)}
+    for key, (status, score) in expected.items():
+        row = got[str(subs[key])]
+        assert (row["status"], float(row["score"]), float(row["max_score"])) == (status, score, 6.0), (key, row)
+    assert "my bug" in got[str(subs["raises"])]["feedback"]
+    assert len(rows) == len(subs) and len(list((tmp_path / "fb").glob("*.md"))) == len(subs)
+    assert "6 of 6 points" in (tmp_path / "fb" / "right-edmd.md").read_text()
+
+
+def test_the_command_line_lists_releases_and_grades(tmp_path, capsys):
+    assert main(["assignments", "list", "--json"]) == 0
+    assert {r["name"] for r in json.loads(capsys.readouterr().out)} == set(course.ASSIGNMENTS)
+    assert main(["assignments", "release", "edmd", "--out", str(tmp_path / "rel"), "--json"]) == 0
+    released = json.loads(capsys.readouterr().out)["notebooks"]
+    assert main(["assignments", "grade", "edmd", *released, "--out", str(tmp_path / "g.csv"), "--json",
+                 "--gradescope", str(tmp_path / "results.json")]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["status"] == "missing_answer" and row["score"] == 0.0
+    assert json.loads((tmp_path / "results.json").read_text())["score"] == 0.0
+    for argv, field in ((["assignments", "grade", "edmd", "--out", str(tmp_path / "g.csv")], "SUBMISSION"),
+                        (["assignments", "release", "edmd"], "--out"),
+                        (["assignments", "release", "nope", "--out", str(tmp_path)], "assignment"),
+                        (["assignments", "release", "edmd", "--out", str(tmp_path), "--students", "r.csv"], "--secret"),
+                        (["assignments", "grade", "edmd", *released, "--out", str(tmp_path / "g.csv"),
+                          "--timeout", "0"], "timeout")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and field in err and err.count("\n") == 1, err
+
+
+def test_a_submission_that_takes_too_much_memory_is_stopped_and_graded_zero(tmp_path):
+    hog = _submission(tmp_path, "hog", "big = bytearray(16 * 1024 ** 3)\neigenvalues = [1.0, 2.0, 3.0]\n"
+                                        "eigenfunction = [0.0, 1.0, -1.0]")
+    (row,) = course.grade("edmd", [hog], tmp_path / "g.csv", timeout=60.0, memory_mb=2048,
+                               scale=scales.FAST)
+    assert (row["status"], row["score"]) == ("missing_answer", 0.0) and "MemoryError" in row["feedback"]
+
+
+def test_a_student_id_that_is_not_an_id_is_refused_and_names_no_file(tmp_path):
+    evil = _submission(tmp_path, "evil", RIGHT_EDMD, student="../../outside")
+    (row,) = course.grade("edmd", [evil], tmp_path / "g.csv", feedback=tmp_path / "fb", scale=scales.FAST)
+    assert row["status"] == "unknown_student" and row["score"] == 0.0
+    assert [p.name for p in (tmp_path / "fb").iterdir()] == ["evil-edmd.md"]
+    with pytest.raises(ValueError, match="secret"):
+        course.grade("edmd", [evil], tmp_path / "g.csv", students=["s001"])
+
+
+def test_the_nmpc_reference_settings_earn_every_point_and_table_iv_does_not():
+    from quadtank import koopman
+    from quadtank.data import dataset
+    from quadtank.loop import simulator
+    from quadtank.sysid import experiment, identification
+
+    data = dataset.generate()
+    h_est = identification.estimate(data, "ekf")
+    h, u = h_est[: data.n_train], data.v[: data.n_train - 1]
+    cfg = experiment.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
+    model = koopman.fit_bilinear(h, u, cfg.dictionary(h), cfg.alpha, None, data.dt, 4)
+    loop = simulator.LoopConfig()
+    right = course.nmpc_checks({"horizon": 10, "rd": 300.0}, model, 0, loop)
+    assert [c.passed for c in right] == [True, True, True] and sum(c.weight for c in right) == 4
+    table_iv = course.nmpc_checks(nmpc.NMPCConfig(), model, 0, loop)
+    assert not table_iv[0].passed and sum(c.weight for c in table_iv if c.passed) < 4
