@@ -22,7 +22,7 @@ __all__ = [
 ]
 
 #: Where the assignment notebooks are, in a source checkout.
-SOURCES = Path(__file__).resolve().parent.parent / "book" / "assignments"
+SOURCES = Path(__file__).resolve().parent.parent.parent / "book" / "assignments"
 
 #: Wall-clock limit of one submission's execution by default [s].
 TIMEOUT = 900.0
