@@ -7,6 +7,7 @@ import pytest
 
 from quadtank import koopman, plant
 from quadtank.core import cache
+from quadtank.core.names import MODEL_NAMES
 from quadtank.models import evaluation, pinn
 from quadtank.sysid import experiment, identification
 
@@ -23,9 +24,9 @@ def test_identify_fits_and_scores_every_model_under_both_protocols(data):
     for protocol in experiment.PROTOCOLS:
         setup = experiment.Setup(protocol=protocol, pinn=TINY)
         ident, res = identification.identify(data, setup, progress=False)
-        assert set(ident.models) == set(identification.MODEL_NAMES)
+        assert set(ident.models) == set(MODEL_NAMES)
         for depth in ("one_step", "horizon", "free_run"):
-            assert set(res["depths"][depth]) == set(identification.MODEL_NAMES)
+            assert set(res["depths"][depth]) == set(MODEL_NAMES)
         for name, model in ident.models.items():
             assert model.dt == pytest.approx(0.2), name
         # the oracle is the yardstick: below the sensor noise, and the best free run of all
