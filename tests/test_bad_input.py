@@ -282,8 +282,8 @@ def test_a_locked_study_cache_is_waited_for_never_set_aside(tmp_path, monkeypatc
     monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "c"))
     url = cache.optuna_storage()
     storage._storage(url)  # the tables exist
-    monkeypatch.setattr(storage, "SQLITE_TIMEOUT", 0.2)
-    monkeypatch.setattr(storage, "LOCK_WAIT", 0.5)
+    monkeypatch.setattr("quadtank.sysid.storage.SQLITE_TIMEOUT", 0.2)
+    monkeypatch.setattr("quadtank.sysid.storage.LOCK_WAIT", 0.5)
     holder = sqlite3.connect(tmp_path / "c" / "optuna.db", isolation_level=None)
     holder.execute("BEGIN EXCLUSIVE")  # another process writing
     try:

@@ -14,7 +14,7 @@ from quadtank.core import scales
 from quadtank.studies import toys
 
 RIGHT_EDMD = """lift = lambda x: np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])
-K = examples.edmd(lift(X), lift(Y))
+K = toys.edmd(lift(X), lift(Y))
 ev, W = np.linalg.eig(K.T)
 order = np.argsort(-ev.real)
 eigenvalues = list(ev.real[order])
@@ -46,7 +46,7 @@ def test_every_part_of_the_book_has_an_assignment_with_a_notebook():
             if "answer" in cell.metadata.get("tags", []):
                 assert nb.cells[i - 1].cell_type == "markdown", f"{a.name}: an answer cell without a task above it"
         text = "\n".join(c.source for c in nb.cells)
-        assert "{solution}" not in text and "{exercise}" not in text and "assignments.check(" not in text
+        assert "{solution}" not in text and "{exercise}" not in text and "course.check(" not in text
         assert nb.metadata["quadtank"] == {"assignment": a.name, "student": None}
 
 

@@ -85,8 +85,8 @@ def test_tune_workers_share_one_postgresql_study_and_survive_a_killed_worker(pos
     killed = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.RUNNING]
     assert len(killed) == 1, [t.state for t in study.trials]
 
-    monkeypatch.setattr(storage, "HEARTBEAT", 1)
-    monkeypatch.setattr(storage, "GRACE", 2)  # this worker gives up on a silent trial after 2 s
+    monkeypatch.setattr("quadtank.sysid.storage.HEARTBEAT", 1)
+    monkeypatch.setattr("quadtank.sysid.storage.GRACE", 2)  # this worker gives up on a silent trial after 2 s
     assert main(_tune_cmd(postgres_url, 12)[3:]) == 0
     capsys.readouterr()
     trials = optuna.load_study(study_name=name, storage=postgres_url).trials

@@ -106,7 +106,7 @@ def test_a_trial_whose_worker_died_is_failed_and_the_study_still_reaches_its_cou
     dead = optuna.load_study(study_name=study.study_name, storage=rdb).ask()
     rdb.record_heartbeat(dead._trial_id)
     time.sleep(2.5)
-    monkeypatch.setattr(storage, "GRACE", 1)
+    monkeypatch.setattr("quadtank.sysid.storage.GRACE", 1)
     resumed = tuning.tune_koopman(data, h_est, n_trials=4, storage=storage)
     states = {t.number: t.state for t in resumed.trials}
     assert states[dead.number] == optuna.trial.TrialState.FAIL

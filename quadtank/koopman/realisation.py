@@ -241,6 +241,7 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     --------
     A bilinear system in its own coordinates is recovered exactly:
 
+    >>> from quadtank.koopman import PAPER_FAMILIES, Dictionary
     >>> rng = np.random.default_rng(1)
     >>> d = Dictionary([PAPER_FAMILIES[0]])
     >>> A = 0.9 * np.eye(4); B = 0.01 * rng.normal(size=(2, 4, 4)); D = rng.normal(size=(4, 2))

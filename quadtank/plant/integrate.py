@@ -122,6 +122,7 @@ def step_function(params: QuadTankParams = MINIMUM_PHASE, dt: float = 0.05, subs
 
     Examples
     --------
+    >>> from quadtank.plant import P_MINUS
     >>> F = step_function(dt=0.2)
     >>> float(F(P_MINUS.h, P_MINUS.v)[0]) - 12.4 < 1e-3
     True
@@ -234,6 +235,7 @@ def simulate(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, su
 
     Examples
     --------
+    >>> from quadtank.plant import P_MINUS, steady_state
     >>> h = simulate(P_MINUS.h, np.tile(P_MINUS.v, (2000, 1)), dt=1.0)
     >>> h.shape, bool(np.allclose(h[-1], steady_state(P_MINUS.v), atol=1e-3))
     ((2001, 4), True)

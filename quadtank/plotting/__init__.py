@@ -9,6 +9,7 @@ Modules
   disturbance.
 """
 
+from quadtank.core.names import style  # every figure draws a name in the registry's style
 from quadtank.plotting.identification_figures import (
     error_vs_depth,
     excitation,
@@ -25,6 +26,7 @@ from quadtank.plotting.loop_figures import closed_loop_bands, closed_loop_runs, 
 from quadtank.plotting.plant_figures import schematic, step_responses
 
 __all__ = [
+    "style",
     "schematic",
     "step_responses",
     "excitation",
