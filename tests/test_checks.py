@@ -41,7 +41,7 @@ def test_assignment_1_reference_solution_passes(record, baseline):
 def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, answer):
     data, h_est = record
     dictionary, alpha = {
-        "default": (koopman.paper_dictionary(train[0], 8, 20.0), koopman.PAPER_ALPHA),
+        "default": (koopman.dictionary(train[0], "paper", 8, 20.0), koopman.PAPER_ALPHA),
         "linear": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)]), 1e-8),
         "wrong type": ("sqrt(h)", 1e-8),
         "wrong size": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h)], n_x=2), 1e-8),

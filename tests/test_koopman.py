@@ -19,7 +19,7 @@ def record():
 
 
 def test_paper_dictionary_has_32_observables_table_ii(record):
-    d = koopman.paper_dictionary(record.h, m=8, sigma=20.0, seed=0)
+    d = koopman.dictionary(record.h, "paper", rbf=8, sigma=20.0, seed=0)
     assert d.size == 32
     assert len(d.labels) == 32
     assert d.numpy(record.h).shape == (record.h.shape[0], 32)
@@ -83,7 +83,7 @@ def test_exact_recovery_of_a_known_bilinear_system():
 
 def test_linear_koopman_is_linear_in_the_input(record):
     """EDMDc: z+ = A z + B u has no input-state products (the paper's code reused the bilinear ones)."""
-    d = koopman.paper_dictionary(record.h, seed=0)
+    d = koopman.dictionary(record.h, "paper", rbf=koopman.PAPER_M, seed=0)
     m = koopman.fit_linear(record.h, record.v, d, stride=4)
     z = m.lift(record.h[100])
     ua, ub = np.array([1.0, 2.0]), np.array([0.5, 3.0])
@@ -94,7 +94,7 @@ def test_linear_koopman_is_linear_in_the_input(record):
 
 
 def test_bilinear_transition_and_spectrum(record):
-    d = koopman.paper_dictionary(record.h, seed=0)
+    d = koopman.dictionary(record.h, "paper", rbf=koopman.PAPER_M, seed=0)
     m = koopman.fit_bilinear(record.h, record.v, d, stride=4)
     u = np.array([2.0, 5.0])
     z = m.lift(record.h[50])
@@ -105,7 +105,7 @@ def test_bilinear_transition_and_spectrum(record):
 
 
 def test_casadi_and_numpy_steps_agree_for_every_model(record):
-    d = koopman.paper_dictionary(record.h, seed=0)
+    d = koopman.dictionary(record.h, "paper", rbf=koopman.PAPER_M, seed=0)
     lin = models.LinearizedModel()
     candidates = [
         koopman.fit_bilinear(record.h, record.v, d, stride=4),
@@ -175,7 +175,7 @@ def test_observables_add_up_into_dictionaries():
 
 def test_a_custom_regressor_replaces_the_ridge(record):
     h, u = record.h_true, record.v
-    d = koopman.paper_dictionary(h, m=2)
+    d = koopman.dictionary(h, "paper", rbf=2)
 
     class Calls(koopman.Ridge):
         calls = 0
@@ -212,10 +212,10 @@ def test_models_are_not_fixed_to_four_levels():
 
 
 @pytest.mark.parametrize("m", [2.7, -1, True, "3"])
-def test_family_dictionary_refuses_a_count_that_is_not_a_whole_number(m):
+def test_a_dictionary_refuses_an_rbf_count_that_is_not_a_whole_number(m):
     h = np.random.default_rng(0).uniform(5, 15, (50, 4))
-    with pytest.raises(ValueError, match="^m must be a non-negative"):
-        koopman.family_dictionary("torricelli", h, m=m)
+    with pytest.raises(ValueError, match="^rbf must be a non-negative"):
+        koopman.dictionary(h, "torricelli", rbf=m)
 
 
 def test_worst_spectral_radius_caps_its_grid():
@@ -263,7 +263,7 @@ def test_certify_finds_no_certificate_where_the_box_holds_an_unstable_matrix():
 
 def test_the_lifted_rank_sees_a_repeated_observable():
     h = np.random.default_rng(0).uniform(5.0, 15.0, (200, 4))
-    d = koopman.family_dictionary("torricelli", h)
+    d = koopman.dictionary(h, "torricelli")
     assert koopman.lifted_rank(d, h) == d.size == 8
     doubled = koopman.Dictionary([*d.families, *d.families])
     assert doubled.size == 16 and koopman.lifted_rank(doubled, h) == 8
@@ -344,7 +344,7 @@ def test_a_fit_is_the_same_whatever_the_machines_thread_budget():
     rng = np.random.default_rng(3)
     h = 10.0 + np.cumsum(rng.normal(0.0, 0.05, (30001, 4)), axis=0)
     u = rng.uniform(0.0, 6.0, (30000, 2))
-    d = koopman.paper_dictionary(h, m=8, sigma=20.0, seed=0)
+    d = koopman.dictionary(h, "paper", rbf=8, sigma=20.0, seed=0)
     fits = {}
     for threads in (1, 2):
         with threadpoolctl.threadpool_limits(threads):

@@ -131,8 +131,7 @@ def _score_dictionary(answers, v, scale):
     data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=v["record_seed"]))
     h_est = identification.estimate(data, "ekf")
     try:
-        dictionary = koopman.dictionary_from(answers["families"], answers["rbf"], answers["sigma"],
-                                             h_est[: data.n_train])
+        dictionary = koopman.dictionary(h_est[: data.n_train], answers["families"], answers["rbf"], answers["sigma"])
         alpha = positive(answers["alpha"], "alpha")
     except ValueError as exc:
         return [Check("a dictionary", 5, False, str(exc))]

@@ -55,11 +55,9 @@ Examples
 
 from quadtank.koopman.dictionaries import (
     PAPER_M,
-    dictionary_from,
-    family_dictionary,
+    dictionary,
     kmeans_centres,
     lifted_rank,
-    paper_dictionary,
 )
 from quadtank.koopman.observables import (
     FAMILY_NAMES,
@@ -87,10 +85,8 @@ __all__ = [
     "FAMILY_NAMES",
     "PAPER_M",
     "kmeans_centres",
-    "paper_dictionary",
-    "family_dictionary",
+    "dictionary",
     "lifted_rank",
-    "dictionary_from",
     "spectral_radius",
     "PAPER_ALPHA",
     "MAX_STABLE_OBSERVABLES",

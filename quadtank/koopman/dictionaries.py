@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.cluster.vq
 
-from quadtank.core.validate import as_finite_array, non_negative_int, positive_int
+from quadtank.core.validate import as_finite_array, non_negative_int, positive, positive_int
 from quadtank.koopman.observables import FAMILY_NAMES, FAMILY_SETS, PAPER_FAMILIES, PAPER_SIGMA, RBF, Dictionary
 
-__all__ = ["PAPER_M", "kmeans_centres", "paper_dictionary", "family_dictionary", "lifted_rank", "dictionary_from"]
+__all__ = ["PAPER_M", "kmeans_centres", "dictionary", "lifted_rank"]
 
 PAPER_M = 8  # number of RBF centres (Table II) [-]
 
@@ -41,35 +41,21 @@ def kmeans_centres(h, m: int = PAPER_M, seed: int = 0) -> np.ndarray:
     return centres[np.lexsort(centres.T[::-1])]
 
 
-def paper_dictionary(h_train, m: int = PAPER_M, sigma: float = PAPER_SIGMA, seed: int = 0) -> Dictionary:
-    """The dictionary of Section IV-A with k-means centres from ``h_train``.
+def dictionary(h_train, families="paper", rbf: int = 0, sigma: float = PAPER_SIGMA, seed: int = 0) -> Dictionary:
+    """The one constructor of a dictionary: elementwise families plus ``rbf`` k-means RBFs on ``h_train``.
 
     Parameters
     ----------
-    h_train, m, sigma, seed
-        As for :func:`family_dictionary`; ``m`` is at least 1 here.
-
-    Returns
-    -------
-    Dictionary
-        The 24 elementwise observables and ``m`` RBFs.
-    """
-    return family_dictionary("paper", h_train, positive_int(m, "m"), sigma, seed)
-
-
-def family_dictionary(families: str, h_train, m: int = 0, sigma: float = PAPER_SIGMA, seed: int = 0) -> Dictionary:
-    """A named set of elementwise families (:data:`FAMILY_SETS`) plus ``m`` k-means RBFs.
-
-    Parameters
-    ----------
-    families : str
-        A key of :data:`FAMILY_SETS`.
     h_train : array_like, shape (n, 4)
-        Training levels [cm] (for the RBF centres).
-    m : int
-        Number of RBF centres; 0 for none.
+        Training levels [cm] (the RBF centres are taken from them).
+    families : str or sequence of str
+        A named set of :data:`FAMILY_SETS` (``"paper"``: Section IV-A's 24
+        observables; ``"torricelli"``: :math:`h` and :math:`\\sqrt{|h|}`), or
+        family names of :data:`FAMILY_NAMES`, each at most once, in the order given.
+    rbf : int
+        Gaussian RBF centres (0 for none; Table II has :data:`PAPER_M`).
     sigma : float
-        RBF bandwidth [cm^2].
+        Their width [cm^2] (the RBF's sigma).
     seed : int
         Seed of the k-means++ start.
 
@@ -81,16 +67,42 @@ def family_dictionary(families: str, h_train, m: int = 0, sigma: float = PAPER_S
     Examples
     --------
     >>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
-    >>> family_dictionary("torricelli", h).labels[4:6]
+    >>> dictionary(h, "torricelli").labels[4:6]
     ['sqrt_abs(h1)', 'sqrt_abs(h2)']
-    >>> family_dictionary("torricelli", h).size, family_dictionary("paper", h, m=8).size
+    >>> dictionary(h, "torricelli").size, dictionary(h, "paper", rbf=PAPER_M).size
     (8, 32)
+    >>> dictionary(h, ["h", "sqrt_abs"]).size
+    8
     """
-    if families not in FAMILY_SETS:
-        raise ValueError(f"families must be one of {sorted(FAMILY_SETS)}, got {families!r}")
-    m = non_negative_int(m, "m")
-    extra = (RBF(kmeans_centres(h_train, m, seed), sigma),) if m else ()
-    return Dictionary(FAMILY_SETS[families] + extra)
+    if isinstance(families, str):
+        if families not in FAMILY_SETS:
+            raise ValueError(f"families must be one of {sorted(FAMILY_SETS)} or a list of {FAMILY_NAMES}, "
+                             f"got {families!r}")
+        chosen = FAMILY_SETS[families]
+    else:
+        chosen = _named_families(families)
+    rbf = non_negative_int(rbf, "rbf")
+    if not chosen and not rbf:
+        raise ValueError("families: a dictionary needs at least one family or one RBF centre")
+    if not rbf:
+        return Dictionary(tuple(chosen))
+    return Dictionary(tuple(chosen) + (RBF(kmeans_centres(h_train, rbf, seed), positive(sigma, "sigma")),))
+
+
+def _named_families(families) -> tuple:
+    """The families of a list of names of :data:`FAMILY_NAMES`, each named at most once."""
+    try:
+        names = list(families)
+    except TypeError:
+        names = None
+    if names is None or not all(isinstance(f, str) for f in names):
+        raise ValueError(f"families must be a list of names of {FAMILY_NAMES}, got {families!r}")
+    unknown = [f for f in names if f not in FAMILY_NAMES]
+    if unknown:
+        raise ValueError(f"families: {unknown[0]!r} is not one of {FAMILY_NAMES}")
+    if len(set(names)) != len(names):
+        raise ValueError("families: a family is listed twice")
+    return tuple(PAPER_FAMILIES[FAMILY_NAMES.index(f)] for f in names)
 
 
 def lifted_rank(dictionary: Dictionary, h) -> int:
@@ -110,46 +122,3 @@ def lifted_rank(dictionary: Dictionary, h) -> int:
     """
     Z = dictionary.numpy(h)
     return int(np.linalg.matrix_rank(Z / np.sqrt((Z ** 2).mean(0)), tol=1e-9 * len(Z)))
-
-
-def dictionary_from(families, rbf: int, sigma: float, h_train, seed: int = 0) -> Dictionary:
-    """A dictionary from plain data: family names of :data:`FAMILY_NAMES` and a number of RBF centres.
-
-    Parameters
-    ----------
-    families : sequence of str
-        Elementwise families, each at most once, in the order given.
-    rbf : int
-        Gaussian RBF centres (k-means of ``h_train``; 0 for none).
-    sigma : float
-        Their width [cm^2] (the RBF's sigma).
-    h_train : array_like, shape (n, 4)
-        Training levels [cm] (the centres are taken from them).
-    seed : int
-        Seed of the k-means start.
-
-    Returns
-    -------
-    Dictionary
-        The dictionary.
-
-    Examples
-    --------
-    >>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
-    >>> dictionary_from(["h", "sqrt_abs"], 0, 20.0, h).size
-    8
-    """
-    if isinstance(families, str) or not all(isinstance(f, str) for f in families):
-        raise ValueError(f"families must be a list of names of {FAMILY_NAMES}, got {families!r}")
-    unknown = [f for f in families if f not in FAMILY_NAMES]
-    if unknown:
-        raise ValueError(f"families: {unknown[0]!r} is not one of {FAMILY_NAMES}")
-    if len(set(families)) != len(families):
-        raise ValueError("families: a family is listed twice")
-    rbf = non_negative_int(rbf, "rbf")
-    if not families and not rbf:
-        raise ValueError("families: a dictionary needs at least one family or one RBF centre")
-    if rbf and not (np.isfinite(sigma) and sigma > 0):
-        raise ValueError(f"sigma must be a positive width, got {sigma!r}")
-    chosen = tuple(PAPER_FAMILIES[FAMILY_NAMES.index(f)] for f in families)
-    return Dictionary(chosen + ((RBF(kmeans_centres(h_train, rbf, seed), sigma),) if rbf else ()))

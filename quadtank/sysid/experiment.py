@@ -61,7 +61,7 @@ class KoopmanConfig:
         Dictionary
             The lifting.
         """
-        return koopman.family_dictionary(self.families, h_train, self.m, self.sigma, self.centres_seed)
+        return koopman.dictionary(h_train, self.families, self.m, self.sigma, self.centres_seed)
 
     def describe(self) -> str:
         """A short label, e.g. ``"paper + 8 RBF (σ = 20.0), α = 8.8e-07"`` or ``"torricelli, α = 1.0e-08"``.
