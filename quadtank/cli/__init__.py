@@ -20,9 +20,11 @@ assignments
 
 Modules
 -------
-- :mod:`quadtank.cli.main`: the parser and the entry point.
-- :mod:`quadtank.cli.commands`: what each command does.
-- :mod:`quadtank.cli.options`: options and checks the commands share.
+- :mod:`quadtank.cli.main`: the parser, built from one module per command, and the entry point.
+- :mod:`quadtank.cli.options`: the options the commands share (parent parsers) and the checks of
+  the plant, the loop and the NMPC they share.
+- ``quadtank.cli.<command>_command`` (``data``, ``identify``, ``tune``, ``control``, ``batch``,
+  ``cache``, ``assignments``): each adds its parser (``add_parser``) and runs it (``run``).
 """
 
 from quadtank.cli.main import main

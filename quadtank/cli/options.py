@@ -193,3 +193,30 @@ def add_solver_options(p):
                    help="compile the fused step, estimator and plant with the system C compiler (cached; the "
                         "first build of a model takes seconds); by default they are compiled when a "
                         "C compiler is found, and --no-jit runs them on CasADi's virtual machine")
+
+
+def shared_options() -> dict:
+    """The options several commands share, each group as an argparse parent parser.
+
+    Returns
+    -------
+    dict of argparse.ArgumentParser
+        ``"json"`` (``--json``), ``"fast"`` (``--fast``), ``"seed"`` (the
+        record's ``--seed``, default :attr:`quadtank.data.dataset.ExcitationConfig.seed`)
+        and ``"record"`` (``--filter`` and ``--plant`` of the identified record).
+    """
+    groups = {name: argparse.ArgumentParser(add_help=False) for name in ("json", "fast", "seed", "record")}
+    groups["json"].add_argument("--json", action="store_true",
+                                help="print one JSON object on stdout (progress and notes go to stderr)")
+    groups["fast"].add_argument("--fast", action="store_true",
+                                help="a short record, schedule and run (for tests only)")
+    groups["seed"].add_argument("--seed", type=int, default=dataset.ExcitationConfig.seed,
+                                help=f"seed of the identification record (default {dataset.ExcitationConfig.seed})")
+    groups["record"].add_argument("--filter", choices=("random_walk", "rts", "ekf", "none"), default=None,
+                                  help="level estimates the models are fitted on (default: rts, the random-walk RTS "
+                                       "smoother; random_walk is the paper's filter)")
+    groups["record"].add_argument("--plant", choices=("minimum", "nonminimum"), default="minimum",
+                                  help="the setting whose record is generated and identified: Table I's "
+                                       "minimum-phase plant from P- (default) or Johansson's non-minimum-phase one "
+                                       "from P+")
+    return groups
