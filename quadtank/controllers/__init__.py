@@ -29,10 +29,13 @@ from quadtank.controllers.registry import (
     label,
     make_controller,
     short_label,
-    style,
 )
 
 __all__ = [
+    "CONTROLLER_NAMES",
+    "MODEL_NAMES",
+    "label",
+    "short_label",
     "PIDGains",
     "DecentralizedPID",
     "imc_tuning",

@@ -37,7 +37,6 @@ from quadtank.core.casadi_tools import (
     COMPILE_FLAGS,
     DENSE_PRODUCT,
     FAST_DENSE_PRODUCT,
-    MAX_LOADED,
     VECTOR_FLAGS,
     can_compile,
     compile_flags,
@@ -48,16 +47,14 @@ from quadtank.core.casadi_tools import (
     scratch_directory,
     silenced_stdout,
 )
-from quadtank.core.files import TEMPORARY_MARK, atomic_write, pending_temporaries, sweep_temporaries, writable_path
+from quadtank.core.files import atomic_write, pending_temporaries, sweep_temporaries, writable_path
 from quadtank.core.hashing import content_hash, describe
-from quadtank.core.interrupts import sigterm_allowed, sigterm_deferred, terminate_on_sigterm, terminated, uninterrupted
+from quadtank.core.interrupts import sigterm_allowed, sigterm_deferred, terminate_on_sigterm, terminated
 from quadtank.core.names import CONTROLLER_NAMES, MODEL_NAMES, NAMES, Name, label, short_label, style
 from quadtank.core.roles import Controller, Decision, Estimator, Policy
 from quadtank.core.scales import FAST, FAST_ENV, PAPER, PINN_SEED_ENV, Scale, fast_mode, pinn_seed, progress_disabled, scale
 from quadtank.core.threads import (
-    KEPT_HEAP,
     MAX_JOBS,
-    MMAP_ABOVE,
     THREADS_ENV,
     check_jobs,
     compute_threads,

@@ -15,15 +15,11 @@ Modules
 from quadtank.course.catalogue import (
     ASSIGNMENTS,
     MEMORY_MB,
-    SOURCES,
     STATUSES,
-    STUDENT_ID,
-    STUDENT_MARK,
     TIMEOUT,
     Answer,
     Assignment,
     Check,
-    assignment_named,
     edmd_snapshots,
     nmpc_checks,
     plain,
@@ -32,7 +28,7 @@ from quadtank.course.catalogue import (
 from quadtank.course.checks import Grade, check_dictionary, check_nmpc_weights, dictionary_baseline, weights_baseline
 from quadtank.course.grader import extract_answers, grade
 from quadtank.course.release import read_roster, release, strip_solutions, student_notebook
-from quadtank.course.variants import Feedback, check, feedback_markdown, student_variant, variant
+from quadtank.course.variants import Feedback, check, student_variant, variant
 
 __all__ = [
     "Grade",

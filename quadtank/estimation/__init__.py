@@ -20,13 +20,10 @@ Modules
 """
 
 from quadtank.estimation.offline import (
-    JACOBIAN_FLOOR,
     PAPER_Q,
     PAPER_R,
     PlantEKF,
     ekf_filter,
-    ekf_step,
-    input_column,
     random_walk_filter,
     random_walk_smoother,
 )

@@ -71,8 +71,8 @@ from quadtank.koopman.observables import (
 )
 from quadtank.koopman.realisation import FIT_THREADS, BilinearKoopman, LinearKoopman, fit_bilinear, fit_linear
 from quadtank.koopman.regression import MAX_STABLE_OBSERVABLES, PAPER_ALPHA, Ridge, StableRidge, StableRidgeError, ridge
-from quadtank.koopman.spectra import check_box, lyapunov, proven_rate, quadratic_rate, spectral_radius
-from quadtank.koopman.stability import MAX_GRID, Certificate, certify, corner_matrices, worst_spectral_radius
+from quadtank.koopman.spectra import spectral_radius
+from quadtank.koopman.stability import Certificate, certify, worst_spectral_radius
 
 __all__ = [
     "PAPER_SIGMA",

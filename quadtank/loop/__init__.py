@@ -17,7 +17,7 @@ from quadtank.loop.results import (
     save,
     steady_offset,
 )
-from quadtank.loop.simulator import LOOP_STATUS, MAX_PREVIEW, MAX_STEPS, OUTPUT_TOL, LoopConfig, PlantChange, nominal_params, run
+from quadtank.loop.simulator import MAX_PREVIEW, MAX_STEPS, OUTPUT_TOL, LoopConfig, PlantChange, nominal_params, run
 
 __all__ = [
     "ClosedLoopResult",

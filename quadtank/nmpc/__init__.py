@@ -102,13 +102,10 @@ Modules
 - :mod:`quadtank.nmpc.solver`: The NMPC: a multiple-shooting problem over any model, solved by real-time iterations.
 """
 
-from quadtank.nmpc.backends import box_qp_2, c_name, fused_backend, qpoases_step, sqp_backend
+
 from quadtank.nmpc.config import (
-    BOUND_TOL,
     HESSIANS,
-    KKT_TOL,
     MAX_HORIZON,
-    MAX_STEADY_ITERATIONS,
     MODES,
     RTI_SOLVERS,
     STATUS,

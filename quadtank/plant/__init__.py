@@ -57,18 +57,14 @@ from quadtank.plant.ode import (
     P_MINUS,
     P_PLUS,
     RIG_HEIGHT,
-    NumpyFunction,
     OperatingPoint,
     QuadTankParams,
-    balances,
-    casadi_pos,
     derivatives,
-    is_casadi,
-    is_torch,
-    jacobians,
 )
 
 __all__ = [
+    "rk4",
+    "LEVEL_FLOOR",
     "QuadTankParams",
     "MINIMUM_PHASE",
     "NONMINIMUM_PHASE",

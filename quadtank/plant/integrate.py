@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from quadtank.plant.ode import QuadTankParams
 
 __all__ = [
-    "MAX_SUBSTEP", "MAX_SUBSTEPS", "STIFF_LEVEL", "check_integrable", "substep_count", "step_function",
+    "MAX_SUBSTEP", "MAX_SUBSTEPS", "STIFF_LEVEL", "check_integrable", "substep_count", "step_function", "rk4",
     "simulate", "simulate_reference",
 ]
 
@@ -161,6 +161,24 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
     torch); :func:`step_function` is this map as a CasADi function. With a
     ``params.height``, every substep also clips the levels at the rim (the
     water spills over).
+
+    Parameters
+    ----------
+    h : array_like or casadi.SX or casadi.MX or torch.Tensor, shape (4,) or (n, 4)
+        Levels at the start of the step [cm].
+    v : array_like or casadi.SX or casadi.MX or torch.Tensor, shape (2,) or (n, 2)
+        Pump voltages held over the step [V].
+    dt : float
+        Step length [s].
+    params : QuadTankParams
+        The plant.
+    substeps : int, optional
+        RK4 substeps (by default :func:`substep_count` of ``dt``).
+
+    Returns
+    -------
+    same type as ``h``
+        The levels after the step [cm].
     """
     n = substep_count(dt, substeps)
     s = dt / n

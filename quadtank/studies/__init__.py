@@ -16,8 +16,6 @@ Modules
 
 from quadtank.studies.batch import (
     BATCH_CONTROLLERS,
-    CONNECT_TIMEOUT,
-    MAX_BUILT,
     MAX_SEEDS,
     METRICS,
     SHARED_RUNS,
@@ -49,8 +47,6 @@ from quadtank.studies.nonminimum import (
 )
 from quadtank.studies.robustness import (
     FORMULATIONS,
-    OFFSET_FREE_FORMULATION,
-    PAPER_FORMULATION,
     SCENARIO,
     TAIL,
     TOLERANCE,
@@ -58,9 +54,7 @@ from quadtank.studies.robustness import (
     compare_formulations,
     disturbance,
     load_run,
-    measure_runs,
     mismatch_cases,
-    pick_formulations,
     recovery_time,
     run_study,
 )

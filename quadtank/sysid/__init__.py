@@ -33,24 +33,12 @@ from quadtank.sysid.identification import (
     spectra,
 )
 from quadtank.sysid.storage import (
-    GRACE,
-    HEARTBEAT,
-    JOURNAL,
-    LOCK_WAIT,
     MAX_TRIALS,
-    SQLITE_TIMEOUT,
-    STUDY_LOCKS,
     check_storage,
-    name_of_study,
-    open_study,
-    run_trials,
-    sole_creator,
-    unique_trial,
 )
 from quadtank.sysid.tuning import (
     KOOPMAN_SPACES,
     PENALTY,
-    STABILITY_GRID,
     TUNING_SPLIT,
     koopman_config,
     pinn_config,
