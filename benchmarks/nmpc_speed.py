@@ -30,6 +30,7 @@ from quadtank.loop import (
     simulator,  # noqa: E402
 )
 from quadtank.studies import batch, book_models, rti_speed
+from quadtank.studies.runspec import RunSpec
 from quadtank.sysid import identification
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -60,7 +61,7 @@ def main():
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
             for scenario in ("steps", "sine"):
-                batch.run_batch(scenario, fitted, batch.BATCH_CONTROLLERS, range(10), directory=tmp, n_jobs=2,
+                batch.run_batch(RunSpec(scenario), fitted, batch.BATCH_CONTROLLERS, range(10), directory=tmp, n_jobs=2,
                                 progress=False)
             print(f"100-run batch on 2 workers: {(time.perf_counter() - start) / 60:.2f} min")
 

@@ -19,6 +19,7 @@ from quadtank.core import roles
 from quadtank.data import dataset, references
 from quadtank.loop import results, simulator
 from quadtank.studies import batch
+from quadtank.studies.runspec import RunSpec
 from quadtank.sysid import identification, storage, tuning
 
 SHORT = simulator.LoopConfig(duration=20.0)
@@ -33,22 +34,22 @@ def _cli(*args):
 # ----- batches reuse a run only for the request it answers -------------------------------------------
 def test_a_batch_reruns_runs_that_do_not_match_the_request(tmp_path, fitted):
     lin = {"linearization": fitted["linearization"]}
-    a = batch.run_batch("sine", lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path, loop=SHORT,
+    a = batch.run_batch(RunSpec("sine", loop=SHORT), lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path,
                         n_jobs=1, progress=False)
     assert (a["ran"], a["reused"]) == (4, 0)
-    same = batch.run_batch("sine", lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path, loop=SHORT,
+    same = batch.run_batch(RunSpec("sine", loop=SHORT), lin, ("linearization", "dpid"), seeds=(0, 1), directory=tmp_path,
                            n_jobs=1, progress=False)
     assert (same["ran"], same["reused"]) == (0, 4) and same["metrics"] == a["metrics"]
-    longer = batch.run_batch("sine", lin, ("dpid",), seeds=(0, 1), directory=tmp_path,
-                             loop=simulator.LoopConfig(duration=30.0), n_jobs=1, progress=False)
+    longer = batch.run_batch(RunSpec("sine", loop=simulator.LoopConfig(duration=30.0)), lin, ("dpid",), seeds=(0, 1),
+                             directory=tmp_path, n_jobs=1, progress=False)
     assert (longer["ran"], longer["reused"]) == (2, 0)  # 20 s runs never stand in for 30 s ones
     assert results.load(tmp_path / batch.run_name("sine", "dpid", 0)).steps == 150
 
 
 def test_the_run_key_covers_the_model_and_its_plant():
     loop, cfg = simulator.LoopConfig(), nmpc.NMPCConfig()
-    key = lambda m, **kw: batch.run_key("oracle", m, kw.get("scenario", "steps"), kw.get("seed", 0),  # noqa: E731
-                                        kw.get("loop", loop), cfg)
+    key = lambda m, **kw: batch.run_key("oracle", m, kw.get("seed", 0),  # noqa: E731
+                                        RunSpec(kw.get("scenario", "steps"), kw.get("loop", loop), cfg))
     mp = models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4)
     nmp = models.PlantModel(plant.NONMINIMUM_PHASE, dt=0.2, substeps=4)
     assert key(mp) == key(models.PlantModel(plant.MINIMUM_PHASE, dt=0.2, substeps=4))
@@ -61,13 +62,13 @@ def test_the_run_key_covers_the_model_and_its_plant():
 
 
 def test_a_damaged_run_file_is_run_again(tmp_path, capsys):
-    out = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=SHORT, n_jobs=1,
+    out = batch.run_batch(RunSpec("sine", loop=SHORT), None, ("dpid",), seeds=(0, 1), directory=tmp_path, n_jobs=1,
                           progress=False)
     path = tmp_path / batch.run_name("sine", "dpid", 1)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(ValueError, match="not a readable quadtank closed-loop result"):
         results.load(path)
-    again = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=SHORT, n_jobs=1,
+    again = batch.run_batch(RunSpec("sine", loop=SHORT), None, ("dpid",), seeds=(0, 1), directory=tmp_path, n_jobs=1,
                             progress=False)
     assert (again["ran"], again["reused"]) == (1, 1)
     assert again["metrics"]["dpid"]["rmse"] == out["metrics"]["dpid"]["rmse"]
@@ -80,7 +81,7 @@ def test_a_damaged_run_file_is_run_again(tmp_path, capsys):
 def test_batch_arguments_are_checked_before_any_run(tmp_path, kwargs, field):
     args = {"controllers": ("dpid",), "seeds": (0, 1), **kwargs}
     with pytest.raises(ValueError, match=field):
-        batch.run_batch("sine", None, args.pop("controllers"), directory=tmp_path, loop=SHORT, **args)
+        batch.run_batch(RunSpec("sine", loop=SHORT), None, args.pop("controllers"), directory=tmp_path, **args)
     assert list(tmp_path.iterdir()) == []
 
 

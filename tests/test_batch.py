@@ -9,6 +9,7 @@ from quadtank import controllers, models, plant
 from quadtank.data import references
 from quadtank.loop import results, simulator
 from quadtank.studies import batch
+from quadtank.studies.runspec import RunSpec
 
 LOOP = simulator.LoopConfig(duration=40.0)
 
@@ -20,8 +21,8 @@ def fitted():
 
 
 def test_batch_runs_every_pair_in_parallel_and_matches_single_runs(tmp_path, fitted):
-    out = batch.run_batch("sine", fitted, ("linearization", "dpid"), seeds=(0, 1, 2), directory=tmp_path / "runs",
-                          loop=LOOP, n_jobs=2, progress=False)
+    out = batch.run_batch(RunSpec("sine", loop=LOOP), fitted, ("linearization", "dpid"), seeds=(0, 1, 2),
+                          directory=tmp_path / "runs", n_jobs=2, progress=False)
     assert out["ran"] == 6 and out["reused"] == 0
     assert sorted(os.listdir(tmp_path / "runs")) == sorted(batch.run_name("sine", c, s)
                                                   for c in ("linearization", "dpid") for s in (0, 1, 2))
@@ -37,12 +38,12 @@ def test_batch_runs_every_pair_in_parallel_and_matches_single_runs(tmp_path, fit
 
 
 def test_an_interrupted_batch_resumes_without_rerunning_finished_seeds(tmp_path):
-    first = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1), directory=tmp_path, loop=LOOP, n_jobs=1,
+    first = batch.run_batch(RunSpec("steps", loop=LOOP), None, ("dpid",), seeds=(0, 1), directory=tmp_path, n_jobs=1,
                             progress=False)
     stamp = os.path.getmtime(tmp_path / batch.run_name("steps", "dpid", 0))
     # seed 1's file is damaged (as by a crash of another tool); seed 2 is new
     (tmp_path / batch.run_name("steps", "dpid", 1)).write_bytes(b"not an npz")
-    second = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1, 2), directory=tmp_path, loop=LOOP, n_jobs=1,
+    second = batch.run_batch(RunSpec("steps", loop=LOOP), None, ("dpid",), seeds=(0, 1, 2), directory=tmp_path, n_jobs=1,
                              progress=False)
     assert second["ran"] == 2 and second["reused"] == 1
     assert os.path.getmtime(tmp_path / batch.run_name("steps", "dpid", 0)) == stamp
@@ -51,14 +52,14 @@ def test_an_interrupted_batch_resumes_without_rerunning_finished_seeds(tmp_path)
 
 def test_batch_checks_its_arguments(tmp_path):
     with pytest.raises(ValueError, match="controllers"):
-        batch.run_batch("steps", None, ("mpc",), seeds=(0,), directory=tmp_path, loop=LOOP)
+        batch.run_batch(RunSpec("steps", loop=LOOP), None, ("mpc",), seeds=(0,), directory=tmp_path)
     with pytest.raises(ValueError, match="seeds"):
-        batch.run_batch("steps", None, ("dpid",), seeds=(0, 0), directory=tmp_path, loop=LOOP)
+        batch.run_batch(RunSpec("steps", loop=LOOP), None, ("dpid",), seeds=(0, 0), directory=tmp_path)
     with pytest.raises(ValueError, match="scenario"):
-        batch.run_batch("ramp", None, ("dpid",), seeds=(0,), directory=tmp_path, loop=LOOP)
+        batch.run_batch(RunSpec("ramp", loop=LOOP), None, ("dpid",), seeds=(0,), directory=tmp_path)
     for names in ((), ("dpid", "dpid")):
         with pytest.raises(ValueError, match="controllers must name at least one controller, each once"):
-            batch.run_batch("steps", None, names, seeds=(0,), directory=tmp_path, loop=LOOP)
+            batch.run_batch(RunSpec("steps", loop=LOOP), None, names, seeds=(0,), directory=tmp_path)
 
 
 
@@ -67,8 +68,8 @@ def test_a_batch_on_a_dask_cluster_equals_the_local_batch_bit_for_bit(tmp_path, 
     """A real scheduler and two worker processes on 127.0.0.1; every stored series equals the local run's."""
     loop = simulator.LoopConfig(duration=30.0)
     names = ("linearization", "dpid")
-    local = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "local", loop=loop, n_jobs=2)
-    remote = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "dask", loop=loop,
+    local = batch.run_batch(RunSpec("steps", loop=loop), fitted, names, range(3), directory=tmp_path / "local", n_jobs=2)
+    remote = batch.run_batch(RunSpec("steps", loop=loop), fitted, names, range(3), directory=tmp_path / "dask",
                              scheduler=dask_scheduler)
     assert local["ran"] == remote["ran"] == 6
     for name in names:  # every metric but the timings (real-time factor) is the same number
@@ -81,7 +82,7 @@ def test_a_batch_on_a_dask_cluster_equals_the_local_batch_bit_for_bit(tmp_path, 
             for field in ("h", "y", "h_est", "u", "v", "success"):
                 np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     # the same request on the cluster again: every run is read back
-    again = batch.run_batch("steps", fitted, names, range(3), directory=tmp_path / "dask", loop=loop,
+    again = batch.run_batch(RunSpec("steps", loop=loop), fitted, names, range(3), directory=tmp_path / "dask",
                             scheduler=dask_scheduler)
     assert again["ran"] == 0 and again["reused"] == 6
 
@@ -94,15 +95,15 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
         port = s.getsockname()[1]
     monkeypatch.setattr(batch, "CONNECT_TIMEOUT", 2)
     with pytest.raises(ValueError, match="scheduler"):
-        batch.run_batch("steps", None, ("dpid",), range(2), directory=tmp_path, scheduler=f"tcp://127.0.0.1:{port}")
+        batch.run_batch(RunSpec("steps"), None, ("dpid",), range(2), directory=tmp_path, scheduler=f"tcp://127.0.0.1:{port}")
     with pytest.raises(ValueError, match="scheduler"):
-        batch.run_batch("steps", None, ("dpid",), range(2), directory=tmp_path, scheduler="  ")
+        batch.run_batch(RunSpec("steps"), None, ("dpid",), range(2), directory=tmp_path, scheduler="  ")
     assert not list(tmp_path.glob("*.npz"))
 
 
 def test_cluster_speedup_times_local_clusters_that_agree(fitted):
-    timing = batch.cluster_speedup(fitted, "steps", ("linearization", "dpid"), range(2),
-                                   simulator.LoopConfig(duration=20.0), workers=(1, 2))
+    timing = batch.cluster_speedup(fitted, RunSpec("steps", simulator.LoopConfig(duration=20.0)),
+                                   ("linearization", "dpid"), range(2), workers=(1, 2))
     assert timing["workers"] == [1, 2] and len(timing["wall_time"]) == 2 and all(t > 0 for t in timing["wall_time"])
     assert timing["identical"] and timing["runs"] == 4
 
@@ -127,33 +128,33 @@ def test_batches_in_the_cache_share_identical_runs_and_nothing_else(tmp_path, fi
     from quadtank import nmpc
     from quadtank.core import cache
 
-    first = batch.run_batch("steps", fitted, ("linearization", "dpid"), seeds=(0, 1), loop=LOOP, n_jobs=1,
+    first = batch.run_batch(RunSpec("steps", loop=LOOP), fitted, ("linearization", "dpid"), seeds=(0, 1), n_jobs=1,
                             progress=False)
     assert first["ran"] == 4
     store = cache.entry("batch", batch.SHARED_RUNS)
-    key = {s: batch.run_key("dpid", None, "steps", s, LOOP, nmpc.NMPCConfig()) for s in (0, 1, 2)}
+    key = {s: batch.run_key("dpid", None, s, RunSpec("steps", LOOP, nmpc.NMPCConfig())) for s in (0, 1, 2)}
     assert all((store / f"{key[s]}.npz").exists() for s in (0, 1))
     # another batch (another folder: other controllers) asks for two of those runs and a new one
-    second = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 1, 2), loop=LOOP, n_jobs=1, progress=False)
+    second = batch.run_batch(RunSpec("steps", loop=LOOP), fitted, ("dpid",), seeds=(0, 1, 2), n_jobs=1, progress=False)
     assert second["directory"] != first["directory"]
     assert second["ran"] == 1 and second["reused"] == 2
     assert second["metrics"]["dpid"]["rmse"][:2] == first["metrics"]["dpid"]["rmse"]
     for s in (0, 1, 2):
         assert results.load(os.path.join(second["directory"], batch.run_name("steps", "dpid", s))).request == key[s]
     # a run that differs in anything (here the loop's length) is not one of them
-    shorter = batch.run_batch("steps", fitted, ("dpid",), seeds=(0,), loop=simulator.LoopConfig(duration=30.0),
+    shorter = batch.run_batch(RunSpec("steps", loop=simulator.LoopConfig(duration=30.0)), fitted, ("dpid",), seeds=(0,),
                               n_jobs=1, progress=False)
     assert shorter["ran"] == 1
     # a damaged shared file is never trusted: the run is made again and its file replaces the damaged one
     os.remove(os.path.join(second["directory"], batch.run_name("steps", "dpid", 2)))
     (store / f"{key[2]}.npz").unlink()
     (store / f"{key[2]}.npz").write_bytes(b"not an npz")
-    again = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 1, 2), loop=LOOP, n_jobs=1, progress=False)
+    again = batch.run_batch(RunSpec("steps", loop=LOOP), fitted, ("dpid",), seeds=(0, 1, 2), n_jobs=1, progress=False)
     assert again["ran"] == 1 and again["reused"] == 2
     assert results.load(store / f"{key[2]}.npz").request == key[2]
     # a batch in a folder of its own neither reads the shared runs nor adds to them
     filed = sorted(os.listdir(store))
-    own = batch.run_batch("steps", fitted, ("dpid",), seeds=(0, 3), directory=tmp_path / "own", loop=LOOP, n_jobs=1,
+    own = batch.run_batch(RunSpec("steps", loop=LOOP), fitted, ("dpid",), seeds=(0, 3), directory=tmp_path / "own", n_jobs=1,
                           progress=False)
     assert own["ran"] == 2 and sorted(os.listdir(store)) == filed
     assert own["metrics"]["dpid"]["rmse"][0] == first["metrics"]["dpid"]["rmse"][0]
@@ -169,8 +170,8 @@ def test_a_controller_a_worker_builds_again_gives_the_run_a_new_one_would(tmp_pa
     loop = simulator.LoopConfig(duration=40.0, estimator="ekf_disturbance" if offset_free else "ekf")
     # seed 1 runs first on a new controller, seed 0 then on the same one, in this process (one worker); offset-free,
     # a disturbance estimate left over from the last run would change every input
-    out = batch.run_batch("sine", fitted, ("oracle",), seeds=(1, 0), directory=tmp_path, loop=loop,
-                          config=config, n_jobs=1, progress=False)
+    out = batch.run_batch(RunSpec("sine", loop=loop, config=config), fitted, ("oracle",), seeds=(1, 0), directory=tmp_path,
+                          n_jobs=1, progress=False)
     assert out["ran"] == 2
     for seed in (0, 1):
         fresh = simulator.run(controllers.make_controller("oracle", fitted, config), references.sinusoid, loop,
@@ -187,8 +188,8 @@ from quadtank.studies import batch
 start = float(sys.argv[1])
 while time.time() < start:  # both processes ask for the batch at the same moment
     time.sleep(0.001)
-out = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1, 2), loop=simulator.LoopConfig(duration=4000.0),
-                      n_jobs=1, progress=False)
+out = batch.run_batch(batch.RunSpec("steps", loop=simulator.LoopConfig(duration=4000.0)), None, ("dpid",),
+                      seeds=(0, 1, 2), n_jobs=1, progress=False)
 print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metrics"]["dpid"]["rmse"]}))
 """
 

@@ -38,8 +38,8 @@ import json, sys
 from quadtank.core import cache
 from quadtank.loop import simulator
 from quadtank.studies import batch
-out = batch.run_batch("steps", None, ("dpid",), seeds=(0, 1), directory=sys.argv[1],
-                      loop=simulator.LoopConfig(duration=20.0), n_jobs=1, progress=False)
+out = batch.run_batch(batch.RunSpec("steps", loop=simulator.LoopConfig(duration=20.0)), None, ("dpid",),
+                      seeds=(0, 1), directory=sys.argv[1], n_jobs=1, progress=False)
 print(json.dumps({"ran": out["ran"], "reused": out["reused"], "rmse": out["metrics"]["dpid"]["rmse"],
                   "pinn": cache.code_fingerprint("models.pinn"), "batch": cache.code_fingerprint("studies.batch")}))
 """

@@ -13,6 +13,7 @@ from quadtank.controllers import make_controller  # noqa: E402
 from quadtank.data import dataset, references
 from quadtank.loop import simulator  # noqa: E402
 from quadtank.studies import batch, toys
+from quadtank.studies.runspec import RunSpec
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +58,8 @@ def test_identification_figures():
 def test_closed_loop_figures(run, tmp_path):
     _ok(plotting.closed_loop_runs({"dpid": run}, inset=(5.0, 10.0), title="t"), 5)
     _ok(plotting.dpid_sweep({"tau_c": [1.0, 2.0], "objective": [1.0, 2.0], "rmse": [0.1, 0.2]}, chosen=1.0), 2)
-    out = batch.run_batch("sine", None, ("dpid",), seeds=(0, 1), directory=tmp_path,
-                          loop=simulator.LoopConfig(duration=20.0), n_jobs=1, progress=False)
+    out = batch.run_batch(RunSpec("sine", loop=simulator.LoopConfig(duration=20.0)), None, ("dpid",), seeds=(0, 1),
+                          directory=tmp_path, n_jobs=1, progress=False)
     _ok(plotting.closed_loop_bands({"dpid": batch.bands(out, "dpid")}, insets=((2.0, 6.0),), title="b"))
 
 

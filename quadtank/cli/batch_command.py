@@ -18,6 +18,7 @@ from quadtank.cli.options import (
 from quadtank.controllers.registry import CONTROLLER_NAMES
 from quadtank.core.casadi_tools import compiler
 from quadtank.studies.batch import BATCH_CONTROLLERS
+from quadtank.studies.runspec import RunSpec
 
 __all__ = ["add_parser", "run"]
 
@@ -90,9 +91,9 @@ def run(args) -> int:
     if args.jit:
         compiler()  # named before any model is built
     fitted = models_for(names, args)
-    out = batch.run_batch(args.scenario, fitted, names, range(args.seeds), directory=args.dir, loop=loop,
-                          config=config, n_jobs=args.jobs, progress=None, scheduler=args.scheduler, params=params,
-                          gains=gains)
+    spec = RunSpec(args.scenario, loop=loop, config=config, params=params, gains=gains)
+    out = batch.run_batch(spec, fitted, names, range(args.seeds), directory=args.dir, n_jobs=args.jobs, progress=None,
+                          scheduler=args.scheduler)
     table = batch.summarize(out)
     result = {"scenario": args.scenario, "plant": args.plant, "offset_free": args.offset_free,
               "steady_weight": args.steady_weight,

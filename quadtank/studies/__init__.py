@@ -8,6 +8,7 @@ Modules
 - :mod:`quadtank.studies.book_models`: The book's models: the identification setting behind its controllers,
   and the paper's tables.
 - :mod:`quadtank.studies.rti_speed`: How fast the book's controllers run: the real-time factor of the compiled loop.
+- :mod:`quadtank.studies.runspec`: What a closed-loop run of a batch is asked for, in one frozen object.
 - :mod:`quadtank.studies.batch`: Multi-seed closed-loop batches (Sections V-G to V-I), parallel and resumable.
 - :mod:`quadtank.studies.robustness`: Plants that are not the model: mismatch, a disturbance, offset-free control.
 - :mod:`quadtank.studies.nonminimum`: The non-minimum-phase plant in closed loop: the rim, the study, the horizon.
@@ -59,6 +60,7 @@ from quadtank.studies.robustness import (
     run_study,
 )
 from quadtank.studies.rti_speed import SPEED_VARIANTS  # rti_speed itself: quadtank.studies.rti_speed.rti_speed
+from quadtank.studies.runspec import RunSpec
 from quadtank.studies.stats import hedges_g, rank_biserial, summary
 from quadtank.studies.toys import (
     STATE_ONLY,
@@ -71,6 +73,7 @@ from quadtank.studies.toys import (
 )
 
 __all__ = [
+    "RunSpec",
     "summary",
     "hedges_g",
     "rank_biserial",

@@ -42,7 +42,7 @@ import joblib
 import numpy as np
 from tqdm.auto import tqdm
 
-from quadtank import nmpc, plant
+from quadtank import nmpc
 from quadtank.controllers import pid
 from quadtank.controllers.registry import CONTROLLER_NAMES, REGISTRY, make_controller
 from quadtank.core import cache, scales
@@ -54,6 +54,7 @@ from quadtank.core.validate import non_negative_int, positive_int
 from quadtank.data import references
 from quadtank.loop import results, simulator
 from quadtank.studies import stats
+from quadtank.studies.runspec import RunSpec
 
 #: Seconds to wait for a dask scheduler to answer.
 CONNECT_TIMEOUT = 10
@@ -159,9 +160,7 @@ def _controller(controller: str, fitted: dict | None, config: nmpc.NMPCConfig, d
     return _BUILT[key]
 
 
-def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: simulator.LoopConfig,
-         config: nmpc.NMPCConfig, path: str, request: str, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-         change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None,
+def _one(controller: str, fitted: dict | None, seed: int, spec: RunSpec, path: str, request: str,
          store: str | None = None) -> tuple:
     """Worker: build the controller, run the loop, write the run with its request key, return its metrics.
 
@@ -170,26 +169,24 @@ def _one(controller: str, fitted: dict | None, scenario: str, seed: int, loop: s
     waits, then copies it instead of running it again. Returns ``(controller, seed, metrics, ran)``.
     """
     guard = cache.locked(os.path.join(store, f"{request}.lock"),
-                         f"batch: run {run_name(scenario, controller, seed)}: another process is making it; "
+                         f"batch: run {run_name(spec.scenario, controller, seed)}: another process is making it; "
                          "waiting for it to finish") if store is not None else contextlib.nullcontext()
     with guard:
         stored = _adopt(store, request, path)  # made by another process while this one waited
         if isinstance(stored, results.ClosedLoopResult):
             return controller, seed, results.performance(stored), False
         with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
-            ctrl = _controller(controller, fitted, config, loop.dt, gains)
-            res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, scenario=scenario,
-                                progress=False, params=params, change=change)
+            ctrl = _controller(controller, fitted, spec.config, spec.loop.dt, spec.gains)
+            res = simulator.run(ctrl, references.scenario(spec.scenario), spec.loop, seed=seed, scenario=spec.scenario,
+                                progress=False, params=spec.params, change=spec.change)
         res.request = request
         results.save(res, path)
         _share(path, store, request, replace=stored is False)
     return controller, seed, results.performance(res), True
 
 
-def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.LoopConfig,
-            config: nmpc.NMPCConfig, params: plant.QuadTankParams = plant.MINIMUM_PHASE,
-            change: simulator.PlantChange | None = None, gains: pid.PIDGains | None = None) -> str:
-    """A hash of everything one run depends on: the controller, its model, scenario, seed, loop and NMPC settings.
+def run_key(controller: str, model, seed: int, spec: RunSpec) -> str:
+    """A hash of everything one run depends on: the controller, its model, its seed and the batch's request.
 
     The model is described whole (:func:`quadtank.core.hashing.describe`): its
     matrices or weights, its plant parameters and operating point, its
@@ -202,31 +199,23 @@ def run_key(controller: str, model, scenario: str, seed: int, loop: simulator.Lo
         Controller name.
     model : Model or None
         Its model (None for the DPID).
-    scenario : str
-        Scenario name.
     seed : int
         Noise seed.
-    loop : LoopConfig
-        Closed-loop settings (duration, noise, estimator, bounds...).
-    config : NMPCConfig
-        NMPC settings (the DPID takes its bounds and slew limit from them).
-    params : QuadTankParams
-        The simulated plant.
-    change : PlantChange, optional
-        A step in the plant during the run.
-    gains : PIDGains, optional
-        The DPID's gains when not the default ones (part of the key then).
+    spec : RunSpec
+        The scenario, loop, NMPC settings, plant, plant change and DPID
+        gains (the gains are part of a DPID run's key only when given).
 
     Returns
     -------
     str
         The key.
     """
-    extra = {} if gains is None or controller != "dpid" else {"gains": describe(gains)}
-    setpoints = _setpoints_digest(scenario, loop.duration, loop.dt, config.horizon)
-    return content_hash(controller=controller, model=describe(model), scenario=scenario, setpoints=setpoints,
-                        seed=int(seed), loop=describe(loop), nmpc=describe(config), plant=describe(params),
-                        change=describe(change), code=cache.code_fingerprint("studies.batch"), **extra)
+    extra = {} if spec.gains is None or controller != "dpid" else {"gains": describe(spec.gains)}
+    setpoints = _setpoints_digest(spec.scenario, spec.loop.duration, spec.loop.dt, spec.config.horizon)
+    return content_hash(controller=controller, model=describe(model), scenario=spec.scenario, setpoints=setpoints,
+                        seed=int(seed), loop=describe(spec.loop), nmpc=describe(spec.config),
+                        plant=describe(spec.params), change=describe(spec.change),
+                        code=cache.code_fingerprint("studies.batch"), **extra)
 
 
 @functools.lru_cache(maxsize=64)
@@ -237,26 +226,29 @@ def _setpoints_digest(scenario: str, duration: float, dt: float, horizon: int) -
     return content_hash(references.evaluate(references.scenario(scenario), np.arange(n) * dt))
 
 
-def _key(fitted: dict | None, controllers, loop, config, params, change, gains=None) -> str:
+def _key(fitted: dict | None, controllers, spec: RunSpec) -> str:
     """A short hash of everything the batch's runs depend on besides scenario and seed (the default folder's name)."""
     models = {name: describe((fitted or {}).get(name)) for name in sorted(controllers)}
-    extra = {} if gains is None or "dpid" not in controllers else {"gains": describe(gains)}
-    return content_hash(models=models, loop=describe(loop), nmpc=describe(config), plant=describe(params),
-                        change=describe(change), code=cache.code_fingerprint("studies.batch"), **extra)
+    extra = {} if spec.gains is None or "dpid" not in controllers else {"gains": describe(spec.gains)}
+    return content_hash(models=models, loop=describe(spec.loop), nmpc=describe(spec.config),
+                        plant=describe(spec.params), change=describe(spec.change),
+                        code=cache.code_fingerprint("studies.batch"), **extra)
 
 
-def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10),
-              directory=None, loop: simulator.LoopConfig = simulator.LoopConfig(),
-              config: nmpc.NMPCConfig = nmpc.NMPCConfig(), n_jobs: int | None = None,
-              progress: bool | None = None, scheduler: str | None = None,
-              params: plant.QuadTankParams = plant.MINIMUM_PHASE, change: simulator.PlantChange | None = None,
-              gains: pid.PIDGains | None = None) -> dict:
+def run_batch(spec: RunSpec, fitted: dict | None, controllers=BATCH_CONTROLLERS, seeds=range(10), directory=None,
+              n_jobs: int | None = None, progress: bool | None = None, scheduler: str | None = None) -> dict:
     """Run (or resume) a batch of closed loops: every controller on every seed.
 
     Parameters
     ----------
-    scenario : {"steps", "sine", "plateaus", "long_steps"}
-        The reference of every run.
+    spec : RunSpec
+        What every run is asked for: the scenario, the loop, the NMPC
+        settings, the simulated plant (a mismatch when not the models' own;
+        the estimator keeps the nominal one), a step in the plant during
+        every run, and the DPID's gains (by default
+        :func:`quadtank.controllers.pid.imc_tuning` of
+        :data:`quadtank.controllers.pid.BOOK_TAU_C`). All of it is part of
+        every run's key (:func:`run_key`).
     fitted : dict
         Models by name (:func:`quadtank.studies.book_models.control_models`);
         may be None when only ``"dpid"`` runs.
@@ -273,10 +265,6 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         is waited for and copied (each run is made under a lock of its key);
         a batch in a ``directory`` of its own runs everything it does not
         find there.
-    loop : LoopConfig
-        Closed-loop settings of every run.
-    config : NMPCConfig
-        NMPC settings of every NMPC.
     n_jobs : int, optional
         Parallel workers (joblib); by default one per core this process may use
         (``$QUADTANK_THREADS`` when set: see :func:`quadtank.core.threads.compute_threads`).
@@ -287,51 +275,68 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         runs go to its workers instead of the local process pool. The
         workers need the package and access to ``directory``; start them
         with one thread each (``dask worker ADDRESS --nthreads 1``).
-    params : QuadTankParams
-        The simulated plant (a mismatch when not the models' own); the
-        estimator keeps the nominal one. It is part of every run's key.
-    change : PlantChange, optional
-        A step in the plant during every run (an unmeasured disturbance); part of the key.
-    gains : PIDGains, optional
-        The DPID's gains (:func:`quadtank.controllers.pid.imc_tuning` of
-        :data:`quadtank.controllers.pid.BOOK_TAU_C` by default); part of its runs' key when given.
 
     Returns
     -------
     dict
-        ``{"directory": str, "metrics": {controller: {metric: [value per seed]}},
+        ``{"directory": str, "scenario": str, "metrics": {controller: {metric: [value per seed]}},
         "seeds": [...], "ran": runs made here, "reused": runs read back or copied, "wall_time": s,
         "workers": local workers (None on a dask cluster)}``.
     """
-    if not isinstance(params, plant.QuadTankParams):
-        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
-    if change is not None and not isinstance(change, simulator.PlantChange):
-        raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(change).__name__}")
-    if gains is not None and not isinstance(gains, pid.PIDGains):
-        raise ValueError(f"gains must be a quadtank.controllers.pid.PIDGains, got {type(gains).__name__}")
-    references.scenario(scenario)
+    if not isinstance(spec, RunSpec):
+        raise ValueError(f"spec must be a quadtank.studies.runspec.RunSpec, got {type(spec).__name__}")
+    names, seeds = _checked_request(fitted, controllers, seeds)
+    workers = compute_threads() if n_jobs is None else check_jobs(n_jobs)
+    directory, store = _folders(spec, fitted, names, directory)
+    client = connect(scheduler) if scheduler is not None else None
+    sweep_temporaries(directory)  # what a killed earlier batch left half-written
+    if store is not None:
+        sweep_temporaries(store)
+    done, todo = _stored_runs(spec, fitted, names, seeds, directory, store)
+    show = not scales.progress_disabled() if progress is None else progress
+    start = time.perf_counter()
+    try:
+        ran = _run_todo(todo, spec, fitted, store, workers, client, show, done)
+    except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file
+        _sweep_after_workers(directory)
+        raise
+    finally:
+        if client is not None:
+            client.close()
+    metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
+               for name in names}
+    return {"directory": directory, "scenario": spec.scenario, "seeds": seeds, "metrics": metrics, "ran": ran,
+            "reused": len(names) * len(seeds) - ran, "wall_time": time.perf_counter() - start,
+            "workers": None if client is not None else workers}
+
+
+def _checked_request(fitted: dict | None, controllers, seeds) -> tuple:
+    """The batch's controller names and seeds, each checked before any run (and every model they need)."""
     names = tuple([controllers] if isinstance(controllers, str) else controllers)
     if not names or len(set(names)) != len(names):
         raise ValueError(f"controllers must name at least one controller, each once, got {names!r}")
     for name in names:
         if name not in REGISTRY:
             raise ValueError(f"controllers: unknown controller {name!r}; choose from {CONTROLLER_NAMES}")
-    if isinstance(seeds, range):
-        if len(seeds) > MAX_SEEDS:
-            raise ValueError(f"seeds: at most {MAX_SEEDS} per batch, got {len(seeds)}")
+    if isinstance(seeds, range) and len(seeds) > MAX_SEEDS:
+        raise ValueError(f"seeds: at most {MAX_SEEDS} per batch, got {len(seeds)}")
     seeds = list(seeds)
     if len(seeds) > MAX_SEEDS:
         raise ValueError(f"seeds: at most {MAX_SEEDS} per batch, got {len(seeds)}")
     seeds = [non_negative_int(s, "seeds") for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
-    workers = compute_threads() if n_jobs is None else check_jobs(n_jobs)
     for name in names:
         if REGISTRY[name].needs_model and name not in (fitted or {}):
             raise ValueError(f"fitted must hold a {name!r} model for that controller")
+    return names, seeds
+
+
+def _folders(spec: RunSpec, fitted: dict | None, names: tuple, directory) -> tuple:
+    """The batch's folder (by default one of the cache named after its request) and the cache's shared folder."""
     store = None  # a batch in a folder of its own shares nothing with the cache
     if directory is None:
-        directory = os.fspath(cache.entry("batch", _key(fitted, names, loop, config, params, change, gains)))
+        directory = os.fspath(cache.entry("batch", _key(fitted, names, spec)))
         store = os.fspath(cache.entry("batch", SHARED_RUNS))
     directory = os.fspath(directory)
     try:
@@ -341,17 +346,17 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         raise ValueError(f"directory: cannot create {exc.filename} ({exc.strerror})") from None
     if not os.access(directory, os.W_OK | os.X_OK):
         raise ValueError(f"directory: {directory} is not writable")
-    client = connect(scheduler) if scheduler is not None else None
-    sweep_temporaries(directory)  # what a killed earlier batch left half-written
-    if store is not None:
-        sweep_temporaries(store)
+    return directory, store
 
+
+def _stored_runs(spec: RunSpec, fitted: dict | None, names: tuple, seeds: list, directory: str, store) -> tuple:
+    """The runs already made for exactly this request (their metrics), and those still to make."""
     done, todo = {}, []
     for name in names:
         model = (fitted or {}).get(name) if REGISTRY[name].needs_model else None
         for seed in seeds:
-            path = os.path.join(directory, run_name(scenario, name, seed))
-            key = run_key(name, model, scenario, seed, loop, config, params, change, gains)
+            path = os.path.join(directory, run_name(spec.scenario, name, seed))
+            key = run_key(name, model, seed, spec)
             if os.path.exists(path):
                 try:
                     stored = results.load(path)
@@ -368,41 +373,33 @@ def run_batch(scenario: str, fitted: dict | None, controllers=BATCH_CONTROLLERS,
                 done[name, seed] = results.performance(stored)
                 continue
             todo.append((name, seed, path, key))
-    show = not scales.progress_disabled() if progress is None else progress
-    start = time.perf_counter()
-    ran = 0  # runs made here (a run another process made while this one waited for it is read back)
-    try:
-        if todo and can_compile(say=False):
-            _compile_once({name for name, *_ in todo}, fitted, scenario, loop, config, params, change, gains)
-        if todo:
-            # the slowest runs first, so the pool stays busy to the end
-            order = sorted(range(len(todo)), key=lambda i: -_cost(todo[i][0]))
-            todo = [todo[i] for i in order]
-            jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, scenario, seed, loop,
-                                         config, path, key, params, change, gains, store)
-                    for name, seed, path, key in todo]
-            bar = tqdm(total=len(todo), desc=f"batch {scenario}", unit="run", disable=not show)
-            backend = joblib.parallel_config(backend="dask", client=client) if client is not None \
-                else contextlib.nullcontext()
-            with backend:
-                runner = joblib.Parallel(n_jobs=-1 if client is not None else workers,
-                                         return_as="generator_unordered")
-                for name, seed, perf, made in runner(jobs):
-                    done[name, seed] = perf
-                    ran += made
-                    bar.update(1)
-            bar.close()
-    except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file
-        _sweep_after_workers(directory)
-        raise
-    finally:
-        if client is not None:
-            client.close()
-    metrics = {name: {m: [done[name, s][m] for s in seeds] for m in METRICS + ("solver_failures",)}
-               for name in names}
-    return {"directory": directory, "scenario": scenario, "seeds": seeds, "metrics": metrics, "ran": ran,
-            "reused": len(names) * len(seeds) - ran, "wall_time": time.perf_counter() - start,
-            "workers": None if client is not None else workers}
+    return done, todo
+
+
+def _run_todo(todo: list, spec: RunSpec, fitted: dict | None, store, workers: int, client, show: bool,
+              done: dict) -> int:
+    """Make the runs still to make, slowest first, in the pool or on the cluster; their metrics go to ``done``.
+
+    Returns the number of runs made here (a run another process made while this one waited for it is read back).
+    """
+    if not todo:
+        return 0
+    if can_compile(say=False):
+        _compile_once({name for name, *_ in todo}, fitted, spec)
+    todo = sorted(todo, key=lambda item: -_cost(item[0]))  # the slowest runs first, so the pool stays busy
+    jobs = [joblib.delayed(_one)(name, fitted if REGISTRY[name].needs_model else None, seed, spec, path, key, store)
+            for name, seed, path, key in todo]
+    ran = 0
+    bar = tqdm(total=len(todo), desc=f"batch {spec.scenario}", unit="run", disable=not show)
+    backend = joblib.parallel_config(backend="dask", client=client) if client is not None else contextlib.nullcontext()
+    with backend:
+        runner = joblib.Parallel(n_jobs=-1 if client is not None else workers, return_as="generator_unordered")
+        for name, seed, perf, made in runner(jobs):
+            done[name, seed] = perf
+            ran += made
+            bar.update(1)
+    bar.close()
+    return ran
 
 
 def _sweep_after_workers(directory: str, wait: float = 10.0) -> None:
@@ -441,8 +438,8 @@ def connect(address: str):
                          f"{str(exc).splitlines()[0][:160] if str(exc) else 'no answer'})") from None
 
 
-def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("bilinear_koopman", "dpid"),
-                    seeds=range(4), loop: simulator.LoopConfig = simulator.LoopConfig(), workers=(1, 2)) -> dict:
+def cluster_speedup(fitted: dict | None, spec: RunSpec = RunSpec("sine"), controllers=("bilinear_koopman", "dpid"),
+                    seeds=range(4), workers=(1, 2)) -> dict:
     """Time one batch on local dask.distributed clusters of 1 and 2 worker processes (one thread each).
 
     Each cluster is started on 127.0.0.1, runs the batch into a fresh
@@ -453,14 +450,12 @@ def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("b
     ----------
     fitted : dict or None
         Models by name.
-    scenario : str
-        The reference.
+    spec : RunSpec
+        The request of the batch's runs.
     controllers : sequence of str
         Controllers of the batch.
     seeds : iterable of int
         Seeds of the batch.
-    loop : LoopConfig
-        Closed-loop settings.
     workers : sequence of int
         Worker counts to time.
 
@@ -481,7 +476,7 @@ def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("b
                 LocalCluster(n_workers=positive_int(n, "workers"), threads_per_worker=1, processes=True,
                              host="127.0.0.1", dashboard_address=None) as cluster:
             start = time.perf_counter()
-            out = run_batch(scenario, fitted, controllers, seeds, directory=tmp, loop=loop, progress=False,
+            out = run_batch(spec, fitted, controllers, seeds, directory=tmp, progress=False,
                             scheduler=cluster.scheduler_address)
             times.append(time.perf_counter() - start)
             metrics.append({name: {m: v for m, v in per.items() if m != "rtf"} for name, per in out["metrics"].items()})
@@ -489,17 +484,18 @@ def cluster_speedup(fitted: dict | None, scenario: str = "sine", controllers=("b
             "identical": all(m == metrics[0] for m in metrics)}
 
 
-def _compile_once(names, fitted, scenario: str, loop: simulator.LoopConfig, config: nmpc.NMPCConfig, params,
-                  change, gains):
+def _compile_once(names, fitted, spec: RunSpec):
     """Compile every library the runs need here, once, so that the workers only load them from the cache."""
+    loop = spec.loop
     short = dataclasses.replace(loop, duration=2 * loop.dt)
-    if change is not None:  # a sample on either side of the change, so that both plants' steps are built
-        short = dataclasses.replace(loop, duration=change.time + 2 * loop.dt)
+    if spec.change is not None:  # a sample on either side of the change, so that both plants' steps are built
+        short = dataclasses.replace(loop, duration=spec.change.time + 2 * loop.dt)
     for name in sorted(names):
-        if REGISTRY[name].needs_model and not config.compiles:
+        if REGISTRY[name].needs_model and not spec.config.compiles:
             continue  # an NMPC on CasADi's virtual machine has nothing to compile
-        ctrl = _controller(name, fitted if REGISTRY[name].needs_model else None, config, loop.dt, gains)
-        simulator.run(ctrl, references.scenario(scenario), short, params=params, change=change, progress=False)
+        ctrl = _controller(name, fitted if REGISTRY[name].needs_model else None, spec.config, loop.dt, spec.gains)
+        simulator.run(ctrl, references.scenario(spec.scenario), short, params=spec.params, change=spec.change,
+                      progress=False)
 
 
 def _cost(controller: str) -> float:

@@ -12,6 +12,7 @@ from quadtank.data import references, setting
 from quadtank.loop import simulator
 from quadtank.studies import batch
 from quadtank.studies.robustness import OFFSET_FREE_FORMULATION, PAPER_FORMULATION, Formulation, measure_runs, pick_formulations
+from quadtank.studies.runspec import RunSpec
 
 __all__ = [
     "rim_runs", "STEADY_WEIGHT", "NONMINIMUM_SCENARIO", "NONMINIMUM_FORMULATIONS", "HORIZON_VARIANTS",
@@ -145,8 +146,8 @@ def nonminimum_study(fitted: dict | None, controllers, seeds=range(10), loop: si
     runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
     for form in chosen:
         lp = replace(loop, estimator=form.estimator)
-        out = batch.run_batch(NONMINIMUM_SCENARIO, fitted, controllers, seeds, loop=lp, config=form.config,
-                              n_jobs=n_jobs, progress=progress, params=params, gains=pid.book_gains(params))
+        spec = RunSpec(NONMINIMUM_SCENARIO, loop=lp, config=form.config, params=params, gains=pid.book_gains(params))
+        out = batch.run_batch(spec, fitted, controllers, seeds, n_jobs=n_jobs, progress=progress)
         ran, reused, wall = ran + out["ran"], reused + out["reused"], wall + out["wall_time"]
         runs[form.name] = {"nonminimum": measure_runs(out["directory"], controllers, seeds, form.config.horizon * lp.dt,
                                                   None, hold, NONMINIMUM_SCENARIO)}
@@ -200,8 +201,8 @@ def horizon_study(fitted: dict, controller: str, variants: dict, scenario: str =
         lp = replace(loop, estimator=form.estimator)
         # one run per variant: compiling its NMPC (a 100-step horizon, say) would cost more than the run
         config = replace(form.config, jit=False) if form.config.jit is None else form.config
-        res = batch.run_batch(scenario, {controller: fitted[controller]}, (controller,), [seed], loop=lp,
-                              config=config, n_jobs=1, progress=progress, params=plant.NONMINIMUM_PHASE)
+        spec = RunSpec(scenario, loop=lp, config=config, params=plant.NONMINIMUM_PHASE)
+        res = batch.run_batch(spec, {controller: fitted[controller]}, (controller,), [seed], n_jobs=1, progress=progress)
         cell = measure_runs(res["directory"], (controller,), [seed], form.config.horizon * lp.dt, None, hold, scenario)
         out[label] = {k: v[0] for k, v in cell[controller].items()}
         out[label].update(horizon_s=form.config.horizon * lp.dt, wall_time=res["wall_time"])

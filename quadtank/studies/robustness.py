@@ -12,6 +12,7 @@ from quadtank.core.validate import non_negative, positive
 from quadtank.data import references, setting
 from quadtank.loop import results, simulator
 from quadtank.studies import batch, stats
+from quadtank.studies.runspec import RunSpec
 
 __all__ = [
     "SCENARIO", "TAIL", "TOLERANCE", "Formulation", "FORMULATIONS", "mismatch_cases", "disturbance",
@@ -252,8 +253,8 @@ def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator
         jobs = [(case, params, None) for case, (_, params) in cases.items()]
         jobs.append(("disturbance", plant.MINIMUM_PHASE, change))
         for case, params, step in jobs:
-            out = batch.run_batch(SCENARIO, fitted, controllers, seeds, loop=lp, config=form.config, n_jobs=n_jobs,
-                                  progress=progress, params=params, change=step)
+            spec = RunSpec(SCENARIO, loop=lp, config=form.config, params=params, change=step)
+            out = batch.run_batch(spec, fitted, controllers, seeds, n_jobs=n_jobs, progress=progress)
             ran, reused, wall = ran + out["ran"], reused + out["reused"], wall + out["wall_time"]
             per[case] = measure_runs(out["directory"], controllers, seeds, before, step, hold)
             folders[form.name][case] = out["directory"]
