@@ -64,7 +64,7 @@ def bilinear(record, train):
     """The book's controller model, from the settings the chapter's study finds (fixed here)."""
     data, h_est = record
     cfg = experiment.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
-    return koopman.fit_bilinear(train[0], train[1], cfg.dictionary(train[0]), cfg.alpha, None, data.dt, 4)
+    return koopman.fit_bilinear(train[0], train[1], cfg.dictionary(train[0]), cfg.alpha, data.dt, 4)
 
 
 @pytest.fixture(scope="module")

@@ -214,7 +214,7 @@ def test_the_nmpc_reference_settings_earn_every_point_and_table_iv_does_not():
     h_est = identification.estimate(data, "ekf")
     h, u = h_est[: data.n_train], data.v[: data.n_train - 1]
     cfg = experiment.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
-    model = koopman.fit_bilinear(h, u, cfg.dictionary(h), cfg.alpha, None, data.dt, 4)
+    model = koopman.fit_bilinear(h, u, cfg.dictionary(h), cfg.alpha, data.dt, 4)
     loop = simulator.LoopConfig()
     right = course.nmpc_checks({"horizon": 10, "rd": 300.0}, model, 0, loop)
     assert [c.passed for c in right] == [True, True, True] and sum(c.weight for c in right) == 4

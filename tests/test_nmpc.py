@@ -232,7 +232,7 @@ def test_every_model_kind_builds_and_solves(oracle):
     h = plant.simulate(H0, np.random.default_rng(0).uniform(0, 6, (400, 2)).repeat(20, axis=0), dt=0.05)
     u = np.random.default_rng(0).uniform(0, 6, (400, 2)).repeat(20, axis=0)
     d = koopman.dictionary(h, "paper", 2, 20.0, 0)
-    bk = koopman.fit_bilinear(h, u, d, 1e-6, None, 0.05, 4)
+    bk = koopman.fit_bilinear(h, u, d, 1e-6, 0.05, 4)
     net = pinn.train(h[:2001], u[:2000], 0.05, 4, pinn.PINNConfig(hidden_layers=1, width=8, adam_epochs=5,
                                                                   lbfgs_iterations=2), progress=False)
     for model, graph in ((oracle, "SX"), (lin, "SX"), (bk, "MX"), (net, "MX")):
@@ -266,8 +266,8 @@ def surrogates():
     u = rng.uniform(0, 6, (400, 2)).repeat(20, axis=0)
     h = plant.simulate(H0, u, dt=0.05)
     d = koopman.dictionary(h, "paper", 2, 20.0, 0)
-    bk = koopman.fit_bilinear(h, u, d, 1e-6, None, 0.2, 4)
-    lk = koopman.fit_linear(h, u, d, 1e-6, None, 0.2, 4)
+    bk = koopman.fit_bilinear(h, u, d, 1e-6, 0.2, 4)
+    lk = koopman.fit_linear(h, u, d, 1e-6, 0.2, 4)
     net = pinn.train(h[:2001], u[:2000], 0.2, 4, pinn.PINNConfig(hidden_layers=1, width=8, adam_epochs=5,
                                                                   lbfgs_iterations=2), progress=False)
     return {"oracle": models.PlantModel(dt=0.2, substeps=4),

@@ -74,7 +74,7 @@ def _baseline(baseline, keys: tuple) -> dict | None:
 def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, stride: int = 4):
     """Fit a bilinear model on 0-2500 s and score its free run on 2500-5000 s (true levels)."""
     stop = data.n_train
-    model = koopman.fit_bilinear(h_est[:stop], data.v[: stop - 1], dictionary, alpha, None, data.dt, stride)
+    model = koopman.fit_bilinear(h_est[:stop], data.v[: stop - 1], dictionary, alpha, data.dt, stride)
     _, score = evaluation.holdout(model, evaluation.on_grid(data, h_est, stride), data.split)
     return model, score
 

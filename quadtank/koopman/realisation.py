@@ -179,10 +179,10 @@ def _lifted_pairs(h, u, dictionary: Dictionary, stride: int):
     return dictionary.numpy(h0), u_bar, dictionary.numpy(h1), dictionary.numpy(h), h
 
 
-def _regressors(alpha, alpha_out, regressor, output_regressor):
-    """The dynamics and output regressors: given ones, or :class:`Ridge` with ``alpha`` / ``alpha_out``."""
+def _regressors(alpha, regressor, output_regressor):
+    """The dynamics and output regressors: given ones, or :class:`Ridge` with ``alpha``."""
     dyn = Ridge(alpha) if regressor is None else regressor
-    out = Ridge(alpha if alpha_out is None else alpha_out) if output_regressor is None else output_regressor
+    out = Ridge(alpha) if output_regressor is None else output_regressor
     for name, r in (("regressor", dyn), ("output_regressor", out)):
         if not callable(getattr(r, "fit", None)):
             raise ValueError(f"{name} must have a fit(X, Y) method, got {type(r).__name__}")
@@ -200,8 +200,8 @@ def _fit_info(regressor, X, W, z1) -> _Fit:
 FIT_THREADS = 1
 
 
-def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_out: float | None = None,
-                 dt: float = 0.05, stride: int = 1, regressor=None, output_regressor=None) -> BilinearKoopman:
+def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, dt: float = 0.05, stride: int = 1,
+                 regressor=None, output_regressor=None) -> BilinearKoopman:
     r"""Fit a :class:`BilinearKoopman` to a record of states ``h`` and inputs ``u``.
 
     The regressors are :math:`X_k = [z_k,\ z_k u_{1,k},\ \dots,\ z_k u_{m,k},\ u_k]`
@@ -210,7 +210,8 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     the mean over the transition). :math:`W_{dyn} = [A, B_1, \dots, B_m, D]`
     solves the ridge problem of Section IV-A (:class:`Ridge`). The output
     matrix solves :math:`\min_C \|H - C Z\|_F^2 + \alpha_2 \|C\|_F^2` over
-    the whole record, with ``alpha_out`` (default ``alpha``).
+    the whole record, by ``Ridge(alpha)`` too unless ``output_regressor`` is given
+    (``Ridge(alpha_2)`` for another penalty).
 
     Parameters
     ----------
@@ -221,16 +222,13 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     dictionary : Dictionary
         The observables; its ``n_x`` is the number of outputs.
     alpha : float
-        Ridge penalty of the dynamics.
-    alpha_out : float, optional
-        Ridge penalty of ``C``; ``alpha`` by default.
+        Ridge penalty of the dynamics, and of ``C`` unless ``output_regressor`` is given.
     dt : float
         Data period [s]; the model's period is ``stride * dt``.
     stride : int
         Data samples per model step.
     regressor, output_regressor : object, optional
-        Anything with ``fit(X, Y) -> W`` in place of ``Ridge(alpha)`` and
-        ``Ridge(alpha_out)``.
+        Anything with ``fit(X, Y) -> W`` in place of ``Ridge(alpha)``.
 
     Returns
     -------
@@ -251,7 +249,7 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     >>> bool(np.allclose(m.A, A) and np.allclose(m.B, B) and np.allclose(m.D, D))
     True
     """
-    dyn, out = _regressors(alpha, alpha_out, regressor, output_regressor)
+    dyn, out = _regressors(alpha, regressor, output_regressor)
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n, m = z0.shape[1], uk.shape[1]
     X = np.concatenate([z0] + [z0 * uk[:, j:j + 1] for j in range(m)] + [uk], axis=1)
@@ -267,8 +265,8 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha
     return model
 
 
-def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_out: float | None = None,
-               dt: float = 0.05, stride: int = 1, regressor=None, output_regressor=None) -> LinearKoopman:
+def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, dt: float = 0.05, stride: int = 1,
+               regressor=None, output_regressor=None) -> LinearKoopman:
     r"""Fit a :class:`LinearKoopman` (EDMDc): regressors :math:`[z_k, u_k]`, targets :math:`z_{k+s}`.
 
     The same transitions, regression and output fit as :func:`fit_bilinear`,
@@ -283,9 +281,7 @@ def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_o
     dictionary : Dictionary
         The observables.
     alpha : float
-        Ridge penalty of the dynamics.
-    alpha_out : float, optional
-        Ridge penalty of ``C``; ``alpha`` by default.
+        Ridge penalty of the dynamics, and of ``C`` unless ``output_regressor`` is given.
     dt : float
         Data period [s].
     stride : int
@@ -298,7 +294,7 @@ def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, alpha_o
     LinearKoopman
         The fitted model.
     """
-    dyn, out = _regressors(alpha, alpha_out, regressor, output_regressor)
+    dyn, out = _regressors(alpha, regressor, output_regressor)
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n = z0.shape[1]
     X = np.concatenate([z0, uk], axis=1)

@@ -48,6 +48,16 @@ class KoopmanConfig:
             non_negative(self.alpha_out, "alpha_out")
         non_negative_int(self.centres_seed, "centres_seed")
 
+    def output_regressor(self) -> koopman.Ridge | None:
+        """The regressor of the output matrix ``C``: ``Ridge(alpha_out)``, or None (``Ridge(alpha)``) without one.
+
+        Returns
+        -------
+        Ridge or None
+            What :func:`quadtank.koopman.fit_bilinear` fits ``C`` with.
+        """
+        return None if self.alpha_out is None else koopman.Ridge(self.alpha_out)
+
     def dictionary(self, h_train) -> koopman.Dictionary:
         """The dictionary of these settings, with k-means centres from ``h_train``.
 

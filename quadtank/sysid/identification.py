@@ -139,7 +139,8 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
     setup = replace(setup, koopman=config)
     timings["bilinear_koopman"] = time.perf_counter() - start
     start = time.perf_counter()
-    linear = koopman.fit_linear(h_fit, u_fit, bilinear.dictionary, config.alpha, config.alpha_out, data.dt, setup.stride)
+    linear = koopman.fit_linear(h_fit, u_fit, bilinear.dictionary, config.alpha, data.dt, setup.stride,
+                                output_regressor=config.output_regressor())
     timings["linear_koopman"] = time.perf_counter() - start
 
     period = data.dt * setup.stride
@@ -169,8 +170,8 @@ def fit_models(data: dataset.IdentificationData, setup: Setup = Setup(), h_est=N
 def _bilinear(h_fit, u_fit, dt: float, setup: Setup):
     """The bilinear model of ``setup``, its settings and the stability record (see :func:`fit_models`)."""
     def fit(cfg, regressor=None):
-        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, dt, setup.stride,
-                                     regressor=regressor)
+        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, dt, setup.stride,
+                                     regressor=regressor, output_regressor=cfg.output_regressor())
         return model, koopman.worst_spectral_radius(model)[0]
 
     def proof(model, worst):

@@ -114,7 +114,8 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         cfg = KoopmanConfig(m=m, sigma=sigma, alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
                             centres_seed=setup.koopman.centres_seed, families=families)
         unique_trial(study, trial, seed)
-        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, cfg.alpha_out, data.dt, setup.stride)
+        model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, data.dt, setup.stride,
+                                     output_regressor=cfg.output_regressor())
         trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
         value = _objective_value(model, grid)
         if wide:
