@@ -11,7 +11,8 @@ Checked here:
 - no import cycle, neither between rooms nor between modules;
 - at most :data:`MAX_FLOORS` floors, counted over the rooms;
 - no private name of one module used in another;
-- every module is at most :data:`MAX_LINES` lines;
+- every module is at most :data:`MAX_LINES` lines, and every function body
+  (its docstring aside) at most :data:`MAX_BODY`;
 - tests mirror modules: each module has a test file named after it or after
   its subpackage.
 """
@@ -39,6 +40,8 @@ LAYER = {room: i for i, (_, rooms) in enumerate(LAYERS) for room in rooms}
 MAX_FLOORS = 10
 #: Longest module [lines].
 MAX_LINES = 600
+#: Longest function body, its docstring aside [lines].
+MAX_BODY = 60
 FILES = sorted(PACKAGE.rglob("*.py"))
 
 
@@ -178,6 +181,21 @@ def test_no_private_name_is_used_outside_its_module(path):
 def test_one_concept_per_module_and_modules_stay_short(module):
     lines = len(MODULES[module].read_text().splitlines())
     assert lines <= MAX_LINES, f"quadtank.{module}: {lines} lines"
+
+
+def _body_lines(node) -> int:
+    first = node.body[0]
+    docstring = isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str)
+    start = first.end_lineno + 1 if docstring and len(node.body) > 1 else first.lineno
+    return node.end_lineno - start + 1
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_function_bodies_stay_short(module):
+    tree = ast.parse(MODULES[module].read_text())
+    long = [f"{f.name} ({_body_lines(f)} lines)" for f in ast.walk(tree)
+            if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)) and _body_lines(f) > MAX_BODY]
+    assert not long, f"quadtank.{module}: bodies over {MAX_BODY} lines: {long}"
 
 
 TESTS = Path(__file__).parent

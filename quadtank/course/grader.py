@@ -267,24 +267,32 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
                            "grade as a user who cannot write to the package")
     _write_sheet(rows, Path(out))
     if feedback is not None:
-        folder = Path(feedback)
-        folder.mkdir(parents=True, exist_ok=True)
-        used = set()
-        for r in rows:
-            stem = re.sub(r"[^A-Za-z0-9_.@+-]", "_", r["student"] or Path(r["submission"]).stem).lstrip(".") or "x"
-            while f"{stem}-{name}.md" in used:  # two submissions of one student: both kept
-                stem += "_"
-            used.add(f"{stem}-{name}.md")
-            with atomic_write(folder / f"{stem}-{name}.md", "w") as fh:
-                fh.write(feedback_markdown({"score": r["score"], "max_score": r["max_score"], "status": r["status"],
-                                             "message": r["feedback"], "checks": r["checks"]}, f"{a.title}: {stem}"))
+        _write_feedback(rows, a, Path(feedback))
     if gradescope is not None:
-        r = rows[0]
-        tests = [{"name": c["name"], "score": c["weight"] if c["passed"] else 0.0, "max_score": c["weight"],
-                  "output": c["message"]} for c in r["checks"]]
-        with atomic_write(gradescope, "w") as fh:
-            json.dump({"score": r["score"], "output": f"{r['status']}: {r['feedback']}", "tests": tests}, fh, indent=1)
+        _write_gradescope(rows[0], gradescope)
     return rows
+
+
+def _write_feedback(rows: list, a: Assignment, folder: Path) -> None:
+    """One markdown file of feedback per submission, named after its student (two of one student: both kept)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    used = set()
+    for r in rows:
+        stem = re.sub(r"[^A-Za-z0-9_.@+-]", "_", r["student"] or Path(r["submission"]).stem).lstrip(".") or "x"
+        while f"{stem}-{a.name}.md" in used:
+            stem += "_"
+        used.add(f"{stem}-{a.name}.md")
+        with atomic_write(folder / f"{stem}-{a.name}.md", "w") as fh:
+            fh.write(feedback_markdown({"score": r["score"], "max_score": r["max_score"], "status": r["status"],
+                                         "message": r["feedback"], "checks": r["checks"]}, f"{a.title}: {stem}"))
+
+
+def _write_gradescope(row: dict, path) -> None:
+    """Gradescope's results.json of one graded submission: its score and one test per weighted check."""
+    tests = [{"name": c["name"], "score": c["weight"] if c["passed"] else 0.0, "max_score": c["weight"],
+              "output": c["message"]} for c in row["checks"]]
+    with atomic_write(path, "w") as fh:
+        json.dump({"score": row["score"], "output": f"{row['status']}: {row['feedback']}", "tests": tests}, fh, indent=1)
 
 
 def _write_sheet(rows: list, out: Path) -> None:

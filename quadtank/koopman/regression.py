@@ -191,6 +191,43 @@ class StableRidge:
         return (f"StableRidge(alpha={self.alpha!r}, n_input={self.n_input}, low={self.low!r}, high={self.high!r}, "
                 f"rate={self.rate!r})")
 
+    def _observables(self, X, Y) -> int:
+        """The number of observables of bilinear regressors ``X`` and targets ``Y``, both checked."""
+        m = self.n_input
+        nz = (X.shape[1] - m) // (m + 1) if X.ndim == 2 else -1
+        if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or nz < 1 or X.shape[1] != nz * (m + 1) + m \
+                or Y.shape[1] != nz:
+            raise ValueError(f"X and Y must be bilinear regressors and targets of {m} inputs, got {X.shape} and {Y.shape}")
+        if nz > MAX_STABLE_OBSERVABLES:
+            raise ValueError(f"X: StableRidge fits at most {MAX_STABLE_OBSERVABLES} observables, got {nz}")
+        return nz
+
+    def _nearest_stable(self, P, selectors, L, Ws_star):
+        """The weights nearest the ridge optimum whose corners contract at ``rate`` in the norm of ``P`` (an SDP).
+
+        None when the solver fails or gives no answer it calls optimal.
+        """
+        import cvxpy as cp
+
+        nz = P.shape[0]
+        w, V = np.linalg.eigh(0.5 * (P + P.T))
+        half, inv_half = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+        Ws = cp.Variable(Ws_star.shape)
+        cons = []
+        for E in selectors:  # ||P^(1/2) M_v P^(-1/2)||_2 = ||P^(-1/2) M_v^T P^(1/2)||_2 <= rate
+            K = inv_half @ (E @ Ws) @ half
+            cons.append(cp.bmat([[self.rate * np.eye(nz), K], [K.T, self.rate * np.eye(nz)]]) >> 0)
+        problem = cp.Problem(cp.Minimize(cp.sum_squares(L @ (Ws - Ws_star))), cons)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return None
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or Ws.value is None:
+            return None
+        return Ws.value
+
     def fit(self, X, Y) -> np.ndarray:
         r"""Weights ``W`` with ``Y ≈ X @ W`` whose corner matrices share a Lyapunov function of rate ``rate``.
 
@@ -206,16 +243,9 @@ class StableRidge:
         numpy.ndarray, shape (p, n_z)
             The weights.
         """
-        import cvxpy as cp
 
         X, Y = as_finite_array(X, "X"), as_finite_array(Y, "Y")
-        m = self.n_input
-        nz = (X.shape[1] - m) // (m + 1) if X.ndim == 2 else -1
-        if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or nz < 1 or X.shape[1] != nz * (m + 1) + m \
-                or Y.shape[1] != nz:
-            raise ValueError(f"X and Y must be bilinear regressors and targets of {m} inputs, got {X.shape} and {Y.shape}")
-        if nz > MAX_STABLE_OBSERVABLES:
-            raise ValueError(f"X: StableRidge fits at most {MAX_STABLE_OBSERVABLES} observables, got {nz}")
+        m, nz = self.n_input, self._observables(X, Y)
         s, U, S, Vt, keep = _scaled_svd(X, self.alpha)  # the same scaled problem as ridge
         self.singular_values = S
         Ws_star = _ridge_scaled(U, S, Vt, keep, Y, self.alpha)
@@ -240,23 +270,9 @@ class StableRidge:
         P = found[1] if found is not None else np.eye(nz)
         best = None
         for _ in range(self.iterations):
-            w, V = np.linalg.eigh(0.5 * (P + P.T))
-            half, inv_half = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
-            Ws = cp.Variable(Ws_star.shape)
-            cons = []
-            for E in selectors:  # ||P^(1/2) M_v P^(-1/2)||_2 = ||P^(-1/2) M_v^T P^(1/2)||_2 <= rate
-                K = inv_half @ (E @ Ws) @ half
-                cons.append(cp.bmat([[self.rate * np.eye(nz), K], [K.T, self.rate * np.eye(nz)]]) >> 0)
-            problem = cp.Problem(cp.Minimize(cp.sum_squares(L @ (Ws - Ws_star))), cons)
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", UserWarning)
-                    problem.solve(solver=cp.CLARABEL)
-            except cp.error.SolverError:
+            value = self._nearest_stable(P, selectors, L, Ws_star)
+            if value is None:
                 break
-            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or Ws.value is None:
-                break
-            value = Ws.value
             proven = proven_rate(P, corners(value))
             if proven is None or proven[0] > self.rate * (1 + 1e-9):  # an inaccurate solve that left the constraint
                 break

@@ -193,24 +193,8 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     ClosedLoopResult
         Every logged series of the run.
     """
-    if not isinstance(controller, Controller):
-        raise ValueError(f"controller must have the members of quadtank.core.roles.Controller "
-                         f"(name, dt, preview, du_max, reset, control), got {type(controller).__name__}")
-    if not np.isclose(controller.dt, config.dt):
-        raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
-    for name, value in (("params", params), ("estimator_params", estimator_params)):
-        if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
-            raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
-    if change is not None and not isinstance(change, PlantChange):
-        raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(change).__name__}")
+    preview = _checked_request(controller, config, params, estimator_params, change)
     n, dt = config.n_steps, config.dt
-    if change is not None and change.time >= n * dt:
-        raise ValueError(f"change: at {change.time} s it comes after the run's last sample ({(n - 1) * dt:g} s): "
-                         "it would be recorded but never applied")
-    preview = controller.preview
-    if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= MAX_PREVIEW:
-        raise ValueError(f"controller.preview must be a whole number of samples from 0 to {MAX_PREVIEW}, got {preview!r}")
-    preview = int(preview)
     estimator_params = nominal_params(params) if estimator_params is None else estimator_params
     rng = signals.make_rng(seed)
     noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
@@ -265,6 +249,28 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
                             formulation=str(getattr(controller, "formulation", "")))
 
 
+def _checked_request(controller, config: LoopConfig, params, estimator_params, change) -> int:
+    """Every argument of :func:`run` checked before the run starts; returns the controller's preview [samples]."""
+    if not isinstance(controller, Controller):
+        raise ValueError(f"controller must have the members of quadtank.core.roles.Controller "
+                         f"(name, dt, preview, du_max, reset, control), got {type(controller).__name__}")
+    if not np.isclose(controller.dt, config.dt):
+        raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
+    for name, value in (("params", params), ("estimator_params", estimator_params)):
+        if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
+            raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
+    if change is not None and not isinstance(change, PlantChange):
+        raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(change).__name__}")
+    n, dt = config.n_steps, config.dt
+    if change is not None and change.time >= n * dt:
+        raise ValueError(f"change: at {change.time} s it comes after the run's last sample ({(n - 1) * dt:g} s): "
+                         "it would be recorded but never applied")
+    preview = controller.preview
+    if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= MAX_PREVIEW:
+        raise ValueError(f"controller.preview must be a whole number of samples from 0 to {MAX_PREVIEW}, got {preview!r}")
+    return int(preview)
+
+
 #: Status of a fused sample whose controller output broke a limit (codes after the policy's own).
 LOOP_STATUS = ("non-finite input", "input outside the pump range", "move beyond the slew limit",
                "controller evaluation failed")
@@ -280,65 +286,15 @@ def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, p
     the controller's.
     """
     n = noise_y.shape[0]
-    step, step_after, k_change = plants
-    update, state = estimator.casadi_update()
-    if policy.compiled:
-        folder = cache.cache_dir() / "compiled"
-        update, step = compiled(update, folder), compiled(step, folder)
-        step_after = compiled(step_after, folder) if step_after is not None else None
-    ne, nm = state.size, np.asarray(policy.memory).size
+    k_change = plants[2]
     width = r_grid.shape[1]
     n_window = (preview + 1) * width
-    fun = policy.function
-    if not isinstance(fun, ca.Function) or fun.n_in() != 1 or fun.n_out() != 1 \
-            or fun.numel_in(0) != 6 + n_window + nm or fun.numel_out(0) != 3 + nm:
-        raise ValueError(f"policy: its function must map one input of {6 + n_window + nm} entries (estimate, last "
-                         f"input, reference window, memory) to one output of {3 + nm} (input, code, memory)")
-    carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
-    per = ca.MX.sym("sample", 6 + n_window + 2)  # sensor and actuator noise, reference window, changed, first
-    hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
-    ny, nu, window, changed, first = per[:4], per[4:6], per[6:6 + n_window], per[-2], per[-1]
-    y = ca.fmax(hk + ny, 0.0)
-    s_new, x_new = update(s, y, up)
-    x = ca.if_else(first, s[:4], x_new)
-    s_new = ca.if_else(first, s, s_new)
-    n_codes = len(policy.status)
-
-    def sample(decide: bool, name: str):
-        if decide:
-            out = policy.function(ca.vertcat(x, up, window, mem))
-            u, code, mem_new = out[:2], out[2], out[3:]
-            finite = ca.mmin(ca.fabs(u) < ca.inf)
-            in_range = ca.logic_and(ca.mmin(u >= config.u_low - OUTPUT_TOL), ca.mmin(u <= config.u_high + OUTPUT_TOL))
-            slew = ca.mmin(ca.fabs(u - up) <= du_max + OUTPUT_TOL) if np.isfinite(du_max) else ca.MX(1)
-            code = ca.if_else(finite, ca.if_else(in_range, ca.if_else(slew, code, n_codes + 2), n_codes + 1), n_codes)
-            u = ca.if_else(code >= n_codes, up,
-                           ca.if_else(code == 0, ca.fmin(ca.fmax(u, config.u_low), config.u_high), u))
-        else:  # the policy's evaluation failed: hold the last input, keep its memory
-            u, code, mem_new = up, ca.MX(n_codes + 3), mem
-        v = ca.fmin(ca.fmax(u + nu, config.u_low), config.u_high)
-        h_next = step(hk, v) if step_after is None else ca.if_else(changed, step_after(hk, v), step(hk, v))
-        # (carry, sample) -> (the next carry, the logged h, y, x, u, v and the code)
-        return ca.Function(name, [carry, per], [ca.vertcat(h_next, s_new, u, mem_new), ca.vertcat(hk, y, x, u, v, code)])
-
-    # The carry goes back and forth between two arrays: the sample of an even k reads ``carries[0]`` and writes
-    # ``carries[1]``, an odd one the other way round, so nothing is copied from one sample to the next.
-    nc = carry.shape[0]
-    carries = (np.concatenate([h, state, u_prev, policy.memory]).astype(float), np.zeros(nc))
-    inp = np.zeros(per.shape[0])
+    functions, state, ne, nm = _fused_functions(policy, estimator, plants, config, du_max, n_window)
+    start_carry = np.concatenate([h, state, u_prev, policy.memory]).astype(float)
+    carries = (start_carry, np.zeros(start_carry.size))
+    inp = np.zeros(functions[0].numel_in(1))
     row = np.zeros(17)  # h, y, x, u, v (16) and the code
-    functions = (sample(True, "fused_sample"), sample(False, "fused_hold"))
-    buffers = []  # each buffer and its evaluator stay alive while the arrays are in use: [parity][decide, hold]
-    for parity in (0, 1):
-        pair = []
-        for fun in functions:
-            buffer, evaluate = fun.buffer()
-            buffer.set_arg(0, memoryview(carries[parity]))
-            buffer.set_arg(1, memoryview(inp))
-            buffer.set_res(0, memoryview(carries[1 - parity]))
-            buffer.set_res(1, memoryview(row))
-            pair.append((buffer, evaluate))
-        buffers.append(pair)
+    buffers = _fused_buffers(functions, carries, inp, row)
     noise = np.hstack([noise_y, noise_u])
     flat = np.ascontiguousarray(r_grid).ravel()
     windows = np.lib.stride_tricks.sliding_window_view(flat, n_window)[::width]  # row k: sample k's window (a view)
@@ -378,11 +334,79 @@ def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, p
     H, Y, X, U, V = logs
     H[:], Y[:], X[:], U[:], V[:] = log[:, :4], log[:, 4:8], log[:, 8:12], log[:, 12:14], log[:, 14:16]
     raw = log[:, 16]
+    policy.finish(final[6 + ne: 6 + ne + nm].copy())
+    return solve_time, raw == 0, _status_texts(raw, policy)
+
+
+def _fused_functions(policy, estimator, plants, config: LoopConfig, du_max: float, n_window: int) -> tuple:
+    """The fused sample as CasADi functions (one that decides, one that holds), the estimator's state and sizes."""
+    step, step_after, k_change = plants
+    update, state = estimator.casadi_update()
+    if policy.compiled:
+        folder = cache.cache_dir() / "compiled"
+        update, step = compiled(update, folder), compiled(step, folder)
+        step_after = compiled(step_after, folder) if step_after is not None else None
+    ne, nm = state.size, np.asarray(policy.memory).size
+    fun = policy.function
+    if not isinstance(fun, ca.Function) or fun.n_in() != 1 or fun.n_out() != 1 \
+            or fun.numel_in(0) != 6 + n_window + nm or fun.numel_out(0) != 3 + nm:
+        raise ValueError(f"policy: its function must map one input of {6 + n_window + nm} entries (estimate, last "
+                         f"input, reference window, memory) to one output of {3 + nm} (input, code, memory)")
+    carry = ca.MX.sym("carry", 4 + ne + 2 + nm)
+    per = ca.MX.sym("sample", 6 + n_window + 2)  # sensor and actuator noise, reference window, changed, first
+    hk, s, up, mem = carry[:4], carry[4:4 + ne], carry[4 + ne:6 + ne], carry[6 + ne:]
+    ny, nu, window, changed, first = per[:4], per[4:6], per[6:6 + n_window], per[-2], per[-1]
+    y = ca.fmax(hk + ny, 0.0)
+    s_new, x_new = update(s, y, up)
+    x = ca.if_else(first, s[:4], x_new)
+    s_new = ca.if_else(first, s, s_new)
+    n_codes = len(policy.status)
+
+    def sample(decide: bool, name: str):
+        if decide:
+            out = policy.function(ca.vertcat(x, up, window, mem))
+            u, code, mem_new = out[:2], out[2], out[3:]
+            finite = ca.mmin(ca.fabs(u) < ca.inf)
+            in_range = ca.logic_and(ca.mmin(u >= config.u_low - OUTPUT_TOL), ca.mmin(u <= config.u_high + OUTPUT_TOL))
+            slew = ca.mmin(ca.fabs(u - up) <= du_max + OUTPUT_TOL) if np.isfinite(du_max) else ca.MX(1)
+            code = ca.if_else(finite, ca.if_else(in_range, ca.if_else(slew, code, n_codes + 2), n_codes + 1), n_codes)
+            u = ca.if_else(code >= n_codes, up,
+                           ca.if_else(code == 0, ca.fmin(ca.fmax(u, config.u_low), config.u_high), u))
+        else:  # the policy's evaluation failed: hold the last input, keep its memory
+            u, code, mem_new = up, ca.MX(n_codes + 3), mem
+        v = ca.fmin(ca.fmax(u + nu, config.u_low), config.u_high)
+        h_next = step(hk, v) if step_after is None else ca.if_else(changed, step_after(hk, v), step(hk, v))
+        # (carry, sample) -> (the next carry, the logged h, y, x, u, v and the code)
+        return ca.Function(name, [carry, per], [ca.vertcat(h_next, s_new, u, mem_new), ca.vertcat(hk, y, x, u, v, code)])
+
+    return (sample(True, "fused_sample"), sample(False, "fused_hold")), state, ne, nm
+
+
+def _fused_buffers(functions, carries, inp, row) -> list:
+    """Each function's buffer on the arrays it reads and writes: ``[parity][decide, hold]``, kept alive with them.
+
+    The carry goes back and forth between two arrays: the sample of an even k reads ``carries[0]`` and writes
+    ``carries[1]``, an odd one the other way round, so nothing is copied from one sample to the next.
+    """
+    buffers = []
+    for parity in (0, 1):
+        pair = []
+        for fun in functions:
+            buffer, evaluate = fun.buffer()
+            buffer.set_arg(0, memoryview(carries[parity]))
+            buffer.set_arg(1, memoryview(inp))
+            buffer.set_res(0, memoryview(carries[1 - parity]))
+            buffer.set_res(1, memoryview(row))
+            pair.append((buffer, evaluate))
+        buffers.append(pair)
+    return buffers
+
+
+def _status_texts(raw, policy) -> list:
+    """The status of every fused sample from its code: the policy's own, then the loop's (:data:`LOOP_STATUS`)."""
     texts = tuple(policy.status) + LOOP_STATUS
     known = np.isfinite(raw) & (raw == np.round(raw)) & (raw >= 0) & (raw < len(texts))
-    status = [texts[int(c)] if ok else "controller returned an unknown status code" for c, ok in zip(raw, known)]
-    policy.finish(final[6 + ne: 6 + ne + nm].copy())
-    return solve_time, raw == 0, status
+    return [texts[int(c)] if ok else "controller returned an unknown status code" for c, ok in zip(raw, known)]
 
 
 def _decide(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:

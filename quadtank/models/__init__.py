@@ -6,6 +6,7 @@ loads torch: ``from quadtank.models import pinn``.
 Modules
 -------
 - :mod:`quadtank.models.base`: The one interface every prediction model shares.
+- :mod:`quadtank.models.pinn_config`: The PINN's settings, its collocation variant and its training history (no torch).
 - :mod:`quadtank.models.evaluation`: Scoring a model's predictions at three depths (Section V-E, Table III).
 """
 

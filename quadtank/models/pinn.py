@@ -66,7 +66,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -76,10 +77,21 @@ from quadtank import plant
 from quadtank.core import scales
 from quadtank.core.files import atomic_write
 from quadtank.core.threads import keep_freed_memory, thread_limit
-from quadtank.core.validate import as_finite_array, non_negative, non_negative_int, positive, positive_int
+from quadtank.core.validate import as_finite_array, positive
 from quadtank.data import dataset
 from quadtank.models.base import Model, check_state
+from quadtank.models.pinn_config import (
+    COLLOCATION,
+    PRECISIONS,
+    RESIDUALS,
+    SCALINGS,
+    TRAINING_THREADS,
+    U_BOX,
+    PINNConfig,
+    TrainingHistory,
+)
 
+#: The PINN's settings live in :mod:`quadtank.models.pinn_config` (no torch there) and are named here too.
 __all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
            "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION", "TRAINING_THREADS"]
 
@@ -92,103 +104,6 @@ def _torch():
         raise ImportError("training, saving or loading a PINN needs torch: pip install torch "
                           "(the Koopman models, the NMPC and the DPID do not)") from None
     return torch
-
-RESIDUALS = ("rk4", "euler")
-PRECISIONS = ("float32", "bfloat16")
-SCALINGS = ("data", "box")
-#: The operating box's inputs [V] (the NMPC's bounds).
-U_BOX = (0.0, 6.0)
-#: Torch and BLAS threads of a training, whatever the machine: the same weights on any core count.
-TRAINING_THREADS = 1
-
-
-@dataclass(frozen=True)
-class PINNConfig:
-    """Architecture, loss weights and schedule of the PINN (Table II)."""
-
-    hidden_layers: int = 4  # hidden layers [-]
-    width: int = 48  # neurons per hidden layer [-]
-    adam_epochs: int = 4000  # full-batch Adam iterations [-]
-    lbfgs_iterations: int = 4000  # L-BFGS iterations [-]
-    learning_rate: float = 1e-3  # Adam step size [-]
-    w_data: float = 1.0  # weight of the data term [-]
-    w_phys: float = 1.0  # weight of the physics residual [-]
-    w_ic: float = 0.1  # weight of the initial-condition term [-]
-    residual: str = "rk4"  # discretisation of the physics residual: "rk4" or "euler"
-    seed: int = field(default_factory=scales.pinn_seed)  # initial weights, collocation draw (QUADTANK_PINN_SEED, else 0) [-]
-    precision: str = "float32"  # arithmetic of the Adam epochs: "float32" or "bfloat16" (L-BFGS: float32) [-]
-    scaling: str = "data"  # "data": min-max of the training data, predictions clipped to it; "box": the operating box
-    collocation: int = 0  # physics-residual points drawn uniformly over the operating box (0: data points only) [-]
-    box_margin: float = 1.5  # top of the operating box per tank: this times its largest training level (bottom 0) [-]
-
-    def __post_init__(self):
-        for name in ("hidden_layers", "width"):
-            positive_int(getattr(self, name), name)
-        for name in ("adam_epochs", "lbfgs_iterations"):
-            non_negative_int(getattr(self, name), name)
-        positive(self.learning_rate, "learning_rate")
-        for name in ("w_data", "w_phys", "w_ic"):
-            non_negative(getattr(self, name), name)
-        if self.w_data + self.w_phys == 0:
-            raise ValueError("w_data and w_phys must not both be zero")
-        if self.residual not in RESIDUALS:
-            raise ValueError(f"residual must be one of {RESIDUALS}, got {self.residual!r}")
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        non_negative_int(self.seed, "seed")
-        if self.scaling not in SCALINGS:
-            raise ValueError(f"scaling must be one of {SCALINGS}, got {self.scaling!r}")
-        non_negative_int(self.collocation, "collocation")
-        positive(self.box_margin, "box_margin")
-        if self.box_margin < 1.0:
-            raise ValueError(f"box_margin must be at least 1 (the box covers the data), got {self.box_margin}")
-        if self.collocation and self.w_phys == 0:
-            raise ValueError("collocation: collocation points need w_phys > 0")
-        if self.collocation and self.scaling != "box":
-            raise ValueError("collocation: collocation points cover the operating box and need scaling='box'")
-
-    @classmethod
-    def fast(cls, **overrides) -> PINNConfig:
-        """A short schedule for the notebook tests; never used for a quoted number.
-
-        Parameters
-        ----------
-        **overrides
-            Fields to set as well.
-
-        Returns
-        -------
-        PINNConfig
-            The settings.
-        """
-        return cls(**{"adam_epochs": 150, "lbfgs_iterations": 50, **overrides})
-
-
-#: The collocation PINN: box scaling, no clipping, the physics residual on 10 000 points over the box,
-#: 500 Adam epochs, at most 2000 L-BFGS iterations.
-COLLOCATION = PINNConfig(scaling="box", collocation=10000, adam_epochs=500, lbfgs_iterations=2000)
-
-
-@dataclass
-class TrainingHistory:
-    """Loss per Adam epoch and per L-BFGS function evaluation."""
-
-    adam: dict = field(default_factory=lambda: {"total": [], "data": [], "phys": [], "ic": []})
-    lbfgs: dict = field(default_factory=lambda: {"total": [], "data": [], "phys": [], "ic": []})
-    adam_seconds: float = 0.0
-    lbfgs_seconds: float = 0.0
-    lbfgs_iterations: int = 0
-
-    def as_dict(self) -> dict:
-        """Plain dict of the history (for JSON).
-
-        Returns
-        -------
-        dict
-            The fields.
-        """
-        return asdict(self)
-
 
 def _silu_np(x):
     return x / (1.0 + np.exp(-x))
@@ -407,8 +322,25 @@ def train(h, u, dt: float = 0.05, stride: int = 1, config: PINNConfig = PINNConf
         return _train(h, u, dt, stride, config, params, progress)
 
 
-def _train(h, u, dt, stride, config, params, progress) -> PINN:
-    torch = _torch()
+class _Record(NamedTuple):
+    """A record on the model's grid, its scaling box and the physics targets: what a PINN trains on."""
+
+    x_low: np.ndarray  # lower corner of the level box [cm]
+    x_high: np.ndarray  # upper corner [cm]
+    u_low: np.ndarray  # lower corner of the input box [V]
+    u_high: np.ndarray  # upper corner [V]
+    kappa: float  # RMS scaled increment over one step [-]
+    period: float  # the model's period [s]
+    x0: np.ndarray  # levels at the start of each step [cm]
+    x1: np.ndarray  # levels at its end [cm]
+    x_phys: np.ndarray  # levels of the physics points: the data's, then the collocation points [cm]
+    u_phys: np.ndarray  # their inputs [V]
+    phi_phys: np.ndarray  # their physics targets [cm]
+    box: bool  # scaled to the operating box (not clipped) rather than to the data
+
+
+def _training_record(h, u, dt, stride, config, params, torch) -> _Record:
+    """The record of :func:`train` on the model's grid, its scaling box, and the physics targets (checked first)."""
     h = as_finite_array(h, "h", last=4)
     u = as_finite_array(u, "u", last=2)
     if h.ndim != 2 or u.shape[0] not in (h.shape[0], h.shape[0] - 1):
@@ -442,6 +374,14 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
         x_phys, u_phys, phi_phys = np.vstack([x0, xc]), np.vstack([uk, uc]), np.vstack([phi, phic])
     else:
         x_phys, u_phys, phi_phys = x0, uk, phi
+    return _Record(x_low, x_high, u_low, u_high, kappa, period, x0, x1, x_phys, u_phys, phi_phys, box)
+
+
+def _train(h, u, dt, stride, config, params, progress) -> PINN:
+    torch = _torch()
+    rec = _training_record(h, u, dt, stride, config, params, torch)
+    x_low, x_high, u_low, u_high, kappa, period, x0, x1, x_phys, u_phys, phi_phys, box = rec
+    span = x_high - x_low
     n_data = x0.shape[0]
 
     dtype = torch.float32
@@ -474,10 +414,6 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
     history = TrainingHistory()
     show = not scales.progress_disabled() if progress is None else progress
 
-    def record(part, values):
-        for key, v in zip(("total", "data", "phys", "ic"), values):
-            part[key].append(float(v))
-
     opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     start = time.perf_counter()
     for _ in tqdm(range(config.adam_epochs), desc="PINN Adam", unit="epoch", disable=not show, mininterval=1.0):
@@ -485,33 +421,44 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
         values = losses(low_precision)
         values[0].backward()
         opt.step()
-        record(history.adam, [v.detach() for v in values])
+        _record(history.adam, [v.detach() for v in values])
     history.adam_seconds = time.perf_counter() - start
 
     if config.lbfgs_iterations:
-        lbfgs = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=config.lbfgs_iterations,
-                                  max_eval=int(config.lbfgs_iterations * 1.25), history_size=50,
-                                  tolerance_grad=1e-10, tolerance_change=1e-14, line_search_fn="strong_wolfe")
-        bar = tqdm(total=int(config.lbfgs_iterations * 1.25), desc="PINN L-BFGS", unit="eval", disable=not show, mininterval=1.0)
-
-        def closure():
-            lbfgs.zero_grad(set_to_none=True)
-            values = losses()
-            values[0].backward()
-            record(history.lbfgs, [v.detach() for v in values])
-            bar.update(1)
-            return values[0]
-
-        start = time.perf_counter()
-        lbfgs.step(closure)
-        bar.close()
-        history.lbfgs_seconds = time.perf_counter() - start
-        history.lbfgs_iterations = int(lbfgs.state[lbfgs._params[0]].get("n_iter", 0))
+        _lbfgs(net, losses, history, config.lbfgs_iterations, show, torch)
 
     linears = [mod for mod in net if isinstance(mod, torch.nn.Linear)]
     weights = [mod.weight.detach().double().numpy().copy() for mod in linears]
     biases = [mod.bias.detach().double().numpy().copy() for mod in linears]
     return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history, clip=not box)
+
+
+def _record(part: dict, values) -> None:
+    """Append one evaluation's total, data, physics and initial-condition losses to a part of the history."""
+    for key, v in zip(("total", "data", "phys", "ic"), values):
+        part[key].append(float(v))
+
+
+def _lbfgs(net, losses, history: TrainingHistory, iterations: int, show: bool, torch) -> None:
+    """L-BFGS with a strong Wolfe line search after Adam: at most ``iterations`` steps, each evaluation logged."""
+    lbfgs = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=iterations, max_eval=int(iterations * 1.25),
+                              history_size=50, tolerance_grad=1e-10, tolerance_change=1e-14,
+                              line_search_fn="strong_wolfe")
+    bar = tqdm(total=int(iterations * 1.25), desc="PINN L-BFGS", unit="eval", disable=not show, mininterval=1.0)
+
+    def closure():
+        lbfgs.zero_grad(set_to_none=True)
+        values = losses()
+        values[0].backward()
+        _record(history.lbfgs, [v.detach() for v in values])
+        bar.update(1)
+        return values[0]
+
+    start = time.perf_counter()
+    lbfgs.step(closure)
+    bar.close()
+    history.lbfgs_seconds = time.perf_counter() - start
+    history.lbfgs_iterations = int(lbfgs.state[lbfgs._params[0]].get("n_iter", 0))
 
 
 def save(model: PINN, path, key: str = "") -> None:

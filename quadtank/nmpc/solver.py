@@ -58,9 +58,7 @@ class NMPC:
         c, m = self.config, self.model
         nu, Np, Nc = m.n_input, c.horizon, c.control_horizon
         nt = len(self._tracked)
-        hint = (m.compiled_graph or m.casadi_graph) if self.compiles else m.casadi_graph
-        T = ca.MX if c.graph == "MX" or (c.graph is None and hint == "MX") else ca.SX
-        self.graph = T.__name__
+        T = self._graph_type()
         # [nlp-start]
         U = T.sym("U", nu, Nc)
         h0 = T.sym("h0", 4)
@@ -76,10 +74,7 @@ class NMPC:
         # horizon and the steady-state term inline it: a call node per step would make each derivative its own call
         level_step = lambda h, u: m.casadi_output(m.casadi_step(m.casadi_lift(h), u))  # noqa: E731
         self._one_step = ca.Function("one_step", [hs, us], [level_step(hs, us)])
-        # the offset-free NMPC's disturbance observer: d + L (h - G(h_prev, u_prev) - d), u_prev clipped to the bounds
-        ho, do = T.sym("h", 4), T.sym("d", 4)
-        error = ho - self._one_step(hs, ca.fmin(ca.fmax(us, c.u_low), c.u_high)) - do
-        self._observe = ca.Function("observe", [hs, us, do, ho], [do + c.disturbance_gain * error])
+        self._observe = self._observer(T, hs, us)
         if c.offset_free:
             # h_{i+1} = G(h_i, u_i) + d: the estimated disturbance acts on every predicted step
             levels, hk = [], h0
@@ -117,11 +112,30 @@ class NMPC:
             # the held last move is the last nu entries of x = vec(U)
             e = ca.vertcat(e, e_steady)
             J = ca.vertcat(J, ca.horzcat(T(nt, nu * (Nc - 1)), J_steady))
+        self._functions(T, x, p, e, J, g, H)
+
+    def _graph_type(self):
+        """CasADi's SX, or MX when the settings or the model's own graph ask for it (see :attr:`graph`)."""
+        m = self.model
+        hint = (m.compiled_graph or m.casadi_graph) if self.compiles else m.casadi_graph
+        T = ca.MX if self.config.graph == "MX" or (self.config.graph is None and hint == "MX") else ca.SX
+        self.graph = T.__name__
+        return T
+
+    def _observer(self, T, hs, us) -> ca.Function:
+        """The offset-free NMPC's disturbance observer: d + L (h - G(h_prev, u_prev) - d), u_prev clipped to the bounds."""
+        c = self.config
+        ho, do = T.sym("h", 4), T.sym("d", 4)
+        error = ho - self._one_step(hs, ca.fmin(ca.fmax(us, c.u_low), c.u_high)) - do
+        return ca.Function("observe", [hs, us, do, ho], [do + c.disturbance_gain * error])
+
+    def _functions(self, T, x, p, e, J, g, H) -> None:
+        """The cost, the prediction, and the back-end that solves the problem (fused or CasADi's sqpmethod)."""
         self._n_par = p.shape[0]
         self._cost = ca.Function("cost", [x, p], [ca.sumsqr(e)])
         self._predict = ca.Function("predict", [x, p], [H])
         self._fused = self._packed = None
-        if c.fused:
+        if self.config.fused:
             self._build_fused(T, ca.Function("residual", [x, p], [e, J]))
         else:
             self._build_sqp(T, x, p, e, J, g)
