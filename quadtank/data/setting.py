@@ -69,7 +69,7 @@ class Setting:
         Returns
         -------
         str
-            A name of :func:`quadtank.estimation.make_loop_estimator`.
+            A name of :func:`quadtank.estimation.make_estimator`.
         """
         if formulation not in FORMULATION_ESTIMATORS:
             raise ValueError(f"formulation must be one of {tuple(FORMULATION_ESTIMATORS)}, got {formulation!r}")

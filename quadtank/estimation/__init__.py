@@ -1,4 +1,4 @@
-"""Kalman filtering of the level measurements (Section V-C).
+r"""Kalman filtering of the level measurements (Section V-C).
 
 Two filters and a smoother, all built on filterpy and all with the paper's
 covariances :math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:

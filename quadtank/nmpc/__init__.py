@@ -1,18 +1,18 @@
-"""Nonlinear MPC on any model of :mod:`quadtank.models` (Sections II-A, IV-C, Table IV).
+r"""Nonlinear MPC on any model of :mod:`quadtank.models` (Sections II-A, IV-C, Table IV).
 
 At every sample the controller solves
 
 .. math::
 
-    \\min_{u_0, \\dots, u_{N_c - 1}} \\sum_{i=0}^{N_p - 1}
-        \\|\\hat h_{k+i+1} - r_{k+i+1}\\|_Q^2 + \\|u_i\\|_R^2 + \\|\\Delta u_i\\|_{R_d}^2
+    \min_{u_0, \dots, u_{N_c - 1}} \sum_{i=0}^{N_p - 1}
+        \|\hat h_{k+i+1} - r_{k+i+1}\|_Q^2 + \|u_i\|_R^2 + \|\Delta u_i\|_{R_d}^2
 
-subject to :math:`z_{i+1} = F(z_i, u_i)`, :math:`z_0 = \\mathrm{lift}(\\hat h_k)`,
-:math:`\\hat h_i = \\mathrm{output}(z_i)`, :math:`u_{\\min} \\le u_i \\le u_{\\max}` and
-:math:`|u_i - u_{i-1}| \\le \\Delta u_{\\max}` with :math:`u_{-1}` the input
+subject to :math:`z_{i+1} = F(z_i, u_i)`, :math:`z_0 = \mathrm{lift}(\hat h_k)`,
+:math:`\hat h_i = \mathrm{output}(z_i)`, :math:`u_{\min} \le u_i \le u_{\max}` and
+:math:`|u_i - u_{i-1}| \le \Delta u_{\max}` with :math:`u_{-1}` the input
 applied last. Move blocking holds the last free move to the end of the
-horizon: :math:`u_i = u_{N_c - 1}` for :math:`i \\ge N_c`, so
-:math:`\\Delta u_i = 0` there and the effort term counts the held move once
+horizon: :math:`u_i = u_{N_c - 1}` for :math:`i \ge N_c`, so
+:math:`\Delta u_i = 0` there and the effort term counts the held move once
 per step. With ``move_block = b > 1`` every free move but the last is held
 for :math:`b` samples, so :math:`N_c` moves span a longer horizon; the slew
 limit then applies between blocks, and the warm start keeps the previous
@@ -20,9 +20,9 @@ plan as it is instead of shifting it by one sample.
 
 The offset-free formulation (``offset_free=True``) predicts in level
 coordinates with an estimated disturbance,
-:math:`\\hat h_{i+1} = G(\\hat h_i, u_i) + \\hat d` with :math:`G` the model's
+:math:`\hat h_{i+1} = G(\hat h_i, u_i) + \hat d` with :math:`G` the model's
 one-step map (lift, step, output), and penalises
-:math:`\\|u_i - u_{-1}\\|_R^2` instead of :math:`\\|u_i\\|_R^2`. The
+:math:`\|u_i - u_{-1}\|_R^2` instead of :math:`\|u_i\|_R^2`. The
 disturbance observer and its state are :class:`DisturbanceObserver`; the
 estimator to pair it with is the plant EKF augmented with integrating
 disturbances (``"ekf_disturbance"``). At a steady state the observer's
@@ -38,7 +38,7 @@ the direct paths and pushes the inputs the wrong way, it turns the loop
 around.
 
 With ``level_max`` the NMPC keeps every predicted level below a soft
-limit: the excess :math:`\\max(\\hat h - h_{\\max}, 0)` of each level at each
+limit: the excess :math:`\max(\hat h - h_{\max}, 0)` of each level at each
 step joins the residuals with the weight ``level_weight``, a quadratic
 slack penalty. It costs nothing while the prediction stays below the limit,
 and the limit gives way (rather than the problem becoming infeasible) when
@@ -50,7 +50,7 @@ with ``mapaccum``, and the problem goes to CasADi's ``sqpmethod`` with
 qpOASES. The first slew constraint involves only known data, so it is
 folded into the bounds of :math:`u_0`; the others are linear constraints.
 
-The cost is a sum of squares, :math:`J = \\|e(u)\\|^2`, and the SQP takes the
+The cost is a sum of squares, :math:`J = \|e(u)\|^2`, and the SQP takes the
 Gauss-Newton Hessian :math:`2 J_e^\top J_e` by default: positive
 semidefinite, so every QP is convex, and cheap (first derivatives only).
 The objective, its gradient and the constraints are the exact nonlinear
@@ -90,7 +90,7 @@ A solve that fails (QP failure, non-finite result, or a converged-mode solve
 that stops short) never reaches the plant: :meth:`NMPC.solve` falls back to
 the previous plan shifted by one sample, projected onto the bounds, and
 counts the failure. The fused step makes the same choice inside its graph,
-so a closed loop fused around it (:func:`quadtank.simulator.run`) keeps the
+so a closed loop fused around it (:func:`quadtank.loop.simulator.run`) keeps the
 guarantee.
 
 Modules

@@ -1,19 +1,19 @@
-"""The quadruple-tank process (Section III-A, Table I).
+r"""The quadruple-tank process (Section III-A, Table I).
 
-The four mass balances are written **once**, in :func:`_balances`, with the
+The four mass balances are written **once**, in :func:`~quadtank.plant.ode.balances`, with the
 arithmetic left to the caller's backend. :func:`derivatives` evaluates them
 on numpy arrays, CasADi symbols or torch tensors:
 
 .. math::
 
-    \\dot h_1 &= -\tfrac{a_1}{A_1}\\sqrt{2 g h_1} + \tfrac{a_3}{A_1}\\sqrt{2 g h_3}
-               + \tfrac{\\gamma_1 k_1}{A_1} v_1, \\
-    \\dot h_2 &= -\tfrac{a_2}{A_2}\\sqrt{2 g h_2} + \tfrac{a_4}{A_2}\\sqrt{2 g h_4}
-               + \tfrac{\\gamma_2 k_2}{A_2} v_2, \\
-    \\dot h_3 &= -\tfrac{a_3}{A_3}\\sqrt{2 g h_3} + \tfrac{(1-\\gamma_2) k_2}{A_3} v_2, \\
-    \\dot h_4 &= -\tfrac{a_4}{A_4}\\sqrt{2 g h_4} + \tfrac{(1-\\gamma_1) k_1}{A_4} v_1.
+    \dot h_1 &= -\tfrac{a_1}{A_1}\sqrt{2 g h_1} + \tfrac{a_3}{A_1}\sqrt{2 g h_3}
+               + \tfrac{\gamma_1 k_1}{A_1} v_1, \\
+    \dot h_2 &= -\tfrac{a_2}{A_2}\sqrt{2 g h_2} + \tfrac{a_4}{A_2}\sqrt{2 g h_4}
+               + \tfrac{\gamma_2 k_2}{A_2} v_2, \\
+    \dot h_3 &= -\tfrac{a_3}{A_3}\sqrt{2 g h_3} + \tfrac{(1-\gamma_2) k_2}{A_3} v_2, \\
+    \dot h_4 &= -\tfrac{a_4}{A_4}\sqrt{2 g h_4} + \tfrac{(1-\gamma_1) k_1}{A_4} v_1.
 
-Everything else in this module (steady states, linearisation, zeros and the
+Everything else in this package (steady states, linearisation, zeros and the
 simulator) is derived from that one definition.
 
 Modules
