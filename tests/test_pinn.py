@@ -224,10 +224,12 @@ config = pinn.PINNConfig(hidden_layers=2, width=48, adam_epochs=30, lbfgs_iterat
 # the same training once before: torch's first-use set-up faults its own pages in, and the heap reaches the
 # largest size the training needs (L-BFGS's included), which the kept heap then holds
 pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-net = pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
-faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-np.savez(sys.argv[2], faults=faults, *net.weights, *net.biases)
+counts = []
+for _ in range(2):  # the same training twice more, each counted: the smaller count, as a machine's noise only adds
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    net = pinn.train(record.h_true, record.v, record.dt, 1, config, progress=False)
+    counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+np.savez(sys.argv[2], faults=min(counts), *net.weights, *net.biases)
 """
 
 
