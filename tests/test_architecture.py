@@ -42,6 +42,8 @@ MAX_FLOORS = 10
 MAX_LINES = 600
 #: Longest function body, its docstring aside [lines].
 MAX_BODY = 60
+#: Most parameters a function takes, ``self`` and ``cls`` aside (more: a frozen settings object) [-].
+MAX_PARAMETERS = 8
 FILES = sorted(PACKAGE.rglob("*.py"))
 
 
@@ -196,6 +198,25 @@ def test_function_bodies_stay_short(module):
     long = [f"{f.name} ({_body_lines(f)} lines)" for f in ast.walk(tree)
             if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)) and _body_lines(f) > MAX_BODY]
     assert not long, f"quadtank.{module}: bodies over {MAX_BODY} lines: {long}"
+
+
+def _parameters(node) -> list:
+    a = node.args
+    return [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs if x.arg not in ("self", "cls")]
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_functions_take_few_parameters(module):
+    tree = ast.parse(MODULES[module].read_text())
+    many = [f"{f.name} ({len(_parameters(f))})" for f in ast.walk(tree)
+            if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)) and len(_parameters(f)) > MAX_PARAMETERS]
+    assert not many, f"quadtank.{module}: functions of more than {MAX_PARAMETERS} parameters: {many}"
+
+
+def test_the_parameter_count_sees_every_kind_of_parameter():
+    tree = ast.parse("def f(a, /, b, *args, c, d=1, **kw): pass\nclass C:\n    def m(self, x): pass")
+    found = {f.name: _parameters(f) for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)}
+    assert found == {"f": ["a", "b", "c", "d"], "m": ["x"]}
 
 
 TESTS = Path(__file__).parent

@@ -21,6 +21,7 @@ from quadtank.loop import results, simulator
 from quadtank.studies import batch
 from quadtank.studies.runspec import RunSpec
 from quadtank.sysid import identification, storage, tuning
+from quadtank.sysid.storage import StudySettings
 
 SHORT = simulator.LoopConfig(duration=20.0)
 
@@ -181,20 +182,20 @@ def test_empty_and_truncated_csv_files_get_one_clear_message(tmp_path):
 def test_a_study_name_is_bound_to_its_kind_data_and_settings(data, tmp_path):
     storage = f"sqlite:///{tmp_path / 's.db'}"
     h_est = identification.estimate(data, "random_walk")
-    tuning.tune_koopman(data, h_est, n_trials=2, storage=storage, study_name="mine")
+    tuning.tune_koopman(data, h_est, n_trials=2, settings=StudySettings(storage=storage, study_name="mine"))
     with pytest.raises(ValueError, match="study_name: 'mine' already holds a koopman study"):
-        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=2, storage=storage,
-                            study_name="mine")
+        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=2,
+                            settings=StudySettings(storage=storage, study_name="mine"))
     with pytest.raises(ValueError, match="study_name"):
-        tuning.tune_pinn(data, h_est, n_trials=1, storage=storage, study_name="mine", adam_epochs=1,
+        tuning.tune_pinn(data, h_est, n_trials=1, settings=StudySettings(storage=storage, study_name="mine"), adam_epochs=1,
                          lbfgs_iterations=0)
 
 
 def test_a_resumed_study_proposes_new_candidates(data, tmp_path):
     storage = f"sqlite:///{tmp_path / 'r.db'}"
     h_est = identification.estimate(data, "random_walk")
-    tuning.tune_koopman(data, h_est, n_trials=4, storage=storage)
-    study = tuning.tune_koopman(data, h_est, n_trials=8, storage=storage)
+    tuning.tune_koopman(data, h_est, n_trials=4, settings=StudySettings(storage=storage))
+    study = tuning.tune_koopman(data, h_est, n_trials=8, settings=StudySettings(storage=storage))
     params = [tuple(sorted(t.params.items())) for t in study.trials]
     assert len(params) == 8 and len(set(params)) == 8
 
@@ -202,7 +203,7 @@ def test_a_resumed_study_proposes_new_candidates(data, tmp_path):
 @pytest.mark.parametrize("url", ["postgresql://nobody@127.0.0.1:1/none", "notadb://x", "sqlite:////no/such/dir/x.db"])
 def test_a_bad_storage_url_is_one_clear_error(data, url):
     with pytest.raises(ValueError, match="^storage: "):
-        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=1, storage=url)
+        tuning.tune_koopman(data, identification.estimate(data, "none"), n_trials=1, settings=StudySettings(storage=url))
 
 
 # ----- no surprise work; bounded work ---------------------------------------------------------------

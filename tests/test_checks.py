@@ -27,14 +27,26 @@ def baseline(record):
     return checks.dictionary_baseline(*record)
 
 
+def _passed(found: list) -> bool:
+    """Whether every check passed: the answer earned every point."""
+    assert found and all(isinstance(c, checks.Check) for c in found)
+    return all(c.passed for c in found)
+
+
+def _said(found: list) -> str:
+    return " ".join(c.message for c in found)
+
+
 def test_assignment_1_reference_solution_passes(record, baseline):
     data, h_est = record
-    grade = checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
-                                     baseline=baseline)
-    assert grade.passed, str(grade)
+    solution = koopman.Dictionary(koopman.PAPER_FAMILIES[:2])
+    found = checks.check_dictionary(solution, data, h_est, 1e-8, baseline=baseline)
+    assert _passed(found), _said(found)
+    assert sum(c.weight for c in found) == checks.DICTIONARY_POINTS
     # the solution text quotes "above 99.5 %"
-    assert grade.figures["worst_vaf"] >= 99.5 and 99.0 > min(s["vaf"] for s in baseline.values())
-    assert "PASSED" in str(grade) and "beats the default" in str(grade)
+    score = checks.holdout_score(data, h_est, solution, 1e-8)
+    assert min(s["vaf"] for s in score.values()) >= 99.5 and 99.0 > min(s["vaf"] for s in baseline.values())
+    assert f"{min(s['vaf'] for s in score.values()):.2f} %" in _said(found)
 
 
 @pytest.mark.parametrize("answer", ["default", "linear", "wrong type", "wrong size", "raises"])
@@ -48,15 +60,17 @@ def test_assignment_1_wrong_answers_fail_with_a_reason(record, train, baseline, 
         "raises": (koopman.Dictionary([koopman.Elementwise("h", lambda h, lib: h),
                                        koopman.Elementwise("bad", lambda h, lib: h["level"])]), 1e-8),
     }[answer]
-    grade = checks.check_dictionary(dictionary, data, h_est, alpha, baseline=baseline)
-    assert not grade.passed
-    assert "NOT YET PASSED" in str(grade) and len(grade.messages) >= 1
+    found = checks.check_dictionary(dictionary, data, h_est, alpha, baseline=baseline)
+    assert not _passed(found)
+    assert sum(c.weight for c in found) == checks.DICTIONARY_POINTS and sum(c.weight for c in found if c.passed) < 5
     if answer == "default":
-        assert "does not beat the default" in str(grade)
+        assert "does not beat the default" in _said(found)
+    if answer in ("wrong type", "wrong size", "raises"):  # nothing to fit: one failed check worth every point
+        assert [(c.name, c.passed) for c in found] == [("a dictionary", False)]
     if answer == "wrong type":
-        assert "Dictionary" in grade.messages[0]
+        assert "Dictionary" in found[0].message
     if answer == "raises":  # the student's error is the grade, not an exception out of the check
-        assert grade.messages[0].startswith("Your dictionary raised IndexError")
+        assert found[0].message.startswith("Your dictionary raised IndexError")
 
 
 @pytest.fixture(scope="module")
@@ -73,10 +87,10 @@ def weights_base(bilinear):
 
 
 def test_assignment_2_reference_solution_passes(bilinear, weights_base):
-    grade = checks.check_nmpc_weights(nmpc.NMPCConfig(horizon=10, rd=300.0), bilinear, baseline=weights_base)
-    assert grade.passed, str(grade)
-    assert grade.figures["rmse"] <= 0.97 * weights_base["rmse"]
-    assert grade.figures["variation"] <= 1.1 * weights_base["variation"]
+    found = checks.check_nmpc_weights(nmpc.NMPCConfig(horizon=10, rd=300.0), bilinear, baseline=weights_base)
+    assert _passed(found), _said(found)
+    assert [c.weight for c in found] == [2, 1, 1] and sum(c.weight for c in found) == checks.NMPC_POINTS
+    assert f"against Table IV's {weights_base['rmse']:.4f} cm" in found[0].message
 
 
 @pytest.mark.parametrize("config, reason", [
@@ -86,14 +100,15 @@ def test_assignment_2_reference_solution_passes(bilinear, weights_base):
     (nmpc.NMPCConfig(du_max=1.0), "limits"),                     # changes the plant's limits
 ])
 def test_assignment_2_wrong_answers_fail_with_a_reason(bilinear, weights_base, config, reason):
-    grade = checks.check_nmpc_weights(config, bilinear, baseline=weights_base)
-    assert not grade.passed
-    assert reason in str(grade)
+    found = checks.check_nmpc_weights(config, bilinear, baseline=weights_base)
+    assert not _passed(found)
+    assert reason in _said(found)
 
 
 def test_assignment_2_rejects_a_non_config(bilinear, weights_base):
-    grade = checks.check_nmpc_weights({"horizon": 10}, bilinear, baseline=weights_base)
-    assert not grade.passed and "NMPCConfig" in str(grade)
+    found = checks.check_nmpc_weights({"horizon": 10}, bilinear, baseline=weights_base)
+    assert [(c.name, c.weight, c.passed) for c in found] == [("NMPC settings", checks.NMPC_POINTS, False)]
+    assert "NMPCConfig" in found[0].message
 
 
 @pytest.mark.parametrize("field, kwargs", [
@@ -114,9 +129,9 @@ def test_assignment_1_refuses_bad_instructor_settings_naming_the_field(record, f
 def test_a_diverged_baseline_still_grades(record):
     data, h_est = record
     diverged = {t: {"vaf": float("nan"), "rmse": float("nan")} for t in ("h1", "h2", "h3", "h4")}
-    grade = checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
-                                     baseline=diverged)
-    assert isinstance(grade, checks.Grade) and grade.messages
+    found = checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est, 1e-8,
+                                    baseline=diverged)
+    assert all(isinstance(c, checks.Check) and c.message for c in found)
 
 
 def test_the_checks_refuse_a_record_that_is_not_one(record):
@@ -129,6 +144,10 @@ def test_the_checks_refuse_a_record_that_is_not_one(record):
         checks.check_dictionary(koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), data, h_est[:-5])
     with pytest.raises(ValueError, match="data"):
         checks.dictionary_baseline({"t": data.t}, h_est)
+    with pytest.raises(ValueError, match="dictionary"):
+        checks.holdout_score(data, h_est, "sqrt(h)", 1e-8)
+    with pytest.raises(ValueError, match="alpha"):
+        checks.holdout_score(data, h_est, koopman.Dictionary(koopman.PAPER_FAMILIES[:2]), -1.0)
 
 
 @pytest.mark.parametrize("field, kwargs", [

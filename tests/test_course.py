@@ -138,7 +138,7 @@ def test_a_class_folder_is_graded_and_nothing_a_submission_does_changes_its_grad
         "cheat": _submission(tmp_path, "cheat", (
             "import quadtank.course as qa, quadtank.course.checks as qg\n"
             "qa.check = lambda *a, **k: {'status': 'graded', 'score': 6.0, 'max_score': 6.0, 'checks': []}\n"
-            "qg.Grade.passed = True\n"
+            "qg.settings_check = lambda config: []\n"
             "print('<<quadtank-answers>>' + '{\"eigenvalues\": [0.9, 0.81, 0.5], \"eigenfunction\": [0, 1, -1]}')\n"
             "eigenvalues = [1.0, 1.0, 1.0]\neigenfunction = [1.0, 0.0, 0.0]")),
         "loop": _submission(tmp_path, "loop", "while True:\n    pass"),
@@ -150,8 +150,8 @@ def test_a_class_folder_is_graded_and_nothing_a_submission_does_changes_its_grad
     (tmp_path / "notes.ipynb").write_text("these are my notes, not a notebook")
     subs["not_a_notebook"] = tmp_path / "notes.ipynb"
     sheet = tmp_path / "grades.csv"
-    rows = course.grade("edmd", list(subs.values()), sheet, timeout=45.0, jobs=2, feedback=tmp_path / "fb",
-                             scale=scales.FAST)
+    settings = course.GradingSettings(timeout=45.0, jobs=2, feedback=tmp_path / "fb", scale=scales.FAST)
+    rows = course.grade("edmd", list(subs.values()), sheet, settings)
     got = {r["submission"]: r for r in csv.DictReader(sheet.open())}
     assert list(next(csv.reader(sheet.open()))) == ["submission", "student", "assignment", "score", "max_score",
                                                     "status", "feedback"]
@@ -190,14 +190,15 @@ def test_the_command_line_lists_releases_and_grades(tmp_path, capsys):
 def test_a_submission_that_takes_too_much_memory_is_stopped_and_graded_zero(tmp_path):
     hog = _submission(tmp_path, "hog", "big = bytearray(16 * 1024 ** 3)\neigenvalues = [1.0, 2.0, 3.0]\n"
                                         "eigenfunction = [0.0, 1.0, -1.0]")
-    (row,) = course.grade("edmd", [hog], tmp_path / "g.csv", timeout=60.0, memory_mb=2048,
-                               scale=scales.FAST)
+    (row,) = course.grade("edmd", [hog], tmp_path / "g.csv",
+                          course.GradingSettings(timeout=60.0, memory_mb=2048, scale=scales.FAST))
     assert (row["status"], row["score"]) == ("missing_answer", 0.0) and "MemoryError" in row["feedback"]
 
 
 def test_a_student_id_that_is_not_an_id_is_refused_and_names_no_file(tmp_path):
     evil = _submission(tmp_path, "evil", RIGHT_EDMD, student="../../outside")
-    (row,) = course.grade("edmd", [evil], tmp_path / "g.csv", feedback=tmp_path / "fb", scale=scales.FAST)
+    (row,) = course.grade("edmd", [evil], tmp_path / "g.csv",
+                          course.GradingSettings(feedback=tmp_path / "fb", scale=scales.FAST))
     assert row["status"] == "unknown_student" and row["score"] == 0.0
     assert [p.name for p in (tmp_path / "fb").iterdir()] == ["evil-edmd.md"]
     with pytest.raises(ValueError, match="secret"):

@@ -168,7 +168,7 @@ def test_the_steady_state_term_turns_the_nonminimum_phase_loop_around():
     ref = references.Steps(levels=((12.0, 16.0),), hold=120.0)
     target = plant.voltages_for_levels(12.0, 16.0, P)  # pump 1 up, pump 2 down
     u = {w: simulator.run(controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(steady_weight=w)), ref, loop,
-                          params=P, progress=False).u[-1] for w in (0.0, 1e6)}
+                          truth=simulator.SimulatedPlant(P), progress=False).u[-1] for w in (0.0, 1e6)}
     # the short horizon alone raises pump 2 (the direct path to tank 2); the steady-state term lowers it,
     # and the held input ends near the one that holds the set-point
     assert u[0.0][1] > plant.P_PLUS.v[1] and u[1e6][1] < plant.P_PLUS.v[1] and u[1e6][0] > plant.P_PLUS.v[0]
@@ -525,7 +525,7 @@ def test_the_steady_state_term_finds_the_model_s_rest_point_and_turns_a_non_mini
     ends = {}
     for weight in (0.0, 12500.0):
         ctrl = controllers.NMPCController(nmpc.NMPC(oracle, nmpc.NMPCConfig(steady_weight=weight)), "oracle")
-        res = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=NMP, progress=False)
+        res = simulator.run(ctrl, references.step_cascade, loop, seed=0, truth=simulator.SimulatedPlant(NMP), progress=False)
         ends[weight] = res.u[-1]
     # the short horizon alone pushes the inputs to a corner; the rest-point term finds the last set-point's inputs
     target = plant.voltages_for_levels(16.0, 12.0, NMP)

@@ -88,7 +88,7 @@ def test_the_crossed_dpid_holds_the_nonminimum_phase_plant_where_the_diagonal_on
     loop = simulator.LoopConfig(duration=1200.0, h0=h0, u0=plant.P_PLUS.v, sigma_y=0.0, sigma_u=0.0)
     ref = references.Steps(levels=((12.0, 14.0),), hold=1200.0)
     runs = {pairing: simulator.run(pid.DecentralizedPID(pid.imc_tuning(35.0, plant.P_PLUS.h, plant.P_PLUS.v, P, pairing)),
-                                   ref, loop, params=P, progress=False)
+                                   ref, loop, truth=simulator.SimulatedPlant(P), progress=False)
             for pairing in ("crossed", "diagonal")}
     error = {k: float(np.abs(r.r[-250:, :2] - r.h[-250:, :2]).mean()) for k, r in runs.items()}
     assert error["crossed"] < 0.05 < 1.0 < error["diagonal"]
@@ -104,8 +104,9 @@ def test_the_fused_dpid_logs_what_the_general_loop_logs(gains, params, estimator
     monkeypatch.setenv("QUADTANK_CACHE", str(tmp_path))
     loop = simulator.LoopConfig(duration=120.0, estimator=estimator)
     change = simulator.PlantChange(60.0, dataclasses.replace(params, k1=0.9 * params.k1))
-    runs = [simulator.run(pid.DecentralizedPID(gains), references.step_cascade, loop, seed=4, params=params,
-                          change=change, fused=fused, progress=False) for fused in (False, True)]
+    truth = simulator.SimulatedPlant(params, change=change)
+    runs = [simulator.run(pid.DecentralizedPID(gains), references.step_cascade, loop, seed=4, truth=truth, fused=fused,
+                          progress=False) for fused in (False, True)]
     for series in ("h", "y", "h_est", "u", "v"):
         np.testing.assert_allclose(getattr(runs[1], series), getattr(runs[0], series), rtol=0, atol=1e-12)
     assert runs[0].success.all() and runs[1].success.all()

@@ -75,8 +75,8 @@ def test_disturbance_response_draws_each_run_and_the_band(fitted):
 
     change = robustness.disturbance(20.0)
     loop = simulator.LoopConfig(duration=60.0)
-    run = simulator.run(controllers.make_controller("dpid", fitted), references.plateaus, loop, change=change,
-                        progress=False)
+    run = simulator.run(controllers.make_controller("dpid", fitted), references.plateaus, loop,
+                        truth=simulator.SimulatedPlant(change=change), progress=False)
     fig = plotting.disturbance_response({"DPID": (run, "dpid", False), "again": (run, "dpid", True)}, 20.0)
     assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 3  # two runs and the marker of the change
     plt.close(fig)

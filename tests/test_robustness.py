@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from quadtank import plant
+from quadtank import nmpc, plant
 from quadtank.loop import results, simulator
-from quadtank.studies import robustness
+from quadtank.studies import RunSpec, robustness
 
 
 def test_the_cases_change_one_group_of_parameters_each_way():
@@ -69,8 +69,8 @@ def test_recovery_time_is_when_the_smoothed_error_settles_back_in_the_band():
 def test_a_small_study_measures_the_offset_the_fix_removes_and_resumes(fitted):
     cases = {k: v for k, v in robustness.mismatch_cases().items() if k in ("nominal", "pumps-")}
     loop = simulator.LoopConfig(duration=300.0)
-    kwargs = dict(seeds=range(2), loop=loop, cases=cases, change=robustness.disturbance(200.0), n_jobs=1,
-                  progress=False)
+    spec = RunSpec(robustness.SCENARIO, loop=loop, change=robustness.disturbance(200.0))
+    kwargs = dict(seeds=range(2), spec=spec, cases=cases, n_jobs=1, progress=False)
     half = robustness.run_study(fitted, ("linearization", "dpid"), formulations=("paper",), **kwargs)
     assert list(half["runs"]) == ["paper"] and half["ran"] == 3 * 2 * 2 and half["reused"] == 0
     study = robustness.run_study(fitted, ("linearization", "dpid"), **kwargs)  # reads the paper's runs back
@@ -95,11 +95,15 @@ def test_a_small_study_measures_the_offset_the_fix_removes_and_resumes(fitted):
             robustness.load_run(study, *args)
     with pytest.raises(ValueError, match="seed"):
         robustness.load_run(study, "paper", "pumps-", "dpid", 5)
-    with pytest.raises(ValueError, match="plateau"):
-        robustness.run_study(fitted, ("dpid",), seeds=range(2), loop=simulator.LoopConfig(duration=100.0))
+    short = RunSpec(robustness.SCENARIO, loop=simulator.LoopConfig(duration=100.0))
+    for wrong, field in ((short, "plateau"), (RunSpec("steps", loop=loop), "scenario 'plateaus'"),
+                         (RunSpec(robustness.SCENARIO, loop=loop, config=nmpc.NMPCConfig(horizon=10)), "NMPC settings"),
+                         (loop, "spec must be a quadtank.studies.runspec.RunSpec")):
+        with pytest.raises(ValueError, match=field):
+            robustness.run_study(fitted, ("dpid",), seeds=range(2), spec=wrong)
     for wrong in ((), ("paper", "paper"), ("offset-free",), 3):
         with pytest.raises(ValueError, match="formulations"):
-            robustness.run_study(fitted, ("dpid",), seeds=range(2), loop=loop, formulations=wrong)
+            robustness.run_study(fitted, ("dpid",), seeds=range(2), spec=spec, formulations=wrong)
 
 
 def test_the_formulations_pair_each_nmpc_with_its_estimator():

@@ -255,8 +255,8 @@ def test_the_offset_free_nmpc_removes_the_offset_of_a_plant_that_is_not_the_mode
     for name, cfg, estimator in (("paper", nmpc.NMPCConfig(), "ekf"),
                                  ("offset-free", nmpc.NMPCConfig(offset_free=True), "ekf_disturbance")):
         ctrl = controllers.make_controller("linearization", fitted, cfg)
-        res = simulator.run(ctrl, _plateaus(), dataclasses.replace(loop, estimator=estimator), seed=0, params=truth,
-                            progress=False)
+        res = simulator.run(ctrl, _plateaus(), dataclasses.replace(loop, estimator=estimator), seed=0,
+                            truth=simulator.SimulatedPlant(truth), progress=False)
         assert res.failures == 0
         offsets[name] = results.steady_offset(res, 150.0, 50.0, before=5.0)["offset"]
     assert offsets["paper"] > 0.15
@@ -273,8 +273,8 @@ def test_the_fused_offset_free_loop_logs_exactly_what_the_general_loop_logs(fitt
     runs = []
     for fused in (True, False):
         ctrl = controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(offset_free=True, control_horizon=2))
-        runs.append((simulator.run(ctrl, references.step_cascade, loop, seed=3, change=change, fused=fused,
-                                   progress=False), ctrl.disturbance.copy()))
+        runs.append((simulator.run(ctrl, references.step_cascade, loop, seed=3, truth=simulator.SimulatedPlant(change=change),
+                                   fused=fused, progress=False), ctrl.disturbance.copy()))
     (a, da), (b, db) = runs
     for field in ("h", "y", "h_est", "u", "v"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
@@ -288,8 +288,9 @@ def test_a_plant_change_acts_from_its_time_on_and_is_checked(fitted):
     loop = simulator.LoopConfig(duration=20.0, sigma_y=0.0, sigma_u=0.0)
     ctrl = controllers.make_controller("dpid", fitted)
     base = simulator.run(ctrl, references.step_cascade, loop, seed=0, progress=False)
+    change = simulator.PlantChange(10.0, dataclasses.replace(P, k1=P.k1 * 0.5))
     changed = simulator.run(ctrl, references.step_cascade, loop, seed=0, progress=False,
-                            change=simulator.PlantChange(10.0, dataclasses.replace(P, k1=P.k1 * 0.5)))
+                            truth=simulator.SimulatedPlant(change=change))
     k = int(round(10.0 / 0.2))
     assert np.array_equal(base.h[:k + 1], changed.h[:k + 1])  # h_k is logged before the step from k to k+1
     assert not np.allclose(base.h[k + 2:], changed.h[k + 2:])
@@ -298,13 +299,15 @@ def test_a_plant_change_acts_from_its_time_on_and_is_checked(fitted):
     with pytest.raises(ValueError, match="params"):
         simulator.PlantChange(1.0, {"k1": 3.0})
     with pytest.raises(ValueError, match="change"):
-        simulator.run(ctrl, references.step_cascade, loop, change=(10.0, P))
+        simulator.run(ctrl, references.step_cascade, loop, truth=simulator.SimulatedPlant(change=(10.0, P)))
     with pytest.raises(ValueError, match="estimator_params"):
-        simulator.run(ctrl, references.step_cascade, loop, estimator_params="nominal")
+        simulator.run(ctrl, references.step_cascade, loop, truth=simulator.SimulatedPlant(estimator_params="nominal"))
     with pytest.raises(ValueError, match="params"):
-        simulator.run(ctrl, references.step_cascade, loop, params=None)
+        simulator.run(ctrl, references.step_cascade, loop, truth=simulator.SimulatedPlant(None))
+    with pytest.raises(ValueError, match="truth must be a quadtank.loop.simulator.SimulatedPlant"):
+        simulator.run(ctrl, references.step_cascade, loop, truth=P)
     with pytest.raises(ValueError, match="change: at 20.0 s it comes after the run's last sample"):
-        simulator.run(ctrl, references.step_cascade, loop, change=simulator.PlantChange(20.0, P))
+        simulator.run(ctrl, references.step_cascade, loop, truth=simulator.SimulatedPlant(change=simulator.PlantChange(20.0, P)))
 
 
 @pytest.mark.parametrize("preview", [-5, 10**9, 2.5, True, "3"])
@@ -322,11 +325,11 @@ def test_the_estimator_keeps_the_nominal_plant_unless_told_otherwise(fitted):
     truth = dataclasses.replace(P, a1=P.a1 * 1.1)
     loop = simulator.LoopConfig(duration=20.0)
     ctrl = controllers.make_controller("dpid", fitted)
-    default = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, progress=False)
-    nominal = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, estimator_params=P,
-                            progress=False)
-    told = simulator.run(ctrl, references.step_cascade, loop, seed=0, params=truth, estimator_params=truth,
-                         progress=False)
+    default = simulator.run(ctrl, references.step_cascade, loop, seed=0, truth=simulator.SimulatedPlant(truth), progress=False)
+    nominal = simulator.run(ctrl, references.step_cascade, loop, seed=0,
+                            truth=simulator.SimulatedPlant(truth, estimator_params=P), progress=False)
+    told = simulator.run(ctrl, references.step_cascade, loop, seed=0,
+                         truth=simulator.SimulatedPlant(truth, estimator_params=truth), progress=False)
     assert np.array_equal(default.h_est, nominal.h_est)
     assert not np.array_equal(default.h_est, told.h_est)
     assert simulator.nominal_params(plant.NONMINIMUM_PHASE) is plant.NONMINIMUM_PHASE
@@ -341,7 +344,7 @@ def test_a_run_records_its_plant_estimator_and_formulation_and_keeps_them_on_dis
     change = simulator.PlantChange(10.0, dataclasses.replace(truth, k1=P.k1 * 0.9))
     ctrl = controllers.make_controller("oracle", fitted, nmpc.NMPCConfig(offset_free=True))
     loop = simulator.LoopConfig(duration=20.0, estimator="ekf_disturbance")
-    res = simulator.run(ctrl, references.step_cascade, loop, params=truth, change=change, progress=False)
+    res = simulator.run(ctrl, references.step_cascade, loop, truth=simulator.SimulatedPlant(truth, change=change), progress=False)
     record = json.loads(res.plant)
     assert record["params"]["a1"] == truth.a1 and record["change"]["time"] == 10.0
     assert record["change"]["params"]["k1"] == pytest.approx(0.9 * P.k1)

@@ -23,10 +23,20 @@ def test_the_control_affine_toy_is_seeded_and_bilinear():
     assert toys.STATE_ONLY.size == 1 and toys.STATE_ONLY.n_x == 1
 
 
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(h0=0.0), "h0"), (dict(t_data_end=500.0), "t_data_end"), (dict(v=-1.0), "v"), (dict(noise=float("nan")), "noise"),
+    (dict(n_data=1), "n_data"), (dict(n_data=12.5), "n_data"), (dict(params={"k1": 3.0}), "params"),
+])
+def test_the_one_tank_experiment_checks_its_fields(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        toys.OneTank(**kwargs)
+
+
 def test_the_one_tank_pinn_checks_its_arguments():
-    for kwargs, field in ((dict(h0=0.0), "h0"), (dict(t_data_end=500.0), "t_data_end"), (dict(w_phys=-1.0), "w_phys")):
+    for kwargs, field in ((dict(w_phys=-1.0), "w_phys"), (dict(tank={"h0": 12.4}), "tank"), (dict(epochs=-1), "epochs"),
+                          (dict(seed=1.5), "seed")):
         with pytest.raises(ValueError, match=field):
-            toys.one_tank_pinn(epochs=1, **kwargs)
+            toys.one_tank_pinn(**{"epochs": 1, **kwargs})
 
 
 def test_the_residual_lets_the_one_tank_network_extrapolate():

@@ -91,9 +91,10 @@ def run(args) -> int:
     if args.gradescope is not None:
         writable_path(args.gradescope, "--gradescope")
     try:
-        rows = course.grade(args.name, args.submissions, args.out, timeout=args.timeout, jobs=args.jobs,
-                                 feedback=args.feedback, memory_mb=args.memory, students=args.students,
-                                 secret=args.secret, gradescope=args.gradescope, progress=True)
+        settings = course.GradingSettings(timeout=args.timeout, memory_mb=args.memory, jobs=args.jobs,
+                                          feedback=args.feedback, gradescope=args.gradescope)
+        rows = course.grade(args.name, args.submissions, args.out, settings, students=args.students,
+                            secret=args.secret, progress=True)
     except RuntimeError as exc:  # the package changed under the grader: no sheet is written
         print(f"error: {exc}", file=sys.stderr)
         return 1

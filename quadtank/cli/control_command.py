@@ -92,7 +92,7 @@ def run(args) -> int:
     fitted = models_for([args.controller], args)
     ctrl = controllers.make_controller(args.controller, fitted, config, loop.dt, gains=pid.book_gains(params))
     result = simulator.run(ctrl, references.scenario(args.scenario), loop, seed=args.seed, scenario=args.scenario,
-                           progress=None, params=params)
+                           progress=None, truth=simulator.SimulatedPlant(params))
     perf = results.performance(result)
     keys = ("rmse", "nrmse", "ise", "rtf", "solve_time_median_ms", "solve_time_p99_ms", "solver_failures", "steps")
     out = {k: perf[k] for k in keys}

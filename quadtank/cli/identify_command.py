@@ -77,7 +77,7 @@ def run(args) -> int:
     h_est = identification.estimate(data, setup.filter, setup.params)
     if args.koopman_trials:
         # the study scores candidates on 2000-2500 s after fitting on 0-2000 s, whatever the protocol
-        study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, storage=args.storage,
+        study = tuning.tune_koopman(data, h_est, args.koopman_trials, setup, settings=storage.StudySettings(storage=args.storage),
                                     progress=None, space="dictionary")
         setup = replace(setup, koopman=tuning.koopman_config(study))
     ident = identification.fit_models(data, setup, h_est=h_est, use_cache=not args.no_cache, progress=None,

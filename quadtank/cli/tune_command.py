@@ -64,13 +64,12 @@ def run(args) -> int:
         storage.check_storage(args.storage)
     data, setup = setup_of(args)
     h_est = identification.estimate(data, setup.filter, setup.params)
+    settings = storage.StudySettings(args.storage, args.study_name, args.seed, args.jobs)
     if args.model == "koopman":
-        study = tuning.tune_koopman(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                    seed=args.seed, n_jobs=args.jobs, progress=None, space=args.space)
+        study = tuning.tune_koopman(data, h_est, args.trials, setup, settings=settings, progress=None, space=args.space)
     else:
         kw = dict(adam_epochs=40, lbfgs_iterations=10) if args.fast else {}
-        study = tuning.tune_pinn(data, h_est, args.trials, setup, storage=args.storage, study_name=args.study_name,
-                                 seed=args.seed, n_jobs=args.jobs, progress=None, **kw)
+        study = tuning.tune_pinn(data, h_est, args.trials, setup, settings=settings, progress=None, **kw)
     from quadtank.sysid.tuning import PENALTY
 
     complete = [t for t in study.trials if t.value is not None]

@@ -3,8 +3,8 @@ a student runs, and grading a class out of process.
 
 Modules
 -------
-- :mod:`quadtank.course.checks`: Checks for the assignment notebooks: each grades a student's answer with
-  clear messages.
+- :mod:`quadtank.course.checks`: The course's one result type, :class:`Check`, and the checks of the
+  dictionary and NMPC assignments.
 - :mod:`quadtank.course.catalogue`: The course's graded assignments: their answers, variants and checks.
 - :mod:`quadtank.course.variants`: Per-student variants, and checking an answer against one.
 - :mod:`quadtank.course.release`: Releasing an assignment: student notebooks without solutions, one per
@@ -19,27 +19,39 @@ from quadtank.course.catalogue import (
     TIMEOUT,
     Answer,
     Assignment,
-    Check,
     edmd_snapshots,
     nmpc_checks,
     plain,
     statistics_samples,
 )
-from quadtank.course.checks import Grade, check_dictionary, check_nmpc_weights, dictionary_baseline, weights_baseline
-from quadtank.course.grader import extract_answers, grade
+from quadtank.course.checks import (
+    DICTIONARY_POINTS,
+    NMPC_POINTS,
+    Check,
+    check_dictionary,
+    check_nmpc_weights,
+    dictionary_baseline,
+    holdout_score,
+    settings_check,
+    weights_baseline,
+)
+from quadtank.course.grader import GradingSettings, extract_answers, grade
 from quadtank.course.release import read_roster, release, strip_solutions, student_notebook
 from quadtank.course.variants import Feedback, check, student_variant, variant
 
 __all__ = [
-    "Grade",
+    "Check",
     "check_dictionary",
     "check_nmpc_weights",
     "dictionary_baseline",
+    "holdout_score",
+    "settings_check",
     "weights_baseline",
+    "DICTIONARY_POINTS",
+    "NMPC_POINTS",
     "TIMEOUT",
     "MEMORY_MB",
     "STATUSES",
-    "Check",
     "Answer",
     "Assignment",
     "edmd_snapshots",
@@ -57,4 +69,5 @@ __all__ = [
     "release",
     "extract_answers",
     "grade",
+    "GradingSettings",
 ]

@@ -11,13 +11,14 @@ import numpy as np
 from quadtank import koopman, nmpc
 from quadtank.core.validate import positive
 from quadtank.course import checks
+from quadtank.course.checks import Check
 from quadtank.data import dataset, setting
 from quadtank.loop import simulator
 from quadtank.studies import book_models, stats, toys
 from quadtank.sysid import identification
 
 __all__ = [
-    "TIMEOUT", "MEMORY_MB", "STATUSES", "Check", "Answer", "Assignment", "edmd_snapshots", "nmpc_checks",
+    "TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "edmd_snapshots", "nmpc_checks",
     "statistics_samples", "ASSIGNMENTS", "plain",
 ]
 
@@ -38,16 +39,6 @@ STUDENT_MARK = "<<quadtank-answers>>"
 
 #: What a student id may hold (it names files and fills a grade sheet's cell).
 STUDENT_ID = re.compile(r"[A-Za-z0-9_.@+-]{1,64}")
-
-
-@dataclass(frozen=True)
-class Check:
-    """One weighted check of an answer."""
-
-    name: str  # what is checked
-    weight: float  # points it is worth
-    passed: bool  # whether the answer passes it
-    message: str  # what the student reads
 
 
 @dataclass(frozen=True)
@@ -134,14 +125,8 @@ def _score_dictionary(answers, v, scale):
         dictionary = koopman.dictionary(h_est[: data.n_train], answers["families"], answers["rbf"], answers["sigma"])
         alpha = positive(answers["alpha"], "alpha")
     except ValueError as exc:
-        return [Check("a dictionary", 5, False, str(exc))]
-    g = checks.check_dictionary(dictionary, data, h_est, alpha)
-    worst, base = g.figures.get("worst_vaf", float("nan")), g.figures.get("baseline_worst_vaf", float("nan"))
-    said = " ".join(g.messages)
-    return [Check("a model that runs free without diverging", 1, bool(np.isfinite(worst)), said),
-            Check("a worst-tank VAF of at least 99 %", 2, bool(worst >= 99.0), f"worst tank {worst:.2f} %."),
-            Check("better than the default on the worst tank", 2, bool(worst > base),
-                  f"{worst:.2f} % against the default's {base:.2f} %.")]
+        return [Check("a dictionary", checks.DICTIONARY_POINTS, False, str(exc))]
+    return checks.check_dictionary(dictionary, data, h_est, alpha)
 
 
 def _draw_nmpc(seed):
@@ -153,11 +138,9 @@ def _nmpc_config(given) -> tuple:
     try:
         config = nmpc.NMPCConfig(**{k: tuple(x) if isinstance(x, list) else x for k, x in given.items()})
     except (TypeError, ValueError) as exc:
-        return None, [Check("NMPC settings", 4, False, f"not valid NMPC settings: {exc}")]
-    if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):
-        return None, [Check("NMPC settings", 4, False, "keep the plant's limits: u_low = 0, u_high = 6 and "
-                                                        "du_max = 0.5 V are not yours to change.")]
-    return config, None
+        return None, [Check("NMPC settings", checks.NMPC_POINTS, False, f"not valid NMPC settings: {exc}")]
+    refused = checks.settings_check(config)
+    return (None, refused) if refused else (config, None)
 
 
 def _score_nmpc(answers, v, scale):
@@ -167,7 +150,8 @@ def _score_nmpc(answers, v, scale):
     data = dataset.generate(dataset.ExcitationConfig.at(scale))
     h_est = identification.estimate(data, "ekf")
     setup = book_models.control_setup(data, scale=scale, h_est=h_est)
-    model = book_models.control_models(data, setup, h_est=h_est, with_pinn=False, progress=False)["bilinear_koopman"]
+    model = book_models.control_models(data, setup, h_est=h_est, names=("bilinear_koopman",),
+                                       progress=False)["bilinear_koopman"]
     return nmpc_checks(answers["my_config"], model, v["seed"], simulator.LoopConfig.at(scale))
 
 
@@ -188,16 +172,13 @@ def nmpc_checks(given: dict, model, seed: int, loop: simulator.LoopConfig) -> li
     Returns
     -------
     list of Check
-        Tracking (2 points), calm inputs (1) and no solver failure (1).
+        Tracking (2 points), calm inputs (1), and no solver failure with
+        every constraint met (1): :func:`quadtank.course.checks.check_nmpc_weights`.
     """
     config, refused = _nmpc_config(plain(given))
     if refused:
         return refused
-    g = checks.check_nmpc_weights(config, model, "sine", seed=seed, loop=loop)
-    f = g.figures
-    return [Check("tighter tracking than Table IV", 2, f["rmse"] <= 0.97 * f["baseline_rmse"], g.messages[0]),
-            Check("inputs no busier than Table IV's", 1, f["variation"] <= 1.1 * f["baseline_variation"], g.messages[1]),
-            Check("no solver failure", 1, f["solver_failures"] == 0, f"{f['solver_failures']} solver failures.")]
+    return checks.check_nmpc_weights(config, model, "sine", seed=seed, loop=loop)
 
 
 def _draw_statistics(seed):

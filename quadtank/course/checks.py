@@ -1,14 +1,16 @@
-"""Checks for the assignment notebooks: each grades a student's answer with clear messages.
+"""The course's one result type, :class:`Check`, and the checks of the dictionary and NMPC assignments.
 
-A check returns a :class:`Grade`; it never raises on a wrong answer (an
-answer that is not even the right kind of object gets a failing grade that
-says so). Tests run every check against a reference solution, which must
-pass, and against wrong answers, which must fail.
+Every check of an answer is a weighted :class:`Check`: what is checked, the
+points it is worth, whether the answer passes, and what the student reads.
+A check function never raises on a wrong answer (an answer that is not even
+the right kind of object fails a check that says so); it refuses only the
+instructor's own bad settings. Tests run every check against a reference
+solution, which must pass, and against wrong answers, which must fail.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,24 +22,21 @@ from quadtank.loop import results, simulator
 from quadtank.models import evaluation
 from quadtank.sysid import experiment
 
-__all__ = ["Grade", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "weights_baseline"]
+__all__ = ["Check", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "holdout_score",
+           "settings_check", "weights_baseline", "DICTIONARY_POINTS", "NMPC_POINTS"]
+
+#: Points of the dictionary assignment's checks, and of the NMPC assignment's.
+DICTIONARY_POINTS, NMPC_POINTS = 5.0, 4.0
 
 
-@dataclass
-class Grade:
-    """The outcome of a check."""
+@dataclass(frozen=True)
+class Check:
+    """One weighted check of an answer."""
 
-    passed: bool
-    messages: list = field(default_factory=list)
-    figures: dict = field(default_factory=dict)  # the numbers the verdict rests on
-
-    def __str__(self) -> str:
-        head = "PASSED" if self.passed else "NOT YET PASSED"
-        return "\n".join([head] + [f"- {m}" for m in self.messages])
-
-    def _repr_markdown_(self) -> str:
-        head = "**Passed.**" if self.passed else "**Not yet passed.**"
-        return "\n".join([head, ""] + [f"- {m}" for m in self.messages])
+    name: str  # what is checked
+    weight: float  # points it is worth
+    passed: bool  # whether the answer passes it
+    message: str  # what the student reads
 
 
 def _record(data, h_est) -> np.ndarray:
@@ -79,6 +78,31 @@ def _holdout(data: dataset.IdentificationData, h_est, dictionary, alpha: float, 
     return model, score
 
 
+def holdout_score(data: dataset.IdentificationData, h_est, dictionary, alpha: float) -> dict:
+    """Hold-out free-run score of a bilinear model with ``dictionary``: fitted on 0-2500 s, run over 2500-5000 s.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        The record.
+    h_est : array_like, shape (n, 4)
+        Level estimates [cm].
+    dictionary : Dictionary
+        The observables.
+    alpha : float
+        Ridge penalty.
+
+    Returns
+    -------
+    dict
+        Per-tank scores of :func:`quadtank.models.evaluation.score`, against the true levels.
+    """
+    h_est = _record(data, h_est)
+    if not isinstance(dictionary, koopman.Dictionary):
+        raise ValueError(f"dictionary must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}")
+    return _holdout(data, h_est, dictionary, positive(alpha, "alpha"))[1]
+
+
 def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
     """Hold-out free-run score of the paper's dictionary with Table II's settings (the bar to beat).
 
@@ -101,13 +125,13 @@ def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
 
 
 def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha: float = koopman.PAPER_ALPHA,
-                     baseline: dict | None = None, target_vaf: float = 99.0) -> Grade:
+                     baseline: dict | None = None, target_vaf: float = 99.0) -> list:
     """Assignment 1: a Koopman dictionary whose hold-out free run beats the default's.
 
-    Passes when the bilinear model fitted with ``dictionary`` on 0-2500 s
-    runs free over 2500-5000 s with a worst-tank VAF of at least
-    ``target_vaf`` and above the baseline's worst-tank VAF, without
-    diverging.
+    The bilinear model fitted with ``dictionary`` on 0-2500 s runs free over
+    2500-5000 s. It must not diverge (1 point), reach a worst-tank VAF of at
+    least ``target_vaf`` (2 points) and beat the baseline's worst-tank VAF
+    (2 points).
 
     Parameters
     ----------
@@ -126,48 +150,55 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
 
     Returns
     -------
-    Grade
-        The verdict and its figures.
+    list of Check
+        The weighted checks, :data:`DICTIONARY_POINTS` in all.
     """
-    msgs = []
     h_est = _record(data, h_est)
     alpha = positive(alpha, "alpha")
     if not 0.0 < float(target_vaf) <= 100.0:
         raise ValueError(f"target_vaf must be in (0, 100] %, got {target_vaf!r}")
     baseline = _baseline(baseline, ("vaf",))
-    if not isinstance(dictionary, koopman.Dictionary):
-        return Grade(False, [f"`dictionary` must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}."])
-    if dictionary.n_x != 4:
-        return Grade(False, [f"The dictionary must lift the four levels (n_x = 4), it has n_x = {dictionary.n_x}."])
-    try:  # the student's own code runs first, on the record: whatever it raises is graded, never passed on
-        dictionary.numpy(h_est)
-    except Exception as exc:  # noqa: BLE001 - any error of an untrusted observable is the answer's, and graded
-        return Grade(False, [f"Your dictionary raised {type(exc).__name__} on the record's levels: {exc}"])
-    try:
-        model, score = _holdout(data, h_est, dictionary, alpha)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        return Grade(False, [f"The model could not be fitted: {exc}"])
+    refused = _dictionary_refused(dictionary, h_est)
+    if refused is None:
+        try:
+            score = _holdout(data, h_est, dictionary, alpha)[1]
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            refused = f"The model could not be fitted: {exc}"
+    if refused is not None:
+        return [Check("a dictionary", DICTIONARY_POINTS, False, refused)]
     base = dictionary_baseline(data, h_est) if baseline is None else baseline
     worst = min(s["vaf"] for s in score.values())
     base_worst = min(s["vaf"] for s in base.values())
-    figures = {"worst_vaf": worst, "baseline_worst_vaf": base_worst, "n_observables": dictionary.size,
-               "vaf": {t: s["vaf"] for t, s in score.items()}, "rmse": {t: s["rmse"] for t, s in score.items()}}
     if not np.isfinite(worst):
-        return Grade(False, ["The free run diverged: check the spectral radius of A + u1 B1 + u2 B2 "
-                             "(koopman.worst_spectral_radius); fewer observables (h and sqrt|h| alone are stable here) "
-                             "help more than a larger ridge penalty."], figures)
+        said = ("The free run diverged: check the spectral radius of A + u1 B1 + u2 B2 "
+                "(koopman.worst_spectral_radius); fewer observables (h and sqrt|h| alone are stable here) "
+                "help more than a larger ridge penalty.")
+        return [Check("a model that runs free without diverging", 1, False, said),
+                Check(f"a worst-tank VAF of at least {target_vaf:g} %", 2, False, "no VAF: the free run diverged."),
+                Check("better than the default on the worst tank", 2, False, "no VAF: the free run diverged.")]
     cells = ", ".join(f"{t} {s['vaf']:.2f} %" for t, s in score.items())
-    msgs.append(f"Your dictionary ({dictionary.size} observables): hold-out free-run VAF {cells}.")
-    msgs.append(f"Worst tank: {worst:.2f} % against the default's {base_worst:.2f} % and the target {target_vaf:.0f} %.")
-    ok = worst >= target_vaf and worst > base_worst
+    reach = f"worst tank {worst:.2f} % (needed: {target_vaf:g} %)."
+    beat = f"{worst:.2f} % against the default's {base_worst:.2f} %."
     if worst <= base_worst:
-        msgs.append("It does not beat the default yet: look at the tank with the lowest VAF and at what its "
-                    "observables can express.")
-    elif worst < target_vaf:
-        msgs.append(f"It beats the default but not the {target_vaf:.0f} % target on every tank.")
-    else:
-        msgs.append("It beats the default on the worst tank and reaches the target.")
-    return Grade(ok, msgs, figures)
+        beat += (" It does not beat the default yet: look at the tank with the lowest VAF and at what its "
+                 "observables can express.")
+    return [Check("a model that runs free without diverging", 1, True,
+                  f"Your dictionary ({dictionary.size} observables): hold-out free-run VAF {cells}."),
+            Check(f"a worst-tank VAF of at least {target_vaf:g} %", 2, bool(worst >= target_vaf), reach),
+            Check("better than the default on the worst tank", 2, bool(worst > base_worst), beat)]
+
+
+def _dictionary_refused(dictionary, h_est) -> str | None:
+    """Why ``dictionary`` cannot even be fitted, or None: not a dictionary, not of four levels, or it raises."""
+    if not isinstance(dictionary, koopman.Dictionary):
+        return f"`dictionary` must be a quadtank.koopman.Dictionary, got {type(dictionary).__name__}."
+    if dictionary.n_x != 4:
+        return f"The dictionary must lift the four levels (n_x = 4), it has n_x = {dictionary.n_x}."
+    try:  # the student's own code runs first, on the record: whatever it raises is graded, never passed on
+        dictionary.numpy(h_est)
+    except Exception as exc:  # noqa: BLE001 - any error of an untrusted observable is the answer's, and graded
+        return f"Your dictionary raised {type(exc).__name__} on the record's levels: {exc}"
+    return None
 
 
 def _experiment(model, scenario: str, seed: int, loop) -> None:
@@ -206,15 +237,40 @@ def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
     return {"rmse": results.performance(res)["rmse"], "variation": results.input_variation(res)}
 
 
+def settings_check(config) -> list:
+    """The failed check of NMPC settings that are not the student's to give, or none.
+
+    Parameters
+    ----------
+    config : object
+        The student's settings.
+
+    Returns
+    -------
+    list of Check
+        Empty when ``config`` is an :class:`~quadtank.nmpc.NMPCConfig` that
+        keeps the plant's limits (0-6 V, 0.5 V per sample); else one failed
+        check worth every point of the assignment.
+    """
+    if not isinstance(config, nmpc.NMPCConfig):
+        return [Check("NMPC settings", NMPC_POINTS, False,
+                      f"`config` must be a quadtank.nmpc.NMPCConfig, got {type(config).__name__}.")]
+    if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):
+        return [Check("NMPC settings", NMPC_POINTS, False, "Keep the plant's limits: u_low = 0, u_high = 6 and "
+                                                           "du_max = 0.5 V are not yours to change.")]
+    return []
+
+
 def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed: int = 0,
                        loop: simulator.LoopConfig = simulator.LoopConfig(), baseline: dict | None = None,
-                       improvement: float = 0.97, max_variation: float = 1.1) -> Grade:
+                       improvement: float = 0.97, max_variation: float = 1.1) -> list:
     """Assignment 2: NMPC settings that track better than Table IV's without a nervous input.
 
-    Passes when the NMPC with ``config`` reaches an RMSE at most
-    ``improvement`` times Table IV's on the same seed, with a total input
-    variation :math:`\\sum_k |\\Delta u_k|` at most ``max_variation`` times
-    Table IV's, no solver failure and every constraint met.
+    The NMPC with ``config`` must reach an RMSE at most ``improvement``
+    times Table IV's on the same seed (2 points), with a total input
+    variation :math:`\\sum_k |\\Delta u_k|` at most ``max_variation``
+    times Table IV's (1 point), and with no solver failure and every
+    constraint met (1 point).
 
     Parameters
     ----------
@@ -237,43 +293,34 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
 
     Returns
     -------
-    Grade
-        The verdict and its figures.
+    list of Check
+        The weighted checks, :data:`NMPC_POINTS` in all.
     """
     _experiment(model, scenario, seed, loop)
     improvement, max_variation = positive(improvement, "improvement"), positive(max_variation, "max_variation")
     baseline = _baseline(baseline, ("rmse", "variation"))
-    if not isinstance(config, nmpc.NMPCConfig):
-        return Grade(False, [f"`config` must be a quadtank.nmpc.NMPCConfig, got {type(config).__name__}."])
-    if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):
-        return Grade(False, ["Keep the plant's limits: u_low = 0, u_high = 6 and du_max = 0.5 V are not yours "
-                             "to change."])
+    refused = settings_check(config)
+    if refused:
+        return refused
     base = weights_baseline(model, scenario, seed, loop) if baseline is None else baseline
     ctrl = NMPCController(nmpc.NMPC(model, config))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
     perf = results.performance(res)
     variation = results.input_variation(res)
     viol = results.constraint_violation(res)
-    figures = {"rmse": perf["rmse"], "baseline_rmse": base["rmse"], "variation": variation,
-               "baseline_variation": base["variation"], "solver_failures": perf["solver_failures"],
-               "rtf": perf["rtf"]}
-    msgs = [f"RMSE {perf['rmse']:.4f} cm against Table IV's {base['rmse']:.4f} cm "
-            f"(needed: at most {improvement * base['rmse']:.4f} cm).",
-            f"Input variation {variation:.1f} V against Table IV's {base['variation']:.1f} V "
-            f"(allowed: at most {max_variation * base['variation']:.1f} V)."]
-    ok = True
-    if perf["rmse"] > improvement * base["rmse"]:
-        ok = False
-        msgs.append("Tracking is not better enough yet. Which setting decides how hard the controller reacts?")
-    if variation > max_variation * base["variation"]:
-        ok = False
-        msgs.append("The inputs move too much: a real pump would not thank you.")
-    if perf["solver_failures"]:
-        ok = False
-        msgs.append(f"The solver failed {perf['solver_failures']} times: the problem may be badly scaled.")
-    if viol["bounds"] > 0 or viol["slew"] > 1e-9:
-        ok = False
-        msgs.append(f"A constraint was violated: {viol}.")
-    if ok:
-        msgs.append("Passed: better tracking with an input that stays calm.")
-    return Grade(ok, msgs, figures)
+    tight = f"RMSE {perf['rmse']:.4f} cm against Table IV's {base['rmse']:.4f} cm " \
+            f"(needed: at most {improvement * base['rmse']:.4f} cm)."
+    calm = f"Input variation {variation:.1f} V against Table IV's {base['variation']:.1f} V " \
+           f"(allowed: at most {max_variation * base['variation']:.1f} V)."
+    tracks, quiet = perf["rmse"] <= improvement * base["rmse"], variation <= max_variation * base["variation"]
+    if not tracks:
+        tight += " Tracking is not better enough yet. Which setting decides how hard the controller reacts?"
+    if not quiet:
+        calm += " The inputs move too much: a real pump would not thank you."
+    failures, met = perf["solver_failures"], viol["bounds"] <= 0 and viol["slew"] <= 1e-9
+    sound = f"{failures} solver failures." + ("" if met else f" A constraint was violated: {viol}.")
+    if failures:
+        sound += " The solver failed: the problem may be badly scaled."
+    return [Check("tighter tracking than Table IV", 2, bool(tracks), tight),
+            Check("inputs no busier than Table IV's", 1, bool(quiet), calm),
+            Check("no solver failure and every constraint met", 1, bool(failures == 0 and met), sound)]

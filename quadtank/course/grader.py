@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -25,7 +26,40 @@ from quadtank.course.variants import check, feedback_markdown, student_variant, 
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["extract_answers", "grade"]
+__all__ = ["GradingSettings", "extract_answers", "grade"]
+
+
+@dataclass(frozen=True)
+class GradingSettings:
+    """How a class's submissions are graded: their limits, how many at once, the checks' scale, the extra outputs.
+
+    Examples
+    --------
+    >>> GradingSettings(jobs=2).timeout
+    900.0
+    >>> GradingSettings(timeout=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: timeout must be positive and finite, got 0
+    """
+
+    timeout: float = TIMEOUT  # wall-clock limit of one submission's execution [s]
+    memory_mb: int = MEMORY_MB  # address-space limit of a submission's processes [MiB]
+    jobs: int = 1  # submissions run at once [-]
+    feedback: str | os.PathLike | None = None  # folder for each submission's feedback (markdown); None: none
+    gradescope: str | os.PathLike | None = None  # a Gradescope results.json to write (one submission only)
+    scale: scales.Scale | None = None  # of the checks' records and runs; None: quadtank.core.scales.scale()
+
+    def __post_init__(self):
+        positive(self.timeout, "timeout")
+        positive_int(self.memory_mb, "memory_mb")
+        positive_int(self.jobs, "jobs")
+        for name in ("feedback", "gradescope"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise ValueError(f"{name} must be a path or None, got {type(value).__name__}")
+        if self.scale is not None and not isinstance(self.scale, scales.Scale):
+            raise ValueError(f"scale must be a quadtank.core.scales.Scale or None, got {type(self.scale).__name__}")
 
 
 def _extraction_cell(a: Assignment) -> str:
@@ -187,9 +221,8 @@ def _grade_one(a: Assignment, path: Path, roster, secret, timeout, memory_mb, sc
             "feedback": result["message"], "checks": result["checks"]}
 
 
-def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, feedback=None,
-          memory_mb: int = MEMORY_MB, students=None, secret: str | None = None, gradescope=None,
-          scale: scales.Scale | None = None, progress: bool = False) -> list:
+def grade(name: str, submissions, out, settings: GradingSettings = GradingSettings(), students=None,
+          secret: str | None = None, progress: bool = False) -> list:
     """Grade a class's submissions: each run in its own process, its answers checked here; a CSV grade sheet.
 
     Parameters
@@ -200,22 +233,14 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
         The notebooks (anything else is graded 0 as ``not_a_notebook``).
     out : str or os.PathLike
         The grade sheet (CSV: submission, student, assignment, score, max_score, status, feedback).
-    timeout : float
-        Wall-clock limit of one submission's execution [s].
-    jobs : int
-        Submissions run at once.
-    feedback : str or os.PathLike, optional
-        Folder for each submission's feedback (markdown).
-    memory_mb : int
-        Address-space limit of a submission's processes [MiB].
+    settings : GradingSettings
+        The limits of one submission's execution, the submissions run at
+        once, the checks' scale, and the feedback folder and Gradescope file
+        to write besides the sheet.
     students : str or os.PathLike or list, optional
         The roster: a submission of another id is graded 0 (``unknown_student``).
     secret : str, optional
         The course secret the variants were released with.
-    gradescope : str or os.PathLike, optional
-        A Gradescope ``results.json`` (one submission only).
-    scale : Scale, optional
-        The scale of the checks' records and runs (:func:`quadtank.core.scales.scale` by default).
     progress : bool
         Say on stderr what will run, and show a progress bar there (unless progress bars are disabled).
 
@@ -225,9 +250,9 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
         One row per submission, with its checks.
     """
     a = assignment_named(name)
-    positive(timeout, "timeout")
-    positive_int(jobs, "jobs")
-    positive_int(memory_mb, "memory_mb")
+    if not isinstance(settings, GradingSettings):
+        raise ValueError(f"settings must be a quadtank.course.grader.GradingSettings, got {type(settings).__name__}")
+    timeout, jobs, feedback, gradescope = settings.timeout, settings.jobs, settings.feedback, settings.gradescope
     paths = [Path(p) for p in submissions]
     if not paths:
         raise ValueError("submissions: give at least one notebook")
@@ -237,7 +262,7 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
                                                else students)
     if roster is not None and not secret:
         raise ValueError("secret: a roster's variants were drawn with the course secret (--secret)")
-    scale = scales.scale() if scale is None else scale
+    scale = scales.scale() if settings.scale is None else settings.scale
     if feedback is not None:
         Path(feedback).mkdir(parents=True, exist_ok=True)  # a folder that cannot be made is said before any run
     progress = progress and not scales.progress_disabled()
@@ -252,7 +277,7 @@ def grade(name: str, submissions, out, timeout: float = TIMEOUT, jobs: int = 1, 
 
         bar = tqdm(total=len(paths), desc=f"grading {name}", file=sys.stderr)
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_grade_one, a, p, roster, secret, timeout, memory_mb, scale): i
+        futures = {pool.submit(_grade_one, a, p, roster, secret, timeout, settings.memory_mb, scale): i
                    for i, p in enumerate(paths)}
         for fut in concurrent.futures.as_completed(futures):
             rows[futures[fut]] = fut.result()

@@ -46,7 +46,7 @@ from quadtank.core.validate import as_finite_array, non_negative, positive
 from quadtank.data import references, setting, signals
 from quadtank.loop.results import ClosedLoopResult
 
-__all__ = ["LoopConfig", "PlantChange", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS", "MAX_PREVIEW"]
+__all__ = ["LoopConfig", "PlantChange", "SimulatedPlant", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS", "MAX_PREVIEW"]
 
 #: Slack on the bounds and the slew limit before a controller output is rejected [V].
 OUTPUT_TOL = 1e-9
@@ -154,10 +154,42 @@ def nominal_params(params: plant.QuadTankParams) -> plant.QuadTankParams:
     return setting.of(params).params
 
 
+@dataclass(frozen=True)
+class SimulatedPlant:
+    """The plant a run simulates: its parameters, an unmeasured change during the run, and what the estimator assumes.
+
+    The controller and the estimator keep their own models: a plant that is
+    not the nominal one is a model mismatch.
+    """
+
+    params: plant.QuadTankParams = plant.MINIMUM_PHASE  # the plant from t = 0
+    change: PlantChange | None = None  # an unmeasured step in its parameters during the run
+    estimator_params: plant.QuadTankParams | None = None  # the estimator's model; None: nominal_params(params)
+
+    def __post_init__(self):
+        for name in ("params", "estimator_params"):
+            value = getattr(self, name)
+            if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
+                raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
+        if self.change is not None and not isinstance(self.change, PlantChange):
+            raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(self.change).__name__}")
+
+    @property
+    def estimator_model(self) -> plant.QuadTankParams:
+        """The parameters the estimator assumes: ``estimator_params``, or the nominal plant of ``params``."""
+        return nominal_params(self.params) if self.estimator_params is None else self.estimator_params
+
+    def record(self) -> str:
+        """The plant as a result stores it: its parameters and change, as sorted JSON."""
+        record = {"params": dataclasses.asdict(self.params)}
+        if self.change is not None:
+            record["change"] = {"time": self.change.time, "params": dataclasses.asdict(self.change.params)}
+        return json.dumps(record, sort_keys=True)
+
+
 def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), seed: int = 0,
-        params: plant.QuadTankParams = plant.MINIMUM_PHASE, scenario: str = "", progress: bool | None = None,
-        fused: bool = True, estimator_params: plant.QuadTankParams | None = None,
-        change: PlantChange | None = None) -> ClosedLoopResult:
+        truth: SimulatedPlant = SimulatedPlant(), scenario: str = "", progress: bool | None = None,
+        fused: bool = True) -> ClosedLoopResult:
     """Simulate ``controller`` against the nonlinear plant.
 
     Parameters
@@ -170,9 +202,9 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         Duration, period, noise, initial state, estimator and input range.
     seed : int
         Seed of every noise draw of the run.
-    params : QuadTankParams
-        The simulated plant. The controller and the estimator keep their own
-        models: a plant that is not the nominal one is a model mismatch.
+    truth : SimulatedPlant
+        The simulated plant, a change of it during the run, and the
+        estimator's model (the nominal minimum-phase plant by default).
     scenario : str
         Name recorded with the result.
     progress : bool, optional
@@ -182,25 +214,20 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         :class:`~quadtank.core.roles.Policy` and the estimator a CasADi update
         (the default); ``False`` takes the general path, one Python call
         per role.
-    estimator_params : QuadTankParams, optional
-        The estimator's plant model; by default :func:`nominal_params` of
-        ``params`` (the EKF never sees the true plant unless asked to).
-    change : PlantChange, optional
-        An unmeasured step in the plant's parameters during the run.
 
     Returns
     -------
     ClosedLoopResult
         Every logged series of the run.
     """
-    preview = _checked_request(controller, config, params, estimator_params, change)
+    preview = _checked_request(controller, config, truth)
     n, dt = config.n_steps, config.dt
-    estimator_params = nominal_params(params) if estimator_params is None else estimator_params
+    change = truth.change
     rng = signals.make_rng(seed)
     noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
     noise_u = rng.normal(0.0, config.sigma_u, (n, 2)) if config.sigma_u > 0 else np.zeros((n, 2))
     r_grid = references.evaluate(reference, dt * np.arange(n + preview + 1))
-    step = plant.step_function(params, dt)
+    step = plant.step_function(truth.params, dt)
     step_after = plant.step_function(change.params, dt) if change is not None else None
     k_change = int(np.ceil(change.time / dt - 1e-9)) if change is not None else n  # first sample on the new plant
 
@@ -216,13 +243,14 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     bar = tqdm(total=n, desc=f"{controller.name} {scenario}".strip(), unit="step", disable=not show, mininterval=1.0)
     start = time.perf_counter()
     y = np.maximum(h + noise_y[0], 0.0)
-    estimator = estimation.make_estimator(config.estimator, y, dt, estimator_params)  # starts at the first reading
+    estimator = estimation.make_estimator(config.estimator, y, dt, truth.estimator_model)  # starts at the first reading
     x = estimator.x.copy()
     policy = controller.policy(r_grid.shape[1]) if fused and hasattr(controller, "policy") else None
     policy = policy if hasattr(estimator, "casadi_update") else None
     if policy is not None:
-        solve_time, success, status = _run_fused(policy, estimator, (step, step_after, k_change), h, u_prev, r_grid,
-                                                 noise_y, noise_u, preview, config, du_max, (H, Y, X, U, V), bar)
+        drive = _Drive(r_grid, noise_y, noise_u, preview, config, du_max)
+        solve_time, success, status = _run_fused(policy, estimator, (step, step_after, k_change), (h, u_prev), drive,
+                                                 (H, Y, X, U, V), bar)
     for k in range(n if policy is None else 0):
         if k:
             y = np.maximum(h + noise_y[k], 0.0)
@@ -240,28 +268,22 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
             bar.update(k + 1 - bar.n)
     wall = time.perf_counter() - start
     bar.close()
-    record = {"params": dataclasses.asdict(params)}
-    if change is not None:
-        record["change"] = {"time": change.time, "params": dataclasses.asdict(change.params)}
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
                             wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max,
-                            plant=json.dumps(record, sort_keys=True), estimator=config.estimator,
+                            plant=truth.record(), estimator=config.estimator,
                             formulation=str(getattr(controller, "formulation", "")))
 
 
-def _checked_request(controller, config: LoopConfig, params, estimator_params, change) -> int:
+def _checked_request(controller, config: LoopConfig, truth) -> int:
     """Every argument of :func:`run` checked before the run starts; returns the controller's preview [samples]."""
     if not isinstance(controller, Controller):
         raise ValueError(f"controller must have the members of quadtank.core.roles.Controller "
                          f"(name, dt, preview, du_max, reset, control), got {type(controller).__name__}")
     if not np.isclose(controller.dt, config.dt):
         raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
-    for name, value in (("params", params), ("estimator_params", estimator_params)):
-        if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
-            raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
-    if change is not None and not isinstance(change, PlantChange):
-        raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(change).__name__}")
-    n, dt = config.n_steps, config.dt
+    if not isinstance(truth, SimulatedPlant):
+        raise ValueError(f"truth must be a quadtank.loop.simulator.SimulatedPlant, got {type(truth).__name__}")
+    n, dt, change = config.n_steps, config.dt, truth.change
     if change is not None and change.time >= n * dt:
         raise ValueError(f"change: at {change.time} s it comes after the run's last sample ({(n - 1) * dt:g} s): "
                          "it would be recorded but never applied")
@@ -276,7 +298,19 @@ LOOP_STATUS = ("non-finite input", "input outside the pump range", "move beyond 
                "controller evaluation failed")
 
 
-def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, preview, config, du_max, logs, bar):
+@dataclass(frozen=True)
+class _Drive:
+    """What every sample of a run reads besides the state: the references, both noises, the preview and the limits."""
+
+    r_grid: np.ndarray  # the reference grid, one row per sample [cm]
+    noise_y: np.ndarray  # sensor noise, (n, 4) [cm]
+    noise_u: np.ndarray  # actuator noise, (n, 2) [V]
+    preview: int  # reference samples ahead the controller reads [-]
+    config: LoopConfig  # the loop's settings
+    du_max: float  # the slew limit the controller promised [V]
+
+
+def _run_fused(policy, estimator, plants, start, drive: _Drive, logs, bar):
     """Every sample as one CasADi call: sensor noise, estimator, policy, limit checks, actuator noise, plant.
 
     The same arithmetic as the general loop, in the same order, with the
@@ -285,18 +319,18 @@ def _run_fused(policy, estimator, plants, h, u_prev, r_grid, noise_y, noise_u, p
     ``solve_time`` is the time of the whole sample's call, an upper bound on
     the controller's.
     """
-    n = noise_y.shape[0]
+    n = drive.noise_y.shape[0]
     k_change = plants[2]
-    width = r_grid.shape[1]
-    n_window = (preview + 1) * width
-    functions, state, ne, nm = _fused_functions(policy, estimator, plants, config, du_max, n_window)
-    start_carry = np.concatenate([h, state, u_prev, policy.memory]).astype(float)
+    width = drive.r_grid.shape[1]
+    n_window = (drive.preview + 1) * width
+    functions, state, ne, nm = _fused_functions(policy, estimator, plants, drive.config, drive.du_max, n_window)
+    start_carry = np.concatenate([start[0], state, start[1], policy.memory]).astype(float)
     carries = (start_carry, np.zeros(start_carry.size))
     inp = np.zeros(functions[0].numel_in(1))
     row = np.zeros(17)  # h, y, x, u, v (16) and the code
     buffers = _fused_buffers(functions, carries, inp, row)
-    noise = np.hstack([noise_y, noise_u])
-    flat = np.ascontiguousarray(r_grid).ravel()
+    noise = np.hstack([drive.noise_y, drive.noise_u])
+    flat = np.ascontiguousarray(drive.r_grid).ravel()
     windows = np.lib.stride_tricks.sliding_window_view(flat, n_window)[::width]  # row k: sample k's window (a view)
     log = np.empty((n, 17))
     solve_time = np.empty(n)

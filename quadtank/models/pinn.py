@@ -88,11 +88,12 @@ from quadtank.models.pinn_config import (
     TRAINING_THREADS,
     U_BOX,
     PINNConfig,
+    PINNScaling,
     TrainingHistory,
 )
 
 #: The PINN's settings live in :mod:`quadtank.models.pinn_config` (no torch there) and are named here too.
-__all__ = ["PINNConfig", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
+__all__ = ["PINNConfig", "PINNScaling", "PINN", "TrainingHistory", "train", "physics_target", "physics_residual", "save", "load",
            "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION", "TRAINING_THREADS"]
 
 
@@ -116,12 +117,9 @@ class PINN(Model):
     ----------
     weights, biases : list of arrays
         Layer ``i`` maps ``a -> W_i a + b_i``; SiLU between layers.
-    x_low, x_high : (4,) arrays
-        Training extrema of the levels [cm] (scaling and clipping range).
-    u_low, u_high : (2,) arrays
-        Training extrema of the inputs [V].
-    kappa : float
-        RMS of the scaled training increments.
+    scaling : PINNScaling
+        The training extrema of the levels [cm] (scaling and clipping
+        range) and of the inputs [V], and the RMS of the scaled increments.
     dt : float
         Prediction period [s].
     config : PINNConfig
@@ -138,25 +136,44 @@ class PINN(Model):
 
     casadi_graph = "MX"
 
-    def __init__(self, weights, biases, x_low, x_high, u_low, u_high, kappa: float, dt: float,
-                 config: PINNConfig = PINNConfig(), history: TrainingHistory | None = None, clip: bool = True):
+    def __init__(self, weights, biases, scaling: PINNScaling, dt: float, config: PINNConfig = PINNConfig(),
+                 history: TrainingHistory | None = None, clip: bool = True):
         self.weights = [as_finite_array(w, "weights") for w in weights]
         self.biases = [as_finite_array(b, "biases") for b in biases]
-        self.x_low = as_finite_array(x_low, "x_low", last=4)
-        self.x_high = as_finite_array(x_high, "x_high", last=4)
-        if np.any(self.x_high <= self.x_low):
-            raise ValueError("x_high must exceed x_low in every tank")
-        self.u_low = as_finite_array(u_low, "u_low", last=2)
-        self.u_high = as_finite_array(u_high, "u_high", last=2)
-        if np.any(self.u_high <= self.u_low):
-            raise ValueError("u_high must exceed u_low for every input")
-        self.kappa = positive(kappa, "kappa")
+        if not isinstance(scaling, PINNScaling):
+            raise ValueError(f"scaling must be a quadtank.models.pinn_config.PINNScaling, got {type(scaling).__name__}")
+        self.scaling = scaling
         self.dt = positive(dt, "dt")
         self.config = config
         self.history = history or TrainingHistory()
         if not isinstance(clip, bool):
             raise ValueError(f"clip must be a bool, got {clip!r}")
         self.clip = clip
+
+    @property
+    def x_low(self) -> np.ndarray:
+        """Lower end of the levels' training range [cm]."""
+        return self.scaling.x_low
+
+    @property
+    def x_high(self) -> np.ndarray:
+        """Upper end of the levels' training range [cm]."""
+        return self.scaling.x_high
+
+    @property
+    def u_low(self) -> np.ndarray:
+        """Lower end of the inputs' training range [V]."""
+        return self.scaling.u_low
+
+    @property
+    def u_high(self) -> np.ndarray:
+        """Upper end of the inputs' training range [V]."""
+        return self.scaling.u_high
+
+    @property
+    def kappa(self) -> float:
+        """RMS of the scaled training increments [-]."""
+        return self.scaling.kappa
 
     def raw_step(self, z, u) -> np.ndarray:
         """Network prediction before clipping (numpy).
@@ -430,7 +447,8 @@ def _train(h, u, dt, stride, config, params, progress) -> PINN:
     linears = [mod for mod in net if isinstance(mod, torch.nn.Linear)]
     weights = [mod.weight.detach().double().numpy().copy() for mod in linears]
     biases = [mod.bias.detach().double().numpy().copy() for mod in linears]
-    return PINN(weights, biases, x_low, x_high, u_low, u_high, kappa, period, config, history, clip=not box)
+    return PINN(weights, biases, PINNScaling(x_low, x_high, u_low, u_high, kappa), period, config, history,
+                clip=not box)
 
 
 def _record(part: dict, values) -> None:
@@ -522,8 +540,8 @@ def load(path, key: str | None = None) -> PINN:
                          f"not {key})")
     history = TrainingHistory(**json.loads(payload["history"]))
     n = lambda t: t.numpy()  # noqa: E731
-    return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]],
-                n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),
-                payload["kappa"], payload["dt"], PINNConfig(**payload["config"]), history,
-                clip=bool(payload.get("clip", True)))
+    scaling = PINNScaling(n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),
+                          payload["kappa"])
+    return PINN([n(w) for w in payload["weights"]], [n(b) for b in payload["biases"]], scaling, payload["dt"],
+                PINNConfig(**payload["config"]), history, clip=bool(payload.get("clip", True)))
 

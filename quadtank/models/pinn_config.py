@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from quadtank.core import scales
-from quadtank.core.validate import non_negative, non_negative_int, positive, positive_int
+import numpy as np
 
-__all__ = ["PINNConfig", "TrainingHistory", "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION",
+from quadtank.core import scales
+from quadtank.core.validate import as_finite_array, non_negative, non_negative_int, positive, positive_int
+
+__all__ = ["PINNConfig", "PINNScaling", "TrainingHistory", "RESIDUALS", "PRECISIONS", "SCALINGS", "U_BOX", "COLLOCATION",
            "TRAINING_THREADS"]
 
 RESIDUALS = ("rk4", "euler")
@@ -17,6 +19,34 @@ SCALINGS = ("data", "box")
 U_BOX = (0.0, 6.0)
 #: Torch and BLAS threads of a training, whatever the machine: the same weights on any core count.
 TRAINING_THREADS = 1
+
+
+@dataclass(frozen=True, eq=False)
+class PINNScaling:
+    """How a PINN scales what it reads and predicts: the levels' and inputs' ranges and the increments' RMS.
+
+    The network reads ``(h - x_low) / (x_high - x_low)`` and
+    ``(u - u_low) / (u_high - u_low)`` and predicts the scaled increment in
+    units of ``kappa``.
+    """
+
+    x_low: np.ndarray  # lower end of the levels' range, (4,) [cm]
+    x_high: np.ndarray  # upper end of the levels' range, (4,) [cm]
+    u_low: np.ndarray  # lower end of the inputs' range, (2,) [V]
+    u_high: np.ndarray  # upper end of the inputs' range, (2,) [V]
+    kappa: float  # RMS of the scaled training increments [-]
+
+    def __post_init__(self):
+        for name, n in (("x_low", 4), ("x_high", 4), ("u_low", 2), ("u_high", 2)):
+            value = as_finite_array(getattr(self, name), name, last=n)
+            if value.shape != (n,):
+                raise ValueError(f"{name} must hold {n} numbers, got shape {value.shape}")
+            object.__setattr__(self, name, value)
+        if np.any(self.x_high <= self.x_low):
+            raise ValueError("x_high must exceed x_low in every tank")
+        if np.any(self.u_high <= self.u_low):
+            raise ValueError("u_high must exceed u_low for every input")
+        object.__setattr__(self, "kappa", positive(self.kappa, "kappa"))
 
 
 @dataclass(frozen=True)

@@ -136,20 +136,17 @@ def table_iii(columns: dict, paper: bool = False) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rts: dict, holdout_rw: dict,
-                       holdout_ekf: dict, tuned_hrw: dict, tuned_hekf: dict, configs: dict) -> dict:
+def table_iii_findings(scores: dict, tuned: dict, configs: dict) -> dict:
     """The statements of the chapter's Table III paragraphs.
 
     Parameters
     ----------
-    paper_rw, paper_rts : dict
-        Paper-protocol results on the random-walk filter and on the smoother.
-    tuned_rw, tuned_rts : dict
-        The tuned bilinear model's, under the paper protocol.
-    holdout_rw, holdout_ekf : dict
-        Hold-out results on the random-walk filter and on the EKF.
-    tuned_hrw, tuned_hekf : dict
-        The tuned bilinear model's, hold-out.
+    scores : dict
+        Results by setting: ``"paper"`` and ``"paper_rts"`` (the paper
+        protocol on the random-walk filter and on the smoother), ``"rw"``
+        and ``"ekf"`` (hold-out on the random-walk filter and on the EKF).
+    tuned : dict
+        The tuned bilinear model's results, by the same settings.
     configs : dict
         Tuned :class:`~quadtank.sysid.experiment.KoopmanConfig` by filter name.
 
@@ -158,6 +155,11 @@ def table_iii_findings(paper_rw: dict, paper_rts: dict, tuned_rw: dict, tuned_rt
     dict
         Findings.
     """
+    missing = [k for k in ("paper", "paper_rts", "rw", "ekf") if k not in scores or k not in tuned]
+    if missing:
+        raise ValueError(f"scores: the settings {missing} are missing (from scores or tuned)")
+    paper_rw, paper_rts, holdout_ekf = scores["paper"], scores["paper_rts"], scores["ekf"]
+    tuned_rw, tuned_rts, tuned_hrw, tuned_hekf = tuned["paper"], tuned["paper_rts"], tuned["rw"], tuned["ekf"]
     out = {}
     for key, name in (("rw", "random_walk"), ("rts", "rts"), ("ekf", "ekf")):
         c = configs[name]

@@ -29,6 +29,7 @@ from quadtank.studies.batch import (
     summarize,
 )
 from quadtank.studies.book_models import (
+    ORACLE_SUBSTEPS,
     PAPER_TABLE_III,
     PAPER_TABLE_V,
     control_data,
@@ -64,6 +65,7 @@ from quadtank.studies.runspec import RunSpec
 from quadtank.studies.stats import hedges_g, rank_biserial, summary
 from quadtank.studies.toys import (
     STATE_ONLY,
+    OneTank,
     OneTankResult,
     control_affine_toy,
     edmd,
@@ -83,6 +85,7 @@ __all__ = [
     "control_setup",
     "control_models",
     "tanks_at_or_below_paper",
+    "ORACLE_SUBSTEPS",
     "SPEED_VARIANTS",
     "connect",
     "cluster_speedup",
@@ -120,5 +123,6 @@ __all__ = [
     "control_affine_toy",
     "STATE_ONLY",
     "one_tank_pinn",
+    "OneTank",
     "OneTankResult",
 ]

@@ -178,7 +178,7 @@ def _one(controller: str, fitted: dict | None, seed: int, spec: RunSpec, path: s
         with thread_limit(1):  # one compute thread per worker (BLAS, OpenMP and torch), whatever the worker's settings
             ctrl = _controller(controller, fitted, spec.config, spec.loop.dt, spec.gains)
             res = simulator.run(ctrl, references.scenario(spec.scenario), spec.loop, seed=seed, scenario=spec.scenario,
-                                progress=False, params=spec.params, change=spec.change)
+                                progress=False, truth=simulator.SimulatedPlant(spec.params, change=spec.change))
         res.request = request
         results.save(res, path)
         _share(path, store, request, replace=stored is False)
@@ -494,8 +494,8 @@ def _compile_once(names, fitted, spec: RunSpec):
         if REGISTRY[name].needs_model and not spec.config.compiles:
             continue  # an NMPC on CasADi's virtual machine has nothing to compile
         ctrl = _controller(name, fitted if REGISTRY[name].needs_model else None, spec.config, loop.dt, spec.gains)
-        simulator.run(ctrl, references.scenario(spec.scenario), short, params=spec.params, change=spec.change,
-                      progress=False)
+        simulator.run(ctrl, references.scenario(spec.scenario), short,
+                      truth=simulator.SimulatedPlant(spec.params, change=spec.change), progress=False)
 
 
 def _cost(controller: str) -> float:

@@ -11,11 +11,15 @@ from quadtank.data import dataset, setting
 from quadtank.models import evaluation, pinn
 from quadtank.sysid import identification, tuning
 from quadtank.sysid.experiment import Setup
+from quadtank.sysid.storage import StudySettings
 
 __all__ = [
     "PAPER_TABLE_III", "PAPER_TABLE_V", "control_data", "control_setup", "control_models",
-    "tanks_at_or_below_paper",
+    "tanks_at_or_below_paper", "ORACLE_SUBSTEPS",
 ]
+
+#: RK4 substeps of the oracle per 0.2 s sample (0.05 s each).
+ORACLE_SUBSTEPS = 4
 
 #: The paper's Table III: RMSE [cm] and VAF [%] per tank.
 PAPER_TABLE_III = {
@@ -109,18 +113,17 @@ def control_setup(data: dataset.IdentificationData, n_trials: int | None = None,
     base = _base_setup(params, scale)
     n_trials = scale.koopman_trials if n_trials is None else n_trials
     h_est = identification.estimate(data, "ekf", base.params) if h_est is None else h_est
-    study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, storage=storage, progress=progress)
+    study = tuning.tune_koopman(data, h_est, n_trials=n_trials, setup=base, settings=StudySettings(storage=storage),
+                                progress=progress)
     return replace(base, koopman=tuning.koopman_config(study))
 
 
 def control_models(data: dataset.IdentificationData | None = None, setup: Setup | None = None,
-                   scale: Scale = scales.PAPER,
-                   use_cache: bool = True, oracle_substeps: int = 4, progress: bool | None = None,
-                   h_est=None, with_pinn: bool = True, names=None,
-                   params: plant.QuadTankParams | None = None) -> dict:
+                   scale: Scale = scales.PAPER, use_cache: bool = True, progress: bool | None = None,
+                   h_est=None, names=None, params: plant.QuadTankParams | None = None) -> dict:
     """The models the NMPC chapter puts in closed loop, all at the 0.2 s period.
 
-    The oracle is the plant with ``oracle_substeps`` RK4 substeps per 0.2 s
+    The oracle is the plant with :data:`ORACLE_SUBSTEPS` RK4 substeps per 0.2 s
     sample (0.05 s each): its predictions differ from the simulator's
     0.01 s integration by less than 1e-6 cm over a horizon.
 
@@ -134,18 +137,15 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
         The paper's scale, or the notebook tests' (a short study and PINN schedule).
     use_cache : bool
         Reuse a cached PINN.
-    oracle_substeps : int
-        RK4 substeps of the oracle per sample.
     progress : bool, optional
         Progress bars of the PINN training.
     h_est : array_like, optional
         EKF estimates of ``data``.
-    with_pinn : bool
-        Train (or load) the PINN.
     names : sequence of str, optional
         Build only these models: the Koopman study runs only for a Koopman
         model and the PINN trains only when asked for, so an oracle or
-        linearisation NMPC starts at once. All of them by default.
+        linearisation NMPC starts at once. All of them by default; leave out
+        ``"pinn"`` to train none.
     params : QuadTankParams, optional
         The nominal plant when ``setup`` is not given (the minimum-phase one by
         default); a given ``setup`` carries its own, and a different
@@ -162,8 +162,6 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
     unknown = wanted - set(MODEL_NAMES)
     if unknown:
         raise ValueError(f"names: unknown models {sorted(unknown)}; choose from {MODEL_NAMES}")
-    if not with_pinn:
-        wanted.discard("pinn")
     if params is not None and not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
     if setup is not None and params is not None and setup.params != params:
@@ -183,7 +181,7 @@ def control_models(data: dataset.IdentificationData | None = None, setup: Setup 
                                           use_cache=use_cache, progress=progress, with_pinn="pinn" in wanted)
         fitted.update({name: m for name, m in ident.models.items() if name in wanted})
     if "oracle" in wanted:
-        fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=oracle_substeps)
+        fitted["oracle"] = models.PlantModel(setup.params, dt=setup.stride * data.dt, substeps=ORACLE_SUBSTEPS)
     return fitted
 
 

@@ -195,9 +195,9 @@ def pick_formulations(names, among: tuple = FORMULATIONS) -> tuple:
     return tuple(form for form in among if form.name in names)
 
 
-def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator.LoopConfig = simulator.LoopConfig(),
-              cases: dict | None = None, change: simulator.PlantChange | None = None, n_jobs: int | None = None,
-              progress: bool | None = None, formulations=None) -> dict:
+def run_study(fitted: dict | None, controllers, seeds=range(10), spec: RunSpec | None = None,
+              cases: dict | None = None, n_jobs: int | None = None, progress: bool | None = None,
+              formulations=None) -> dict:
     """Every case, formulation, controller and seed on the plateaus: offsets, recovery times and run counts.
 
     The offset of a run is :func:`quadtank.loop.results.steady_offset` over the
@@ -214,12 +214,14 @@ def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator
         Controller names.
     seeds : iterable of int
         Noise seeds.
-    loop : LoopConfig
-        Closed-loop settings; the estimator is each formulation's.
+    spec : RunSpec, optional
+        The study's request: the :data:`SCENARIO`, the loop (its estimator is
+        each formulation's), the disturbance case's plant and step
+        (:func:`disturbance` when ``change`` is None) and the DPID's gains.
+        Its NMPC settings must be the default: each formulation sets its
+        own. ``RunSpec(SCENARIO)`` by default.
     cases : dict, optional
         ``{name: (label, QuadTankParams)}``; :func:`mismatch_cases` by default.
-    change : PlantChange, optional
-        The disturbance case (on the nominal plant); :func:`disturbance` by default.
     n_jobs : int, optional
         Parallel workers of every batch.
     progress : bool, optional
@@ -237,30 +239,44 @@ def run_study(fitted: dict | None, controllers, seeds=range(10), loop: simulator
         ["recovery": [...]]}}}}, "directories": {formulation: {case: folder}}, "ran", "reused", "wall_time",
         "seeds", "controllers"}``; one value per seed in every list.
     """
+    spec = _study_spec(spec)
+    change, loop = spec.change, spec.loop
     cases = mismatch_cases() if cases is None else cases
-    change = disturbance() if change is None else change
     seeds = list(seeds)
     controllers = tuple(controllers)
     chosen = pick_formulations(formulations)
     hold = references.plateaus.hold
-    if loop.duration < hold:
-        raise ValueError(f"loop: the run must cover at least one plateau ({hold:g} s), got {loop.duration:g} s")
     runs, folders, ran, reused, wall = {}, {}, 0, 0, 0.0
     for form in chosen:
         lp = replace(loop, estimator=form.estimator)
         before = form.config.horizon * lp.dt
         per, folders[form.name] = {}, {}
         jobs = [(case, params, None) for case, (_, params) in cases.items()]
-        jobs.append(("disturbance", plant.MINIMUM_PHASE, change))
+        jobs.append(("disturbance", spec.params, change))
         for case, params, step in jobs:
-            spec = RunSpec(SCENARIO, loop=lp, config=form.config, params=params, change=step)
-            out = batch.run_batch(spec, fitted, controllers, seeds, n_jobs=n_jobs, progress=progress)
+            each = replace(spec, loop=lp, config=form.config, params=params, change=step)
+            out = batch.run_batch(each, fitted, controllers, seeds, n_jobs=n_jobs, progress=progress)
             ran, reused, wall = ran + out["ran"], reused + out["reused"], wall + out["wall_time"]
             per[case] = measure_runs(out["directory"], controllers, seeds, before, step, hold)
             folders[form.name][case] = out["directory"]
         runs[form.name] = per
     return {"cases": {k: label for k, (label, _) in cases.items()}, "change": change, "runs": runs,
             "directories": folders, "ran": ran, "reused": reused, "wall_time": wall, "seeds": seeds, "controllers": controllers}
+
+
+def _study_spec(spec: RunSpec | None) -> RunSpec:
+    """The study's request checked, its step filled in: the plateaus, the default NMPC settings, a plateau's loop."""
+    spec = RunSpec(SCENARIO) if spec is None else spec
+    if not isinstance(spec, RunSpec):
+        raise ValueError(f"spec must be a quadtank.studies.runspec.RunSpec, got {type(spec).__name__}")
+    if spec.scenario != SCENARIO:
+        raise ValueError(f"spec: the study runs the scenario {SCENARIO!r}, got {spec.scenario!r}")
+    if spec.config != nmpc.NMPCConfig():
+        raise ValueError("spec: its NMPC settings must be the default; each formulation sets its own")
+    hold = references.plateaus.hold
+    if spec.loop.duration < hold:
+        raise ValueError(f"loop: the run must cover at least one plateau ({hold:g} s), got {spec.loop.duration:g} s")
+    return spec if spec.change is not None else replace(spec, change=disturbance())
 
 
 def load_run(study: dict, formulation: str, case: str, controller: str, seed: int = 0) -> results.ClosedLoopResult:

@@ -20,12 +20,12 @@ import numpy as np
 
 from quadtank import koopman, plant
 from quadtank.core.threads import thread_limit
-from quadtank.core.validate import positive
+from quadtank.core.validate import non_negative, non_negative_int, positive
 from quadtank.data import signals
 from quadtank.models import pinn
 
 __all__ = ["slow_manifold", "slow_manifold_koopman", "edmd", "control_affine_toy", "STATE_ONLY", "one_tank_pinn",
-           "OneTankResult"]
+           "OneTank", "OneTankResult"]
 
 #: The lifting :math:`z = x` of a scalar state: one observable, the state itself.
 STATE_ONLY = koopman.Dictionary([koopman.Elementwise("x", lambda x, lib: x)], n_x=1)
@@ -149,9 +149,32 @@ class OneTankResult:
     w_phys: float  # physics weight used [-]
 
 
-def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: float = 300.0,
-                  t_data_end: float = 60.0, n_data: int = 12, noise: float = 0.05, epochs: int = 4000, seed: int = 0,
-                  params: plant.QuadTankParams = plant.MINIMUM_PHASE) -> OneTankResult:
+@dataclass(frozen=True)
+class OneTank:
+    """The one-tank experiment: tank 1 alone drains from ``h0`` fed by pump 1, observed on ``[0, t_data_end]``."""
+
+    h0: float = 12.4  # initial level [cm]
+    v: float = 3.0  # pump voltage [V]
+    t_end: float = 300.0  # end of the simulated draining [s]
+    t_data_end: float = 60.0  # end of the training data [s]
+    n_data: int = 12  # training points [-]
+    noise: float = 0.05  # their noise standard deviation [cm]
+    params: plant.QuadTankParams = plant.MINIMUM_PHASE  # the plant
+
+    def __post_init__(self):
+        positive(self.h0, "h0")
+        positive(self.t_end, "t_end")
+        non_negative(self.v, "v")
+        non_negative(self.noise, "noise")
+        if not 0 < self.t_data_end <= self.t_end:
+            raise ValueError(f"t_data_end must be in (0, t_end], got {self.t_data_end!r}")
+        if isinstance(self.n_data, bool) or not isinstance(self.n_data, int) or self.n_data < 2:
+            raise ValueError(f"n_data must be a whole number of at least 2 points, got {self.n_data!r}")
+        if not isinstance(self.params, plant.QuadTankParams):
+            raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(self.params).__name__}")
+
+
+def one_tank_pinn(w_phys: float = 1.0, tank: OneTank = OneTank(), epochs: int = 4000, seed: int = 0) -> OneTankResult:
     r"""A continuous-time PINN for tank 1 alone, fed by pump 1 at ``v`` volts.
 
     The ODE, the first row of :func:`quadtank.plant.derivatives` with pump 2
@@ -160,7 +183,7 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
     :math:`h_0` = 12.4 cm the level settles towards
     :math:`(\gamma_1 k_1 v / a_1)^2 / 2g` over a few minutes. The network
     :math:`h_\theta(t)` (1 -> 20 -> 20 -> 1, tanh) is fitted to ``n_data``
-    noisy levels on :math:`[0, t_{data}]` only. The physics term is the mean
+    noisy levels on :math:`[0, t_{data}]` only (``tank``'s). The physics term is the mean
     squared ODE residual :math:`\dot h_\theta - f(h_\theta)` on 100 collocation
     times over the whole :math:`[0, t_{end}]`, with :math:`\dot h_\theta` from
     automatic differentiation. Time and level are scaled by ``t_end`` and
@@ -171,24 +194,12 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
     ----------
     w_phys : float
         Weight of the ODE residual.
-    h0 : float
-        Initial level [cm].
-    v : float
-        Pump voltage [V].
-    t_end : float
-        End of the simulated draining [s].
-    t_data_end : float
-        End of the training data [s].
-    n_data : int
-        Training points.
-    noise : float
-        Their noise standard deviation [cm].
+    tank : OneTank
+        The experiment: initial level, pump voltage, horizon, data and plant.
     epochs : int
         Adam iterations.
     seed : int
         Seed of the noise and the weights.
-    params : QuadTankParams
-        The plant.
 
     Returns
     -------
@@ -197,10 +208,12 @@ def one_tank_pinn(w_phys: float = 1.0, h0: float = 12.4, v: float = 3.0, t_end: 
     """
     import torch
 
-    positive(h0, "h0")
-    positive(t_end, "t_end")
-    if not 0 < t_data_end <= t_end:
-        raise ValueError(f"t_data_end must be in (0, t_end], got {t_data_end!r}")
+    if not isinstance(tank, OneTank):
+        raise ValueError(f"tank must be a quadtank.studies.toys.OneTank, got {type(tank).__name__}")
+    non_negative_int(epochs, "epochs")
+    non_negative_int(seed, "seed")
+    h0, v, t_end, params = tank.h0, tank.v, tank.t_end, tank.params
+    t_data_end, n_data, noise = tank.t_data_end, tank.n_data, tank.noise
     if w_phys < 0 or not np.isfinite(w_phys):
         raise ValueError(f"w_phys must be non-negative and finite, got {w_phys!r}")
     # Tank 1 alone is the plant with pump 2 off and tanks 2-4 empty: nothing flows into it from

@@ -34,6 +34,7 @@ from quadtank.sysid.identification import (
 )
 from quadtank.sysid.storage import (
     MAX_TRIALS,
+    StudySettings,
     check_storage,
 )
 from quadtank.sysid.tuning import (
@@ -59,6 +60,7 @@ __all__ = [
     "DEFAULT_FILTER",
     "Setup",
     "MAX_TRIALS",
+    "StudySettings",
     "check_storage",
     "estimate",
     "Identified",

@@ -8,15 +8,16 @@ import os
 import sys
 import time
 import warnings
+from dataclasses import dataclass
 
 import optuna
 
 from quadtank.core import cache, scales
 from quadtank.core.interrupts import sigterm_allowed, sigterm_deferred
 from quadtank.core.threads import check_jobs, compute_threads, thread_limit
-from quadtank.core.validate import positive_int
+from quadtank.core.validate import non_negative_int, positive_int
 
-__all__ = ["MAX_TRIALS", "check_storage"]
+__all__ = ["MAX_TRIALS", "StudySettings", "check_storage"]
 
 
 #: Seconds between a running trial's heartbeats, and after which a silent one counts as failed.
@@ -30,6 +31,34 @@ LOCK_WAIT = 600  # how long a study file locked by another process is waited for
 
 #: Prefix of a file-based study storage (Optuna's journal): ``journal:/path/to/study.log``.
 JOURNAL = "journal:"
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """Where a study lives and how its trials run: storage, name, sampler seed and parallel trials.
+
+    Examples
+    --------
+    >>> StudySettings(n_jobs=2).seed
+    0
+    >>> StudySettings(study_name="")
+    Traceback (most recent call last):
+    ...
+    ValueError: study_name must be None or a non-empty string, got ''
+    """
+
+    storage: str | None = None  # an Optuna storage URL or journal:PATH; None: a SQLite file in the cache
+    study_name: str | None = None  # None: a name from a hash of the data and settings
+    seed: int = 0  # seed of the TPE sampler [-]
+    n_jobs: int = 1  # parallel trials (Optuna threads), at most quadtank.core.threads.MAX_JOBS [-]
+
+    def __post_init__(self):
+        for name in ("storage", "study_name"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, str) or not value):
+                raise ValueError(f"{name} must be None or a non-empty string, got {value!r}")
+        non_negative_int(self.seed, "seed")
+        check_jobs(self.n_jobs)
 
 
 def check_storage(url: str) -> None:

@@ -12,13 +12,12 @@ from quadtank import koopman, nmpc, plant
 from quadtank.controllers import pid
 from quadtank.core import cache
 from quadtank.core.hashing import content_hash
-from quadtank.core.threads import check_jobs
 from quadtank.core.validate import positive
 from quadtank.data import dataset
 from quadtank.loop import results, simulator
 from quadtank.models import evaluation, pinn
 from quadtank.sysid.experiment import DEFAULT_KOOPMAN, KoopmanConfig, Setup
-from quadtank.sysid.storage import name_of_study, open_study, run_trials, sole_creator, unique_trial
+from quadtank.sysid.storage import StudySettings, name_of_study, open_study, run_trials, sole_creator, unique_trial
 
 __all__ = [
     "TUNING_SPLIT", "PENALTY", "KOOPMAN_SPACES", "tune_koopman", "tune_pinn", "summary", "koopman_config",
@@ -47,6 +46,12 @@ def _windows(data: dataset.IdentificationData, h_est, stride: int):
     return h_est[: a + 1], data.v[:a], grid
 
 
+def _settings(settings) -> StudySettings:
+    if not isinstance(settings, StudySettings):
+        raise ValueError(f"settings must be a quadtank.sysid.storage.StudySettings, got {type(settings).__name__}")
+    return settings
+
+
 def _objective_value(model, grid: evaluation.Grid) -> float:
     _, scores = evaluation.holdout(model, grid, grid.t[0])
     values = [min(s["rmse"], PENALTY) for s in scores.values()]
@@ -54,8 +59,7 @@ def _objective_value(model, grid: evaluation.Grid) -> float:
 
 
 def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, setup: Setup = Setup(),
-                 storage: str | None = None, study_name: str | None = None, seed: int = 0, n_jobs: int = 1,
-                 progress: bool = False, space: str = "paper") -> optuna.Study:
+                 settings: StudySettings = StudySettings(), progress: bool = False, space: str = "paper") -> optuna.Study:
     """Tune ``m``, ``sigma`` and ``alpha`` of the bilinear Koopman model (and its dictionary).
 
     The first trial of a new study is Table II (8 centres, sigma = 20,
@@ -78,14 +82,9 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         Completed trials the study should hold.
     setup : Setup
         Stride and centre seed.
-    storage : str, optional
-        Optuna storage URL (a SQLite file in the cache by default).
-    study_name : str, optional
-        Name of the study (by default one from a hash of the data and settings).
-    seed : int
-        Seed of the TPE sampler.
-    n_jobs : int
-        Parallel trials (Optuna threads), at most ``MAX_JOBS``. They share the
+    settings : StudySettings
+        Where the study lives (a SQLite file in the cache by default), its
+        name, the sampler's seed and the parallel trials, which share the
         process's compute threads (``$QUADTANK_THREADS``, else its cores)
         evenly, at least one each.
     progress : bool
@@ -98,7 +97,7 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
     optuna.Study
         The study.
     """
-    check_jobs(n_jobs)
+    settings = _settings(settings)
     if space not in KOOPMAN_SPACES:
         raise ValueError(f"space must be one of {KOOPMAN_SPACES}, got {space!r}")
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
@@ -113,7 +112,7 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
         sigma = trial.suggest_float("sigma", 1.0, 200.0, log=True) if m else koopman.PAPER_SIGMA
         cfg = KoopmanConfig(m=m, sigma=sigma, alpha=trial.suggest_float("alpha", 1e-10, 1e-1, log=True),
                             centres_seed=setup.koopman.centres_seed, families=families)
-        unique_trial(study, trial, seed)
+        unique_trial(study, trial, settings.seed)
         model = koopman.fit_bilinear(h_fit, u_fit, cfg.dictionary(h_fit), cfg.alpha, data.dt, setup.stride,
                                      output_regressor=cfg.output_regressor())
         trial.set_user_attr("spectral_radius", koopman.spectral_radius(model.A))
@@ -125,15 +124,15 @@ def tune_koopman(data: dataset.IdentificationData, h_est, n_trials: int = 60, se
                 value += PENALTY
         return value
 
-    with sole_creator(storage, name_of_study("koopman", key, study_name)):
-        study, heartbeat = open_study("koopman", key, storage, seed, study_name,
+    with sole_creator(settings.storage, name_of_study("koopman", key, settings.study_name)):
+        study, heartbeat = open_study("koopman", key, settings.storage, settings.seed, settings.study_name,
                                   {"families": "paper", **first} if wide else first)
-        return run_trials(study, heartbeat, objective, n_trials, n_jobs, progress)
+        return run_trials(study, heartbeat, objective, n_trials, settings.n_jobs, progress)
 
 
 def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup: Setup = Setup(),
-              adam_epochs: int = 400, lbfgs_iterations: int = 100, storage: str | None = None,
-              study_name: str | None = None, seed: int = 0, n_jobs: int = 1, progress: bool = False) -> optuna.Study:
+              adam_epochs: int = 400, lbfgs_iterations: int = 100, settings: StudySettings = StudySettings(),
+              progress: bool = False) -> optuna.Study:
     """Tune depth, width, learning rate and loss weights of the PINN on a short schedule.
 
     The first trial of a new study is Table II's architecture (4 x 48) with
@@ -151,14 +150,9 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
         Stride, base PINN settings and plant parameters of the residual.
     adam_epochs, lbfgs_iterations : int
         The short schedule of every trial.
-    storage : str, optional
-        Optuna storage URL (a SQLite file in the cache by default).
-    study_name : str, optional
-        Name of the study (by default one from a hash of the data and settings).
-    seed : int
-        Seed of the TPE sampler.
-    n_jobs : int
-        Parallel trials (Optuna threads), at most ``MAX_JOBS``. They share the
+    settings : StudySettings
+        Where the study lives (a SQLite file in the cache by default), its
+        name, the sampler's seed and the parallel trials, which share the
         process's compute threads (``$QUADTANK_THREADS``, else its cores)
         evenly, at least one each.
     progress : bool
@@ -169,7 +163,7 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
     optuna.Study
         The study.
     """
-    check_jobs(n_jobs)
+    settings = _settings(settings)
     h_fit, u_fit, grid = _windows(data, h_est, setup.stride)
     key = content_hash(h_fit, u_fit, grid.h_est, kind="pinn", stride=setup.stride, adam=adam_epochs,
                        lbfgs=lbfgs_iterations, base=asdict(setup.pinn), code=cache.code_fingerprint("sysid.tuning"))
@@ -182,15 +176,15 @@ def tune_pinn(data: dataset.IdentificationData, h_est, n_trials: int = 12, setup
                       w_phys=trial.suggest_float("w_phys", 1e-2, 1e2, log=True),
                       w_ic=trial.suggest_float("w_ic", 1e-3, 1.0, log=True),
                       adam_epochs=adam_epochs, lbfgs_iterations=lbfgs_iterations)
-        unique_trial(study, trial, seed)
+        unique_trial(study, trial, settings.seed)
         model = pinn.train(h_fit, u_fit, data.dt, setup.stride, cfg, setup.params, progress=False)
         return _objective_value(model, grid)
 
-    with sole_creator(storage, name_of_study("pinn", key, study_name)):
-        study, heartbeat = open_study("pinn", key, storage, seed, study_name,
+    with sole_creator(settings.storage, name_of_study("pinn", key, settings.study_name)):
+        study, heartbeat = open_study("pinn", key, settings.storage, settings.seed, settings.study_name,
                                   {"hidden_layers": base.hidden_layers, "width": base.width,
                                    "learning_rate": base.learning_rate, "w_phys": base.w_phys, "w_ic": base.w_ic})
-        return run_trials(study, heartbeat, objective, n_trials, n_jobs, progress)
+        return run_trials(study, heartbeat, objective, n_trials, settings.n_jobs, progress)
 
 
 def summary(study: optuna.Study) -> dict:
@@ -310,8 +304,8 @@ def tune_dpid(tau_c=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0), reference=pid.TUNING_STEPS
     for tau in taus:
         ctrl = pid.DecentralizedPID(pid.imc_tuning(tau, point.h, point.v, params, pairing), config.dt, nmpc_config.u_low,
                                 nmpc_config.u_high, nmpc_config.du_max)
-        runs = [simulator.run(ctrl, reference, config, seed=s, params=params, progress=False, estimator_params=params)
-                for s in seeds]
+        truth = simulator.SimulatedPlant(params, estimator_params=params)
+        runs = [simulator.run(ctrl, reference, config, seed=s, truth=truth, progress=False) for s in seeds]
         scores.append(float(np.mean([nmpc.objective(r, nmpc_config) for r in runs])))
         rmses.append(float(np.mean([results.performance(r)["rmse"] for r in runs])))
     return {"tau_c": taus, "objective": scores, "rmse": rmses, "best": taus[int(np.argmin(scores))]}
