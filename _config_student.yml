@@ -47,3 +47,7 @@ sphinx:
     suppress_warnings: ["mystnb.unknown_mime_type"]
     nb_merge_streams: true
     hide_solutions: true
+    # no page's MyST source is copied into _sources or linked: a source holds every solution block
+    # (the download menu offers the notebook, its solutions taken out, instead)
+    html_copy_source: false
+    html_show_sourcelink: false

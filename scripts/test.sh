@@ -6,6 +6,16 @@ source "$(dirname "$0")/setup.sh"
 export TQDM_DISABLE=1
 t0=$(date +%s)
 
+if ! command -v bwrap >/dev/null 2>&1; then
+  # the grader runs every submission's kernel in a bubblewrap sandbox
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq bubblewrap >/dev/null
+  else
+    echo "bubblewrap is missing: install Debian's bubblewrap package (sudo apt-get install bubblewrap)" >&2
+    exit 1
+  fi
+fi
+
 if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
   # the shared-study tests start a PostgreSQL server of their own in a temporary folder
   if [ "$(id -u)" = 0 ]; then

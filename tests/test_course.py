@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 
 import nbformat
 import numpy as np
@@ -119,6 +120,46 @@ def test_each_student_gets_a_variant_of_their_own_drawn_from_the_secret(tmp_path
         course.release("edmd", tmp_path / "again", roster, secret="k")
 
 
+def _released_variant(path):
+    nb = nbformat.read(str(path), as_version=4)
+    cell = next(c for c in nb.cells if "variant" in c.metadata.get("tags", []))
+    return json.loads(cell.source.split("=", 1)[1].split("#")[0])
+
+
+def test_the_secret_comes_from_a_private_file_or_the_environment_never_the_command_line(tmp_path, capsys,
+                                                                                         monkeypatch):
+    roster = tmp_path / "roster.csv"
+    roster.write_text("student\ns001\n")
+    secret = tmp_path / "secret.txt"
+    secret.write_text("course-key\n")
+    secret.chmod(0o644)
+    release = ["assignments", "release", "edmd", "--students", str(roster)]
+    assert main([*release, "--out", str(tmp_path / "a"), "--secret-file", str(secret)]) == 2
+    assert "chmod 600" in capsys.readouterr().err
+    secret.chmod(0o600)
+    assert main([*release, "--out", str(tmp_path / "b"), "--secret-file", str(secret)]) == 0
+    mine = course.student_variant("edmd", "s001", "course-key")
+    assert _released_variant(tmp_path / "b" / "s001" / "edmd.ipynb") == mine
+    monkeypatch.setenv(course.SECRET_VARIABLE, "course-key")
+    assert main([*release, "--out", str(tmp_path / "c")]) == 0
+    assert course.SECRET_VARIABLE not in os.environ  # forgotten before anything ran
+    assert _released_variant(tmp_path / "c" / "s001" / "edmd.ipynb") == mine
+    for bad, said in ((tmp_path / "none.txt", "cannot open"), (tmp_path, "regular file")):
+        with pytest.raises(ValueError, match=said):
+            course.read_secret(bad)
+    link = tmp_path / "link.txt"
+    link.symlink_to(secret)
+    with pytest.raises(ValueError, match="link"):
+        course.read_secret(link)
+    capsys.readouterr()
+    with pytest.raises(SystemExit):  # no --secret: a secret on the command line is readable by every process
+        main([*release, "--out", str(tmp_path / "d"), "--secret", "course-key"])
+    with pytest.raises(SystemExit):
+        main(["assignments", "release", "--help"])
+    said = capsys.readouterr().out
+    assert "--secret-file" in said and "--timeout" not in said and "--no-sandbox" not in said
+
+
 def _submission(tmp_path, name, answer_source, student=None, extra=None):
     nb = course.student_notebook("edmd", student, course.variant("edmd"))
     for cell in nb.cells:
@@ -179,7 +220,7 @@ def test_the_command_line_lists_releases_and_grades(tmp_path, capsys):
     for argv, field in ((["assignments", "grade", "edmd", "--out", str(tmp_path / "g.csv")], "SUBMISSION"),
                         (["assignments", "release", "edmd"], "--out"),
                         (["assignments", "release", "nope", "--out", str(tmp_path)], "assignment"),
-                        (["assignments", "release", "edmd", "--out", str(tmp_path), "--students", "r.csv"], "--secret"),
+                        (["assignments", "release", "edmd", "--out", str(tmp_path), "--students", "r.csv"], "--secret-file"),
                         (["assignments", "grade", "edmd", *released, "--out", str(tmp_path / "g.csv"),
                           "--timeout", "0"], "timeout")):
         assert main(argv) == 2, argv
@@ -221,3 +262,40 @@ def test_the_nmpc_reference_settings_earn_every_point_and_table_iv_does_not():
     assert [c.passed for c in right] == [True, True, True] and sum(c.weight for c in right) == 4
     table_iv = course.nmpc_checks(nmpc.NMPCConfig(), model, 0, loop)
     assert not table_iv[0].passed and sum(c.weight for c in table_iv if c.passed) < 4
+
+
+def test_feedback_reads_as_a_sentence_one_point_and_no_doubled_words():
+    result = course.check("edmd", {"eigenvalues": [0.9, 0.8, 0.1], "eigenfunction": [1.0, 0.0, 0.0]})
+    text = course.Feedback(result)._repr_markdown_()
+    assert "(1 point)" in text and "(1 points)" not in text and "(3 points)" in text
+    assert "not yet: not yet" not in text and text.count("not yet:") == 1
+
+
+def test_a_grader_failure_is_its_row_and_a_notebook_of_no_student_is_told_where_its_own_comes_from(tmp_path,
+                                                                                                   monkeypatch):
+    from quadtank.course import grader
+
+    right = _submission(tmp_path, "right", RIGHT_EDMD)
+    settings = course.GradingSettings(timeout=120.0, scale=scales.FAST)
+    monkeypatch.setattr(grader, "check", lambda *a, **k: 1 / 0)
+    (row,) = course.grade("edmd", [right], tmp_path / "g.csv", settings)
+    assert (row["status"], row["score"]) == ("grader_error", 0.0) and "ZeroDivisionError" in row["feedback"]
+    assert "grader_error" in course.STATUSES
+    (row,) = course.grade("edmd", [right], tmp_path / "h.csv", settings, students=["s001"], secret="k")
+    assert row["status"] == "unknown_student" and "assignments release" in row["feedback"]
+
+
+def test_the_significance_check_tells_welch_from_its_near_misses_on_every_variant():
+    """Over 1000 variants: Welch's two-sided p passes; Student's t and one-sided Welch fail, every time."""
+    for seed in range(1000):
+        v = {"seed": seed}
+        a, b = course.statistics_samples(v)
+        welch = scipy.stats.ttest_ind(a, b, equal_var=False).pvalue
+        near = {"student": scipy.stats.ttest_ind(a, b, equal_var=True).pvalue,
+                "one-sided": scipy.stats.ttest_ind(a, b, equal_var=False, alternative="less").pvalue}
+        given = {"ratio": a.mean() / b.mean(), "lower": "no"}
+        checks = {c["name"]: c["passed"] for c in course.check("significance", {**given, "welch_p": welch}, v)["checks"]}
+        assert checks["Welch's p-value"], seed
+        for name, p in near.items():
+            found = course.check("significance", {**given, "welch_p": p}, v)["checks"]
+            assert not next(c["passed"] for c in found if c["name"] == "Welch's p-value"), (seed, name)

@@ -1,19 +1,20 @@
-"""``quadtank assignments``: list the graded assignments, release student notebooks, or grade a class's submissions."""
+"""``quadtank assignments list|release|grade``: the graded assignments, student notebooks, and a class's grades."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from quadtank import course
 from quadtank.core.files import writable_path
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "secret_of"]
 
 
 def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
-    """Add ``assignments`` to the command line.
+    """Add ``assignments`` and its three verbs, each with its own options, to the command line.
 
     Parameters
     ----------
@@ -27,23 +28,58 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The command's parser.
     """
-    p = sub.add_parser("assignments", parents=[shared["json"]],
-                       help="list the assignments, release student notebooks, grade submissions")
-    p.add_argument("action", choices=("list", "release", "grade"))
-    p.add_argument("name", nargs="?", default=None, help="the assignment (see list)")
-    p.add_argument("submissions", nargs="*", help="with grade: the submitted notebooks")
-    p.add_argument("--out", default=None, help="release: the folder; grade: the grade sheet (CSV)")
-    p.add_argument("--students", default=None, help="a roster CSV (a 'student' column): one variant per student")
-    p.add_argument("--secret", default=None, help="the course secret the variants are drawn from")
-    p.add_argument("--timeout", type=float, default=course.TIMEOUT,
-                   help=f"grade: seconds one submission may run ({course.TIMEOUT:g})")
-    p.add_argument("--memory", type=int, default=course.MEMORY_MB,
-                   help=f"grade: MiB of memory one submission may use ({course.MEMORY_MB})")
-    p.add_argument("--jobs", type=int, default=1, help="grade: submissions run at once (1)")
-    p.add_argument("--feedback", default=None, help="grade: a folder for each submission's feedback (markdown)")
-    p.add_argument("--gradescope", default=None, help="grade: a Gradescope results.json (one submission)")
-    p.set_defaults(func=run)
+    p = sub.add_parser("assignments", help="list the assignments, release student notebooks, grade submissions")
+    verbs = p.add_subparsers(dest="action", required=True, metavar="{list,release,grade}")
+    listed = verbs.add_parser("list", parents=[shared["json"]], help="the assignments, their parts and points")
+    listed.set_defaults(func=run)
+    release = verbs.add_parser("release", parents=[shared["json"]], help="write the student notebooks",
+                               allow_abbrev=False)  # no --secret for --secret-file
+    release.add_argument("name", help="the assignment (see list)")
+    release.add_argument("--out", default=None, help="the folder to write the notebooks to")
+    _class_options(release)
+    release.set_defaults(func=run)
+    grade = verbs.add_parser("grade", parents=[shared["json"]], help="grade a class's submissions", allow_abbrev=False)
+    grade.add_argument("name", help="the assignment (see list)")
+    grade.add_argument("submissions", nargs="*", metavar="SUBMISSION", help="the submitted notebooks")
+    grade.add_argument("--out", default=None, help="the grade sheet (CSV)")
+    _class_options(grade)
+    grade.add_argument("--timeout", type=float, default=course.TIMEOUT,
+                       help=f"seconds one submission may run ({course.TIMEOUT:g})")
+    grade.add_argument("--memory", type=int, default=course.MEMORY_MB,
+                       help=f"MiB of memory one submission may use ({course.MEMORY_MB})")
+    grade.add_argument("--jobs", type=int, default=1, help="submissions run at once (1)")
+    grade.add_argument("--feedback", default=None, help="a folder for each submission's feedback (markdown)")
+    grade.add_argument("--gradescope", default=None, help="a Gradescope results.json (one submission)")
+    grade.add_argument("--no-sandbox", action="store_true",
+                       help="run the kernels without the bubblewrap sandbox (every row says so)")
+    grade.set_defaults(func=run)
     return p
+
+
+def _class_options(p) -> None:
+    p.add_argument("--students", default=None, help="a roster CSV (a 'student' column): one variant per student")
+    p.add_argument("--secret-file", default=None,
+                   help=f"the course secret, in a file only you can read (or ${course.SECRET_VARIABLE}); "
+                        "never on the command line")
+
+
+def secret_of(args) -> str | None:
+    """The course secret: from ``--secret-file``, else from the environment, which then forgets it.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments.
+
+    Returns
+    -------
+    str or None
+        The secret, if one was given.
+    """
+    from_env = os.environ.pop(course.SECRET_VARIABLE, None)  # gone before anything runs, given or not
+    if args.secret_file is not None:
+        return course.read_secret(args.secret_file)
+    return (from_env.strip() or None) if from_env is not None else None
 
 
 def run(args) -> int:
@@ -68,34 +104,34 @@ def run(args) -> int:
             for r in rows:
                 print(f"{r['name']:14s} {r['part']:15s} {r['points']:g} points  {r['title']}")
         return 0
-    if args.name is None:
-        raise ValueError(f"NAME: {args.action} needs an assignment, one of {tuple(course.ASSIGNMENTS)}")
+    if args.out is None:
+        raise ValueError("--out: the folder to write the student notebooks to" if args.action == "release"
+                         else "--out: the grade sheet (CSV) to write")
+    if args.action == "grade" and not args.submissions:
+        raise ValueError("SUBMISSION: give the notebooks to grade")
+    secret = secret_of(args)
+    if args.students is not None and not secret:
+        raise ValueError(f"--secret-file: a roster's variants need the course secret (or ${course.SECRET_VARIABLE})")
     if args.action == "release":
-        if args.out is None:
-            raise ValueError("--out: the folder to write the student notebooks to")
-        if args.submissions:
-            raise ValueError("SUBMISSION: only grade takes submissions")
-        if args.students is not None and not args.secret:
-            raise ValueError("--secret: a roster's variants need the course secret")
-        paths = course.release(args.name, args.out, args.students, args.secret)
+        paths = course.release(args.name, args.out, args.students, secret)
         if args.json:
             print(json.dumps({"assignment": args.name, "notebooks": [str(p) for p in paths]}))
         else:
             print(f"released {len(paths)} notebook(s) of {args.name} to {args.out}")
         return 0
-    if args.out is None:
-        raise ValueError("--out: the grade sheet (CSV) to write")
-    if not args.submissions:
-        raise ValueError("SUBMISSION: give the notebooks to grade")
+    return _grade(args, secret)
+
+
+def _grade(args, secret) -> int:
     writable_path(args.out, "--out")
     if args.gradescope is not None:
         writable_path(args.gradescope, "--gradescope")
+    settings = course.GradingSettings(timeout=args.timeout, memory_mb=args.memory, jobs=args.jobs,
+                                      feedback=args.feedback, gradescope=args.gradescope, sandbox=not args.no_sandbox)
     try:
-        settings = course.GradingSettings(timeout=args.timeout, memory_mb=args.memory, jobs=args.jobs,
-                                          feedback=args.feedback, gradescope=args.gradescope)
-        rows = course.grade(args.name, args.submissions, args.out, settings, students=args.students,
-                            secret=args.secret, progress=True)
-    except RuntimeError as exc:  # the package changed under the grader: no sheet is written
+        rows = course.grade(args.name, args.submissions, args.out, settings, students=args.students, secret=secret,
+                            progress=True)
+    except RuntimeError as exc:  # no sandbox, or the package changed under the grader: no sheet is written
         print(f"error: {exc}", file=sys.stderr)
         return 1
     keys = ("submission", "student", "assignment", "score", "max_score", "status", "feedback")

@@ -9,6 +9,8 @@ Modules
 - :mod:`quadtank.course.variants`: Per-student variants, and checking an answer against one.
 - :mod:`quadtank.course.release`: Releasing an assignment: student notebooks without solutions, one per
   student of a roster.
+- :mod:`quadtank.course.sandbox`: The sandbox a submission's kernel runs in: bubblewrap, with no network and
+  a read-only system (used by the grader; its names are not re-exported here).
 - :mod:`quadtank.course.grader`: Grading a class's submissions, each out of process.
 """
 
@@ -36,7 +38,14 @@ from quadtank.course.checks import (
     weights_baseline,
 )
 from quadtank.course.grader import GradingSettings, extract_answers, grade
-from quadtank.course.release import read_roster, release, strip_solutions, student_notebook
+from quadtank.course.release import (
+    SECRET_VARIABLE,
+    read_roster,
+    read_secret,
+    release,
+    strip_solutions,
+    student_notebook,
+)
 from quadtank.course.variants import Feedback, check, student_variant, variant
 
 __all__ = [
@@ -66,6 +75,8 @@ __all__ = [
     "strip_solutions",
     "student_notebook",
     "read_roster",
+    "read_secret",
+    "SECRET_VARIABLE",
     "release",
     "extract_answers",
     "grade",

@@ -33,7 +33,7 @@ MEMORY_MB = 8192
 
 #: What a grade sheet's ``status`` column may say.
 STATUSES = ("graded", "not_a_notebook", "wrong_assignment", "unknown_student", "syntax_error", "error", "crashed",
-            "timeout", "missing_answer", "tampered")
+            "timeout", "missing_answer", "tampered", "grader_error")
 
 STUDENT_MARK = "<<quadtank-answers>>"
 
@@ -110,7 +110,7 @@ def _score_edmd(answers, v, scale):
     ok = w.shape == (3,) and abs(w[1]) > 1e-12 and float(np.abs(w / w[1] - [0.0, 1.0, -1.0]).max()) < 1e-2
     out.append(Check("the eigenfunction of lambda", 2, bool(ok),
                      "its coefficients on (x1, x2, x1^2), scaled so that x2's is 1, match phi = x2 - x1^2."
-                     if ok else "not yet: which combination of (x1, x2, x1^2) does the map multiply by lambda?"))
+                     if ok else "which combination of (x1, x2, x1^2) does the map multiply by lambda?"))
     return out
 
 
@@ -199,9 +199,14 @@ def statistics_samples(v: dict) -> tuple:
         Controller A's and controller B's RMSE over ten seeds [cm].
     """
     rng = np.random.default_rng(v["seed"])
-    gap = (0.0, 0.004, 0.012)[v["seed"] % 3]  # B's mean above A's [cm]: not told, the student is to find out
+    gap = (0.0, 0.006, 0.016)[v["seed"] % 3]  # B's mean above A's [cm]: not told, the student is to find out
+    # B spreads 2.5 times as much as A: the pooled variance of Student's t is then not Welch's, on every variant
     return (np.round(0.300 + 0.004 * rng.standard_normal(10), 5),
-            np.round(0.300 + gap + 0.004 * rng.standard_normal(10), 5))
+            np.round(0.300 + gap + 0.010 * rng.standard_normal(10), 5))
+
+
+#: Relative tolerance of a Welch p-value: far below Student's t's or a one-sided test's difference on any variant.
+WELCH_RTOL = 1e-6
 
 
 def _score_statistics(answers, v, scale):
@@ -210,8 +215,8 @@ def _score_statistics(answers, v, scale):
     ratio, p = float(answers["ratio"]), float(answers["welch_p"])
     return [Check("the ratio of the means", 1, bool(abs(ratio - c["ratio"]) <= 1e-4 * c["ratio"]),
                   f"yours {ratio:.5f}."),
-            Check("Welch's p-value", 2, bool(abs(p - c["welch_p"]) <= 1e-3 * c["welch_p"] + 1e-12),
-                  f"yours {p:.3g}: Welch's test does not assume equal variances."),
+            Check("Welch's p-value", 2, bool(abs(p - c["welch_p"]) <= WELCH_RTOL * c["welch_p"]),
+                  f"yours {p:.6g}: Welch's two-sided test, which does not assume equal variances."),
             Check("the verdict", 2, answers["lower"] == ("yes" if c["a_lower"] else "no"),
                   "A is lower only when both Welch and Mann-Whitney reject equality at 1 % and A's mean is below.")]
 

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 from quadtank.core import scales
 from quadtank.core.files import atomic_write
 from quadtank.core.validate import positive, positive_int
+from quadtank.course import sandbox
 from quadtank.course.catalogue import MEMORY_MB, STUDENT_ID, STUDENT_MARK, TIMEOUT, assignment_named, plain
 from quadtank.course.release import read_roster
 from quadtank.course.variants import check, feedback_markdown, student_variant, variant
@@ -26,7 +27,19 @@ from quadtank.course.variants import check, feedback_markdown, student_variant, 
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["GradingSettings", "extract_answers", "grade"]
+__all__ = ["GradingSettings", "extract_answers", "grade", "WORKER_MB", "ANSWERS_MAX", "STDERR_TAIL", "NOTEBOOK_MAX"]
+
+#: Longest answers a submission may give, as JSON [bytes].
+ANSWERS_MAX = 1_000_000
+
+#: Most of a worker's stderr read back, from its end [bytes].
+STDERR_TAIL = 4096
+
+#: Largest notebook graded [bytes].
+NOTEBOOK_MAX = 16_000_000
+
+#: Least address space of the grader's worker for one submission (nbclient and the outputs it collects) [MiB].
+WORKER_MB = 2048
 
 
 @dataclass(frozen=True)
@@ -49,6 +62,7 @@ class GradingSettings:
     feedback: str | os.PathLike | None = None  # folder for each submission's feedback (markdown); None: none
     gradescope: str | os.PathLike | None = None  # a Gradescope results.json to write (one submission only)
     scale: scales.Scale | None = None  # of the checks' records and runs; None: quadtank.core.scales.scale()
+    sandbox: bool = True  # each kernel in the bubblewrap sandbox; False: not isolated, said in every row
 
     def __post_init__(self):
         positive(self.timeout, "timeout")
@@ -60,6 +74,8 @@ class GradingSettings:
                 raise ValueError(f"{name} must be a path or None, got {type(value).__name__}")
         if self.scale is not None and not isinstance(self.scale, scales.Scale):
             raise ValueError(f"scale must be a quadtank.core.scales.Scale or None, got {type(self.scale).__name__}")
+        if not isinstance(self.sandbox, bool):
+            raise ValueError(f"sandbox must be a bool, got {self.sandbox!r}")
 
 
 def _extraction_cell(a: Assignment) -> str:
@@ -79,12 +95,30 @@ print({STUDENT_MARK!r} + _qt_json.dumps(_qt_out))
 """)
 
 
-def extract_answers(path, out, cell_timeout: float = TIMEOUT) -> None:
+def _kernel_manager(folder: Path, cell_timeout: float, memory_mb: int, isolated: bool):
+    """A kernel manager whose kernel starts in the sandbox and talks over Unix sockets in ``folder/sockets``."""
+    import jupyter_client
+
+    sockets = folder / "sockets"
+    sockets.mkdir(mode=0o700)
+    specs = folder / "jupyter" / "kernels" / "quadtank-sandbox"
+    specs.mkdir(parents=True)
+    cpu = int(cell_timeout * (os.cpu_count() or 1)) + 30  # every core busy for the whole wall-clock limit, at most
+    spec = sandbox.kernel_spec(sockets, memory_mb, cpu, isolated)
+    (specs / "kernel.json").write_text(json.dumps(spec))
+    os.environ.update(JUPYTER_PATH=str(specs.parent.parent), JUPYTER_RUNTIME_DIR=str(sockets))
+    return jupyter_client.AsyncKernelManager(kernel_name="quadtank-sandbox", transport="ipc",
+                                             ip=str(sockets / "kernel"), connection_file=str(sockets / "kernel.json"))
+
+
+def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = MEMORY_MB, isolated: bool = True) -> None:
     """Execute a prepared submission with nbclient and write its answers as JSON (the worker's job).
 
     This runs in the worker process :func:`grade` starts for one
-    submission, under its limits; the student's code runs in the kernel
-    this starts. The JSON holds ``answers`` (the last cell's plain data),
+    submission, outside the sandbox; the student's code runs only in the
+    kernel, which this starts inside the bubblewrap sandbox of
+    :mod:`quadtank.course.sandbox` and talks to over Unix sockets in a folder
+    of ``path``'s. The JSON holds ``answers`` (the last cell's plain data),
     ``errors`` (each failing cell's error name and message) and ``status``.
 
     Parameters
@@ -95,19 +129,18 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT) -> None:
         Where to write the JSON.
     cell_timeout : float
         Limit of one cell [s].
+    memory_mb : int
+        Address-space limit of the kernel's processes [MiB].
+    isolated : bool
+        Start the kernel in the sandbox (``False``: only under its limits).
     """
     import nbclient
     import nbformat
 
     nb = nbformat.read(str(path), as_version=4)
-    def named(notebook):  # the kernel leads a session of its own: name it, so that the grader can end it
-        process = getattr(getattr(client.km, "provisioner", None), "process", None)
-        if process is not None:
-            (Path(out).parent / f"kernel-{process.pid}.pid").write_text(str(process.pid))
-
-    client = nbclient.NotebookClient(nb, timeout=cell_timeout, kernel_name="python3", allow_errors=True,
-                                     resources={"metadata": {"path": str(Path(path).parent)}},
-                                     on_notebook_start=named)
+    client = nbclient.NotebookClient(nb, km=_kernel_manager(Path(path).parent, cell_timeout, memory_mb, isolated),
+                                     timeout=cell_timeout, allow_errors=True,
+                                     resources={"metadata": {"path": str(Path(path).parent)}})
     status = "ok"
     try:
         client.execute()
@@ -124,7 +157,11 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT) -> None:
     for o in last.get("outputs", []):
         text = o.get("text", "") if o.get("output_type") == "stream" else ""
         if STUDENT_MARK in text:
-            answers = json.loads(text.split(STUDENT_MARK, 1)[1].strip().splitlines()[0])
+            line = text.split(STUDENT_MARK, 1)[1].strip().splitlines()[0]
+            if len(line) > ANSWERS_MAX:  # only bounded data comes back
+                errors.append({"ename": "ValueError", "evalue": f"the answers are over {ANSWERS_MAX} bytes as JSON"})
+            else:
+                answers = json.loads(line)
     with atomic_write(out, "w") as fh:
         json.dump({"status": status, "answers": answers, "errors": errors}, fh)
 
@@ -137,12 +174,12 @@ def _package_digest() -> str:
     return h.hexdigest()
 
 
-def _run_submission(a: Assignment, path: Path, student, v: dict, timeout: float, memory_mb: int) -> dict:
-    """Execute one submission in a worker process of its own and read its answers back."""
+def _run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dict:
+    """Execute one submission (its notebook, read) in a worker process of its own and read its answers back."""
     import nbformat
 
+    timeout = settings.timeout
     with tempfile.TemporaryDirectory(prefix="quadtank-grade-") as tmp:
-        nb = nbformat.read(str(path), as_version=4)
         for cell in nb.cells:
             if cell.cell_type == "code" and "variant" in cell.get("metadata", {}).get("tags", []):
                 cell.source = f"VARIANT = {json.dumps(v)}"  # the grader's variant, whatever the submission says
@@ -150,30 +187,34 @@ def _run_submission(a: Assignment, path: Path, student, v: dict, timeout: float,
         prepared, result = Path(tmp) / "submission.ipynb", Path(tmp) / "answers.json"
         nbformat.write(nb, str(prepared))
         env = {k: x for k, x in os.environ.items() if not k.startswith("QUADTANK_FINDINGS")}
-        env.update(QUADTANK_CACHE=str(Path(tmp) / "cache"), HOME=tmp, TQDM_DISABLE="1")
-        cmd = [sys.executable, "-m", "quadtank.course.grader", str(prepared), str(result), str(timeout), str(memory_mb)]
-        proc = subprocess.Popen(cmd, cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                start_new_session=True)
-        try:
-            _, err = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            _kill(proc, tmp)
-            return {"status": "timeout", "message": f"the notebook ran past the {timeout:g} s limit"}
-        finally:
-            _kill(proc, tmp)
+        env.update(QUADTANK_CACHE=str(Path(tmp) / "cache"), HOME=tmp, TQDM_DISABLE="1")  # the worker's: trusted
+        cmd = [sys.executable, "-m", "quadtank.course.grader", str(prepared), str(result), str(timeout),
+               str(settings.memory_mb), "sandbox" if settings.sandbox else "plain"]
+        group = sandbox.task_group(Path(tmp).name)  # a fork bomb meets MAX_TASKS, where cgroups allow it
+        with open(Path(tmp) / "worker.err", "w+b") as err:
+            proc = subprocess.Popen(cmd, cwd=tmp, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=err, start_new_session=True)
+            try:
+                if group is not None:
+                    try:
+                        (group / "cgroup.procs").write_text(str(proc.pid))
+                    except OSError:  # the group cannot take it: the time limit and the PID namespace still hold
+                        pass
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                return {"status": "timeout", "message": f"the notebook ran past the {timeout:g} s limit"}
+            finally:
+                _kill(proc)
+                sandbox.end_group(group)
+            err.seek(max(0, err.seek(0, os.SEEK_END) - STDERR_TAIL))
+            tail = err.read().decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
         if not result.is_file():
-            tail = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
             return {"status": "crashed", "message": f"the notebook's execution stopped: {tail[0][:300]}"}
         return json.loads(result.read_text())
 
 
-def _kill(proc, tmp) -> None:
-    """End the worker and its kernel (the kernel leads a session of its own, which the worker's pid file names)."""
-    for pid_file in Path(tmp).glob("kernel-*.pid"):
-        try:
-            os.killpg(int(pid_file.read_text()), signal.SIGKILL)
-        except (OSError, ValueError):
-            pass
+def _kill(proc) -> None:
+    """End the worker; its sandbox dies with it (``--die-with-parent``), and every process inside with the sandbox."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except OSError:
@@ -181,14 +222,50 @@ def _kill(proc, tmp) -> None:
     proc.wait()
 
 
-def _grade_one(a: Assignment, path: Path, roster, secret, timeout, memory_mb, scale) -> dict:
+def _read_submission(path: Path) -> tuple:
+    """A submission's bytes, or why they are not read: a link, not a regular file (a FIFO, a device), too large.
+
+    The file is opened without following a link and without blocking, and
+    checked on the descriptor before a byte is read.
+    """
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        return None, ("a symbolic link, not a notebook: submit the file itself" if os.path.islink(path)
+                      else f"cannot be read: {exc.strerror}")
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        return None, "not a regular file"
+    with os.fdopen(fd, "rb") as fh:
+        data = fh.read(NOTEBOOK_MAX + 1)
+    if len(data) > NOTEBOOK_MAX:
+        return None, f"over {NOTEBOOK_MAX} bytes"
+    return data, ""
+
+
+def _row_of(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
+    """:func:`_grade_one`, or a ``grader_error`` row when the grader itself fails on this submission."""
+    try:
+        return _grade_one(a, path, roster, secret, settings, scale)
+    except Exception as exc:  # noqa: BLE001 - one submission's failure must not stop the class
+        return {"submission": str(path), "student": "", "assignment": a.name, "score": 0.0,
+                "max_score": float(a.points), "status": "grader_error", "checks": [],
+                "feedback": f"the grader failed on this submission ({type(exc).__name__}: {exc})"[:300]}
+
+
+def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
     """One submission's row of the grade sheet (and its checks)."""
     import nbformat
 
     row = {"submission": str(path), "student": "", "assignment": a.name, "score": 0.0,
            "max_score": float(a.points), "status": "", "feedback": "", "checks": []}
+    data, refused = _read_submission(path)
+    if refused:
+        return {**row, "status": "not_a_notebook", "feedback": refused}
     try:
-        nb = nbformat.read(str(path), as_version=4)
+        nb = nbformat.reads(data.decode(), as_version=4)
         nbformat.validate(nb)
     except Exception as exc:  # noqa: BLE001 - whatever makes the file unreadable is the submission's
         return {**row, "status": "not_a_notebook", "feedback": f"not a Jupyter notebook: {type(exc).__name__}"}
@@ -200,10 +277,15 @@ def _grade_one(a: Assignment, path: Path, roster, secret, timeout, memory_mb, sc
     if meta.get("assignment") != a.name:
         return {**row, "status": "wrong_assignment",
                 "feedback": f"this notebook is {meta.get('assignment')!r}, not the {a.name!r} assignment"}
+    if roster is not None and student is None:
+        return {**row, "status": "unknown_student",
+                "feedback": "this notebook names no student: it is not one released to a student (a notebook "
+                            "downloaded from the book is not); each student's own comes from "
+                            "`quadtank assignments release`"}
     if roster is not None and student not in roster:
         return {**row, "status": "unknown_student", "feedback": f"student {student!r} is not on the roster"}
     v = student_variant(a.name, student, secret) if (secret and student) else variant(a.name)
-    ran = _run_submission(a, path, student, v, timeout, memory_mb)
+    ran = _run_submission(a, nb, v, settings)
     errors = ran.get("errors", [])
     if ran["status"] == "timeout" or ran["status"].startswith("crashed"):
         status = "timeout" if ran["status"] == "timeout" else "crashed"
@@ -261,10 +343,17 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     roster = None if students is None else set(read_roster(students) if isinstance(students, (str, os.PathLike))
                                                else students)
     if roster is not None and not secret:
-        raise ValueError("secret: a roster's variants were drawn with the course secret (--secret)")
+        raise ValueError("secret: a roster's variants were drawn with the course secret (--secret-file)")
     scale = scales.scale() if settings.scale is None else settings.scale
     if feedback is not None:
         Path(feedback).mkdir(parents=True, exist_ok=True)  # a folder that cannot be made is said before any run
+    if settings.sandbox:  # bwrap missing or unable to start: said before any submission runs
+        sandbox.check_sandbox(settings.memory_mb)
+    probe = sandbox.task_group(f"probe-{os.getpid()}-{id(paths)}")
+    if probe is None:
+        print(f"note: no pids cgroup can be made here, so a submission's processes are not capped at "
+              f"{sandbox.MAX_TASKS}; its time limit and PID namespace still hold", file=sys.stderr)
+    sandbox.end_group(probe)
     progress = progress and not scales.progress_disabled()
     if progress:
         print(f"grading {len(paths)} submission(s) of {name}: each runs for up to {timeout:g} s, {jobs} at a time",
@@ -277,7 +366,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
 
         bar = tqdm(total=len(paths), desc=f"grading {name}", file=sys.stderr)
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_grade_one, a, p, roster, secret, timeout, settings.memory_mb, scale): i
+        futures = {pool.submit(_row_of, a, p, roster, secret, settings, scale): i
                    for i, p in enumerate(paths)}
         for fut in concurrent.futures.as_completed(futures):
             rows[futures[fut]] = fut.result()
@@ -285,6 +374,9 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
                 bar.update()
     if bar is not None:
         bar.close()
+    if not settings.sandbox:
+        for r in rows:
+            r["feedback"] = f"{r['feedback']} (graded without a sandbox)".strip()
     if _package_digest() != before:
         for r in rows:
             r.update(status="tampered", score=0.0, feedback="the package's source changed while grading")
@@ -331,16 +423,17 @@ def _write_sheet(rows: list, out: Path) -> None:
 
 
 def _worker(argv) -> int:
-    """``python -m quadtank.course.grader NOTEBOOK OUT.json TIMEOUT MEMORY_MB``: the worker of one submission.
+    """``python -m quadtank.course.grader NOTEBOOK OUT.json TIMEOUT MEMORY_MB sandbox|plain``: one submission's worker.
 
-    The memory limit is set here, before the kernel starts, so that the kernel inherits it.
+    The worker's own address space is limited too (to the kernel's, or :data:`WORKER_MB` if that is more):
+    a kernel that floods it with output cannot take the machine's memory.
     """
     import resource
 
-    path, out, timeout, memory_mb = argv
-    size = int(memory_mb) * 1024 * 1024
+    path, out, timeout, memory_mb, isolation = argv
+    size = max(int(memory_mb), WORKER_MB) * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_AS, (size, size))
-    extract_answers(path, out, float(timeout))
+    extract_answers(path, out, float(timeout), int(memory_mb), isolation == "sandbox")
     return 0
 
 

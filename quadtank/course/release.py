@@ -16,7 +16,10 @@ from quadtank.course.variants import student_variant, variant
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["strip_solutions", "student_notebook", "read_roster", "release"]
+__all__ = ["strip_solutions", "student_notebook", "read_roster", "read_secret", "release", "SECRET_VARIABLE"]
+
+#: The environment variable a course secret may come from (it is removed as soon as it is read).
+SECRET_VARIABLE = "QUADTANK_SECRET"
 
 
 # ----- release ----------------------------------------------------------------------------------------
@@ -111,6 +114,45 @@ def student_notebook(name: str, student: str | None = None, variant_: dict | Non
     return nb
 
 
+def read_secret(path) -> str:
+    """The course secret from a file only its owner can read (its first line, stripped).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The secret's file: a regular file, not a link, with no permission
+        for its group or others (``chmod 600``).
+
+    Returns
+    -------
+    str
+        The secret.
+    """
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        raise ValueError(f"secret-file: cannot open {path} ({exc.strerror}; a link is not followed)") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise ValueError(f"secret-file: {path} is not a regular file")
+    with os.fdopen(fd, "rb") as fh:
+        if info.st_mode & 0o077:
+            raise ValueError(f"secret-file: {path} may be read by others (mode {stat.S_IMODE(info.st_mode):o}): "
+                             "chmod 600 it")
+        text = fh.read(4097)
+    try:
+        lines = text.decode().splitlines() if len(text) <= 4096 else []
+    except UnicodeDecodeError:
+        raise ValueError(f"secret-file: {path} is not UTF-8 text") from None
+    secret = lines[0].strip() if lines else ""
+    if not secret:
+        raise ValueError(f"secret-file: {path} holds no secret on its first line (or more than 4096 bytes)")
+    return secret
+
+
 def read_roster(path) -> list:
     """Student ids from a roster CSV: its ``student`` column (or its first, without that header).
 
@@ -173,7 +215,7 @@ def release(name: str, out, students=None, secret: str | None = None, book: Path
     ids = None if students is None else (read_roster(students) if isinstance(students, (str, os.PathLike))
                                          else list(students))
     if ids is not None and not secret:
-        raise ValueError("secret: a roster's variants need the course secret (--secret)")
+        raise ValueError("secret: a roster's variants need the course secret (--secret-file)")
     for i in ids or []:
         if not (isinstance(i, str) and STUDENT_ID.fullmatch(i)) or i.startswith(("+", "-", "@", ".")):
             raise ValueError(f"students: id {i!r} has characters a file name cannot carry")

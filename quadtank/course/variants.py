@@ -51,7 +51,7 @@ def student_variant(name: str, student: str, secret: str) -> dict:
     if not isinstance(student, str) or not student.strip():
         raise ValueError(f"student must be a non-empty id, got {student!r}")
     if not isinstance(secret, str) or not secret:
-        raise ValueError("secret: a roster's variants need the course secret (--secret)")
+        raise ValueError("secret: a roster's variants need the course secret (--secret-file)")
     digest = hmac.new(secret.encode(), f"{name}\0{student.strip()}".encode(), hashlib.sha256).digest()
     return a.draw(int.from_bytes(digest[:4], "big"))
 
@@ -165,5 +165,6 @@ def feedback_markdown(result: dict, title: str | None) -> str:
     lines.append(f"**{result['score']:g} of {result['max_score']:g} points** ({result['status']}): {result['message']}")
     lines.append("")
     for c in result.get("checks", []):
-        lines.append(f"- {'passed' if c['passed'] else 'not yet'} ({c['weight']:g} points) {c['name']}: {c['message']}")
+        points = f"{c['weight']:g} point{'' if c['weight'] == 1 else 's'}"
+        lines.append(f"- {'passed' if c['passed'] else 'not yet'} ({points}) {c['name']}: {c['message']}")
     return "\n".join(lines) + "\n"

@@ -4,6 +4,7 @@ Run after both builds, with ``QUADTANK_HTML`` and ``QUADTANK_STUDENT_HTML`` poin
 ``html`` folders (``scripts/test.sh`` does this).
 """
 
+import html
 import os
 import re
 from pathlib import Path
@@ -54,3 +55,47 @@ def test_student_edition_keeps_the_computed_results():
     # the figures and glued numbers come from the executed chapters of the main build
     page = (Path(STUDENT) / "book/nmpc.html").read_text(encoding="utf-8")
     assert "<img" in page and "tab-v-seed0" in page
+
+
+SOURCES = Path(__file__).resolve().parents[2] / "book"
+
+
+def _solution_lines() -> set:
+    """A long line of every solution block of the book's sources that appears nowhere outside such a block."""
+    inside, outside = [], []
+    for md in SOURCES.rglob("*.md"):
+        depth = None
+        for line in md.read_text(encoding="utf-8").splitlines():
+            fence = re.match(r"^(`{3,}|:{3,})\{solution\}", line)
+            if depth is None and fence:
+                depth = fence.group(1)
+                block = []
+                inside.append(block)
+                continue
+            if depth is not None and line.strip() == depth:
+                depth = None
+                continue
+            (block if depth is not None else outside).append(line.strip())
+    common = set(outside)
+    found = set()
+    for block in inside:
+        lines = sorted((x for x in block if len(x) >= 30 and x not in common), key=len, reverse=True)
+        if lines:
+            found.add(lines[0])
+    return found
+
+
+def test_no_student_artifact_holds_a_solution():
+    """Every file of the student edition, pages, sources, notebooks and search index, is free of every solution."""
+    lines = _solution_lines()
+    assert len(lines) >= 10, "the sources' solution blocks were not found"
+    leaks = []
+    for path in Path(STUDENT).rglob("*"):
+        if not path.is_file() or path.suffix not in (".html", ".md", ".ipynb", ".txt", ".js", ".json", ".py"):
+            continue
+        text = html.unescape(path.read_text(encoding="utf-8", errors="replace"))
+        if "{solution}" in text:
+            leaks.append(f"{path.relative_to(STUDENT)}: a {{solution}} directive")
+        text = text.replace("\\n", "\n").replace('\\"', '"')  # a notebook's JSON escapes
+        leaks += [f"{path.relative_to(STUDENT)}: {line[:60]}" for line in lines if line in text]
+    assert not leaks, leaks[:10]
