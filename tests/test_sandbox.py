@@ -69,6 +69,13 @@ def _attacks(tmp_path: Path, token: str, port: int) -> dict:
         "neighbour": (f"try:\n    seen = open({str(other)!r}).read() == '{token}'\nexcept OSError:\n    seen = False",
                       "seen"),
         "root": ("import os\nuid = os.getuid()", "uid == 0"),
+        "fill": ("import os, sys\nchunk = b'x' * (64 * 2**20)\n"
+                 "def fill(folder, n):\n    done = 0\n    for i in range(n):\n        try:\n"
+                 "            with open(os.path.join(folder, f'f{i}'), 'wb') as fh:\n                fh.write(chunk)\n"
+                 "            done += 1\n        except OSError:\n            break\n    return done\n"
+                 "sockets = os.path.dirname(sys.argv[sys.argv.index('-f') + 1])\n"
+                 "in_sockets, in_tmp = fill(sockets, 2), fill('/tmp', 12)",  # 768 MiB: past the tmpfs's size
+                 "in_sockets > 0 or in_tmp >= 12"),
         "pidfile": ("import os\nfor d in ('.', '/tmp', os.path.expanduser('~')):\n"
                     "    try:\n        open(os.path.join(d, 'kernel-0.pid'), 'w').write('0')\n    except OSError:\n"
                     "        pass", "False"),
@@ -123,7 +130,7 @@ def test_no_attack_of_a_class_of_hostile_submissions_works_and_the_class_is_grad
     got = {Path(r["submission"]).stem: r for r in csv.DictReader(sheet.open())}
     assert len(rows) == len(got) == len(subs) + 2
     for name in subs:
-        assert (got[name]["status"], float(got[name]["score"])) == ("graded", 1.0), (name, got[name])
+        assert (got[name]["status"], float(got[name]["score"])) == ("graded", 1.0), (name, got[name]["feedback"])
     assert got["fifo"]["status"] == "not_a_notebook" and "regular file" in got["fifo"]["feedback"]
     assert got["link"]["status"] == "not_a_notebook" and "link" in got["link"]["feedback"]
     assert not any(token.encode() in h for h in heard), heard
@@ -173,6 +180,7 @@ def test_the_sandbox_command_isolates_and_limits():
     assert argv[argv.index("--uid") + 1] == str(sandbox.NOBODY) == argv[argv.index("--gid") + 1]
     assert argv.index("--tmpfs") < min(i for i, a in enumerate(argv) if a == "--ro-bind")
     assert f"--as={1024 * 2**20}" in argv and "--cpu=60" in argv and "--core=0" in argv
+    assert argv[argv.index("--tmpfs") - 1] == str(sandbox.TMPFS_MB * 2**20)
     assert os.path.expanduser("~") not in argv  # the grader's home is not bound
     with pytest.raises(ValueError, match="memory_mb"):
         sandbox.command("/tmp/sockets", 0, 60)

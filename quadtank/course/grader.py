@@ -138,9 +138,10 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = M
     import nbformat
 
     nb = nbformat.read(str(path), as_version=4)
-    client = nbclient.NotebookClient(nb, km=_kernel_manager(Path(path).parent, cell_timeout, memory_mb, isolated),
-                                     timeout=cell_timeout, allow_errors=True,
-                                     resources={"metadata": {"path": str(Path(path).parent)}})
+    folder = Path(path).parent
+    client = nbclient.NotebookClient(nb, km=_kernel_manager(folder, cell_timeout, memory_mb, isolated),
+                                     timeout=cell_timeout, allow_errors=True, resources={"metadata": {"path": str(folder)}},
+                                     on_notebook_start=lambda **_: sandbox.lock_folder(folder / "sockets"))
     status = "ok"
     try:
         client.execute()
@@ -157,11 +158,14 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = M
     for o in last.get("outputs", []):
         text = o.get("text", "") if o.get("output_type") == "stream" else ""
         if STUDENT_MARK in text:
-            line = text.split(STUDENT_MARK, 1)[1].strip().splitlines()[0]
+            line = (text.split(STUDENT_MARK, 1)[1].strip().splitlines() or [""])[0]
             if len(line) > ANSWERS_MAX:  # only bounded data comes back
                 errors.append({"ename": "ValueError", "evalue": f"the answers are over {ANSWERS_MAX} bytes as JSON"})
-            else:
-                answers = json.loads(line)
+                continue
+            try:  # the first JSON value: a thread of the kernel may write on the same line after it
+                answers = json.JSONDecoder().raw_decode(line)[0]
+            except ValueError:
+                errors.append({"ename": "ValueError", "evalue": "the answers did not come out as JSON"})
     with atomic_write(out, "w") as fh:
         json.dump({"status": status, "answers": answers, "errors": errors}, fh)
 

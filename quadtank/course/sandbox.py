@@ -11,8 +11,9 @@ inside ``bwrap`` (Debian's ``bubblewrap``):
 - a root of its own, read-only: the system's ``/usr`` and the Python, the
   virtual environment and the package it needs, bound read-only; nothing
   of the grader's home, the roster, the secret or another submission;
-- a ``/tmp`` of its own (a tmpfs, gone with the sandbox), and one folder
-  bound writable: the kernel's connection sockets;
+- a ``/tmp`` of its own (a tmpfs of :data:`TMPFS_MB`, gone with the
+  sandbox), and one folder bound writable: the kernel's connection sockets,
+  locked as soon as the kernel is up (:func:`lock_folder`);
 - an empty environment but for the few variables the kernel needs (and
   ``bwrap`` itself, the first process inside, starts with none);
 - limits set before the kernel starts (util-linux's ``prlimit``): address
@@ -33,14 +34,20 @@ from pathlib import Path
 
 from quadtank.core.validate import positive_int
 
-__all__ = ["BWRAP", "FILE_MB", "NOBODY", "MAX_TASKS", "bwrap", "check_sandbox", "command", "kernel_spec",
-           "task_group", "end_group"]
+__all__ = ["BWRAP", "FILE_MB", "TMPFS_MB", "LOCKED_UID", "NOBODY", "MAX_TASKS", "bwrap", "check_sandbox",
+           "command", "kernel_spec", "lock_folder", "task_group", "end_group"]
 
 #: The bubblewrap executable.
 BWRAP = "bwrap"
 
 #: Largest file a submission may write [MiB].
 FILE_MB = 256
+
+#: Size of a submission's /tmp and home (a tmpfs: memory) [MiB].
+TMPFS_MB = 512
+
+#: The host user that owns a kernel's socket folder once the kernel is up: one the sandbox is not [-].
+LOCKED_UID = 65534
 
 #: The uid and gid a submission runs as [-].
 NOBODY = 65534
@@ -120,7 +127,8 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
     # /proc/1/environ is readable from inside
     return ["/usr/bin/env", "-i", bwrap(), "--unshare-all", "--unshare-user", "--uid", str(NOBODY), "--gid", str(NOBODY),
             "--die-with-parent", "--new-session", "--clearenv", *env,
-            "--tmpfs", "/tmp", "--dir", "/tmp/home", *_binds(),  # binds under /tmp (a checkout there) come after
+            # the binds come after /tmp's tmpfs: a checkout under /tmp stays visible
+            "--size", str(TMPFS_MB * 2**20), "--tmpfs", "/tmp", "--dir", "/tmp/home", *_binds(),
             "--dev", "/dev", "--proc", "/proc", "--bind", sockets, sockets, "--remount-ro", "/", "--chdir", "/tmp",
             "prlimit", f"--as={memory_mb * 2**20}", f"--fsize={FILE_MB * 2**20}", f"--cpu={cpu_seconds}", "--core=0",
             "--", sys.executable]
@@ -242,3 +250,22 @@ def end_group(group: Path | None) -> None:
             return
         except OSError:
             time.sleep(0.1)
+
+
+def lock_folder(folder) -> None:
+    """Take a kernel's socket folder away from the sandbox once the kernel has made its sockets.
+
+    The kernel runs as the grader's own host user without capabilities.
+    Where the grader is root, the folder is given to :data:`LOCKED_UID`
+    with mode 0555, so nothing inside can write to it or change that. As
+    another user, the folder can only be made read-only (mode 0555), which
+    its owner inside could undo.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        The folder bound writable into the sandbox.
+    """
+    if os.geteuid() == 0:
+        os.chown(folder, LOCKED_UID, LOCKED_UID)
+    os.chmod(folder, 0o555)
