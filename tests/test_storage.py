@@ -73,9 +73,11 @@ def test_tune_workers_share_one_postgresql_study_and_survive_a_killed_worker(pos
     assert len({tuple(sorted(t.params.items())) for t in complete}) == 6  # no trial ran twice
     assert sum(t.params == {"m": 8, "sigma": 20.0, "alpha": 8.8e-7} for t in study.trials) == 1  # queued once
 
-    worker = subprocess.Popen(_tune_cmd(postgres_url, 12), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # far more trials than it will run: on an idle machine a fast-scale trial lasts a few tens of milliseconds, and a
+    # worker with only a few to run could finish them all between two looks at the study
+    worker = subprocess.Popen(_tune_cmd(postgres_url, 1000), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
-    while time.time() < deadline:  # wait until it is inside a trial of its own
+    while time.time() < deadline and worker.poll() is None:  # wait until it is inside a trial of its own
         if any(t.state == optuna.trial.TrialState.RUNNING for t in study.get_trials(deepcopy=False)):
             break
         time.sleep(0.02)
@@ -84,13 +86,14 @@ def test_tune_workers_share_one_postgresql_study_and_survive_a_killed_worker(pos
     assert worker.returncode == 143  # SIGTERM ends a tune worker quietly
     killed = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.RUNNING]
     assert len(killed) == 1, [t.state for t in study.trials]
+    target = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.get_trials(deepcopy=False)) + 6
 
     monkeypatch.setattr("quadtank.sysid.storage.HEARTBEAT", 1)
     monkeypatch.setattr("quadtank.sysid.storage.GRACE", 2)  # this worker gives up on a silent trial after 2 s
-    assert main(_tune_cmd(postgres_url, 12)[3:]) == 0
+    assert main(_tune_cmd(postgres_url, target)[3:]) == 0
     capsys.readouterr()
     trials = optuna.load_study(study_name=name, storage=postgres_url).trials
-    assert sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials) == 12
+    assert sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials) == target
     dead = trials[killed[0].number]
     assert dead.state == optuna.trial.TrialState.FAIL
     rerun = [t for t in trials if t.system_attrs.get("failed_trial") == dead.number]
