@@ -254,17 +254,21 @@ def _row_of(a: Assignment, path: Path, roster, secret, settings: GradingSettings
     try:
         return _grade_one(a, path, roster, secret, settings, scale)
     except Exception as exc:  # noqa: BLE001 - one submission's failure must not stop the class
-        return {"submission": str(path), "student": "", "assignment": a.name, "score": 0.0,
-                "max_score": float(a.points), "status": "grader_error", "checks": [],
+        return {**_blank_row(a, path), "status": "grader_error",
                 "feedback": f"the grader failed on this submission ({type(exc).__name__}: {exc})"[:300]}
+
+
+def _blank_row(a: Assignment, path: Path) -> dict:
+    """A submission's row before it is graded: no student, no points, no checks."""
+    return {"submission": str(path), "student": "", "assignment": a.name, "score": 0.0,
+            "max_score": float(a.points), "status": "", "feedback": "", "checks": []}
 
 
 def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
     """One submission's row of the grade sheet (and its checks)."""
     import nbformat
 
-    row = {"submission": str(path), "student": "", "assignment": a.name, "score": 0.0,
-           "max_score": float(a.points), "status": "", "feedback": "", "checks": []}
+    row = _blank_row(a, path)
     data, refused = _read_submission(path)
     if refused:
         return {**row, "status": "not_a_notebook", "feedback": refused}

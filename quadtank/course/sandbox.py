@@ -130,7 +130,12 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
             # the binds come after /tmp's tmpfs: a checkout under /tmp stays visible
             "--size", str(TMPFS_MB * 2**20), "--tmpfs", "/tmp", "--dir", "/tmp/home", *_binds(),
             "--dev", "/dev", "--proc", "/proc", "--bind", sockets, sockets, "--remount-ro", "/", "--chdir", "/tmp",
-            "prlimit", f"--as={memory_mb * 2**20}", f"--fsize={FILE_MB * 2**20}", f"--cpu={cpu_seconds}", "--core=0",
+            *_limited(memory_mb, cpu_seconds)]
+
+
+def _limited(memory_mb: int, cpu_seconds: int) -> list:
+    """This Python under util-linux's ``prlimit``: address space, file size, CPU time, no core files."""
+    return ["prlimit", f"--as={memory_mb * 2**20}", f"--fsize={FILE_MB * 2**20}", f"--cpu={cpu_seconds}", "--core=0",
             "--", sys.executable]
 
 
@@ -157,8 +162,7 @@ def kernel_spec(sockets, memory_mb: int, cpu_seconds: int, isolated: bool = True
     if isolated:
         argv = command(sockets, memory_mb, cpu_seconds)
     else:
-        argv = ["prlimit", f"--as={positive_int(memory_mb, 'memory_mb') * 2**20}", f"--fsize={FILE_MB * 2**20}",
-                f"--cpu={positive_int(cpu_seconds, 'cpu_seconds')}", "--core=0", "--", sys.executable]
+        argv = _limited(positive_int(memory_mb, "memory_mb"), positive_int(cpu_seconds, "cpu_seconds"))
     argv = argv + ["-m", "ipykernel_launcher", "-f", "{connection_file}"]
     return {"argv": argv, "display_name": "Python 3 (quadtank sandbox)", "language": "python"}
 
