@@ -1,8 +1,11 @@
 """The course's assignments (quadtank.course): release, per-student variants, grading out of process."""
 
+import ast
 import csv
 import json
 import os
+import subprocess
+import sys
 
 import nbformat
 import numpy as np
@@ -26,7 +29,7 @@ eigenfunction = list(W[:, i] / W[1, i])
 
 
 def _edmd_answers(v):
-    X, Y = course.edmd_snapshots(v)
+    X, Y = np.array(v["X"]), np.array(v["Y"])
     lift = lambda x: np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])  # noqa: E731
     ev, W = np.linalg.eig(toys.edmd(lift(X), lift(Y)).T)
     order = np.argsort(-ev.real)
@@ -48,7 +51,8 @@ def test_every_part_of_the_book_has_an_assignment_with_a_notebook():
                 assert nb.cells[i - 1].cell_type == "markdown", f"{a.name}: an answer cell without a task above it"
         text = "\n".join(c.source for c in nb.cells)
         assert "{solution}" not in text and "{exercise}" not in text and "course.check(" not in text
-        assert nb.metadata["quadtank"] == {"assignment": a.name, "student": None}
+        digest = course.variant_digest(a.name, course.variant(a.name), None)
+        assert nb.metadata["quadtank"] == {"assignment": a.name, "student": None, "variant": digest}
 
 
 def test_the_reference_solutions_pass_and_wrong_answers_fail():
@@ -56,32 +60,80 @@ def test_the_reference_solutions_pass_and_wrong_answers_fail():
     assert course.check("edmd", _edmd_answers(v))["score"] == 6.0
     wrong = course.check("edmd", {"eigenvalues": [0.9, 0.5, 0.1], "eigenfunction": [0.0, 1.0, -1.0]})
     assert wrong["status"] == "graded" and wrong["score"] == 3.0  # partial credit: three of them, the eigenfunction
-    a, b = course.statistics_samples(course.variant("significance"))
-    p = scipy.stats.ttest_ind(a, b, equal_var=False).pvalue
-    lower = "yes" if a.mean() < b.mean() and p < 0.01 and scipy.stats.mannwhitneyu(a, b).pvalue < 0.01 else "no"
-    assert course.check("significance", {"ratio": a.mean() / b.mean(), "welch_p": p, "lower": lower})["score"] == 5
-    flipped = course.check("significance", {"ratio": a.mean() / b.mean(), "welch_p": p,
-                                                 "lower": "no" if lower == "yes" else "yes"})
-    assert flipped["score"] == 3.0
-    pooled = scipy.stats.ttest_ind(a, b, equal_var=True).pvalue  # Student's t, not Welch's
-    assert course.check("significance", {"ratio": 1.0, "welch_p": pooled, "lower": lower})["score"] <= 2
-    for r in (nmpc.NMPCConfig().r, 0.02):
-        cfg = nmpc.NMPCConfig(r=r)
-        K = plant.dc_gain(plant.linearize(plant.P_MINUS.h, plant.P_MINUS.v))[:2]
-        e = np.linalg.solve(K.T @ np.diag(np.asarray(cfg.q, float)[:2]), cfg.r * np.asarray(plant.P_MINUS.v))
-        got = course.check("offset_free", {"offset": float(np.abs(e).max()), "estimator": "ekf_disturbance"},
-                                {"r": r})
-        assert got["score"] == 5.0
+    right = _significance_answers(course.variant("significance"))
+    assert course.check("significance", right)["score"] == 5
+    flipped = course.check("significance", {**right, "lower": "no" if right["lower"] == "yes" else "yes"})
+    assert flipped["score"] == 4.0
+    a, b = (np.array(x) for x in (course.variant("significance")["a"], course.variant("significance")["b"]))
+    student = scipy.stats.ttest_ind(a, b, equal_var=True)  # Student's t, not Welch's
+    near = course.check("significance", {"ratio": 1.0, "welch_p": student.pvalue, "welch_df": student.df,
+                                         "lower": right["lower"]})
+    assert near["score"] == 1.0  # the verdict alone
+    for v in (course.variant("offset_free"), {"r": 0.02, "gamma1": 0.75, "gamma2": 0.65}):
+        assert course.check("offset_free", _offset_answers(v), v)["score"] == 5.0
+    book = course.variant("offset_free")  # Johansson's plant: near the offset at the textbook's rounded P- levels
+    cfg = nmpc.NMPCConfig(r=book["r"])
+    K = plant.dc_gain(plant.linearize(plant.P_MINUS.h, plant.P_MINUS.v))[:2]
+    e = np.linalg.solve(K.T @ np.diag(np.asarray(cfg.q, float)[:2]), cfg.r * np.asarray(plant.P_MINUS.v))
+    assert abs(float(np.abs(e).max()) / _offset_answers(book)["offset"] - 1) < 1e-2
     half = course.check("offset_free", {"offset": 1.0, "estimator": "ekf"})
     assert half["score"] == 0.0 and half["status"] == "graded"
+
+
+def _significance_answers(v):
+    a, b = np.array(v["a"]), np.array(v["b"])
+    welch = scipy.stats.ttest_ind(a, b, equal_var=False)
+    both = welch.pvalue < 0.01 and scipy.stats.mannwhitneyu(a, b).pvalue < 0.01
+    return {"ratio": a.mean() / b.mean(), "welch_p": welch.pvalue, "welch_df": welch.df,
+            "lower": "yes" if a.mean() < b.mean() and both else "no"}
+
+
+def _offset_answers(v):
+    import dataclasses
+
+    rig = dataclasses.replace(plant.MINIMUM_PHASE, gamma1=v["gamma1"], gamma2=v["gamma2"])
+    v0 = np.asarray(plant.P_MINUS.v)
+    K = plant.dc_gain(plant.linearize(plant.steady_state(v0, rig), v0, rig))[:2]
+    e = np.linalg.solve(K.T @ np.diag(np.asarray(nmpc.NMPCConfig().q, float)[:2]), v["r"] * v0)
+    return {"offset": float(np.abs(e).max()), "estimator": "ekf_disturbance"}
+
+
+ANSWERS = {"edmd": _edmd_answers, "significance": _significance_answers, "offset_free": _offset_answers}
+
+
+@pytest.mark.parametrize("name", sorted(ANSWERS))
+def test_a_neighbours_right_answers_earn_at_most_a_fifth_and_ones_own_earn_all(name):
+    """30 students: each one's right answers score every point on their own variant, at most 1/5 on the next's."""
+    top = course.ASSIGNMENTS[name].points
+    variants = [course.student_variant(name, f"s{i:03d}", "course-key") for i in range(30)]
+    for i, v in enumerate(variants):
+        assert course.check(name, ANSWERS[name](v), v)["score"] == top, (name, i)
+        neighbour = ANSWERS[name](variants[i - 1])
+        assert course.check(name, neighbour, v)["score"] <= top / 5, (name, i)
+        with pytest.raises(ValueError, match="hidden part"):  # a notebook's VARIANT is not enough to grade it
+            if set(course.shown_part(name, v)) == set(v):
+                raise ValueError("hidden part: none")  # every key is the student's data (no hidden parameters)
+            course.check(name, ANSWERS[name](v), course.shown_part(name, v))
+
+
+def test_a_neighbours_nmpc_settings_are_not_settings_of_ones_own_rig():
+    """The NMPC answer carries the rig's level limit: a neighbour's settings earn nothing, before any run."""
+    variants = [course.student_variant("nmpc_tuning", f"s{i:03d}", "course-key") for i in range(30)]
+    for i, v in enumerate(variants):
+        theirs = {"horizon": 10, "rd": 300.0, "level_max": variants[i - 1]["level_max"]}
+        got = course.check("nmpc_tuning", {"my_config": theirs}, v, scale=scales.FAST)
+        assert got["score"] == 0.0 and "level limit" in got["checks"][0]["message"], i
 
 
 @pytest.mark.parametrize("answer, reason", [(None, "empty"), ([], "empty"), ("...", "empty"),
                                             ({"__missing__": "NameError"}, "missing"), (["a", "b", "c"], "number")])
 def test_a_missing_empty_or_wrong_kind_of_answer_scores_zero_and_says_which(answer, reason):
     got = course.check("edmd", {"eigenvalues": answer, "eigenfunction": [0.0, 1.0, -1.0]})
-    assert got["status"] == "missing_answer" and got["score"] == 0.0
+    assert got["status"] == "missing_answer" and got["score"] == 2.0  # the eigenfunction earns its own points
     assert "`eigenvalues`" in got["message"] and reason in got["message"]
+    blank = {c["name"]: c["message"] for c in got["checks"] if not c["passed"]}
+    assert set(blank) == {"three eigenvalues", "the Koopman eigenvalues"}
+    assert all("not answered" in m for m in blank.values())
 
 
 def test_the_dictionary_and_nmpc_assignments_grade_plain_data():
@@ -105,14 +157,16 @@ def test_each_student_gets_a_variant_of_their_own_drawn_from_the_secret(tmp_path
     seen = []
     for p in paths:
         nb = nbformat.read(str(p), as_version=4)
-        cell = next(c for c in nb.cells if "variant" in c.metadata.get("tags", []))
-        seen.append(json.loads(cell.source.split("=", 1)[1].split("#")[0]))
+        seen.append(_released_variant(p))
         assert nb.metadata["quadtank"]["student"] == p.parent.name
-    assert seen[0] != seen[1] and seen[0] == course.student_variant("edmd", "s001", "course-key")
-    assert course.student_variant("edmd", "s001", "another-key") != seen[0]
-    right_a = _edmd_answers(seen[0])
-    assert course.check("edmd", right_a, seen[0])["score"] == 6.0
-    assert course.check("edmd", right_a, seen[1])["score"] < 6.0  # another student's answer is not theirs
+        assert "mu" not in seen[-1] and "lam" not in seen[-1] and "c" not in seen[-1]  # the hidden part stays out
+    mine = course.student_variant("edmd", "s001", "course-key")
+    assert seen[0] != seen[1] and seen[0] == course.shown_part("edmd", mine)
+    assert course.student_variant("edmd", "s001", "another-key") != mine
+    right_a = _edmd_answers(seen[0])  # computed from the snapshots the notebook holds
+    assert course.check("edmd", right_a, mine)["score"] == 6.0
+    theirs = course.student_variant("edmd", "s002", "course-key")
+    assert course.check("edmd", right_a, theirs)["score"] <= 1.0  # another student's answer is not theirs
     with pytest.raises(ValueError, match="secret"):
         course.release("edmd", tmp_path / "again", roster)
     roster.write_text("student\ns001\ns001\n")
@@ -123,7 +177,8 @@ def test_each_student_gets_a_variant_of_their_own_drawn_from_the_secret(tmp_path
 def _released_variant(path):
     nb = nbformat.read(str(path), as_version=4)
     cell = next(c for c in nb.cells if "variant" in c.metadata.get("tags", []))
-    return json.loads(cell.source.split("=", 1)[1].split("#")[0])
+    assert max(len(line) for line in cell.source.splitlines()) <= 79
+    return ast.literal_eval(cell.source.split("VARIANT = ", 1)[1])
 
 
 def test_the_secret_comes_from_a_private_file_or_the_environment_never_the_command_line(tmp_path, capsys,
@@ -138,7 +193,7 @@ def test_the_secret_comes_from_a_private_file_or_the_environment_never_the_comma
     assert "chmod 600" in capsys.readouterr().err
     secret.chmod(0o600)
     assert main([*release, "--out", str(tmp_path / "b"), "--secret-file", str(secret)]) == 0
-    mine = course.student_variant("edmd", "s001", "course-key")
+    mine = course.shown_part("edmd", course.student_variant("edmd", "s001", "course-key"))
     assert _released_variant(tmp_path / "b" / "s001" / "edmd.ipynb") == mine
     monkeypatch.setenv(course.SECRET_VARIABLE, "course-key")
     assert main([*release, "--out", str(tmp_path / "c")]) == 0
@@ -258,10 +313,15 @@ def test_the_nmpc_reference_settings_earn_every_point_and_table_iv_does_not():
     cfg = experiment.KoopmanConfig(m=3, sigma=34.486868225645125, alpha=1.208325444192322e-10)
     model = koopman.fit_bilinear(h, u, cfg.dictionary(h), cfg.alpha, data.dt, 4)
     loop = simulator.LoopConfig()
-    right = course.nmpc_checks({"horizon": 10, "rd": 300.0}, model, 0, loop)
+    book = course.variant("nmpc_tuning")
+    right = course.nmpc_checks({"horizon": 10, "rd": 300.0}, model, book, loop)
     assert [c.passed for c in right] == [True, True, True] and sum(c.weight for c in right) == 4
-    table_iv = course.nmpc_checks(nmpc.NMPCConfig(), model, 0, loop)
+    table_iv = course.nmpc_checks(nmpc.NMPCConfig(), model, book, loop)
     assert not table_iv[0].passed and sum(c.weight for c in table_iv if c.passed) < 4
+    for i in range(30):  # every student's rig: the reference settings with its level limit earn every point
+        v = course.student_variant("nmpc_tuning", f"s{i:03d}", "course-key")
+        own = course.nmpc_checks({"horizon": 10, "rd": 300.0, "level_max": v["level_max"]}, model, v, loop)
+        assert sum(c.weight for c in own if c.passed) == 4, (i, own)
 
 
 def test_feedback_reads_as_a_sentence_one_point_and_no_doubled_words():
@@ -281,21 +341,95 @@ def test_a_grader_failure_is_its_row_and_a_notebook_of_no_student_is_told_where_
     (row,) = course.grade("edmd", [right], tmp_path / "g.csv", settings)
     assert (row["status"], row["score"]) == ("grader_error", 0.0) and "ZeroDivisionError" in row["feedback"]
     assert "grader_error" in course.STATUSES
-    (row,) = course.grade("edmd", [right], tmp_path / "h.csv", settings, students=["s001"], secret="k")
+    (tmp_path / "s001").mkdir()
+    right.rename(tmp_path / "s001" / "edmd.ipynb")  # where a class's submission goes, but the book's notebook
+    (row,) = course.grade("edmd", [tmp_path], tmp_path / "h.csv", settings, students=["s001"], secret="k")
     assert row["status"] == "unknown_student" and "assignments release" in row["feedback"]
 
 
 def test_the_significance_check_tells_welch_from_its_near_misses_on_every_variant():
-    """Over 1000 variants: Welch's two-sided p passes; Student's t and one-sided Welch fail, every time."""
+    """Over 1000 variants: Welch's two-sided p and df pass; Student's t and one-sided Welch fail, every time."""
+    draw = course.ASSIGNMENTS["significance"].draw
     for seed in range(1000):
-        v = {"seed": seed}
-        a, b = course.statistics_samples(v)
-        welch = scipy.stats.ttest_ind(a, b, equal_var=False).pvalue
-        near = {"student": scipy.stats.ttest_ind(a, b, equal_var=True).pvalue,
-                "one-sided": scipy.stats.ttest_ind(a, b, equal_var=False, alternative="less").pvalue}
+        v = draw(seed)
+        a, b = np.array(v["a"]), np.array(v["b"])
+        welch = scipy.stats.ttest_ind(a, b, equal_var=False)
+        student = scipy.stats.ttest_ind(a, b, equal_var=True)
+        near = {"student": (student.pvalue, student.df),
+                "one-sided": (scipy.stats.ttest_ind(a, b, equal_var=False, alternative="less").pvalue, welch.df)}
         given = {"ratio": a.mean() / b.mean(), "lower": "no"}
-        checks = {c["name"]: c["passed"] for c in course.check("significance", {**given, "welch_p": welch}, v)["checks"]}
-        assert checks["Welch's p-value"], seed
-        for name, p in near.items():
-            found = course.check("significance", {**given, "welch_p": p}, v)["checks"]
+        found = course.check("significance", {**given, "welch_p": welch.pvalue, "welch_df": welch.df}, v)["checks"]
+        checks = {c["name"]: c["passed"] for c in found}
+        assert checks["Welch's p-value"] and checks["Welch's degrees of freedom"], seed
+        for name, (p, df) in near.items():
+            found = course.check("significance", {**given, "welch_p": p, "welch_df": df}, v)["checks"]
             assert not next(c["passed"] for c in found if c["name"] == "Welch's p-value"), (seed, name)
+        found = course.check("significance", {**given, "welch_p": welch.pvalue, "welch_df": student.df}, v)["checks"]
+        assert not next(c["passed"] for c in found if c["name"] == "Welch's degrees of freedom"), seed
+
+
+def _answered(path, source, to):
+    """A released notebook with its answer cell filled in, written to ``to``."""
+    nb = nbformat.read(str(path), as_version=4)
+    for cell in nb.cells:
+        if "answer" in cell.metadata.get("tags", []):
+            cell.source = source
+    to.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, str(to))
+    return to
+
+
+def test_identity_is_the_folder_a_submission_is_in_and_a_wrong_secret_scores_nothing(tmp_path, capsys):
+    roster = ["s001", "s002", "s003"]
+    released = {p.parent.name: p for p in course.release("edmd", tmp_path / "rel", roster, secret="course-key")}
+    sub = tmp_path / "submitted"
+    _answered(released["s001"], RIGHT_EDMD, sub / "s001" / "edmd.ipynb")
+    _answered(released["s003"], RIGHT_EDMD, sub / "s002" / "edmd.ipynb")  # s003's notebook handed in as s002
+    _answered(released["s003"], "eigenvalues = None\neigenfunction = None", sub / "s003" / "edmd.ipynb")
+    (sub / "s003" / "significance.ipynb").write_text("another assignment's: not this one's to grade")
+    settings = course.GradingSettings(timeout=120.0, jobs=2, scale=scales.FAST)
+    rows = course.grade("edmd", [sub], tmp_path / "g.csv", settings, students=roster, secret="course-key")
+    got = {r["student"]: (r["status"], r["score"]) for r in rows}
+    assert got == {"s001": ("graded", 6.0), "s002": ("identity_mismatch", 0.0), "s003": ("missing_answer", 0.0)}
+    assert "released to 's003'" in next(r["feedback"] for r in rows if r["student"] == "s002")
+    # another secret: every variant differs, nothing is scored, and the class is told why
+    rows = course.grade("edmd", [sub], tmp_path / "w.csv", settings, students=roster, secret="mistyped",
+                        progress=True)
+    assert {r["status"] for r in rows if r["student"] != "s002"} == {"variant_mismatch"}
+    assert all(r["score"] == 0.0 for r in rows)
+    # two submissions of one student: both flagged, neither scored
+    other = _answered(released["s001"], RIGHT_EDMD, tmp_path / "late" / "s001" / "edmd.ipynb")
+    rows = course.grade("edmd", [sub / "s001" / "edmd.ipynb", other], tmp_path / "d.csv", settings,
+                        students=roster, secret="course-key")
+    assert [(r["status"], r["score"]) for r in rows] == [("duplicate_student", 0.0)] * 2
+    with pytest.raises(ValueError, match="no such file"):
+        course.grade("edmd", [sub / "s004" / "edmd.ipynb"], tmp_path / "x.csv", settings)
+    with pytest.raises(ValueError, match="no <student>/edmd.ipynb"):
+        course.grade("edmd", [tmp_path / "rel" / "s001"], tmp_path / "x.csv", settings)
+    capsys.readouterr()
+    assert main(["assignments", "grade", "edmd", str(tmp_path / "typo.ipynb"), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: submissions: no such file") and err.count("\n") == 1
+
+
+def test_release_works_from_an_installed_wheel(tmp_path):
+    """The assignment sources are package data: a wheel installed elsewhere releases every assignment."""
+    import shutil
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    tree = tmp_path / "tree"  # a copy: the build leaves its build/ and egg-info there, not in the checkout
+    keep = ("quadtank", "book", "pyproject.toml", "README.md")
+    shutil.copytree(root, tree, symlinks=True, ignore=lambda d, names: [
+        n for n in names if (d == root and n not in keep) or n in ("__pycache__", "_build")])
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "-w", str(tmp_path / "wheel"), str(tree)], check=True, cwd=tmp_path)
+    (wheel,) = (tmp_path / "wheel").glob("quadtank-*.whl")
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target",
+                    str(tmp_path / "site"), str(wheel)], check=True)
+    code = ("import quadtank, sys; from quadtank import course\n"
+            "assert quadtank.__file__.startswith(sys.argv[1]), quadtank.__file__\n"
+            "for name in course.ASSIGNMENTS: course.release(name, sys.argv[2])\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "site"), str(tmp_path / "out")], check=True,
+                   env=env, cwd=tmp_path)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(f"{n}.ipynb" for n in course.ASSIGNMENTS)

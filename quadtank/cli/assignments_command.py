@@ -36,11 +36,14 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
                                allow_abbrev=False)  # no --secret for --secret-file
     release.add_argument("name", help="the assignment (see list)")
     release.add_argument("--out", default=None, help="the folder to write the notebooks to")
+    release.add_argument("--sources", default=None,
+                         help="a folder of assignment notebooks of your own (the package's by default)")
     _class_options(release)
     release.set_defaults(func=run)
     grade = verbs.add_parser("grade", parents=[shared["json"]], help="grade a class's submissions", allow_abbrev=False)
     grade.add_argument("name", help="the assignment (see list)")
-    grade.add_argument("submissions", nargs="*", metavar="SUBMISSION", help="the submitted notebooks")
+    grade.add_argument("submissions", nargs="*", metavar="SUBMISSION",
+                       help="submitted notebooks, or a class's submitted/ folder of STUDENT/NAME.ipynb")
     grade.add_argument("--out", default=None, help="the grade sheet (CSV)")
     _class_options(grade)
     grade.add_argument("--timeout", type=float, default=course.TIMEOUT,
@@ -113,7 +116,7 @@ def run(args) -> int:
     if args.students is not None and not secret:
         raise ValueError(f"--secret-file: a roster's variants need the course secret (or ${course.SECRET_VARIABLE})")
     if args.action == "release":
-        paths = course.release(args.name, args.out, args.students, secret)
+        paths = course.release(args.name, args.out, args.students, secret, args.sources)
         if args.json:
             print(json.dumps({"assignment": args.name, "notebooks": [str(p) for p in paths]}))
         else:

@@ -21,10 +21,8 @@ from quadtank.course.catalogue import (
     TIMEOUT,
     Answer,
     Assignment,
-    edmd_snapshots,
     nmpc_checks,
     plain,
-    statistics_samples,
 )
 from quadtank.course.checks import (
     DICTIONARY_POINTS,
@@ -37,7 +35,7 @@ from quadtank.course.checks import (
     settings_check,
     weights_baseline,
 )
-from quadtank.course.grader import GradingSettings, extract_answers, grade
+from quadtank.course.grader import GradingSettings, extract_answers, grade, submission_paths
 from quadtank.course.release import (
     SECRET_VARIABLE,
     read_roster,
@@ -45,8 +43,9 @@ from quadtank.course.release import (
     release,
     strip_solutions,
     student_notebook,
+    variant_cell,
 )
-from quadtank.course.variants import Feedback, check, student_variant, variant
+from quadtank.course.variants import Feedback, check, shown_part, student_variant, variant, variant_digest
 
 __all__ = [
     "Check",
@@ -63,9 +62,7 @@ __all__ = [
     "STATUSES",
     "Answer",
     "Assignment",
-    "edmd_snapshots",
     "nmpc_checks",
-    "statistics_samples",
     "ASSIGNMENTS",
     "plain",
     "variant",
@@ -80,5 +77,9 @@ __all__ = [
     "release",
     "extract_answers",
     "grade",
+    "submission_paths",
+    "shown_part",
+    "variant_digest",
+    "variant_cell",
     "GradingSettings",
 ]

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from quadtank import koopman, nmpc
+from quadtank import koopman, nmpc, plant
 from quadtank.core.validate import positive
 from quadtank.course import checks
 from quadtank.course.checks import Check
@@ -17,13 +18,10 @@ from quadtank.loop import simulator
 from quadtank.studies import book_models, stats, toys
 from quadtank.sysid import identification
 
-__all__ = [
-    "TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "edmd_snapshots", "nmpc_checks",
-    "statistics_samples", "ASSIGNMENTS", "plain",
-]
+__all__ = ["TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "nmpc_checks", "ASSIGNMENTS", "plain"]
 
-#: Where the assignment notebooks are, in a source checkout.
-SOURCES = Path(__file__).resolve().parent.parent.parent / "book" / "assignments"
+#: Where the assignment notebooks are: package data (the book's ``book/assignments``, which the package links to).
+SOURCES = Path(__file__).resolve().parent / "assignments"
 
 #: Wall-clock limit of one submission's execution by default [s].
 TIMEOUT = 900.0
@@ -32,8 +30,9 @@ TIMEOUT = 900.0
 MEMORY_MB = 8192
 
 #: What a grade sheet's ``status`` column may say.
-STATUSES = ("graded", "not_a_notebook", "wrong_assignment", "unknown_student", "syntax_error", "error", "crashed",
-            "timeout", "missing_answer", "tampered", "grader_error")
+STATUSES = ("graded", "not_a_notebook", "wrong_assignment", "unknown_student", "identity_mismatch",
+            "duplicate_student", "variant_mismatch", "syntax_error", "error", "crashed", "timeout", "missing_answer",
+            "tampered", "grader_error")
 
 STUDENT_MARK = "<<quadtank-answers>>"
 
@@ -57,61 +56,60 @@ class Assignment:
     name: str  # the command line's name
     title: str  # its title
     part: str  # the part of the book it belongs to
-    source: str  # its MyST notebook in book/assignments
+    source: str  # its MyST notebook in the course's assignments folder
     answers: tuple  # the Answer of each variable graded
     draw: object  # seed (or None: the book's variant) -> dict of plain data
-    score: object  # (answers, variant, scale) -> list of Check, whose weights sum to points
+    score: object  # (answers, variant, scale) -> list of Check, whose weights sum to points; a missing answer is None
     points: float  # the most an answer scores
+    shown: tuple  # the variant's keys a student's notebook carries; the others stay with the instructor
+
+
+def _missing(answers: dict, *names) -> str | None:
+    """Why a check cannot be scored: the first of ``names`` whose answer is missing, or None."""
+    for name in names:
+        if answers.get(name) is None:
+            return f"`{name}` is not answered yet: this part earns no points."
+    return None
 
 
 # ----- the five assignments ---------------------------------------------------------------------------
 def _draw_edmd(seed):
-    return {"seed": 1 if seed is None else int(seed % 2**31)}
-
-
-def _edmd_map(v: dict) -> tuple:
-    """The variant's (mu, lambda): the theory chapter's (0.9, 0.5) for the book's, else drawn from its seed."""
-    if v["seed"] == 1:
-        return 0.9, 0.5
-    rng = np.random.default_rng([v["seed"], 7])
-    return round(float(rng.uniform(0.80, 0.95)), 3), round(float(rng.uniform(0.30, 0.60)), 3)
-
-
-def edmd_snapshots(v: dict) -> tuple:
-    """The EDMD assignment's 200 snapshot pairs ``(X, Y)`` of the slow-manifold map of the variant.
-
-    Parameters
-    ----------
-    v : dict
-        The variant (:func:`variant`).
-
-    Returns
-    -------
-    tuple of numpy.ndarray
-        ``X`` and ``Y = F(X)``, shape (200, 2) each.
-    """
-    mu, lam = _edmd_map(v)
-    X = np.random.default_rng(v["seed"]).uniform(-1.0, 1.0, (200, 2))
-    return X, toys.slow_manifold(X, mu, lam)
+    """Snapshot pairs of a slow-manifold map whose mu, lambda and curvature c stay hidden (the book's: 0.9, 0.5, 1)."""
+    if seed is None:
+        mu, lam, c, rng = 0.9, 0.5, 1.0, np.random.default_rng(1)
+    else:
+        rng = np.random.default_rng([int(seed), 7])
+        mu, lam = round(float(rng.uniform(0.80, 0.95)), 3), round(float(rng.uniform(0.30, 0.60)), 3)
+        c = round(float(rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 5.0)), 6)
+    X = np.round(rng.uniform(-1.0, 1.0, (200, 2)), 4)
+    Y = np.round(toys.slow_manifold(X, mu, lam, c), 10)
+    return {"X": X.tolist(), "Y": Y.tolist(), "mu": mu, "lam": lam, "c": c}
 
 
 def _score_edmd(answers, v, scale):
-    mu, lam = _edmd_map(v)
-    exact = np.sort(np.linalg.eigvals(toys.slow_manifold_koopman(mu, lam)).real)[::-1]
-    ev = np.sort(np.asarray(answers["eigenvalues"], float))[::-1]
-    out = [Check("three eigenvalues", 1, ev.size == 3, f"{ev.size} eigenvalues given; the invariant subspace has 3.")]
-    if ev.size == 3:
-        err = float(np.abs(ev - exact).max())
-        out.append(Check("the Koopman eigenvalues", 3, err < 1e-3,
-                         f"largest error {err:.1e} against the exact mu, mu^2 and lambda (needed: below 1e-3)."))
+    exact = np.sort(np.linalg.eigvals(toys.slow_manifold_koopman(v["mu"], v["lam"], v["c"])).real)[::-1]
+    out = []
+    blank = _missing(answers, "eigenvalues")
+    ev = np.sort(np.asarray(answers["eigenvalues"] or [], float))[::-1]
+    if blank:
+        out += [Check("three eigenvalues", 1, False, blank), Check("the Koopman eigenvalues", 3, False, blank)]
+    elif ev.size != 3:
+        out += [Check("three eigenvalues", 1, False, f"{ev.size} eigenvalues given; the invariant subspace has 3."),
+                Check("the Koopman eigenvalues", 3, False, "give three eigenvalues, largest first.")]
     else:
-        out.append(Check("the Koopman eigenvalues", 3, False, "give three eigenvalues, largest first."))
+        err = float(np.abs(ev - exact).max())
+        out += [Check("three eigenvalues", 1, True, "three eigenvalues given."),
+                Check("the Koopman eigenvalues", 3, err < 1e-3,
+                      f"largest error {err:.1e} against the exact mu, mu^2 and lambda (needed: below 1e-3).")]
+    blank = _missing(answers, "eigenfunction")
+    if blank:
+        return out + [Check("the eigenfunction of lambda", 2, False, blank)]
     w = np.asarray(answers["eigenfunction"], float)
-    ok = w.shape == (3,) and abs(w[1]) > 1e-12 and float(np.abs(w / w[1] - [0.0, 1.0, -1.0]).max()) < 1e-2
-    out.append(Check("the eigenfunction of lambda", 2, bool(ok),
-                     "its coefficients on (x1, x2, x1^2), scaled so that x2's is 1, match phi = x2 - x1^2."
-                     if ok else "which combination of (x1, x2, x1^2) does the map multiply by lambda?"))
-    return out
+    ok = w.shape == (3,) and abs(w[1]) > 1e-12 and float(np.abs(w / w[1] - [0.0, 1.0, -v["c"]]).max()) < 1e-4
+    return out + [Check("the eigenfunction of lambda", 2, bool(ok),
+                        "its coefficients on (x1, x2, x1^2), scaled so that x2's is 1, match to within 1e-4."
+                        if ok else "which combination of (x1, x2, x1^2) does the map multiply by lambda? "
+                                   "Scale it so that the coefficient of x2 is 1.")]
 
 
 def _draw_dictionary(seed):
@@ -119,6 +117,9 @@ def _draw_dictionary(seed):
 
 
 def _score_dictionary(answers, v, scale):
+    blank = _missing(answers, "families", "rbf", "sigma", "alpha")
+    if blank:
+        return [Check("a dictionary", checks.DICTIONARY_POINTS, False, blank)]
     data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=v["record_seed"]))
     h_est = identification.estimate(data, "ekf")
     try:
@@ -130,21 +131,27 @@ def _score_dictionary(answers, v, scale):
 
 
 def _draw_nmpc(seed):
-    return {"seed": 0 if seed is None else seed % 1000}
+    """The noise seed, and the level limit of the student's rig (none for the book's variant) [cm]."""
+    if seed is None:
+        return {"seed": 0, "level_max": None}
+    return {"seed": seed % 1000, "level_max": round(float(np.random.default_rng([int(seed), 3]).uniform(17, 19)), 4)}
 
 
-def _nmpc_config(given) -> tuple:
-    """The NMPC settings of an answer, or the failed check that says why they are not settings of the plant."""
+def _nmpc_config(given, level_max) -> tuple:
+    """The NMPC settings of an answer, or the failed check that says why they are not settings of the rig."""
     try:
         config = nmpc.NMPCConfig(**{k: tuple(x) if isinstance(x, list) else x for k, x in given.items()})
     except (TypeError, ValueError) as exc:
         return None, [Check("NMPC settings", checks.NMPC_POINTS, False, f"not valid NMPC settings: {exc}")]
-    refused = checks.settings_check(config)
+    refused = checks.settings_check(config, level_max)
     return (None, refused) if refused else (config, None)
 
 
 def _score_nmpc(answers, v, scale):
-    config, refused = _nmpc_config(answers["my_config"])
+    blank = _missing(answers, "my_config")
+    if blank:
+        return [Check("NMPC settings", checks.NMPC_POINTS, False, blank)]
+    config, refused = _nmpc_config(answers["my_config"], v["level_max"])
     if refused:  # said before any model is built
         return refused
     data = dataset.generate(dataset.ExcitationConfig.at(scale))
@@ -152,11 +159,11 @@ def _score_nmpc(answers, v, scale):
     setup = book_models.control_setup(data, scale=scale, h_est=h_est)
     model = book_models.control_models(data, setup, h_est=h_est, names=("bilinear_koopman",),
                                        progress=False)["bilinear_koopman"]
-    return nmpc_checks(answers["my_config"], model, v["seed"], simulator.LoopConfig.at(scale))
+    return checks.check_nmpc_weights(config, model, "sine", seed=v["seed"], loop=simulator.LoopConfig.at(scale))
 
 
-def nmpc_checks(given: dict, model, seed: int, loop: simulator.LoopConfig) -> list:
-    """The NMPC assignment's weighted checks of settings given as plain data, on a model and a noise seed.
+def nmpc_checks(given: dict, model, v: dict, loop: simulator.LoopConfig) -> list:
+    """The NMPC assignment's weighted checks of settings given as plain data, on a model and a variant.
 
     Parameters
     ----------
@@ -164,8 +171,8 @@ def nmpc_checks(given: dict, model, seed: int, loop: simulator.LoopConfig) -> li
         The NMPC settings (fields of :class:`quadtank.nmpc.NMPCConfig`; lists become tuples).
     model : Model
         The NMPC's model.
-    seed : int
-        The noise seed of the variant.
+    v : dict
+        The variant: its noise ``seed`` and its rig's ``level_max`` [cm] (None: none).
     loop : LoopConfig
         Closed-loop settings.
 
@@ -175,89 +182,102 @@ def nmpc_checks(given: dict, model, seed: int, loop: simulator.LoopConfig) -> li
         Tracking (2 points), calm inputs (1), and no solver failure with
         every constraint met (1): :func:`quadtank.course.checks.check_nmpc_weights`.
     """
-    config, refused = _nmpc_config(plain(given))
+    config, refused = _nmpc_config(plain(given), v["level_max"])
     if refused:
         return refused
-    return checks.check_nmpc_weights(config, model, "sine", seed=seed, loop=loop)
+    return checks.check_nmpc_weights(config, model, "sine", seed=v["seed"], loop=loop)
 
 
 def _draw_statistics(seed):
-    return {"seed": 7 if seed is None else int(seed % 2**31)}
+    """Two RMSE samples over ten seeds [cm]; B spreads 2.5 times as much as A, so Student's t is not Welch's."""
+    s = 7 if seed is None else int(seed % 2**31)
+    rng = np.random.default_rng(s)
+    gap = (0.0, 0.006, 0.016)[s % 3]  # B's mean above A's [cm]: not told, the student is to find out
+    return {"a": np.round(0.300 + 0.004 * rng.standard_normal(10), 5).tolist(),
+            "b": np.round(0.300 + gap + 0.010 * rng.standard_normal(10), 5).tolist()}
 
 
-def statistics_samples(v: dict) -> tuple:
-    """The two RMSE samples over ten seeds of the statistics assignment's variant.
-
-    Parameters
-    ----------
-    v : dict
-        The variant (:func:`variant`).
-
-    Returns
-    -------
-    tuple of numpy.ndarray
-        Controller A's and controller B's RMSE over ten seeds [cm].
-    """
-    rng = np.random.default_rng(v["seed"])
-    gap = (0.0, 0.006, 0.016)[v["seed"] % 3]  # B's mean above A's [cm]: not told, the student is to find out
-    # B spreads 2.5 times as much as A: the pooled variance of Student's t is then not Welch's, on every variant
-    return (np.round(0.300 + 0.004 * rng.standard_normal(10), 5),
-            np.round(0.300 + gap + 0.010 * rng.standard_normal(10), 5))
-
-
-#: Relative tolerance of a Welch p-value: far below Student's t's or a one-sided test's difference on any variant.
+#: Relative tolerance of a computed figure (a ratio, a p-value): far below what a near-miss changes on any variant.
 WELCH_RTOL = 1e-6
 
 
+def _close(given, want: float) -> bool:
+    return given is not None and abs(float(given) - want) <= WELCH_RTOL * abs(want)
+
+
 def _score_statistics(answers, v, scale):
-    a, b = statistics_samples(v)
-    c = stats.compare(a, b)
-    ratio, p = float(answers["ratio"]), float(answers["welch_p"])
-    return [Check("the ratio of the means", 1, bool(abs(ratio - c["ratio"]) <= 1e-4 * c["ratio"]),
-                  f"yours {ratio:.5f}."),
-            Check("Welch's p-value", 2, bool(abs(p - c["welch_p"]) <= WELCH_RTOL * c["welch_p"]),
-                  f"yours {p:.6g}: Welch's two-sided test, which does not assume equal variances."),
-            Check("the verdict", 2, answers["lower"] == ("yes" if c["a_lower"] else "no"),
-                  "A is lower only when both Welch and Mann-Whitney reject equality at 1 % and A's mean is below.")]
+    import scipy.stats
+
+    a, b = np.asarray(v["a"]), np.asarray(v["b"])
+    c = {**stats.compare(a, b), "welch_df": float(scipy.stats.ttest_ind(a, b, equal_var=False).df)}
+    out = []
+    for name, key, weight, said in (
+            ("the ratio of the means", "ratio", 1, "mean of A over mean of B"),
+            ("Welch's p-value", "welch_p", 2, "Welch's two-sided test, which does not assume equal variances"),
+            ("Welch's degrees of freedom", "welch_df", 1, "Welch-Satterthwaite's, not Student's n_a + n_b - 2")):
+        blank = _missing(answers, key)
+        out.append(Check(name, weight, False, blank) if blank else
+                   Check(name, weight, _close(answers[key], c[key]), f"yours {float(answers[key]):.7g}: {said}."))
+    blank = _missing(answers, "lower")
+    out.append(Check("the verdict", 1, False, blank) if blank else
+               Check("the verdict", 1, answers["lower"] == ("yes" if c["a_lower"] else "no"),
+                     "A is lower only when both Welch and Mann-Whitney reject equality at 1 % and A's mean is below."))
+    return out
 
 
 def _draw_offset_free(seed):
+    """The weight R, and the flow splits of the student's rig (the book's: Table IV's R on Johansson's plant)."""
     if seed is None:
-        return {"r": nmpc.NMPCConfig().r}
-    return {"r": float(np.round(10 ** np.random.default_rng(seed).uniform(-3, -1), 5))}
+        return {"r": nmpc.NMPCConfig().r, "gamma1": plant.MINIMUM_PHASE.gamma1, "gamma2": plant.MINIMUM_PHASE.gamma2}
+    rng = np.random.default_rng(seed)
+    return {"r": float(np.round(10 ** rng.uniform(-3, -1), 5)),
+            "gamma1": round(float(rng.uniform(0.6, 0.8)), 3), "gamma2": round(float(rng.uniform(0.6, 0.8)), 3)}
+
+
+def _rig_offset(v: dict) -> float:
+    """The larger tank offset the effort term leaves on the variant's rig, at P-'s voltages [cm]."""
+    rig = dataclasses.replace(plant.MINIMUM_PHASE, gamma1=v["gamma1"], gamma2=v["gamma2"])
+    u = np.asarray(plant.P_MINUS.v, dtype=float)
+    K = plant.dc_gain(plant.linearize(plant.steady_state(u, rig), u, rig))[:2]
+    Q = np.diag(np.asarray(nmpc.NMPCConfig().q, dtype=float)[:2])
+    return float(np.max(np.abs(np.linalg.solve(K.T @ Q, v["r"] * u))))
 
 
 def _score_offset_free(answers, v, scale):
-    want = nmpc.effort_offset(nmpc.NMPCConfig(r=v["r"]))
-    offset = float(answers["offset"])
-    return [Check("the offset of the effort term", 3, bool(abs(offset - want) <= 0.02 * want),
-                  f"yours {offset:.3e} cm (within 2 % of the steady state's)."),
-            Check("the estimator of the offset-free formulation", 2,
-                  answers["estimator"] == setting.FORMULATION_ESTIMATORS["offset_free"],
-                  "a name of quadtank.estimation's loop estimators: which one estimates a disturbance?")]
+    want, blank = _rig_offset(v), _missing(answers, "offset")
+    out = [Check("the offset of the effort term", 4, False, blank) if blank else
+           Check("the offset of the effort term", 4, bool(abs(float(answers["offset"]) - want) <= 1e-3 * want),
+                 f"yours {float(answers['offset']):.4e} cm (within 0.1 % of your rig's steady state's).")]
+    blank = _missing(answers, "estimator")
+    return out + [Check("the estimator of the offset-free formulation", 1, False, blank) if blank else
+                  Check("the estimator of the offset-free formulation", 1,
+                        answers["estimator"] == setting.FORMULATION_ESTIMATORS["offset_free"],
+                        "a name of quadtank.estimation's loop estimators: which one estimates a disturbance?")]
 
 
 #: The assignments, one per main part of the book.
 ASSIGNMENTS = {a.name: a for a in (
     Assignment("edmd", "Koopman eigenvalues by EDMD", "theory", "edmd.md",
                (Answer("eigenvalues", "floats", "the three eigenvalues, largest first"),
-                Answer("eigenfunction", "floats", "the coefficients of lambda's eigenfunction on (x1, x2, x1^2)")),
-               _draw_edmd, _score_edmd, 6),
+                Answer("eigenfunction", "floats",
+                       "the coefficients of lambda's eigenfunction on (x1, x2, x1^2), x2's scaled to 1")),
+               _draw_edmd, _score_edmd, 6, ("X", "Y")),
     Assignment("dictionary", "A Koopman dictionary of your own", "identification", "dictionary.md",
                (Answer("families", "strs", "the elementwise families"), Answer("rbf", "int", "the RBF centres"),
                 Answer("sigma", "float", "their width"), Answer("alpha", "float", "the ridge penalty")),
-               _draw_dictionary, _score_dictionary, 5),
+               _draw_dictionary, _score_dictionary, 5, ("record_seed",)),
     Assignment("nmpc_tuning", "Tune the NMPC", "NMPC", "nmpc_tuning.md",
-               (Answer("my_config", "dict", "the NMPC settings (horizon, control_horizon, q, r, rd)"),),
-               _draw_nmpc, _score_nmpc, 4),
+               (Answer("my_config", "dict", "the NMPC settings (horizon, control_horizon, q, r, rd, level_max)"),),
+               _draw_nmpc, _score_nmpc, 4, ("seed", "level_max")),
     Assignment("significance", "Is the difference real?", "statistics", "significance.md",
                (Answer("ratio", "float", "mean of A over mean of B"), Answer("welch_p", "float", "Welch's p-value"),
+                Answer("welch_df", "float", "the degrees of freedom of Welch's test"),
                 Answer("lower", "str", "'yes' or 'no': is A significantly lower?")),
-               _draw_statistics, _score_statistics, 5),
+               _draw_statistics, _score_statistics, 5, ("a", "b")),
     Assignment("offset_free", "The offset the effort term leaves", "robustness", "offset_free.md",
                (Answer("offset", "float", "the steady-state offset [cm]"),
                 Answer("estimator", "str", "the estimator the offset-free NMPC needs")),
-               _draw_offset_free, _score_offset_free, 5),
+               _draw_offset_free, _score_offset_free, 5, ("r", "gamma1", "gamma2")),
 )}
 
 

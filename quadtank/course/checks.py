@@ -212,7 +212,7 @@ def _experiment(model, scenario: str, seed: int, loop) -> None:
 
 
 def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
-                     loop: simulator.LoopConfig = simulator.LoopConfig()) -> dict:
+                     loop: simulator.LoopConfig = simulator.LoopConfig(), level_max: float | None = None) -> dict:
     """RMSE and input variation of Table IV's NMPC on a scenario (the bar to beat).
 
     Parameters
@@ -225,6 +225,8 @@ def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
         Noise seed.
     loop : LoopConfig
         Closed-loop settings.
+    level_max : float, optional
+        The rig's soft level limit [cm] (None: none, the paper's).
 
     Returns
     -------
@@ -232,25 +234,28 @@ def weights_baseline(model: models.Model, scenario: str = "sine", seed: int = 0,
         ``{"rmse", "variation"}``.
     """
     _experiment(model, scenario, seed, loop)
-    ctrl = NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig()))
+    ctrl = NMPCController(nmpc.NMPC(model, nmpc.NMPCConfig(level_max=level_max)))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
     return {"rmse": results.performance(res)["rmse"], "variation": results.input_variation(res)}
 
 
-def settings_check(config) -> list:
+def settings_check(config, level_max: float | None = None) -> list:
     """The failed check of NMPC settings that are not the student's to give, or none.
 
     Parameters
     ----------
     config : object
         The student's settings.
+    level_max : float, optional
+        The rig's level limit [cm], which the settings must carry as
+        ``level_max`` (None: the paper's, no limit).
 
     Returns
     -------
     list of Check
         Empty when ``config`` is an :class:`~quadtank.nmpc.NMPCConfig` that
-        keeps the plant's limits (0-6 V, 0.5 V per sample); else one failed
-        check worth every point of the assignment.
+        keeps the plant's limits (0-6 V, 0.5 V per sample) and the rig's
+        level limit; else one failed check worth every point of the assignment.
     """
     if not isinstance(config, nmpc.NMPCConfig):
         return [Check("NMPC settings", NMPC_POINTS, False,
@@ -258,6 +263,11 @@ def settings_check(config) -> list:
     if (config.u_low, config.u_high, config.du_max) != (0.0, 6.0, 0.5):
         return [Check("NMPC settings", NMPC_POINTS, False, "Keep the plant's limits: u_low = 0, u_high = 6 and "
                                                            "du_max = 0.5 V are not yours to change.")]
+    if (config.level_max is None) != (level_max is None) or (
+            level_max is not None and abs(config.level_max - level_max) > 1e-9):
+        said = "no level limit (level_max = None)" if level_max is None else f"level_max = {level_max:g} cm"
+        return [Check("NMPC settings", NMPC_POINTS, False, f"Keep your rig's level limit: {said}, "
+                                                           "as your variant says.")]
     return []
 
 
@@ -299,10 +309,10 @@ def check_nmpc_weights(config, model: models.Model, scenario: str = "sine", seed
     _experiment(model, scenario, seed, loop)
     improvement, max_variation = positive(improvement, "improvement"), positive(max_variation, "max_variation")
     baseline = _baseline(baseline, ("rmse", "variation"))
-    refused = settings_check(config)
+    refused = settings_check(config, getattr(config, "level_max", None))  # the rig's limit is the caller's to check
     if refused:
         return refused
-    base = weights_baseline(model, scenario, seed, loop) if baseline is None else baseline
+    base = weights_baseline(model, scenario, seed, loop, config.level_max) if baseline is None else baseline
     ctrl = NMPCController(nmpc.NMPC(model, config))
     res = simulator.run(ctrl, references.scenario(scenario), loop, seed=seed, progress=False)
     perf = results.performance(res)

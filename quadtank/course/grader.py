@@ -21,13 +21,14 @@ from quadtank.core.files import atomic_write
 from quadtank.core.validate import positive, positive_int
 from quadtank.course import sandbox
 from quadtank.course.catalogue import MEMORY_MB, STUDENT_ID, STUDENT_MARK, TIMEOUT, assignment_named, plain
-from quadtank.course.release import read_roster
-from quadtank.course.variants import check, feedback_markdown, student_variant, variant
+from quadtank.course.release import read_roster, variant_cell
+from quadtank.course.variants import check, feedback_markdown, student_variant, variant, variant_digest
 
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["GradingSettings", "extract_answers", "grade", "WORKER_MB", "ANSWERS_MAX", "STDERR_TAIL", "NOTEBOOK_MAX"]
+__all__ = ["GradingSettings", "extract_answers", "grade", "submission_paths", "WORKER_MB", "ANSWERS_MAX", "STDERR_TAIL",
+           "NOTEBOOK_MAX"]
 
 #: Longest answers a submission may give, as JSON [bytes].
 ANSWERS_MAX = 1_000_000
@@ -186,7 +187,7 @@ def _run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> di
     with tempfile.TemporaryDirectory(prefix="quadtank-grade-") as tmp:
         for cell in nb.cells:
             if cell.cell_type == "code" and "variant" in cell.get("metadata", {}).get("tags", []):
-                cell.source = f"VARIANT = {json.dumps(v)}"  # the grader's variant, whatever the submission says
+                cell.source = variant_cell(a.name, v)  # the grader's variant, whatever the submission says
         nb.cells.append(nbformat.v4.new_code_cell(_extraction_cell(a)))
         prepared, result = Path(tmp) / "submission.ipynb", Path(tmp) / "answers.json"
         nbformat.write(nb, str(prepared))
@@ -264,6 +265,35 @@ def _blank_row(a: Assignment, path: Path) -> dict:
             "max_score": float(a.points), "status": "", "feedback": "", "checks": []}
 
 
+def _identity(a: Assignment, path: Path, meta: dict, roster) -> tuple:
+    """The submission's student, or the status and feedback of a row that is not graded.
+
+    With a roster, the student is the folder the instructor put the file in,
+    ``submitted/<student>/<assignment>.ipynb``; the notebook's metadata must
+    name the same student. Without one, the metadata's student (or none).
+    """
+    student = meta.get("student")
+    if student is not None and not (isinstance(student, str) and STUDENT_ID.fullmatch(student)):
+        return "", "unknown_student", "the notebook's student id is not an id"
+    if meta.get("assignment") != a.name:
+        return student or "", "wrong_assignment", f"this notebook is {meta.get('assignment')!r}, not the {a.name!r} assignment"
+    if roster is None:
+        return student or "", "", ""
+    folder = path.parent.name
+    if path.name != f"{a.name}.ipynb" or not STUDENT_ID.fullmatch(folder):
+        return "", "identity_mismatch", (f"not where a submission goes: each is submitted/<student>/{a.name}.ipynb, "
+                                         "in the folder of its student")
+    if folder not in roster:
+        return folder, "unknown_student", f"student {folder!r} is not on the roster"
+    if student is None:
+        return folder, "unknown_student", ("this notebook names no student: it is not one released to a student (a "
+                                           "notebook downloaded from the book is not); each student's own comes from "
+                                           "`quadtank assignments release`")
+    if student != folder:
+        return folder, "identity_mismatch", f"this notebook was released to {student!r}, not to {folder!r}"
+    return folder, "", ""
+
+
 def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
     """One submission's row of the grade sheet (and its checks)."""
     import nbformat
@@ -278,21 +308,16 @@ def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSetti
     except Exception as exc:  # noqa: BLE001 - whatever makes the file unreadable is the submission's
         return {**row, "status": "not_a_notebook", "feedback": f"not a Jupyter notebook: {type(exc).__name__}"}
     meta = nb.metadata.get("quadtank", {}) if isinstance(nb.metadata.get("quadtank"), dict) else {}
-    student = meta.get("student")
-    if student is not None and not (isinstance(student, str) and STUDENT_ID.fullmatch(student)):
-        return {**row, "status": "unknown_student", "feedback": "the notebook's student id is not an id"}
-    row["student"] = student or ""
-    if meta.get("assignment") != a.name:
-        return {**row, "status": "wrong_assignment",
-                "feedback": f"this notebook is {meta.get('assignment')!r}, not the {a.name!r} assignment"}
-    if roster is not None and student is None:
-        return {**row, "status": "unknown_student",
-                "feedback": "this notebook names no student: it is not one released to a student (a notebook "
-                            "downloaded from the book is not); each student's own comes from "
-                            "`quadtank assignments release`"}
-    if roster is not None and student not in roster:
-        return {**row, "status": "unknown_student", "feedback": f"student {student!r} is not on the roster"}
-    v = student_variant(a.name, student, secret) if (secret and student) else variant(a.name)
+    student, status, said = _identity(a, path, meta, roster)
+    row["student"] = student
+    if status:
+        return {**row, "status": status, "feedback": said}
+    own = bool(secret and student)
+    v = student_variant(a.name, student, secret) if own else variant(a.name)
+    if meta.get("variant") != variant_digest(a.name, v, secret if own else None):
+        return {**row, "status": "variant_mismatch",
+                "feedback": "this notebook's variant is not the one the grader draws for it: it was released with "
+                            "another course secret (or none), or by another version of quadtank; it is not scored"}
     ran = _run_submission(a, nb, v, settings)
     errors = ran.get("errors", [])
     if ran["status"] == "timeout" or ran["status"].startswith("crashed"):
@@ -320,7 +345,10 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     name : str
         The assignment.
     submissions : sequence of str or os.PathLike
-        The notebooks (anything else is graded 0 as ``not_a_notebook``).
+        The notebooks, and folders laid out as ``<student>/NAME.ipynb``
+        (:func:`submission_paths`); a file that is not a notebook is graded 0
+        as ``not_a_notebook``. With a roster, a notebook's student is its
+        folder's name, and its metadata must agree (``identity_mismatch``).
     out : str or os.PathLike
         The grade sheet (CSV: submission, student, assignment, score, max_score, status, feedback).
     settings : GradingSettings
@@ -343,9 +371,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     if not isinstance(settings, GradingSettings):
         raise ValueError(f"settings must be a quadtank.course.grader.GradingSettings, got {type(settings).__name__}")
     timeout, jobs, feedback, gradescope = settings.timeout, settings.jobs, settings.feedback, settings.gradescope
-    paths = [Path(p) for p in submissions]
-    if not paths:
-        raise ValueError("submissions: give at least one notebook")
+    paths = submission_paths(name, submissions)
     if gradescope is not None and len(paths) != 1:
         raise ValueError("gradescope: a results.json is for one submission; give one")
     roster = None if students is None else set(read_roster(students) if isinstance(students, (str, os.PathLike))
@@ -382,6 +408,10 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
                 bar.update()
     if bar is not None:
         bar.close()
+    _flag_duplicates(rows)
+    if progress and rows and all(r["status"] == "variant_mismatch" for r in rows):
+        print("note: no submission's variant is the one this secret draws: is it the secret the notebooks were "
+              "released with?", file=sys.stderr)
     if not settings.sandbox:
         for r in rows:
             r["feedback"] = f"{r['feedback']} (graded without a sandbox)".strip()
@@ -396,6 +426,59 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     if gradescope is not None:
         _write_gradescope(rows[0], gradescope)
     return rows
+
+
+def submission_paths(name: str, submissions) -> list:
+    """The notebooks to grade: each file given, and under each folder given its ``<student>/NAME.ipynb``.
+
+    A folder is a class's ``submitted/`` folder, laid out as nbgrader's:
+    one subfolder per student, holding that student's ``NAME.ipynb``
+    (another assignment's notebooks beside it are not this one's to grade).
+    A path that does not exist is refused before anything runs.
+
+    Parameters
+    ----------
+    name : str
+        The assignment.
+    submissions : sequence of str or os.PathLike
+        Notebooks and folders.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The notebooks, a folder's in order of their student.
+    """
+    if isinstance(submissions, (str, os.PathLike)):
+        submissions = [submissions]
+    paths = []
+    for given in submissions:
+        p = Path(given)
+        if p.is_dir() and not p.is_symlink():
+            found = sorted(q for q in p.glob(f"*/{name}.ipynb") if os.path.lexists(q))
+            if not found:
+                raise ValueError(f"submissions: no <student>/{name}.ipynb under the folder {p}")
+            paths += found
+        elif os.path.lexists(p):
+            paths.append(p)
+        else:
+            raise ValueError(f"submissions: no such file or folder: {p}")
+    if not paths:
+        raise ValueError("submissions: give at least one notebook")
+    return paths
+
+
+def _flag_duplicates(rows: list) -> None:
+    """Two or more submissions of one student: none is scored, and every one says why."""
+    by = {}
+    for r in rows:
+        if r["student"]:
+            by.setdefault(r["student"], []).append(r)
+    for student, same in by.items():
+        if len(same) > 1:
+            where = ", ".join(r["submission"] for r in same)
+            for r in same:
+                r.update(status="duplicate_student", score=0.0, checks=[],
+                         feedback=f"{len(same)} submissions are {student!r}'s ({where}): keep one")
 
 
 def _write_feedback(rows: list, a: Assignment, folder: Path) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import os
 import re
 from pathlib import Path
@@ -11,12 +10,13 @@ from typing import TYPE_CHECKING
 
 from quadtank.core.files import atomic_write
 from quadtank.course.catalogue import SOURCES, STUDENT_ID, assignment_named
-from quadtank.course.variants import student_variant, variant
+from quadtank.course.variants import shown_part, student_variant, variant, variant_digest
 
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["strip_solutions", "student_notebook", "read_roster", "read_secret", "release", "SECRET_VARIABLE"]
+__all__ = ["strip_solutions", "student_notebook", "variant_cell", "read_roster", "read_secret", "release",
+           "SECRET_VARIABLE"]
 
 #: The environment variable a course secret may come from (it is removed as soon as it is read).
 SECRET_VARIABLE = "QUADTANK_SECRET"
@@ -26,7 +26,7 @@ SECRET_VARIABLE = "QUADTANK_SECRET"
 def _source(a: Assignment, book: Path | None) -> Path:
     path = (SOURCES if book is None else Path(book)) / a.source
     if not path.is_file():
-        raise ValueError(f"book: no {a.source} under {path.parent} (pass the book's assignments folder)")
+        raise ValueError(f"sources: no {a.source} under {path.parent} (the folder of the assignment notebooks)")
     return path
 
 
@@ -63,8 +63,30 @@ def _plain_markdown(text: str) -> str:
     return _DIRECTIVE.sub(directive, text).strip()
 
 
-def student_notebook(name: str, student: str | None = None, variant_: dict | None = None, book: Path | None = None):
-    """The student notebook of an assignment: checks and solutions out, the variant in, answers tagged.
+def variant_cell(name: str, variant_: dict) -> str:
+    """The source of a notebook's variant cell: the variant's shown part, as a Python literal.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    variant_ : dict
+        The whole variant.
+
+    Returns
+    -------
+    str
+        ``VARIANT = {...}``, in lines of at most 79 characters.
+    """
+    import pprint
+
+    body = pprint.pformat(shown_part(name, variant_), width=68, compact=True, sort_dicts=False)
+    return "# your variant of this assignment: keep it as it is\nVARIANT = " + body.replace("\n", "\n" + " " * 10)
+
+
+def student_notebook(name: str, student: str | None = None, variant_: dict | None = None, book: Path | None = None,
+                     secret: str | None = None):
+    """The student notebook of an assignment: checks and solutions out, the variant's shown part in, answers tagged.
 
     Parameters
     ----------
@@ -73,9 +95,12 @@ def student_notebook(name: str, student: str | None = None, variant_: dict | Non
     student : str, optional
         The student's id, recorded in the notebook's metadata.
     variant_ : dict, optional
-        The student's variant (the book's by default).
+        The student's whole variant (the book's by default).
     book : pathlib.Path, optional
-        The folder of the assignment notebooks (the checkout's by default).
+        The folder of the assignment notebooks (the package's by default).
+    secret : str, optional
+        The course secret the variant was drawn with: it keys the digest the
+        notebook's metadata carries (:func:`~quadtank.course.variants.variant_digest`).
 
     Returns
     -------
@@ -99,7 +124,7 @@ def student_notebook(name: str, student: str | None = None, variant_: dict | Non
             if not cell.source:
                 continue
         if cell.cell_type == "code" and "variant" in tags:
-            cell.source = f"VARIANT = {json.dumps(v)}  # your variant of this assignment: keep it as it is"
+            cell.source = variant_cell(name, v)
         if cell.cell_type == "code":
             cell.outputs, cell.execution_count = [], None
             answers += "answer" in tags
@@ -110,7 +135,7 @@ def student_notebook(name: str, student: str | None = None, variant_: dict | Non
     nb.metadata.pop("jupytext", None)
     nb.metadata.pop("mystnb", None)
     nb.metadata["kernelspec"] = {"display_name": "Python 3", "language": "python", "name": "python3"}
-    nb.metadata["quadtank"] = {"assignment": name, "student": student}
+    nb.metadata["quadtank"] = {"assignment": name, "student": student, "variant": variant_digest(name, v, secret)}
     return nb
 
 
@@ -202,7 +227,7 @@ def release(name: str, out, students=None, secret: str | None = None, book: Path
     secret : str, optional
         The course secret; needed with a roster.
     book : pathlib.Path, optional
-        The folder of the assignment notebooks.
+        The folder of the assignment notebooks (the package's by default).
 
     Returns
     -------
@@ -223,7 +248,7 @@ def release(name: str, out, students=None, secret: str | None = None, book: Path
     written = []
     for sid in ids or [None]:
         v = variant(name) if sid is None else student_variant(name, sid, secret)
-        nb = student_notebook(name, sid, v, book)
+        nb = student_notebook(name, sid, v, book, secret if sid is not None else None)
         path = out / f"{name}.ipynb" if sid is None else out / sid / f"{name}.ipynb"
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(path, "w") as fh:

@@ -11,11 +11,14 @@ import numpy as np
 from quadtank.core import scales
 from quadtank.course.catalogue import assignment_named, plain
 
-__all__ = ["variant", "student_variant", "check", "Feedback"]
+__all__ = ["variant", "student_variant", "shown_part", "variant_digest", "check", "Feedback"]
 
 
 def variant(name: str) -> dict:
-    """The book's variant of an assignment (what a notebook without a roster uses).
+    """The book's variant of an assignment (what a notebook without a roster uses), hidden part and all.
+
+    The book's variant is public: its hidden parameters are the chapters'
+    (the theory chapter's map, Table IV's weights, Johansson's plant).
 
     Parameters
     ----------
@@ -54,6 +57,53 @@ def student_variant(name: str, student: str, secret: str) -> dict:
         raise ValueError("secret: a roster's variants need the course secret (--secret-file)")
     digest = hmac.new(secret.encode(), f"{name}\0{student.strip()}".encode(), hashlib.sha256).digest()
     return a.draw(int.from_bytes(digest[:4], "big"))
+
+
+def shown_part(name: str, variant_: dict) -> dict:
+    """What a student's notebook carries of a variant: its data, without the parameters it was drawn from.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    variant_ : dict
+        A variant (:func:`student_variant`).
+
+    Returns
+    -------
+    dict
+        The keys of :attr:`Assignment.shown` only.
+    """
+    a = assignment_named(name)
+    return {k: variant_[k] for k in a.shown}
+
+
+def variant_digest(name: str, variant_: dict, secret: str | None) -> str:
+    """A digest of a whole variant, keyed by the course secret: what a released notebook carries to be told apart.
+
+    A submission whose digest is not the grader's was released with another
+    secret (or another version of the variants), and is not scored. Keyed by
+    the secret, it tells nothing about the hidden part.
+
+    Parameters
+    ----------
+    name : str
+        An assignment.
+    variant_ : dict
+        The variant.
+    secret : str or None
+        The course secret (None or empty for the book's variant).
+
+    Returns
+    -------
+    str
+        32 hexadecimal digits.
+    """
+    import json
+
+    assignment_named(name)
+    text = json.dumps({"assignment": name, "variant": variant_}, sort_keys=True, separators=(",", ":"))
+    return hmac.new((secret or "").encode(), text.encode(), hashlib.sha256).hexdigest()[:32]
 
 
 # ----- reading answers as plain data -----------------------------------------------------------------
@@ -103,6 +153,9 @@ def _plain(kind: str, value, help_: str):
 def check(name: str, answers: dict, variant_: dict | None = None, scale: scales.Scale | None = None) -> dict:
     """Grade answers given as plain data: every weighted check, and the score.
 
+    Each part earns its own points: a missing or unreadable answer fails
+    the checks that need it, and the others are scored.
+
     Parameters
     ----------
     name : str
@@ -110,35 +163,43 @@ def check(name: str, answers: dict, variant_: dict | None = None, scale: scales.
     answers : dict
         The answers by variable name (plain data: numbers, text, lists, a dict).
     variant_ : dict, optional
-        The student's variant (the book's by default).
+        The whole variant, hidden part and all (the book's by default). A
+        released notebook's ``VARIANT`` is only its shown part: it is graded
+        by ``quadtank assignments grade``, which draws the rest from the secret.
     scale : Scale, optional
         The scale of the record and runs the checks rebuild (:func:`quadtank.core.scales.scale` by default).
 
     Returns
     -------
     dict
-        ``status`` ("graded" or "missing_answer"), ``score``, ``max_score``,
-        ``checks`` (each :class:`Check` as a dict) and ``message``.
+        ``status`` ("graded", or "missing_answer" when an answer is missing),
+        ``score``, ``max_score``, ``checks`` (each :class:`Check` as a dict) and ``message``.
     """
     a = assignment_named(name)
     v = variant(name) if variant_ is None else variant_
+    hidden = sorted(set(variant(name)) - set(v)) if isinstance(v, dict) else None
+    if hidden is None or hidden:
+        raise ValueError(f"variant must be a whole variant of {name!r}; it lacks {hidden}: a released notebook's "
+                         "hidden part stays with the instructor, who grades it with `quadtank assignments grade`")
     scale = scales.scale() if scale is None else scale
     if not isinstance(answers, dict):
         raise ValueError(f"answers must be a dict of the answers by name, got {type(answers).__name__}")
     answers = {k: plain(x) for k, x in answers.items()}
-    top = float(a.points)
-    read = {}
+    read, missing = {}, []
     for ans in a.answers:
         try:
             read[ans.name] = _plain(ans.kind, answers.get(ans.name, {"__missing__": "not defined"}), ans.help)
         except ValueError as exc:
-            return {"status": "missing_answer", "score": 0.0, "max_score": top, "checks": [],
-                    "message": f"`{ans.name}`: {exc}"}
+            read[ans.name] = None
+            missing.append(f"`{ans.name}`: {exc}")
     checks = a.score(read, v, scale)
     score = float(sum(c.weight for c in checks if c.passed))
     failed = [c.name for c in checks if not c.passed]
-    return {"status": "graded", "score": score, "max_score": top, "checks": [dataclasses.asdict(c) for c in checks],
-            "message": "every check passed" if not failed else "not yet: " + "; ".join(failed)}
+    message = "every check passed" if not failed else "not yet: " + "; ".join(failed)
+    if missing:
+        message = "; ".join(missing) + (f" ({message})" if score else "")
+    return {"status": "missing_answer" if missing else "graded", "score": score, "max_score": float(a.points),
+            "checks": [dataclasses.asdict(c) for c in checks], "message": message}
 
 
 class Feedback:

@@ -32,8 +32,8 @@ STATE_ONLY = koopman.Dictionary([koopman.Elementwise("x", lambda x, lib: x)], n_
 
 
 # ----- EDMD on a map with a known Koopman subspace ----------------------------------------
-def slow_manifold(x, mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
-    r"""The map :math:`x_1^+ = \mu x_1`, :math:`x_2^+ = \lambda x_2 + (\mu^2 - \lambda) x_1^2`.
+def slow_manifold(x, mu: float = 0.9, lam: float = 0.5, c: float = 1.0) -> np.ndarray:
+    r"""The map :math:`x_1^+ = \mu x_1`, :math:`x_2^+ = \lambda x_2 + c(\mu^2 - \lambda) x_1^2`.
 
     :math:`\psi = (x_1, x_2, x_1^2)` spans a Koopman-invariant subspace:
     :math:`\psi(x^+) = K \psi(x)` exactly (:func:`slow_manifold_koopman`).
@@ -44,6 +44,9 @@ def slow_manifold(x, mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
         States.
     mu, lam : float
         The map's eigenvalues.
+    c : float
+        The slow manifold's curvature: :math:`\varphi = x_2 - c x_1^2` is the
+        eigenfunction of :math:`\lambda` (1: the theory chapter's map).
 
     Returns
     -------
@@ -51,23 +54,25 @@ def slow_manifold(x, mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
         The next states.
     """
     x = np.asarray(x, dtype=float)
-    return np.stack([mu * x[..., 0], lam * x[..., 1] + (mu ** 2 - lam) * x[..., 0] ** 2], axis=-1)
+    return np.stack([mu * x[..., 0], lam * x[..., 1] + c * (mu ** 2 - lam) * x[..., 0] ** 2], axis=-1)
 
 
-def slow_manifold_koopman(mu: float = 0.9, lam: float = 0.5) -> np.ndarray:
+def slow_manifold_koopman(mu: float = 0.9, lam: float = 0.5, c: float = 1.0) -> np.ndarray:
     """The exact Koopman matrix of :func:`slow_manifold` on ``(x1, x2, x1^2)``; eigenvalues mu, lam, mu^2.
 
     Parameters
     ----------
     mu, lam : float
         The map's eigenvalues.
+    c : float
+        The slow manifold's curvature (:func:`slow_manifold`).
 
     Returns
     -------
     numpy.ndarray, shape (3, 3)
         The matrix.
     """
-    return np.array([[mu, 0.0, 0.0], [0.0, lam, mu ** 2 - lam], [0.0, 0.0, mu ** 2]])
+    return np.array([[mu, 0.0, 0.0], [0.0, lam, c * (mu ** 2 - lam)], [0.0, 0.0, mu ** 2]])
 
 
 def edmd(psi_x, psi_y, alpha: float = 0.0) -> np.ndarray:
