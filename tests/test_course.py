@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import nbformat
 import numpy as np
@@ -333,11 +334,11 @@ def test_feedback_reads_as_a_sentence_one_point_and_no_doubled_words():
 
 def test_a_grader_failure_is_its_row_and_a_notebook_of_no_student_is_told_where_its_own_comes_from(tmp_path,
                                                                                                    monkeypatch):
-    from quadtank.course import grader
+    from quadtank.course import worker
 
     right = _submission(tmp_path, "right", RIGHT_EDMD)
     settings = course.GradingSettings(timeout=120.0, scale=scales.FAST)
-    monkeypatch.setattr(grader, "check", lambda *a, **k: 1 / 0)
+    monkeypatch.setattr(worker, "limited_check", lambda *a, **k: 1 / 0)
     (row,) = course.grade("edmd", [right], tmp_path / "g.csv", settings)
     assert (row["status"], row["score"]) == ("grader_error", 0.0) and "ZeroDivisionError" in row["feedback"]
     assert "grader_error" in course.STATUSES
@@ -433,3 +434,45 @@ def test_release_works_from_an_installed_wheel(tmp_path):
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "site"), str(tmp_path / "out")], check=True,
                    env=env, cwd=tmp_path)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(f"{n}.ipynb" for n in course.ASSIGNMENTS)
+
+
+def _grading_processes(marker: str) -> list:
+    """Processes whose command line holds ``marker`` (a test's own temporary folder)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                if marker.encode() in fh.read():
+                    found.append(entry)
+        except OSError:
+            continue
+    return found
+
+
+def test_a_killed_grading_leaves_nothing_running_and_resumes_without_grading_the_finished_again(tmp_path):
+    import signal
+    import time
+
+    right = _submission(tmp_path, "right", RIGHT_EDMD)
+    slow = _submission(tmp_path, "slow", "import time\ntime.sleep(25)\neigenvalues = None")
+    sheet, journal, tmp = tmp_path / "g.csv", tmp_path / "g.csv.journal", tmp_path / "tmp"
+    tmp.mkdir()
+    cmd = [sys.executable, "-m", "quadtank", "assignments", "grade", "edmd", str(right), str(slow), "--out", str(sheet),
+           "--jobs", "2", "--timeout", "40"]
+    env = {**os.environ, "QUADTANK_FAST": "1", "TMPDIR": str(tmp)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (journal.is_file() and journal.read_text().count("\n") == 1) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert journal.is_file(), "the right submission's row never reached the journal"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    assert not sheet.exists() and journal.read_text().count("\n") == 1  # the killed one is not a finished row
+    time.sleep(1)
+    assert _grading_processes(str(tmp)) == [] and list(tmp.iterdir()) == []  # nothing running, nothing left
+    again = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "resuming: 1 submission(s)" in again.stderr
+    rows = {Path(r["submission"]).stem: r for r in csv.DictReader(sheet.open())}
+    assert (rows["right"]["status"], float(rows["right"]["score"])) == ("graded", 6.0)
+    assert rows["slow"]["status"] == "missing_answer" and not journal.exists()

@@ -11,6 +11,10 @@ Modules
   student of a roster.
 - :mod:`quadtank.course.sandbox`: The sandbox a submission's kernel runs in: bubblewrap, with no network and
   a read-only system (used by the grader; its names are not re-exported here).
+- :mod:`quadtank.course.settings`: How a class's submissions are graded: their limits, how many at once,
+  the checks' scale, the extra outputs.
+- :mod:`quadtank.course.worker`: The processes one submission is graded in: the worker that drives its
+  sandboxed kernel, and the check's (its names but ``extract_answers`` are not re-exported here).
 - :mod:`quadtank.course.grader`: Grading a class's submissions, each out of process.
 """
 
@@ -35,7 +39,7 @@ from quadtank.course.checks import (
     settings_check,
     weights_baseline,
 )
-from quadtank.course.grader import GradingSettings, extract_answers, grade, submission_paths
+from quadtank.course.grader import grade, submission_paths
 from quadtank.course.release import (
     SECRET_VARIABLE,
     read_roster,
@@ -45,7 +49,9 @@ from quadtank.course.release import (
     student_notebook,
     variant_cell,
 )
+from quadtank.course.settings import GradingSettings
 from quadtank.course.variants import Feedback, check, shown_part, student_variant, variant, variant_digest
+from quadtank.course.worker import extract_answers
 
 __all__ = [
     "Check",

@@ -18,7 +18,8 @@ from quadtank.loop import simulator
 from quadtank.studies import book_models, stats, toys
 from quadtank.sysid import identification
 
-__all__ = ["TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "nmpc_checks", "ASSIGNMENTS", "plain"]
+__all__ = ["TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "nmpc_checks", "ASSIGNMENTS", "plain",
+           "NMPC_FIELDS"]
 
 #: Where the assignment notebooks are: package data (the book's ``book/assignments``, which the package links to).
 SOURCES = Path(__file__).resolve().parent / "assignments"
@@ -42,11 +43,42 @@ STUDENT_ID = re.compile(r"[A-Za-z0-9_.@+-]{1,64}")
 
 @dataclass(frozen=True)
 class Answer:
-    """One answer of an assignment: a variable of the student's notebook, read out as plain data."""
+    """One answer of an assignment: a variable of the student's notebook, read out as plain data, and its schema."""
 
     name: str  # the variable the answer cell defines
     kind: str  # "float", "floats", "int", "str", "strs" or "dict": what it must be read as
     help: str  # what it is, for a message
+    low: float = -1e6  # least value of a number, or of each number of a list [the answer's unit]
+    high: float = 1e6  # largest value of a number, or of each number of a list [the answer's unit]
+    size: int = 16  # most items of a list or a dict, or characters of a text [-]
+    read: object = None  # a further reader of a dict (value -> value, raising ValueError); None: none
+
+
+#: The NMPC settings a student gives, each with its bounds; every other field keeps NMPCConfig's default.
+NMPC_FIELDS = {"horizon": (1, 60), "control_horizon": (1, 60), "move_block": (1, 60), "q": (0.0, 1e7),
+               "r": (0.0, 1e7), "rd": (0.0, 1e7), "level_max": (1.0, 100.0), "u_low": (-100.0, 100.0),
+               "u_high": (-100.0, 100.0), "du_max": (-100.0, 100.0)}
+
+
+def _nmpc_schema(given: dict) -> dict:
+    """NMPC settings as a student may give them: known fields, bounded; the solver's own left at their defaults."""
+    default = dataclasses.asdict(nmpc.NMPCConfig())
+    for key, value in given.items():
+        if key not in default:
+            raise ValueError(f"{key!r} is not a field of quadtank.nmpc.NMPCConfig")
+        if key not in NMPC_FIELDS:
+            if (tuple(value) if isinstance(value, list) else value) != default[key]:
+                raise ValueError(f"{key} is not yours to change (keep {default[key]!r})")
+            continue
+        if key == "level_max" and value is None:
+            continue
+        numbers = value if key == "q" and isinstance(value, list) else [value]
+        low, high = NMPC_FIELDS[key]
+        if (key == "q" and len(numbers) != 4) or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and low <= x <= high for x in numbers):
+            raise ValueError(f"{key} must be {'four numbers' if key == 'q' else 'a number'} in [{low:g}, {high:g}], "
+                             f"got {value!r}")
+    return given
 
 
 @dataclass(frozen=True)
@@ -258,25 +290,29 @@ def _score_offset_free(answers, v, scale):
 #: The assignments, one per main part of the book.
 ASSIGNMENTS = {a.name: a for a in (
     Assignment("edmd", "Koopman eigenvalues by EDMD", "theory", "edmd.md",
-               (Answer("eigenvalues", "floats", "the three eigenvalues, largest first"),
+               (Answer("eigenvalues", "floats", "the three eigenvalues, largest first", -1e3, 1e3, 10),
                 Answer("eigenfunction", "floats",
-                       "the coefficients of lambda's eigenfunction on (x1, x2, x1^2), x2's scaled to 1")),
+                       "the coefficients of lambda's eigenfunction on (x1, x2, x1^2), x2's scaled to 1", size=10)),
                _draw_edmd, _score_edmd, 6, ("X", "Y")),
     Assignment("dictionary", "A Koopman dictionary of your own", "identification", "dictionary.md",
-               (Answer("families", "strs", "the elementwise families"), Answer("rbf", "int", "the RBF centres"),
-                Answer("sigma", "float", "their width"), Answer("alpha", "float", "the ridge penalty")),
+               (Answer("families", "strs", "the elementwise families", size=6),
+                Answer("rbf", "int", "the RBF centres", 0, 200),
+                Answer("sigma", "float", "their width [cm^2]", 1e-6, 1e6),
+                Answer("alpha", "float", "the ridge penalty", 0.0, 1e3)),
                _draw_dictionary, _score_dictionary, 5, ("record_seed",)),
     Assignment("nmpc_tuning", "Tune the NMPC", "NMPC", "nmpc_tuning.md",
-               (Answer("my_config", "dict", "the NMPC settings (horizon, control_horizon, q, r, rd, level_max)"),),
+               (Answer("my_config", "dict", "the NMPC settings (horizon, control_horizon, q, r, rd, level_max)",
+                       size=40, read=_nmpc_schema),),
                _draw_nmpc, _score_nmpc, 4, ("seed", "level_max")),
     Assignment("significance", "Is the difference real?", "statistics", "significance.md",
-               (Answer("ratio", "float", "mean of A over mean of B"), Answer("welch_p", "float", "Welch's p-value"),
-                Answer("welch_df", "float", "the degrees of freedom of Welch's test"),
-                Answer("lower", "str", "'yes' or 'no': is A significantly lower?")),
+               (Answer("ratio", "float", "mean of A over mean of B", 0.0, 100.0),
+                Answer("welch_p", "float", "Welch's p-value", 0.0, 1.0),
+                Answer("welch_df", "float", "the degrees of freedom of Welch's test", 0.0, 1e4),
+                Answer("lower", "str", "'yes' or 'no': is A significantly lower?", size=8)),
                _draw_statistics, _score_statistics, 5, ("a", "b")),
     Assignment("offset_free", "The offset the effort term leaves", "robustness", "offset_free.md",
-               (Answer("offset", "float", "the steady-state offset [cm]"),
-                Answer("estimator", "str", "the estimator the offset-free NMPC needs")),
+               (Answer("offset", "float", "the steady-state offset [cm]", 0.0, 1e3),
+                Answer("estimator", "str", "the estimator the offset-free NMPC needs", size=64)),
                _draw_offset_free, _score_offset_free, 5, ("r", "gamma1", "gamma2")),
 )}
 

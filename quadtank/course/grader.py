@@ -8,168 +8,30 @@ import hashlib
 import json
 import os
 import re
-import signal
-import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from quadtank.core import scales
 from quadtank.core.files import atomic_write
-from quadtank.core.validate import positive, positive_int
-from quadtank.course import sandbox
-from quadtank.course.catalogue import MEMORY_MB, STUDENT_ID, STUDENT_MARK, TIMEOUT, assignment_named, plain
-from quadtank.course.release import read_roster, variant_cell
-from quadtank.course.variants import check, feedback_markdown, student_variant, variant, variant_digest
+from quadtank.course import sandbox, worker
+from quadtank.course.catalogue import STUDENT_ID, assignment_named
+from quadtank.course.journal import Journal
+from quadtank.course.release import read_roster
+from quadtank.course.settings import GradingSettings
+from quadtank.course.variants import feedback_markdown, student_variant, variant, variant_digest
 
 if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
 
-__all__ = ["GradingSettings", "extract_answers", "grade", "submission_paths", "WORKER_MB", "ANSWERS_MAX", "STDERR_TAIL",
-           "NOTEBOOK_MAX"]
-
-#: Longest answers a submission may give, as JSON [bytes].
-ANSWERS_MAX = 1_000_000
-
-#: Most of a worker's stderr read back, from its end [bytes].
-STDERR_TAIL = 4096
+__all__ = ["grade", "submission_paths", "NOTEBOOK_MAX", "CELL_MAX"]
 
 #: Largest notebook graded [bytes].
 NOTEBOOK_MAX = 16_000_000
 
-#: Least address space of the grader's worker for one submission (nbclient and the outputs it collects) [MiB].
-WORKER_MB = 2048
-
-
-@dataclass(frozen=True)
-class GradingSettings:
-    """How a class's submissions are graded: their limits, how many at once, the checks' scale, the extra outputs.
-
-    Examples
-    --------
-    >>> GradingSettings(jobs=2).timeout
-    900.0
-    >>> GradingSettings(timeout=0)
-    Traceback (most recent call last):
-    ...
-    ValueError: timeout must be positive and finite, got 0
-    """
-
-    timeout: float = TIMEOUT  # wall-clock limit of one submission's execution [s]
-    memory_mb: int = MEMORY_MB  # address-space limit of a submission's processes [MiB]
-    jobs: int = 1  # submissions run at once [-]
-    feedback: str | os.PathLike | None = None  # folder for each submission's feedback (markdown); None: none
-    gradescope: str | os.PathLike | None = None  # a Gradescope results.json to write (one submission only)
-    scale: scales.Scale | None = None  # of the checks' records and runs; None: quadtank.core.scales.scale()
-    sandbox: bool = True  # each kernel in the bubblewrap sandbox; False: not isolated, said in every row
-
-    def __post_init__(self):
-        positive(self.timeout, "timeout")
-        positive_int(self.memory_mb, "memory_mb")
-        positive_int(self.jobs, "jobs")
-        for name in ("feedback", "gradescope"):
-            value = getattr(self, name)
-            if value is not None and not isinstance(value, (str, os.PathLike)):
-                raise ValueError(f"{name} must be a path or None, got {type(value).__name__}")
-        if self.scale is not None and not isinstance(self.scale, scales.Scale):
-            raise ValueError(f"scale must be a quadtank.core.scales.Scale or None, got {type(self.scale).__name__}")
-        if not isinstance(self.sandbox, bool):
-            raise ValueError(f"sandbox must be a bool, got {self.sandbox!r}")
-
-
-def _extraction_cell(a: Assignment) -> str:
-    """The cell appended to a submission: it prints the answers as JSON, each read by :func:`plain`."""
-    import inspect
-
-    names = [ans.name for ans in a.answers]
-    return (inspect.getsource(plain).replace("plain(", "_qt_plain(") + f"""
-import json as _qt_json
-_qt_out = {{}}
-for _qt_name in {names!r}:
-    try:
-        _qt_out[_qt_name] = _qt_plain(globals()[_qt_name])
-    except Exception as _qt_exc:
-        _qt_out[_qt_name] = {{"__missing__": f"{{type(_qt_exc).__name__}}: {{_qt_exc}}"}}
-print({STUDENT_MARK!r} + _qt_json.dumps(_qt_out))
-""")
-
-
-def _kernel_manager(folder: Path, cell_timeout: float, memory_mb: int, isolated: bool):
-    """A kernel manager whose kernel starts in the sandbox and talks over Unix sockets in ``folder/sockets``."""
-    import jupyter_client
-
-    sockets = folder / "sockets"
-    sockets.mkdir(mode=0o700)
-    specs = folder / "jupyter" / "kernels" / "quadtank-sandbox"
-    specs.mkdir(parents=True)
-    cpu = int(cell_timeout * (os.cpu_count() or 1)) + 30  # every core busy for the whole wall-clock limit, at most
-    spec = sandbox.kernel_spec(sockets, memory_mb, cpu, isolated)
-    (specs / "kernel.json").write_text(json.dumps(spec))
-    os.environ.update(JUPYTER_PATH=str(specs.parent.parent), JUPYTER_RUNTIME_DIR=str(sockets))
-    return jupyter_client.AsyncKernelManager(kernel_name="quadtank-sandbox", transport="ipc",
-                                             ip=str(sockets / "kernel"), connection_file=str(sockets / "kernel.json"))
-
-
-def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = MEMORY_MB, isolated: bool = True) -> None:
-    """Execute a prepared submission with nbclient and write its answers as JSON (the worker's job).
-
-    This runs in the worker process :func:`grade` starts for one
-    submission, outside the sandbox; the student's code runs only in the
-    kernel, which this starts inside the bubblewrap sandbox of
-    :mod:`quadtank.course.sandbox` and talks to over Unix sockets in a folder
-    of ``path``'s. The JSON holds ``answers`` (the last cell's plain data),
-    ``errors`` (each failing cell's error name and message) and ``status``.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The prepared notebook (the submission with its variant and the extraction cell).
-    out : str or os.PathLike
-        Where to write the JSON.
-    cell_timeout : float
-        Limit of one cell [s].
-    memory_mb : int
-        Address-space limit of the kernel's processes [MiB].
-    isolated : bool
-        Start the kernel in the sandbox (``False``: only under its limits).
-    """
-    import nbclient
-    import nbformat
-
-    nb = nbformat.read(str(path), as_version=4)
-    folder = Path(path).parent
-    client = nbclient.NotebookClient(nb, km=_kernel_manager(folder, cell_timeout, memory_mb, isolated),
-                                     timeout=cell_timeout, allow_errors=True, resources={"metadata": {"path": str(folder)}},
-                                     on_notebook_start=lambda **_: sandbox.lock_folder(folder / "sockets"))
-    status = "ok"
-    try:
-        client.execute()
-    except nbclient.exceptions.DeadKernelError as exc:
-        status = f"crashed: {exc}"
-    except nbclient.exceptions.CellTimeoutError:
-        status = "timeout"
-    errors, answers = [], None
-    for cell in nb.cells:
-        for o in cell.get("outputs", []):
-            if o.get("output_type") == "error":
-                errors.append({"ename": o.get("ename", ""), "evalue": str(o.get("evalue", ""))[:500]})
-    last = nb.cells[-1]
-    for o in last.get("outputs", []):
-        text = o.get("text", "") if o.get("output_type") == "stream" else ""
-        if STUDENT_MARK in text:
-            line = (text.split(STUDENT_MARK, 1)[1].strip().splitlines() or [""])[0]
-            if len(line) > ANSWERS_MAX:  # only bounded data comes back
-                errors.append({"ename": "ValueError", "evalue": f"the answers are over {ANSWERS_MAX} bytes as JSON"})
-                continue
-            try:  # the first JSON value: a thread of the kernel may write on the same line after it
-                answers = json.JSONDecoder().raw_decode(line)[0]
-            except ValueError:
-                errors.append({"ename": "ValueError", "evalue": "the answers did not come out as JSON"})
-    with atomic_write(out, "w") as fh:
-        json.dump({"status": status, "answers": answers, "errors": errors}, fh)
-
+#: Longest cell source graded [characters].
+CELL_MAX = 1_000_000
 
 def _package_digest() -> str:
     root = Path(__file__).resolve().parent.parent
@@ -177,54 +39,6 @@ def _package_digest() -> str:
     for p in sorted(root.rglob("*.py")):
         h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes())
     return h.hexdigest()
-
-
-def _run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dict:
-    """Execute one submission (its notebook, read) in a worker process of its own and read its answers back."""
-    import nbformat
-
-    timeout = settings.timeout
-    with tempfile.TemporaryDirectory(prefix="quadtank-grade-") as tmp:
-        for cell in nb.cells:
-            if cell.cell_type == "code" and "variant" in cell.get("metadata", {}).get("tags", []):
-                cell.source = variant_cell(a.name, v)  # the grader's variant, whatever the submission says
-        nb.cells.append(nbformat.v4.new_code_cell(_extraction_cell(a)))
-        prepared, result = Path(tmp) / "submission.ipynb", Path(tmp) / "answers.json"
-        nbformat.write(nb, str(prepared))
-        env = {k: x for k, x in os.environ.items() if not k.startswith("QUADTANK_FINDINGS")}
-        env.update(QUADTANK_CACHE=str(Path(tmp) / "cache"), HOME=tmp, TQDM_DISABLE="1")  # the worker's: trusted
-        cmd = [sys.executable, "-m", "quadtank.course.grader", str(prepared), str(result), str(timeout),
-               str(settings.memory_mb), "sandbox" if settings.sandbox else "plain"]
-        group = sandbox.task_group(Path(tmp).name)  # a fork bomb meets MAX_TASKS, where cgroups allow it
-        with open(Path(tmp) / "worker.err", "w+b") as err:
-            proc = subprocess.Popen(cmd, cwd=tmp, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                    stderr=err, start_new_session=True)
-            try:
-                if group is not None:
-                    try:
-                        (group / "cgroup.procs").write_text(str(proc.pid))
-                    except OSError:  # the group cannot take it: the time limit and the PID namespace still hold
-                        pass
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                return {"status": "timeout", "message": f"the notebook ran past the {timeout:g} s limit"}
-            finally:
-                _kill(proc)
-                sandbox.end_group(group)
-            err.seek(max(0, err.seek(0, os.SEEK_END) - STDERR_TAIL))
-            tail = err.read().decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
-        if not result.is_file():
-            return {"status": "crashed", "message": f"the notebook's execution stopped: {tail[0][:300]}"}
-        return json.loads(result.read_text())
-
-
-def _kill(proc) -> None:
-    """End the worker; its sandbox dies with it (``--die-with-parent``), and every process inside with the sandbox."""
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except OSError:
-        pass
-    proc.wait()
 
 
 def _read_submission(path: Path) -> tuple:
@@ -250,13 +64,35 @@ def _read_submission(path: Path) -> tuple:
     return data, ""
 
 
-def _row_of(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
-    """:func:`_grade_one`, or a ``grader_error`` row when the grader itself fails on this submission."""
+@dataclass(frozen=True)
+class _Grading:
+    """What every row of one grading shares."""
+
+    a: Assignment  # the assignment
+    roster: frozenset | None  # the ids of the class, or None
+    secret: str | None  # the course secret
+    settings: GradingSettings  # the limits
+    scale: scales.Scale  # of the checks
+
+
+def _row_of(g: _Grading, path: Path, journal: Journal) -> dict:
+    """A submission's row: the journal's, if an earlier run of the same request finished it, else graded now.
+
+    A failure of the grader itself is the row's ``grader_error``, and is not
+    kept: a resumed grading tries that submission again.
+    """
+    data, refused = _read_submission(path)
+    key = journal.key(path, data if data is not None else refused.encode())
+    kept = journal.get(key)
+    if kept is not None:
+        return kept
     try:
-        return _grade_one(a, path, roster, secret, settings, scale)
+        row = _grade_one(g, path, data, refused)
     except Exception as exc:  # noqa: BLE001 - one submission's failure must not stop the class
-        return {**_blank_row(a, path), "status": "grader_error",
+        return {**_blank_row(g.a, path), "status": "grader_error",
                 "feedback": f"the grader failed on this submission ({type(exc).__name__}: {exc})"[:300]}
+    journal.put(key, row)
+    return row
 
 
 def _blank_row(a: Assignment, path: Path) -> dict:
@@ -294,12 +130,12 @@ def _identity(a: Assignment, path: Path, meta: dict, roster) -> tuple:
     return folder, "", ""
 
 
-def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSettings, scale) -> dict:
-    """One submission's row of the grade sheet (and its checks)."""
+def _grade_one(g: _Grading, path: Path, data: bytes | None, refused: str) -> dict:
+    """One submission's row of the grade sheet (and its checks), from its bytes or why they were not read."""
     import nbformat
 
+    a, roster, secret, settings, scale = g.a, g.roster, g.secret, g.settings, g.scale
     row = _blank_row(a, path)
-    data, refused = _read_submission(path)
     if refused:
         return {**row, "status": "not_a_notebook", "feedback": refused}
     try:
@@ -307,6 +143,11 @@ def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSetti
         nbformat.validate(nb)
     except Exception as exc:  # noqa: BLE001 - whatever makes the file unreadable is the submission's
         return {**row, "status": "not_a_notebook", "feedback": f"not a Jupyter notebook: {type(exc).__name__}"}
+    for i, cell in enumerate(nb.cells):
+        if len(cell.source) > CELL_MAX:
+            return {**row, "status": "not_a_notebook", "feedback": f"cell {i + 1} is over {CELL_MAX} characters"}
+        if cell.cell_type == "code":  # what the student's own run printed is not graded, nor carried along
+            cell.outputs, cell.execution_count = [], None
     meta = nb.metadata.get("quadtank", {}) if isinstance(nb.metadata.get("quadtank"), dict) else {}
     student, status, said = _identity(a, path, meta, roster)
     row["student"] = student
@@ -318,7 +159,7 @@ def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSetti
         return {**row, "status": "variant_mismatch",
                 "feedback": "this notebook's variant is not the one the grader draws for it: it was released with "
                             "another course secret (or none), or by another version of quadtank; it is not scored"}
-    ran = _run_submission(a, nb, v, settings)
+    ran = worker.run_submission(a, nb, v, settings)
     errors = ran.get("errors", [])
     if ran["status"] == "timeout" or ran["status"].startswith("crashed"):
         status = "timeout" if ran["status"] == "timeout" else "crashed"
@@ -329,7 +170,9 @@ def _grade_one(a: Assignment, path: Path, roster, secret, settings: GradingSetti
     if ran.get("answers") is None:
         first = errors[0] if errors else {"ename": "", "evalue": "no answers came out"}
         return {**row, "status": "error", "feedback": f"{first['ename']}: {first['evalue']}".strip(": ")}
-    result = check(a.name, ran["answers"], v, scale)
+    result = worker.limited_check(a, ran["answers"], v, scale, settings)
+    if result["status"] == "timeout":
+        return {**row, "status": "timeout", "feedback": result["message"]}
     if result["status"] == "missing_answer" and errors:
         result["message"] += f" (a cell raised {errors[0]['ename']}: {errors[0]['evalue']})"
     return {**row, "score": result["score"], "max_score": result["max_score"], "status": result["status"],
@@ -360,7 +203,10 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     secret : str, optional
         The course secret the variants were released with.
     progress : bool
-        Say on stderr what will run, and show a progress bar there (unless progress bars are disabled).
+        Say on stderr what will run, what an earlier run of the same request
+        finished (the journal, ``OUT.journal``, which a killed grading leaves
+        and the next one resumes from), and show a progress bar there
+        (unless progress bars are disabled).
 
     Returns
     -------
@@ -379,6 +225,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     if roster is not None and not secret:
         raise ValueError("secret: a roster's variants were drawn with the course secret (--secret-file)")
     scale = scales.scale() if settings.scale is None else settings.scale
+    Path(out).parent.mkdir(parents=True, exist_ok=True)  # the sheet's folder holds the journal as rows finish
     if feedback is not None:
         Path(feedback).mkdir(parents=True, exist_ok=True)  # a folder that cannot be made is said before any run
     if settings.sandbox:  # bwrap missing or unable to start: said before any submission runs
@@ -388,34 +235,26 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
         print(f"note: no pids cgroup can be made here, so a submission's processes are not capped at "
               f"{sandbox.MAX_TASKS}; its time limit and PID namespace still hold", file=sys.stderr)
     sandbox.end_group(probe)
-    progress = progress and not scales.progress_disabled()
+    tell, progress = progress, progress and not scales.progress_disabled()  # notes are said without a bar too
     if progress:
         print(f"grading {len(paths)} submission(s) of {name}: each runs for up to {timeout:g} s, {jobs} at a time",
               file=sys.stderr)
     before = _package_digest()
-    rows = [None] * len(paths)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(paths), desc=f"grading {name}", file=sys.stderr)
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_row_of, a, p, roster, secret, settings, scale): i
-                   for i, p in enumerate(paths)}
-        for fut in concurrent.futures.as_completed(futures):
-            rows[futures[fut]] = fut.result()
-            if bar is not None:
-                bar.update()
-    if bar is not None:
-        bar.close()
+    g = _Grading(a, None if roster is None else frozenset(roster), secret, settings, scale)
+    journal = Journal(Path(out), _request_digest(g, before))
+    if tell and journal.resumed:
+        print(f"resuming: {journal.resumed} submission(s) were graded by an earlier run of this request",
+              file=sys.stderr)
+    rows = _grade_all(g, paths, journal, progress)
     _flag_duplicates(rows)
-    if progress and rows and all(r["status"] == "variant_mismatch" for r in rows):
+    if tell and rows and all(r["status"] == "variant_mismatch" for r in rows):
         print("note: no submission's variant is the one this secret draws: is it the secret the notebooks were "
               "released with?", file=sys.stderr)
     if not settings.sandbox:
         for r in rows:
             r["feedback"] = f"{r['feedback']} (graded without a sandbox)".strip()
     if _package_digest() != before:
+        journal.remove()
         for r in rows:
             r.update(status="tampered", score=0.0, feedback="the package's source changed while grading")
         raise RuntimeError("the quadtank package changed on disk while submissions ran: no grade is written; "
@@ -425,6 +264,51 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
         _write_feedback(rows, a, Path(feedback))
     if gradescope is not None:
         _write_gradescope(rows[0], gradescope)
+    journal.remove()
+    return rows
+
+
+def _request_digest(g: _Grading, package: str) -> str:
+    """A digest of everything besides a submission that its row depends on (the secret only through an HMAC)."""
+    import dataclasses
+    import hmac
+
+    keyed = None if g.secret is None else hmac.new(g.secret.encode(), b"quadtank journal", hashlib.sha256).hexdigest()
+    s = g.settings
+    return hashlib.sha256(json.dumps([g.a.name, sorted(g.roster or []), g.roster is None, keyed, s.timeout,
+                                      s.memory_mb, s.sandbox, dataclasses.asdict(g.scale), package]).encode()
+                          ).hexdigest()
+
+
+def _grade_all(g: _Grading, paths: list, journal: Journal, progress: bool) -> list:
+    """Every submission's row, ``settings.jobs`` at a time; an interruption ends every running one at once.
+
+    On a SIGTERM or Ctrl-C the journal stops taking rows (the killed ones are
+    not finished), every worker and check process is ended, and the threads
+    unwind, removing their temporary folders, before the interruption goes on.
+    """
+    rows = [None] * len(paths)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(paths), desc=f"grading {g.a.name}", file=sys.stderr)
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=g.settings.jobs)
+    worker.allow_starts()
+    try:
+        futures = {pool.submit(_row_of, g, p, journal): i for i, p in enumerate(paths)}
+        for fut in concurrent.futures.as_completed(futures):
+            rows[futures[fut]] = fut.result()
+            if bar is not None:
+                bar.update()
+    except BaseException:
+        journal.close()
+        worker.stop_all()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        if bar is not None:
+            bar.close()
     return rows
 
 
@@ -511,22 +395,3 @@ def _write_sheet(rows: list, out: Path) -> None:
         w.writeheader()
         for r in rows:
             w.writerow({c: r[c] for c in cols})
-
-
-def _worker(argv) -> int:
-    """``python -m quadtank.course.grader NOTEBOOK OUT.json TIMEOUT MEMORY_MB sandbox|plain``: one submission's worker.
-
-    The worker's own address space is limited too (to the kernel's, or :data:`WORKER_MB` if that is more):
-    a kernel that floods it with output cannot take the machine's memory.
-    """
-    import resource
-
-    path, out, timeout, memory_mb, isolation = argv
-    size = max(int(memory_mb), WORKER_MB) * 1024 * 1024
-    resource.setrlimit(resource.RLIMIT_AS, (size, size))
-    extract_answers(path, out, float(timeout), int(memory_mb), isolation == "sandbox")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(_worker(sys.argv[1:]))

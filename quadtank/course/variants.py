@@ -107,6 +107,26 @@ def variant_digest(name: str, variant_: dict, secret: str | None) -> str:
 
 
 # ----- reading answers as plain data -----------------------------------------------------------------
+def _read(ans, value):
+    """An answer read as its kind and checked against its schema (sizes, bounds, its own reader).
+
+    Raises ValueError with what is wrong; nothing of an answer outside its
+    schema reaches a check, so no check runs for long on a huge answer.
+    """
+    out = _plain(ans.kind, value, ans.help)
+    numbers = [out] if ans.kind in ("float", "int") else out if ans.kind == "floats" else []
+    sized = out if ans.kind in ("floats", "strs", "dict", "str") else []
+    if len(sized) > ans.size:
+        raise ValueError(f"{len(sized)} {'characters' if ans.kind == 'str' else 'items'}, more than the "
+                         f"{ans.size} allowed (it should be {ans.help})")
+    if ans.kind == "strs" and any(len(x) > 64 for x in out):
+        raise ValueError(f"a name over 64 characters (it should be {ans.help})")
+    for x in numbers:
+        if not ans.low <= x <= ans.high:
+            raise ValueError(f"{x:g} is outside [{ans.low:g}, {ans.high:g}] (it should be {ans.help})")
+    return out if ans.read is None else ans.read(out)
+
+
 def _plain(kind: str, value, help_: str):
     """An answer read as ``kind``; raises ValueError with what is wrong (missing, empty, the wrong kind)."""
     if isinstance(value, dict) and "__missing__" in value:
@@ -188,7 +208,7 @@ def check(name: str, answers: dict, variant_: dict | None = None, scale: scales.
     read, missing = {}, []
     for ans in a.answers:
         try:
-            read[ans.name] = _plain(ans.kind, answers.get(ans.name, {"__missing__": "not defined"}), ans.help)
+            read[ans.name] = _read(ans, answers.get(ans.name, {"__missing__": "not defined"}))
         except ValueError as exc:
             read[ans.name] = None
             missing.append(f"`{ans.name}`: {exc}")

@@ -1,0 +1,48 @@
+"""How a class's submissions are graded: their limits, how many at once, the checks' scale, the extra outputs."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from quadtank.core import scales
+from quadtank.core.validate import positive, positive_int
+from quadtank.course.catalogue import MEMORY_MB, TIMEOUT
+
+__all__ = ["GradingSettings"]
+
+
+@dataclass(frozen=True)
+class GradingSettings:
+    """How a class's submissions are graded: their limits, how many at once, the checks' scale, the extra outputs.
+
+    Examples
+    --------
+    >>> GradingSettings(jobs=2).timeout
+    900.0
+    >>> GradingSettings(timeout=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: timeout must be positive and finite, got 0
+    """
+
+    timeout: float = TIMEOUT  # wall-clock limit of one submission's execution [s]
+    memory_mb: int = MEMORY_MB  # address-space limit of a submission's processes [MiB]
+    jobs: int = 1  # submissions run at once [-]
+    feedback: str | os.PathLike | None = None  # folder for each submission's feedback (markdown); None: none
+    gradescope: str | os.PathLike | None = None  # a Gradescope results.json to write (one submission only)
+    scale: scales.Scale | None = None  # of the checks' records and runs; None: quadtank.core.scales.scale()
+    sandbox: bool = True  # each kernel in the bubblewrap sandbox; False: not isolated, said in every row
+
+    def __post_init__(self):
+        positive(self.timeout, "timeout")
+        positive_int(self.memory_mb, "memory_mb")
+        positive_int(self.jobs, "jobs")
+        for name in ("feedback", "gradescope"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise ValueError(f"{name} must be a path or None, got {type(value).__name__}")
+        if self.scale is not None and not isinstance(self.scale, scales.Scale):
+            raise ValueError(f"scale must be a quadtank.core.scales.Scale or None, got {type(self.scale).__name__}")
+        if not isinstance(self.sandbox, bool):
+            raise ValueError(f"sandbox must be a bool, got {self.sandbox!r}")
