@@ -455,8 +455,10 @@ def test_a_killed_grading_leaves_nothing_running_and_resumes_without_grading_the
 
     right = _submission(tmp_path, "right", RIGHT_EDMD)
     slow = _submission(tmp_path, "slow", "import time\ntime.sleep(25)\neigenvalues = None")
-    sheet, journal, tmp = tmp_path / "g.csv", tmp_path / "g.csv.journal", tmp_path / "tmp"
-    tmp.mkdir()
+    import tempfile
+
+    sheet, journal = tmp_path / "g.csv", tmp_path / "g.csv.journal"
+    tmp = Path(tempfile.mkdtemp(prefix="qt-", dir="/tmp"))  # short: a test's own folder may not hold a socket path
     cmd = [sys.executable, "-m", "quadtank", "assignments", "grade", "edmd", str(right), str(slow), "--out", str(sheet),
            "--jobs", "2", "--timeout", "40"]
     env = {**os.environ, "QUADTANK_FAST": "1", "TMPDIR": str(tmp)}
@@ -474,5 +476,42 @@ def test_a_killed_grading_leaves_nothing_running_and_resumes_without_grading_the
     assert again.returncode == 0, again.stderr
     assert "resuming: 1 submission(s)" in again.stderr
     rows = {Path(r["submission"]).stem: r for r in csv.DictReader(sheet.open())}
-    assert (rows["right"]["status"], float(rows["right"]["score"])) == ("graded", 6.0)
+    assert (rows["right"]["status"], float(rows["right"]["score"])) == ("graded", 6.0), rows["right"]["feedback"]
     assert rows["slow"]["status"] == "missing_answer" and not journal.exists()
+    tmp.rmdir()  # empty: the second run left nothing either
+
+
+def test_the_gradescope_bundle_grades_a_submission_in_a_fake_autograder_tree(tmp_path, capsys):
+    import zipfile
+
+    secret = tmp_path / "secret.txt"
+    secret.write_text("course-key\n")
+    secret.chmod(0o600)
+    zpath = tmp_path / "autograder.zip"
+    assert main(["assignments", "autograder", "edmd", "--out", str(zpath), "--secret-file", str(secret)]) == 0
+    capsys.readouterr()
+    root = tmp_path / "autograder"
+    with zipfile.ZipFile(zpath) as z:
+        names = set(z.namelist())
+        z.extractall(root / "source")
+    assert {"setup.sh", "run_autograder", "requirements.txt", "secret.txt",
+            "quadtank/course/assignments/edmd.md"} <= names
+    assert subprocess.run(["bash", "-n", str(root / "source" / "setup.sh")]).returncode == 0
+    assert "numpy==" in (root / "source" / "requirements.txt").read_text()
+    (released,) = course.release("edmd", tmp_path / "rel", ["s001"], secret="course-key")
+    env = {**os.environ, "AUTOGRADER_ROOT": str(root), "QUADTANK_PYTHON": sys.executable, "QUADTANK_FAST": "1"}
+    for sid, status, score in (("s001", "graded", 6.0), ("s002", "identity_mismatch", 0.0)):
+        _answered(released, RIGHT_EDMD, root / "submission" / "edmd.ipynb")
+        (root / "submission_metadata.json").write_text(json.dumps({"users": [{"sid": sid, "name": "A"}]}))
+        (root / "source" / "secret.txt").write_text("course-key\n")  # each run is a fresh container
+        done = subprocess.run(["bash", str(root / "source" / "run_autograder")], env=env, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        result = json.loads((root / "results" / "results.json").read_text())
+        assert result["score"] == score and result["output"].startswith(status), result
+        assert not (root / "source" / "secret.txt").exists()  # read once, gone before the notebook ran
+    assert sum(t["max_score"] for t in result["tests"]) in (0, 6)
+    (root / "submission" / "edmd.ipynb").unlink()
+    subprocess.run(["bash", str(root / "source" / "run_autograder")], env=env, check=True, timeout=120)
+    assert "submit one notebook named edmd.ipynb" in json.loads((root / "results" / "results.json").read_text())[
+        "output"]

@@ -16,7 +16,8 @@ cache
     Say what the cache folder holds (``info``), or remove it (``clear``).
 assignments
     List the graded assignments, release student notebooks (per-student
-    variants with a roster), or grade a class's submissions into a CSV.
+    variants with a roster), grade a class's submissions into a CSV, or
+    write Gradescope's autograder bundle of one.
 
 Modules
 -------

@@ -1,4 +1,7 @@
-"""``quadtank assignments list|release|grade``: the graded assignments, student notebooks, and a class's grades."""
+"""``quadtank assignments list|release|grade|autograder``: the assignments, student notebooks, a class's grades.
+
+``autograder`` writes Gradescope's bundle (:mod:`quadtank.course.autograder`).
+"""
 
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
         The command's parser.
     """
     p = sub.add_parser("assignments", help="list the assignments, release student notebooks, grade submissions")
-    verbs = p.add_subparsers(dest="action", required=True, metavar="{list,release,grade}")
+    verbs = p.add_subparsers(dest="action", required=True, metavar="{list,release,grade,autograder}")
     listed = verbs.add_parser("list", parents=[shared["json"]], help="the assignments, their parts and points")
     listed.set_defaults(func=run)
     release = verbs.add_parser("release", parents=[shared["json"]], help="write the student notebooks",
@@ -56,6 +59,14 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run the kernels without the bubblewrap sandbox (every row says so)")
     grade.set_defaults(func=run)
+    bundle = verbs.add_parser("autograder", parents=[shared["json"]], allow_abbrev=False,
+                              help="write Gradescope's autograder bundle of an assignment")
+    bundle.add_argument("name", help="the assignment (see list)")
+    bundle.add_argument("--out", default=None, help="the zip to write (autograder.zip)")
+    bundle.add_argument("--secret-file", default=None,
+                        help=f"the course secret the notebooks were released with (or ${course.SECRET_VARIABLE}); "
+                             "without it the book's variant is graded")
+    bundle.set_defaults(func=run, students=None)
     return p
 
 
@@ -108,13 +119,24 @@ def run(args) -> int:
                 print(f"{r['name']:14s} {r['part']:15s} {r['points']:g} points  {r['title']}")
         return 0
     if args.out is None:
-        raise ValueError("--out: the folder to write the student notebooks to" if args.action == "release"
-                         else "--out: the grade sheet (CSV) to write")
+        raise ValueError({"release": "--out: the folder to write the student notebooks to",
+                          "autograder": "--out: the zip to write (autograder.zip)"}.get(
+                              args.action, "--out: the grade sheet (CSV) to write"))
     if args.action == "grade" and not args.submissions:
         raise ValueError("SUBMISSION: give the notebooks to grade")
     secret = secret_of(args)
     if args.students is not None and not secret:
         raise ValueError(f"--secret-file: a roster's variants need the course secret (or ${course.SECRET_VARIABLE})")
+    if args.action == "autograder":
+        from quadtank.course import autograder
+
+        path = autograder.bundle(args.name, args.out, secret)
+        if args.json:
+            print(json.dumps({"assignment": args.name, "bundle": str(path), "secret": bool(secret)}))
+        else:
+            print(f"wrote {path}: upload it as the autograder of {args.name} on Gradescope"
+                  + ("" if secret else " (no secret: it grades the book's variant)"))
+        return 0
     if args.action == "release":
         paths = course.release(args.name, args.out, args.students, secret, args.sources)
         if args.json:

@@ -119,7 +119,9 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
     sockets = str(Path(sockets).resolve())
     env = ["--setenv", "HOME", "/tmp/home", "--setenv", "PATH", f"{Path(sys.executable).parent}:/usr/bin:/bin",
            "--setenv", "QUADTANK_CACHE", "/tmp/cache", "--setenv", "TQDM_DISABLE", "1",
-           "--setenv", "MPLBACKEND", "Agg", "--setenv", "PYTHONDONTWRITEBYTECODE", "1"]
+           "--setenv", "MPLBACKEND", "Agg", "--setenv", "PYTHONDONTWRITEBYTECODE", "1",
+           # the package bound below, importable whether it is installed or only on the grader's path
+           "--setenv", "PYTHONPATH", str(Path(__file__).resolve().parent.parent.parent)]
     for name in PASSED:
         if name in os.environ:
             env += ["--setenv", name, os.environ[name]]

@@ -154,6 +154,11 @@ def _kernel_manager(folder: Path, cell_timeout: float, memory_mb: int, isolated:
                                              ip=str(sockets / "kernel"), connection_file=str(sockets / "kernel.json"))
 
 
+def _short_temp() -> str | None:
+    """A temporary folder whose kernel socket paths fit a Unix socket's 107 bytes: $TMPDIR's, or /tmp."""
+    return None if len(tempfile.gettempdir()) <= 50 else "/tmp"
+
+
 def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = MEMORY_MB, isolated: bool = True) -> None:
     """Execute a prepared submission with nbclient and write its answers as JSON (the worker's job).
 
@@ -235,7 +240,7 @@ def run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dic
     import nbformat
 
     timeout = settings.timeout
-    with tempfile.TemporaryDirectory(prefix="quadtank-grade-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="quadtank-grade-", dir=_short_temp()) as tmp:
         for cell in nb.cells:
             if cell.cell_type == "code" and "variant" in cell.get("metadata", {}).get("tags", []):
                 cell.source = variant_cell(a.name, v)  # the grader's variant, whatever the submission says
