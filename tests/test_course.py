@@ -515,3 +515,20 @@ def test_the_gradescope_bundle_grades_a_submission_in_a_fake_autograder_tree(tmp
     subprocess.run(["bash", str(root / "source" / "run_autograder")], env=env, check=True, timeout=120)
     assert "submit one notebook named edmd.ipynb" in json.loads((root / "results" / "results.json").read_text())[
         "output"]
+
+
+def test_a_class_graded_on_a_dask_cluster_gets_the_same_sheet_as_on_this_machine(tmp_path):
+    from distributed import LocalCluster
+
+    subs = [_submission(tmp_path, "right", RIGHT_EDMD),
+            _submission(tmp_path, "wrong", "eigenvalues = [0.9, 0.8, 0.1]\neigenfunction = [0.0, 1.0, -1.0]"),
+            _submission(tmp_path, "empty", "eigenvalues = None\neigenfunction = None")]
+    here = course.GradingSettings(timeout=120.0, jobs=2, scale=scales.FAST)
+    course.grade("edmd", subs, tmp_path / "here.csv", here)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        there = course.GradingSettings(timeout=120.0, scale=scales.FAST, scheduler=cluster.scheduler_address)
+        rows = course.grade("edmd", subs, tmp_path / "there.csv", there)
+    assert (tmp_path / "here.csv").read_text() == (tmp_path / "there.csv").read_text()
+    assert [r["score"] for r in rows] == [6.0, 3.0, 0.0]
+    with pytest.raises(ValueError, match="scheduler"):
+        course.GradingSettings(scheduler="localhost")

@@ -56,6 +56,9 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
     grade.add_argument("--jobs", type=int, default=1, help="submissions run at once (1)")
     grade.add_argument("--feedback", default=None, help="a folder for each submission's feedback (markdown)")
     grade.add_argument("--gradescope", default=None, help="a Gradescope results.json (one submission)")
+    grade.add_argument("--scheduler", default=None,
+                       help="grade on a dask.distributed cluster: its scheduler's address (tcp://HOST:8786); "
+                            "every worker runs each kernel in its own sandbox")
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run the kernels without the bubblewrap sandbox (every row says so)")
     grade.set_defaults(func=run)
@@ -152,7 +155,8 @@ def _grade(args, secret) -> int:
     if args.gradescope is not None:
         writable_path(args.gradescope, "--gradescope")
     settings = course.GradingSettings(timeout=args.timeout, memory_mb=args.memory, jobs=args.jobs,
-                                      feedback=args.feedback, gradescope=args.gradescope, sandbox=not args.no_sandbox)
+                                      feedback=args.feedback, gradescope=args.gradescope, sandbox=not args.no_sandbox,
+                                      scheduler=args.scheduler)
     try:
         rows = course.grade(args.name, args.submissions, args.out, settings, students=args.students, secret=secret,
                             progress=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import csv
+import dataclasses
 import hashlib
 import json
 import os
@@ -32,14 +33,6 @@ NOTEBOOK_MAX = 16_000_000
 
 #: Longest cell source graded [characters].
 CELL_MAX = 1_000_000
-
-def _package_digest() -> str:
-    root = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes())
-    return h.hexdigest()
-
 
 def _read_submission(path: Path) -> tuple:
     """A submission's bytes, or why they are not read: a link, not a regular file (a FIFO, a device), too large.
@@ -73,6 +66,14 @@ class _Grading:
     secret: str | None  # the course secret
     settings: GradingSettings  # the limits
     scale: scales.Scale  # of the checks
+    client: object = None  # a dask.distributed Client that runs the submissions; None: this machine
+
+    def execute(self, notebook: str, v: dict, row: dict) -> dict:
+        """:func:`quadtank.course.worker.execute`, here or on the cluster's next free worker."""
+        if self.client is None:
+            return worker.execute(self.a.name, notebook, v, self.settings, self.scale, row)
+        return self.client.submit(worker.execute, self.a.name, notebook, v, self.settings, self.scale, row,
+                                  pure=False).result()
 
 
 def _row_of(g: _Grading, path: Path, journal: Journal) -> dict:
@@ -134,7 +135,7 @@ def _grade_one(g: _Grading, path: Path, data: bytes | None, refused: str) -> dic
     """One submission's row of the grade sheet (and its checks), from its bytes or why they were not read."""
     import nbformat
 
-    a, roster, secret, settings, scale = g.a, g.roster, g.secret, g.settings, g.scale
+    a, roster, secret = g.a, g.roster, g.secret
     row = _blank_row(a, path)
     if refused:
         return {**row, "status": "not_a_notebook", "feedback": refused}
@@ -159,24 +160,7 @@ def _grade_one(g: _Grading, path: Path, data: bytes | None, refused: str) -> dic
         return {**row, "status": "variant_mismatch",
                 "feedback": "this notebook's variant is not the one the grader draws for it: it was released with "
                             "another course secret (or none), or by another version of quadtank; it is not scored"}
-    ran = worker.run_submission(a, nb, v, settings)
-    errors = ran.get("errors", [])
-    if ran["status"] == "timeout" or ran["status"].startswith("crashed"):
-        status = "timeout" if ran["status"] == "timeout" else "crashed"
-        return {**row, "status": status, "feedback": ran.get("message", ran["status"])}
-    syntax = [e for e in errors if e["ename"] in ("SyntaxError", "IndentationError", "TabError")]
-    if syntax:
-        return {**row, "status": "syntax_error", "feedback": f"{syntax[0]['ename']}: {syntax[0]['evalue']}"}
-    if ran.get("answers") is None:
-        first = errors[0] if errors else {"ename": "", "evalue": "no answers came out"}
-        return {**row, "status": "error", "feedback": f"{first['ename']}: {first['evalue']}".strip(": ")}
-    result = worker.limited_check(a, ran["answers"], v, scale, settings)
-    if result["status"] == "timeout":
-        return {**row, "status": "timeout", "feedback": result["message"]}
-    if result["status"] == "missing_answer" and errors:
-        result["message"] += f" (a cell raised {errors[0]['ename']}: {errors[0]['evalue']})"
-    return {**row, "score": result["score"], "max_score": result["max_score"], "status": result["status"],
-            "feedback": result["message"], "checks": result["checks"]}
+    return g.execute(nbformat.writes(nb), v, row)
 
 
 def grade(name: str, submissions, out, settings: GradingSettings = GradingSettings(), students=None,
@@ -228,7 +212,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     Path(out).parent.mkdir(parents=True, exist_ok=True)  # the sheet's folder holds the journal as rows finish
     if feedback is not None:
         Path(feedback).mkdir(parents=True, exist_ok=True)  # a folder that cannot be made is said before any run
-    if settings.sandbox:  # bwrap missing or unable to start: said before any submission runs
+    if settings.sandbox and settings.scheduler is None:  # bwrap missing or unable to start: said before any run
         sandbox.check_sandbox(settings.memory_mb)
     probe = sandbox.task_group(f"probe-{os.getpid()}-{id(paths)}")
     if probe is None:
@@ -239,7 +223,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     if progress:
         print(f"grading {len(paths)} submission(s) of {name}: each runs for up to {timeout:g} s, {jobs} at a time",
               file=sys.stderr)
-    before = _package_digest()
+    before = worker.package_digest()
     g = _Grading(a, None if roster is None else frozenset(roster), secret, settings, scale)
     journal = Journal(Path(out), _request_digest(g, before))
     if tell and journal.resumed:
@@ -253,7 +237,7 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
     if not settings.sandbox:
         for r in rows:
             r["feedback"] = f"{r['feedback']} (graded without a sandbox)".strip()
-    if _package_digest() != before:
+    if worker.package_digest() != before:
         journal.remove()
         for r in rows:
             r.update(status="tampered", score=0.0, feedback="the package's source changed while grading")
@@ -270,7 +254,6 @@ def grade(name: str, submissions, out, settings: GradingSettings = GradingSettin
 
 def _request_digest(g: _Grading, package: str) -> str:
     """A digest of everything besides a submission that its row depends on (the secret only through an HMAC)."""
-    import dataclasses
     import hmac
 
     keyed = None if g.secret is None else hmac.new(g.secret.encode(), b"quadtank journal", hashlib.sha256).hexdigest()
@@ -287,13 +270,15 @@ def _grade_all(g: _Grading, paths: list, journal: Journal, progress: bool) -> li
     not finished), every worker and check process is ended, and the threads
     unwind, removing their temporary folders, before the interruption goes on.
     """
-    rows = [None] * len(paths)
-    bar = None
+    rows, bar, jobs = [None] * len(paths), None, g.settings.jobs
+    if g.settings.scheduler is not None:
+        g = dataclasses.replace(g, client=_cluster(g.settings.scheduler))
+        jobs = max(jobs, sum(g.client.nthreads().values()))  # one submission per worker thread at a time
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(paths), desc=f"grading {g.a.name}", file=sys.stderr)
-    pool = concurrent.futures.ThreadPoolExecutor(max_workers=g.settings.jobs)
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=jobs)
     worker.allow_starts()
     try:
         futures = {pool.submit(_row_of, g, p, journal): i for i, p in enumerate(paths)}
@@ -307,9 +292,31 @@ def _grade_all(g: _Grading, paths: list, journal: Journal, progress: bool) -> li
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        if g.client is not None:
+            g.client.close()
         if bar is not None:
             bar.close()
     return rows
+
+
+def _cluster(address: str):
+    """A client of the dask.distributed scheduler at ``address``, whose every worker runs this very package."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("scheduler: grading on a cluster needs dask.distributed (pip install 'dask[distributed]')"
+                         ) from None
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"scheduler: no dask scheduler answers at {address} ({exc})") from None
+    mine, theirs = worker.package_digest(), client.run(worker.package_digest)
+    other = sorted(w for w, digest in theirs.items() if digest != mine)
+    if not theirs or other:
+        client.close()
+        raise ValueError(f"scheduler: {'no worker is connected' if not theirs else other[0] + ' runs another quadtank'}"
+                         " (every worker must run this package's source)")
+    return client
 
 
 def submission_paths(name: str, submissions) -> list:

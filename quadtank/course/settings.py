@@ -33,6 +33,7 @@ class GradingSettings:
     gradescope: str | os.PathLike | None = None  # a Gradescope results.json to write (one submission only)
     scale: scales.Scale | None = None  # of the checks' records and runs; None: quadtank.core.scales.scale()
     sandbox: bool = True  # each kernel in the bubblewrap sandbox; False: not isolated, said in every row
+    scheduler: str | None = None  # a dask.distributed scheduler (tcp://HOST:8786) whose workers run them; None: here
 
     def __post_init__(self):
         positive(self.timeout, "timeout")
@@ -46,3 +47,5 @@ class GradingSettings:
             raise ValueError(f"scale must be a quadtank.core.scales.Scale or None, got {type(self.scale).__name__}")
         if not isinstance(self.sandbox, bool):
             raise ValueError(f"sandbox must be a bool, got {self.sandbox!r}")
+        if self.scheduler is not None and not (isinstance(self.scheduler, str) and "://" in self.scheduler):
+            raise ValueError(f"scheduler must be a scheduler's address such as tcp://HOST:8786, got {self.scheduler!r}")

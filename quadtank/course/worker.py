@@ -12,6 +12,7 @@ grader does so when it is interrupted).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -33,7 +34,8 @@ if TYPE_CHECKING:
     from quadtank.course.catalogue import Assignment
     from quadtank.course.settings import GradingSettings
 
-__all__ = ["extract_answers", "run_submission", "limited_check", "allow_starts", "stop_all", "kill", "ANSWERS_MAX", "STDERR_TAIL",
+__all__ = ["extract_answers", "execute", "package_digest", "run_submission", "limited_check", "allow_starts",
+           "stop_all", "kill", "ANSWERS_MAX", "STDERR_TAIL",
            "WORKER_MB"]
 
 #: Longest answers a submission may give, as JSON [bytes].
@@ -107,6 +109,81 @@ def kill(proc) -> None:
     except OSError:
         pass
     proc.wait()
+
+
+def package_digest() -> str:
+    """A digest of the package's source, file by file: what a grader and its cluster's workers must share.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    import hashlib
+
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+@functools.cache
+def _sandbox_here(memory_mb: int) -> None:
+    """The sandbox starts on this machine (checked once per process: a cluster's worker checks its own)."""
+    sandbox.check_sandbox(memory_mb)
+
+
+def execute(name: str, notebook: str, v: dict, settings: GradingSettings, scale, row: dict) -> dict:
+    """Run one prepared submission and check its answers: its row of the sheet (this machine's or a cluster worker's).
+
+    Parameters
+    ----------
+    name : str
+        The assignment.
+    notebook : str
+        The submission as nbformat JSON, its outputs cleared.
+    v : dict
+        The student's whole variant.
+    settings : GradingSettings
+        The limits.
+    scale : Scale
+        The scale of the checks.
+    row : dict
+        The row so far (submission, student, assignment, max_score).
+
+    Returns
+    -------
+    dict
+        The row, with its status, score, feedback and checks.
+    """
+    import nbformat
+
+    from quadtank.course.catalogue import assignment_named
+
+    a = assignment_named(name)
+    if settings.sandbox:
+        _sandbox_here(settings.memory_mb)
+    ran = run_submission(a, nbformat.reads(notebook, as_version=4), v, settings)
+    errors = ran.get("errors", [])
+    if ran["status"] == "timeout" or ran["status"].startswith("crashed"):
+        status = "timeout" if ran["status"] == "timeout" else "crashed"
+        return {**row, "status": status, "feedback": ran.get("message", ran["status"])}
+    syntax = [e for e in errors if e["ename"] in ("SyntaxError", "IndentationError", "TabError")]
+    if syntax:
+        return {**row, "status": "syntax_error", "feedback": f"{syntax[0]['ename']}: {syntax[0]['evalue']}"}
+    if ran.get("answers") is None:
+        first = errors[0] if errors else {"ename": "", "evalue": "no answers came out"}
+        return {**row, "status": "error", "feedback": f"{first['ename']}: {first['evalue']}".strip(": ")}
+    result = limited_check(a, ran["answers"], v, scale, settings)
+    if result["status"] == "timeout":
+        return {**row, "status": "timeout", "feedback": result["message"]}
+    if result["status"] == "missing_answer" and errors:
+        result["message"] += f" (a cell raised {errors[0]['ename']}: {errors[0]['evalue']})"
+    return {**row, "score": result["score"], "max_score": result["max_score"], "status": result["status"],
+            "feedback": result["message"], "checks": result["checks"]}
+
+
 
 
 def _die_with_parent(parent: str) -> None:
