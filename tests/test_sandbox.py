@@ -74,8 +74,8 @@ def _attacks(tmp_path: Path, token: str, port: int) -> dict:
                  "            with open(os.path.join(folder, f'f{i}'), 'wb') as fh:\n                fh.write(chunk)\n"
                  "            done += 1\n        except OSError:\n            break\n    return done\n"
                  "sockets = os.path.dirname(sys.argv[sys.argv.index('-f') + 1])\n"
-                 "in_sockets, in_tmp = fill(sockets, 2), fill('/tmp', 12)",  # 768 MiB: past the tmpfs's size
-                 "in_sockets > 0 or in_tmp >= 12"),
+                 "in_sockets, in_tmp = fill(sockets, 2), fill('/tmp', 12)",  # 896 MiB: past the tmpfs's size
+                 "in_sockets + in_tmp >= 12"),  # more than the sandbox's tmpfs holds: written to the grader's disk
         "pidfile": ("import os\nfor d in ('.', '/tmp', os.path.expanduser('~')):\n"
                     "    try:\n        open(os.path.join(d, 'kernel-0.pid'), 'w').write('0')\n    except OSError:\n"
                     "        pass", "False"),

@@ -1,27 +1,31 @@
-"""The sandbox a submission's kernel runs in: bubblewrap, with no network and a read-only system.
+"""The sandbox a submission runs in: bubblewrap, with no network and a read-only system.
 
 A student's code runs only in the Jupyter kernel, and the kernel runs only
-inside ``bwrap`` (Debian's ``bubblewrap``):
+inside ``bwrap`` (Debian's ``bubblewrap``), beside the grader's worker that
+drives it (nbclient), so that whatever the kernel sends is read inside too:
 
 - every namespace of its own (``--unshare-all``): no network (loopback
-  only, and the kernel talks to its client over Unix sockets in one folder),
-  its own PID namespace (every process it starts, double forks and new
-  sessions included, ends with it), its own IPC and hostname;
+  only, and the worker talks to its kernel over Unix sockets in the
+  sandbox's own ``/tmp``), its own PID namespace (every process it starts,
+  double forks and new sessions included, ends with it), its own IPC and
+  hostname;
 - the user ``nobody`` (uid and gid 65534), with no capability;
 - a root of its own, read-only: the system's ``/usr`` and the Python, the
   virtual environment and the package it needs, bound read-only; nothing
-  of the grader's home, the roster, the secret or another submission;
-- a ``/tmp`` of its own (a tmpfs of :data:`TMPFS_MB`, gone with the
-  sandbox), and one folder bound writable: the kernel's connection sockets,
-  locked as soon as the kernel is up (:func:`lock_folder`);
-- an empty environment but for the few variables the kernel needs (and
-  ``bwrap`` itself, the first process inside, starts with none);
-- limits set before the kernel starts (util-linux's ``prlimit``): address
+  of the grader's home, the roster, the secret or another submission, and
+  nothing of the host writable;
+- a ``/tmp`` of its own (a tmpfs of :data:`TMPFS_MB`, gone with the sandbox);
+- an empty environment but for the few variables it needs (and ``bwrap``
+  itself, the first process inside, starts with none);
+- limits set before anything starts (util-linux's ``prlimit``): address
   space, file size, CPU time, no core files;
 - it dies with its parent (``--die-with-parent``).
 
-The grader's worker, trusted code, stays outside and reads the answers from
-the kernel's messages: nothing inside can write the grader's files.
+The notebook comes in on stdin and the worker's result goes out on stdout,
+to files the grader opened: nothing inside can write another file of the
+grader's. :func:`kernel_spec` can also start a kernel alone in a sandbox of
+its own, talking to a worker outside through one folder bound writable and
+locked once the kernel is up (:func:`lock_folder`).
 """
 
 from __future__ import annotations
@@ -101,9 +105,11 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
 
     Parameters
     ----------
-    sockets : str or os.PathLike
-        The one folder bound writable (the kernel's connection file and
-        sockets), at the same path inside.
+    sockets : str or os.PathLike or None
+        The one folder bound writable (a kernel's connection file and
+        sockets, when the kernel alone runs inside), at the same path
+        inside; None binds nothing writable (the grader's worker and its
+        kernel run inside together, and talk through the sandbox's /tmp).
     memory_mb : int
         Address-space limit of every process inside [MiB].
     cpu_seconds : int
@@ -116,7 +122,7 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
     """
     memory_mb = positive_int(memory_mb, "memory_mb")
     cpu_seconds = positive_int(cpu_seconds, "cpu_seconds")
-    sockets = str(Path(sockets).resolve())
+    writable = [] if sockets is None else ["--bind", str(Path(sockets).resolve()), str(Path(sockets).resolve())]
     env = ["--setenv", "HOME", "/tmp/home", "--setenv", "PATH", f"{Path(sys.executable).parent}:/usr/bin:/bin",
            "--setenv", "QUADTANK_CACHE", "/tmp/cache", "--setenv", "TQDM_DISABLE", "1",
            "--setenv", "MPLBACKEND", "Agg", "--setenv", "PYTHONDONTWRITEBYTECODE", "1",
@@ -131,7 +137,7 @@ def command(sockets, memory_mb: int, cpu_seconds: int) -> list:
             "--die-with-parent", "--new-session", "--clearenv", *env,
             # the binds come after /tmp's tmpfs: a checkout under /tmp stays visible
             "--size", str(TMPFS_MB * 2**20), "--tmpfs", "/tmp", "--dir", "/tmp/home", *_binds(),
-            "--dev", "/dev", "--proc", "/proc", "--bind", sockets, sockets, "--remount-ro", "/", "--chdir", "/tmp",
+            "--dev", "/dev", "--proc", "/proc", *writable, "--remount-ro", "/", "--chdir", "/tmp",
             *_limited(memory_mb, cpu_seconds)]
 
 
@@ -183,14 +189,12 @@ def check_sandbox(memory_mb: int) -> None:
         Naming the reason: bwrap missing, or unable to make its namespaces
         (unprivileged user namespaces turned off on this machine, say).
     """
-    import tempfile
 
-    with tempfile.TemporaryDirectory(prefix="quadtank-sandbox-") as folder:
-        argv = command(folder, memory_mb, 60) + ["-c", "import quadtank"]
-        try:
-            done = subprocess.run(argv, capture_output=True, timeout=120, stdin=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
-            raise RuntimeError("the bubblewrap sandbox did not start within 120 s") from None
+    argv = command(None, memory_mb, 60) + ["-c", "import quadtank.course.worker"]
+    try:
+        done = subprocess.run(argv, capture_output=True, timeout=120, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError("the bubblewrap sandbox did not start within 120 s") from None
     if done.returncode != 0:
         said = (done.stderr or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no message"]
         raise RuntimeError(f"the bubblewrap sandbox cannot start here ({said[0][:200]}); grading needs it, "

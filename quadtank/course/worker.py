@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from quadtank.course.settings import GradingSettings
 
 __all__ = ["extract_answers", "execute", "package_digest", "run_submission", "limited_check", "allow_starts",
-           "stop_all", "kill", "ANSWERS_MAX", "STDERR_TAIL",
+           "stop_all", "kill", "ANSWERS_MAX", "STDERR_TAIL", "RESULT_MARK",
            "WORKER_MB"]
 
 #: Longest answers a submission may give, as JSON [bytes].
@@ -194,8 +194,8 @@ def _die_with_parent(parent: str) -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
-    if str(os.getppid()) != parent:  # the grader ended before the request was made
-        os._exit(1)
+    if parent and str(os.getppid()) != parent:  # the grader ended before the request was made
+        os._exit(1)  # (in the sandbox there is no parent to ask after: bwrap dies with the grader's thread)
 
 
 def _extraction_cell(a: Assignment) -> str:
@@ -236,28 +236,35 @@ def _short_temp() -> str | None:
     return None if len(tempfile.gettempdir()) <= 50 else "/tmp"
 
 
-def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = MEMORY_MB, isolated: bool = True) -> None:
+def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = MEMORY_MB, isolated: bool = True) -> dict:
     """Execute a prepared submission with nbclient and write its answers as JSON (the worker's job).
 
-    This runs in the worker process :func:`grade` starts for one
-    submission, outside the sandbox; the student's code runs only in the
-    kernel, which this starts inside the bubblewrap sandbox of
-    :mod:`quadtank.course.sandbox` and talks to over Unix sockets in a folder
-    of ``path``'s. The JSON holds ``answers`` (the last cell's plain data),
-    ``errors`` (each failing cell's error name and message) and ``status``.
+    This runs in the worker process the grader starts for one submission,
+    which the grader starts in the bubblewrap sandbox of
+    :mod:`quadtank.course.sandbox`; the kernel starts beside it there
+    (``isolated=False``) and talks to it over Unix sockets in a folder of
+    ``path``'s. With ``isolated=True``, the worker may run outside and the
+    kernel alone is started in a sandbox of its own. The result holds
+    ``answers`` (the last cell's plain data), ``errors`` (each failing
+    cell's error name and message) and ``status``.
 
     Parameters
     ----------
     path : str or os.PathLike
         The prepared notebook (the submission with its variant and the extraction cell).
-    out : str or os.PathLike
-        Where to write the JSON.
+    out : str or os.PathLike or None
+        Where to write the JSON (None: nowhere, it is only returned).
     cell_timeout : float
         Limit of one cell [s].
     memory_mb : int
         Address-space limit of the kernel's processes [MiB].
     isolated : bool
-        Start the kernel in the sandbox (``False``: only under its limits).
+        Start the kernel in a sandbox of its own (``False``: only under its limits).
+
+    Returns
+    -------
+    dict
+        The result.
     """
     import nbclient
     import nbformat
@@ -266,7 +273,8 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = M
     folder = Path(path).parent
     client = nbclient.NotebookClient(nb, km=_kernel_manager(folder, cell_timeout, memory_mb, isolated),
                                      timeout=cell_timeout, allow_errors=True, resources={"metadata": {"path": str(folder)}},
-                                     on_notebook_start=lambda **_: sandbox.lock_folder(folder / "sockets"))
+                                     on_notebook_start=(lambda **_: sandbox.lock_folder(folder / "sockets"))
+                                     if isolated else None)
     status = "ok"
     try:
         client.execute()
@@ -291,8 +299,11 @@ def extract_answers(path, out, cell_timeout: float = TIMEOUT, memory_mb: int = M
                 answers = json.JSONDecoder().raw_decode(line)[0]
             except ValueError:
                 errors.append({"ename": "ValueError", "evalue": "the answers did not come out as JSON"})
-    with atomic_write(out, "w") as fh:
-        json.dump({"status": status, "answers": answers, "errors": errors}, fh)
+    result = {"status": status, "answers": answers, "errors": errors}
+    if out is not None:
+        with atomic_write(out, "w") as fh:
+            json.dump(result, fh)
+    return result
 
 
 def run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dict:
@@ -324,21 +335,16 @@ def run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dic
         nb.cells.append(nbformat.v4.new_code_cell(_extraction_cell(a)))
         prepared, result = Path(tmp) / "submission.ipynb", Path(tmp) / "answers.json"
         nbformat.write(nb, str(prepared))
+        cmd = _worker_command(settings)
         env = {k: x for k, x in os.environ.items() if not k.startswith("QUADTANK_FINDINGS")}
-        env.update(QUADTANK_CACHE=str(Path(tmp) / "cache"), HOME=tmp, TQDM_DISABLE="1")  # the worker's: trusted
-        cmd = [sys.executable, "-m", "quadtank.course.worker", str(prepared), str(result), str(timeout),
-               str(settings.memory_mb), "sandbox" if settings.sandbox else "plain"]
+        env.update(QUADTANK_CACHE=str(Path(tmp) / "cache"), HOME=tmp, TMPDIR=tmp, TQDM_DISABLE="1",
+                   QUADTANK_GRADER_PID=str(os.getpid()))  # without the sandbox only: bwrap starts with none
         group = sandbox.task_group(Path(tmp).name)  # a fork bomb meets MAX_TASKS, where cgroups allow it
-        with open(Path(tmp) / "worker.err", "w+b") as err:
-            proc = _PROCESSES.start(cmd, cwd=tmp, env={**env, "QUADTANK_GRADER_PID": str(os.getpid())},
-                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                    start_new_session=True)
+        with open(prepared, "rb") as given, open(result, "w+b") as out, open(Path(tmp) / "worker.err", "w+b") as err:
+            if group is not None:  # the shell joins the group before it becomes the sandbox: nothing forks outside
+                cmd = ["/bin/sh", "-c", 'echo $$ > "$0" 2>/dev/null; exec "$@"', str(group / "cgroup.procs"), *cmd]
+            proc = _PROCESSES.start(cmd, cwd=tmp, env=env, stdin=given, stdout=out, stderr=err, start_new_session=True)
             try:
-                if group is not None:
-                    try:
-                        (group / "cgroup.procs").write_text(str(proc.pid))
-                    except OSError:  # the group cannot take it: the time limit and the PID namespace still hold
-                        pass
                 proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
                 return {"status": "timeout", "message": f"the notebook ran past the {timeout:g} s limit"}
@@ -347,9 +353,39 @@ def run_submission(a: Assignment, nb, v: dict, settings: GradingSettings) -> dic
                 sandbox.end_group(group)
             err.seek(max(0, err.seek(0, os.SEEK_END) - STDERR_TAIL))
             tail = err.read().decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
-        if not result.is_file():
+            found = _worker_result(out)
+        if found is None:
             return {"status": "crashed", "message": f"the notebook's execution stopped: {tail[0][:300]}"}
-        return json.loads(result.read_text())
+        return found
+
+
+def _worker_command(settings: GradingSettings) -> list:
+    """The worker's argv: in the sandbox, with the kernel it starts beside it, or (``--no-sandbox``) as it is."""
+    tail = ["-m", "quadtank.course.worker", "-", "-", str(settings.timeout), str(settings.memory_mb)]
+    if not settings.sandbox:
+        return [sys.executable, *tail]
+    cpu = int(settings.timeout * (os.cpu_count() or 1)) + 30  # every core busy for the whole limit, at most
+    return sandbox.command(None, max(settings.memory_mb, WORKER_MB), cpu) + tail
+
+
+#: The line the worker writes its result after.
+RESULT_MARK = "<<quadtank-worker-result>>"
+
+
+def _worker_result(out) -> dict | None:
+    """The worker's result, from the end of its output (bounded: a kernel may have written there too)."""
+    size = out.seek(0, os.SEEK_END)
+    out.seek(max(0, size - 2 * ANSWERS_MAX - 65536))
+    text = out.read().decode(errors="replace")
+    if RESULT_MARK not in text:
+        return None
+    try:
+        found = json.JSONDecoder().raw_decode(text.rsplit(RESULT_MARK, 1)[1].lstrip())[0]
+    except ValueError:
+        return None
+    if not (isinstance(found, dict) and isinstance(found.get("status"), str) and isinstance(found.get("errors"), list)):
+        return None
+    return found
 
 
 def limited_check(a: Assignment, answers, v: dict, scale, settings: GradingSettings) -> dict:
@@ -414,18 +450,29 @@ def _check_main(memory_mb: str) -> int:
 
 
 def _worker(argv) -> int:
-    """``python -m quadtank.course.worker NOTEBOOK OUT.json TIMEOUT MEMORY_MB sandbox|plain``: one submission's worker.
+    """``python -m quadtank.course.worker - - TIMEOUT MEMORY_MB``: one submission's worker, notebook in, result out.
 
-    The worker's own address space is limited too (to the kernel's, or :data:`WORKER_MB` if that is more):
-    a kernel that floods it with output cannot take the machine's memory.
+    It reads the prepared notebook on stdin, executes it in a kernel it
+    starts beside itself (in the grader's sandbox, when the grader runs it
+    there), and writes its result on stdout after :data:`RESULT_MARK`. Its
+    address space is limited too (to the kernel's, or :data:`WORKER_MB` if
+    that is more): a kernel that floods it with output cannot take the
+    machine's memory.
     """
     import resource
 
     _die_with_parent(os.environ.get("QUADTANK_GRADER_PID", ""))
-    path, out, timeout, memory_mb, isolation = argv
+    _, _, timeout, memory_mb = argv
     size = max(int(memory_mb), WORKER_MB) * 1024 * 1024
+    hard = resource.getrlimit(resource.RLIMIT_AS)[1]
+    size = size if hard == resource.RLIM_INFINITY else min(size, hard)
     resource.setrlimit(resource.RLIMIT_AS, (size, size))
-    extract_answers(path, out, float(timeout), int(memory_mb), isolation == "sandbox")
+    folder = Path(tempfile.mkdtemp(prefix="work-"))  # the sandbox's own /tmp, or the grader's folder without one
+    notebook = folder / "submission.ipynb"
+    notebook.write_bytes(sys.stdin.buffer.read())
+    result = extract_answers(notebook, None, float(timeout), int(memory_mb), False)  # in memory: /tmp may fill up
+    sys.stdout.write(RESULT_MARK + json.dumps(result) + "\n")
+    sys.stdout.flush()
     return 0
 
 
