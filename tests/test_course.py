@@ -16,6 +16,7 @@ import scipy.stats
 from quadtank import course, nmpc, plant
 from quadtank.cli import main
 from quadtank.core import scales
+from quadtank.course.catalogue import VAF_TOLERANCE
 from quadtank.studies import toys
 
 RIGHT_EDMD = """lift = lambda x: np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])
@@ -137,14 +138,35 @@ def test_a_missing_empty_or_wrong_kind_of_answer_scores_zero_and_says_which(answ
     assert all("not answered" in m for m in blank.values())
 
 
+def _dictionary_vaf(record_seed: int, answer: dict, scale=scales.PAPER) -> float:
+    """The worst-tank hold-out VAF of a dictionary answer on a variant's record, as its notebook computes it."""
+    from quadtank import koopman
+    from quadtank.data import dataset
+    from quadtank.sysid import identification
+
+    data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=record_seed))
+    h = identification.estimate(data, "ekf")
+    d = koopman.dictionary(h[: data.n_train], answer["families"], answer["rbf"], answer["sigma"])
+    return min(s["vaf"] for s in course.holdout_score(data, h, d, answer["alpha"]).values())
+
+
 def test_the_dictionary_and_nmpc_assignments_grade_plain_data():
     right = {"families": ["h", "sqrt_abs"], "rbf": 0, "sigma": 20.0, "alpha": 1e-8}
-    for v in (None, {"record_seed": 4321}):  # the book's record, and another student's
-        got = course.check("dictionary", right, v, scale=scales.PAPER)
-        assert got["score"] == 5.0, got
     default = {"families": ["h", "sqrt_abs", "sin", "cos", "square", "abs"], "rbf": 8, "sigma": 20.0, "alpha": 8.8e-7}
-    assert course.check("dictionary", default, scale=scales.PAPER)["score"] < 5.0  # Table II's does not pass
-    bad = course.check("dictionary", {**right, "families": ["h", "cube"]}, scale=scales.FAST)
+    book, other = course.variant("dictionary"), {"record_seed": 4321}  # the book's record, and another student's
+    vaf = {v["record_seed"]: _dictionary_vaf(v["record_seed"], right) for v in (book, other)}
+    for v in (book, other):
+        got = course.check("dictionary", {**right, "vaf": vaf[v["record_seed"]]}, v, scale=scales.PAPER)
+        assert got["score"] == 5.0, got
+    # a neighbour's right dictionary with the VAF it reached on the neighbour's record: no point
+    theirs = course.check("dictionary", {**right, "vaf": vaf[100]}, other, scale=scales.PAPER)
+    assert theirs["score"] == 0.0 and "not your dictionary's" in theirs["checks"][0]["message"]
+    assert abs(vaf[100] - vaf[4321]) > 1e3 * VAF_TOLERANCE  # far apart beside the tolerance
+    blank = course.check("dictionary", right, book, scale=scales.PAPER)
+    assert blank["status"] == "missing_answer" and blank["score"] == 0.0
+    own_default = _dictionary_vaf(100, default)
+    assert course.check("dictionary", {**default, "vaf": own_default}, scale=scales.PAPER)["score"] < 5.0
+    bad = course.check("dictionary", {**right, "families": ["h", "cube"], "vaf": 99.0}, scale=scales.FAST)
     assert bad["score"] == 0.0 and "cube" in bad["checks"][0]["message"]
     limits = course.check("nmpc_tuning", {"my_config": nmpc.NMPCConfig(u_high=5.0)}, scale=scales.FAST)
     assert limits["score"] == 0.0 and "limits" in limits["checks"][0]["message"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from quadtank import koopman, nmpc, plant
+from quadtank.core import scales
 from quadtank.core.validate import positive
 from quadtank.course import checks
 from quadtank.course.checks import Check
@@ -148,18 +150,35 @@ def _draw_dictionary(seed):
     return {"record_seed": 100 if seed is None else 1000 + seed % 9000}
 
 
+@functools.lru_cache(maxsize=4)
+def _dictionary_record(record_seed: int, scale: scales.Scale) -> tuple:
+    """A variant's record and its EKF level estimates (kept for the few checks of one process)."""
+    data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=record_seed))
+    return data, identification.estimate(data, "ekf")
+
+
 def _score_dictionary(answers, v, scale):
     blank = _missing(answers, "families", "rbf", "sigma", "alpha")
     if blank:
         return [Check("a dictionary", checks.DICTIONARY_POINTS, False, blank)]
-    data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=v["record_seed"]))
-    h_est = identification.estimate(data, "ekf")
+    data, h_est = _dictionary_record(v["record_seed"], scale)
     try:
         dictionary = koopman.dictionary(h_est[: data.n_train], answers["families"], answers["rbf"], answers["sigma"])
         alpha = positive(answers["alpha"], "alpha")
-    except ValueError as exc:
+        worst = min(s["vaf"] for s in checks.holdout_score(data, h_est, dictionary, alpha).values())
+    except (ValueError, np.linalg.LinAlgError) as exc:
         return [Check("a dictionary", checks.DICTIONARY_POINTS, False, str(exc))]
+    given = answers.get("vaf")
+    if given is None or not np.isfinite(worst) or abs(given - worst) > VAF_TOLERANCE:
+        said = (_missing(answers, "vaf") or f"The VAF you report ({given:.4f} %) is not your dictionary's on your "
+                f"record ({worst:.4f} %)") if np.isfinite(worst) else "The free run of your dictionary diverged"
+        return [Check("a dictionary whose hold-out VAF you reproduced", checks.DICTIONARY_POINTS, False,
+                      f"{said}: the points go to a result you measured on your own record.")]
     return checks.check_dictionary(dictionary, data, h_est, alpha)
+
+
+#: How far a reported hold-out VAF may be from the grader's, for the same dictionary on the same record [%].
+VAF_TOLERANCE = 1e-6
 
 
 def _draw_nmpc(seed):
@@ -298,7 +317,8 @@ ASSIGNMENTS = {a.name: a for a in (
                (Answer("families", "strs", "the elementwise families", size=6),
                 Answer("rbf", "int", "the RBF centres", 0, 200),
                 Answer("sigma", "float", "their width [cm^2]", 1e-6, 1e6),
-                Answer("alpha", "float", "the ridge penalty", 0.0, 1e3)),
+                Answer("alpha", "float", "the ridge penalty", 0.0, 1e3),
+                Answer("vaf", "float", "your dictionary's worst-tank hold-out VAF on your record [%]", -1e6, 100.0)),
                _draw_dictionary, _score_dictionary, 5, ("record_seed",)),
     Assignment("nmpc_tuning", "Tune the NMPC", "NMPC", "nmpc_tuning.md",
                (Answer("my_config", "dict", "the NMPC settings (horizon, control_horizon, q, r, rd, level_max)",
