@@ -165,7 +165,8 @@ def _score_dictionary(answers, v, scale):
     try:
         dictionary = koopman.dictionary(h_est[: data.n_train], answers["families"], answers["rbf"], answers["sigma"])
         alpha = positive(answers["alpha"], "alpha")
-        worst = min(s["vaf"] for s in checks.holdout_score(data, h_est, dictionary, alpha).values())
+        score = checks.holdout_score(data, h_est, dictionary, alpha)
+        worst = min(s["vaf"] for s in score.values())
     except (ValueError, np.linalg.LinAlgError) as exc:
         return [Check("a dictionary", checks.DICTIONARY_POINTS, False, str(exc))]
     given = answers.get("vaf")
@@ -174,7 +175,7 @@ def _score_dictionary(answers, v, scale):
                 f"record ({worst:.4f} %)") if np.isfinite(worst) else "The free run of your dictionary diverged"
         return [Check("a dictionary whose hold-out VAF you reproduced", checks.DICTIONARY_POINTS, False,
                       f"{said}: the points go to a result you measured on your own record.")]
-    return checks.check_dictionary(dictionary, data, h_est, alpha)
+    return checks.check_dictionary(dictionary, data, h_est, alpha, score=score)  # fitted once
 
 
 #: How far a reported hold-out VAF may be from the grader's, for the same dictionary on the same record [%].

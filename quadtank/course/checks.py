@@ -125,7 +125,7 @@ def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
 
 
 def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha: float = koopman.PAPER_ALPHA,
-                     baseline: dict | None = None, target_vaf: float = 99.0) -> list:
+                     baseline: dict | None = None, target_vaf: float = 99.0, score: dict | None = None) -> list:
     """Assignment 1: a Koopman dictionary whose hold-out free run beats the default's.
 
     The bilinear model fitted with ``dictionary`` on 0-2500 s runs free over
@@ -147,6 +147,9 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
         :func:`dictionary_baseline` (computed when not given).
     target_vaf : float
         Worst-tank VAF to reach [%].
+    score : dict, optional
+        :func:`holdout_score` of this very dictionary and ``alpha``, when the
+        caller has it already (computed when not given).
 
     Returns
     -------
@@ -159,7 +162,7 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
         raise ValueError(f"target_vaf must be in (0, 100] %, got {target_vaf!r}")
     baseline = _baseline(baseline, ("vaf",))
     refused = _dictionary_refused(dictionary, h_est)
-    if refused is None:
+    if refused is None and score is None:
         try:
             score = _holdout(data, h_est, dictionary, alpha)[1]
         except (ValueError, np.linalg.LinAlgError) as exc:
