@@ -222,6 +222,14 @@ def test_an_oracle_nmpc_builds_no_study_and_no_pinn(tmp_path, monkeypatch, capsy
     (["batch", "--scenario", "steps", "--controllers", "dpid", "--duration", "0"], "duration"),
     (["batch", "--scenario", "steps", "--controllers", "dpid", "--seeds", "1000000000"], "seeds"),
     (["batch", "--scenario", "steps", "--controllers", "dpid", "--jobs", "1000"], "jobs"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--offset-free"], "--offset-free"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--duration", "0.7"], "duration"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--plant-params", '{"height": 1}'], "above the tanks' rim"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--plant-params", '{"height": 1e-9}'], "h0: the loop"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--plant-params", '{"k1": 1e300}', "--duration", "20"],
+     "params: the simulated plant diverged"),
+    (["control", "--controller", "dpid", "--scenario", "steps", "--plant-params", '{"height": 14.0}'],
+     "reference: a set-point of 16 cm is at or above the tanks' rim"),
 ])
 def test_bad_arguments_end_with_rc_2_and_one_line(args, field):
     rc, out, err = _cli(*args)
@@ -312,3 +320,176 @@ def test_a_damaged_pinn_file_is_one_clear_error(tmp_path):
     with pytest.raises(ValueError, match="not a readable quadtank PINN file") as err:
         pinn.load(path)
     assert "weights_only=False" not in str(err.value) and "pickle" not in str(err.value)
+
+
+# ----- physics and requests checked at the door ------------------------------------------------------
+@pytest.mark.parametrize("call, message", [
+    (lambda: plant.derivatives([12.0, -5.0, 2.0, 2.0], [3.0, 3.0]), "h: levels lie in"),
+    (lambda: plant.derivatives([12.0, 1e300, 2.0, 2.0], [3.0, 3.0]), "h: levels lie in"),
+    (lambda: plant.derivatives([True, False, True, True], [3.0, 3.0]), "h must hold real numbers, got booleans"),
+    (lambda: plant.derivatives(plant.P_MINUS.h, [1e300, 3.0]), "v: pump voltages are at most"),
+    (lambda: plant.derivatives(plant.P_MINUS.h, [3.0 + 1j, 3.0]), "v must hold real numbers, got complex"),
+    (lambda: plant.simulate(plant.P_MINUS.h, [[-1.0, 3.0]], dt=0.2), "v: pump voltages cannot be negative"),
+    (lambda: plant.simulate([-1.0, 1.0, 1.0, 1.0], [[3.0, 3.0]], dt=0.2), "h0: levels lie in"),
+    (lambda: plant.rk4([1e300, 1.0, 1.0, 1.0], [3.0, 3.0], 0.2), "h: levels lie in"),
+    (lambda: simulator.LoopConfig(u0=(-1.0, 3.0)), "u0 must be two voltages in"),
+    (lambda: simulator.LoopConfig(u0=(3.0, 5.0), u_high=4.0), "never clipped"),
+    (lambda: simulator.LoopConfig(u_high=1e300), "u_high at most"),
+    (lambda: simulator.LoopConfig(h0=(1e300, 1.0, 1.0, 1.0)), "h0 must be four levels"),
+    (lambda: simulator.LoopConfig(duration=0.7), "whole number of samples"),
+    (lambda: nmpc.NMPCConfig(u_high=1e300), "u_high: pump voltages are at most"),
+    (lambda: nmpc.NMPCConfig(level_max=1e-300), "level_max must be a level"),
+    (lambda: nmpc.NMPCConfig(mode="converged", max_iter=10**9), "max_iter must be at most"),
+    (lambda: nmpc.NMPCConfig(mode="converged", tol=1e-300), "tol must be at least"),
+    (lambda: dataset.ExcitationConfig(v_high=1e300), "v_high <="),
+    (lambda: references.sinusoid(1e300), "t: a sinusoid.s times lie within"),
+])
+def test_quantities_outside_their_domain_are_refused(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_the_torch_path_refuses_the_voltages_the_numpy_path_refuses():
+    import torch
+
+    h = torch.tensor([[12.0, 12.0, 2.0, 2.0]], dtype=torch.float64)
+    for v in ([-1.0, 3.0], [3.0, 11.0]):
+        with pytest.raises(ValueError, match="v: pump voltages lie in"):
+            plant.derivatives(h, torch.tensor([v], dtype=torch.float64))
+    rates = plant.derivatives(h, torch.tensor([[3.0, 3.0]], dtype=torch.float64)).numpy()
+    np.testing.assert_allclose(rates, plant.derivatives(h.numpy(), [3.0, 3.0]), rtol=1e-12)
+
+
+def test_a_stage_below_an_empty_tank_integrates_as_before():
+    """RK4's stages may dip below 0 near an empty tank: the rates see max(h, 0), as they always did."""
+    h = np.array([0.0, 1e-4, 0.0, 0.0])
+    out = plant.rk4(h, [0.0, 0.0], 0.2)
+    assert np.all(out >= 0) and np.all(np.isfinite(out))
+
+
+def test_a_plant_change_that_no_sample_meets_is_refused():
+    change = simulator.PlantChange(9.9, plant.MINIMUM_PHASE)  # the last sample of a 10 s run is at 9.8 s
+    with pytest.raises(ValueError, match="never applied"):
+        simulator.run(controllers.make_controller("dpid"), references.step_cascade,
+                      simulator.LoopConfig(duration=10.0), truth=simulator.SimulatedPlant(change=change))
+
+
+def test_a_fit_with_fewer_transitions_than_unknowns_is_refused():
+    from quadtank import koopman
+
+    h = np.tile(plant.P_MINUS.h, (3, 1)) + np.arange(3)[:, None]
+    with pytest.raises(ValueError, match="2 transitions cannot determine 14 unknowns"):
+        koopman.fit_bilinear(h, np.full((3, 2), 3.0), koopman.Dictionary(koopman.PAPER_FAMILIES[:1]), alpha=1e-8)
+
+
+def test_a_roster_without_its_student_column_is_refused(tmp_path):
+    from quadtank import course
+
+    roster = tmp_path / "roster.csv"
+    roster.write_text("name\nAda\nBo\n")
+    with pytest.raises(ValueError, match="no 'student' column"):
+        course.release("edmd", tmp_path / "out", roster, secret="k")
+    assert not (tmp_path / "out").exists()
+    import os
+
+    os.mkfifo(tmp_path / "fifo.csv")
+    with pytest.raises(ValueError, match="not a regular file \\(a FIFO\\)"):
+        course.release("edmd", tmp_path / "out", tmp_path / "fifo.csv", secret="k")
+
+
+def test_batch_workers_are_capped_whatever_the_environment_says(tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADTANK_THREADS", "100")
+    got = batch.run_batch(RunSpec("sine", loop=SHORT), None, ("dpid",), seeds=(0,), directory=tmp_path,
+                          progress=False)
+    assert got["workers"] == 64 and got["ran"] == 1  # the documented cap (and one process for its one run)
+
+
+def test_stability_checks_are_bounded_and_take_voltages_only():
+    from quadtank import koopman
+
+    d = koopman.Dictionary(koopman.PAPER_FAMILIES[:1])
+    many = koopman.BilinearKoopman(d, 0.9 * np.eye(4), np.zeros((12, 4, 4)), np.zeros((4, 12)), np.eye(4), 0.2)
+    with pytest.raises(ValueError, match="over 12 inputs is a grid of"):
+        koopman.worst_spectral_radius(many, 0.0, 6.0, n=3)  # 531 441 points: refused before the first one
+    two = koopman.BilinearKoopman(d, 0.9 * np.eye(4), np.zeros((2, 4, 4)), np.zeros((4, 2)), np.eye(4), 0.2)
+    for low, high in ((-1.0, 6.0), (0.0, 1e300), (True, 6.0)):
+        with pytest.raises(ValueError, match="pump voltages"):
+            koopman.worst_spectral_radius(two, low, high)
+        with pytest.raises(ValueError, match="pump voltages"):
+            koopman.certify(two, low, high)
+    with pytest.raises(ValueError, match="tol must be in"):
+        koopman.certify(two, 0.0, 6.0, tol=1e-300)
+    assert koopman.worst_spectral_radius(two, 0.0, 6.0, n=3)[0] == pytest.approx(0.9)
+
+
+def test_a_link_under_a_runs_name_is_replaced_never_written_through(tmp_path):
+    mine = tmp_path / "notes.txt"
+    mine.write_text("my own file\n")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / batch.run_name("sine", "dpid", 0)).symlink_to(mine)
+    (runs / batch.run_name("sine", "dpid", 1)).symlink_to("/dev/null")
+    got = batch.run_batch(RunSpec("sine", loop=SHORT), None, ("dpid",), seeds=(0, 1), directory=runs, n_jobs=1,
+                          progress=False)
+    assert got["ran"] == 2 and mine.read_text() == "my own file\n"
+    for seed in (0, 1):
+        path = runs / batch.run_name("sine", "dpid", seed)
+        assert not path.is_symlink() and results.load(path).seed == seed
+
+
+@pytest.mark.parametrize("args, said", [
+    (["assignments", "release", "edmd", "--out", "{file}"], "--out: {file} is a file, not a folder"),
+    (["assignments", "release", "edmd", "--out", "/proc/1/rel"], "--out: "),
+    (["assignments", "grade", "edmd", "{tmp}", "--out", "{tmp}/s.csv", "--feedback", "{file}"],
+     "--feedback: {file} is a file, not a folder"),
+    (["assignments", "grade", "edmd", "{tmp}", "--out", "{tmp}/s.csv", "--feedback", "/proc/fb"], "--feedback: "),
+    (["data", "--out", "{tmp}/" + "r" * 240 + ".csv"], "too long to be written atomically"),
+])
+def test_output_folders_and_names_that_cannot_be_written_are_refused_first(tmp_path, args, said):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    fill = {"file": str(blocker), "tmp": str(tmp_path)}
+    rc, out, err = _cli(*[a.format(**fill) for a in args])
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert said.format(**fill) in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_a_record_that_is_not_a_regular_file_is_refused_without_blocking(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "record.csv")
+    with pytest.raises(ValueError, match="not a regular file \\(a FIFO\\)"):
+        dataset.IdentificationData.from_csv(tmp_path / "record.csv")
+    with pytest.raises(ValueError, match="not a regular file \\(a directory\\)"):
+        dataset.IdentificationData.from_csv(tmp_path)
+
+
+def test_a_batch_sweeps_only_what_it_left_of_its_own_runs(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    dead = 999_999_999  # no process has this pid
+    users = runs / f".notes.txt.{dead}.quadtank-tmp-abc.tmp"  # the package's pattern, another file's name
+    stale = runs / f".{batch.run_name('sine', 'dpid', 0)}.{dead}.quadtank-tmp-xyz.tmp"  # a killed write of a run
+    users.write_text("mine")
+    stale.write_text("half a run")
+    batch.run_batch(RunSpec("sine", loop=SHORT), None, ("dpid",), seeds=(0,), directory=runs, n_jobs=1, progress=False)
+    assert users.read_text() == "mine" and not stale.exists()
+
+
+def test_the_dpid_takes_no_jit_and_runs_on_the_virtual_machine():
+    from quadtank.controllers import pid
+
+    rc, out, err = _cli("control", "--controller", "dpid", "--scenario", "steps", "--duration", "20", "--no-jit",
+                        "--json")
+    assert rc == 0, err
+    assert json.loads(out)["steps"] == 100
+    assert not pid.DecentralizedPID(jit=False).policy(2).compiled
+    with pytest.raises(ValueError, match="jit must be"):
+        pid.DecentralizedPID(jit="yes")
+
+
+def test_a_memory_limit_no_kernel_can_start_in_is_refused_before_grading(tmp_path):
+    rc, out, err = _cli("assignments", "grade", "edmd", str(tmp_path), "--out", str(tmp_path / "s.csv"),
+                        "--memory", "300")
+    assert rc == 2 and "memory_mb must be at least 2048 MiB" in err and not (tmp_path / "s.csv").exists()

@@ -48,7 +48,7 @@ def test_a_damaged_compiled_library_is_built_again_never_loaded(tmp_path, capsys
     damaged.write_bytes(library.read_bytes()[:200])  # truncated, as by a full disk
     os.replace(damaged, library)
     again = casadi_tools.compiled(fun, tmp_path)
-    assert "does not match its recorded hash; it is built again" in capsys.readouterr().err
+    assert "is damaged (its hash or its length); it is built again" in capsys.readouterr().err
     assert float(again([1.0, 2.0])) == 6.0 and library.stat().st_size > 200
 
 
@@ -121,3 +121,55 @@ def test_a_compiled_function_gives_the_virtual_machines_bits_with_and_without_ve
         expected = np.array(fun(arg))
         for compiled_fun in built:
             np.testing.assert_array_equal(np.array(compiled_fun(arg)), expected)
+
+
+@pytest.fixture
+def c_compiler():
+    """The system C compiler, or the test is skipped."""
+    try:
+        return casadi_tools.compiler()
+    except ValueError:
+        pytest.skip("no C compiler on this machine")
+
+
+def test_a_cut_short_library_whose_hash_was_recomputed_is_built_again(tmp_path, capsys, c_compiler):
+    """The stamp beside a library matches it, but the library is cut short: its own header says so."""
+    import hashlib
+
+    x = ca.SX.sym("x", 2)
+    fun = ca.Function("thrice_sum", [x], [3 * ca.sum1(x)])
+    casadi_tools.compiled(fun, tmp_path)
+    [library] = tmp_path.glob("thrice_sum-*.so")
+    assert casadi_tools.whole_elf(library)
+    cut = library.read_bytes()[: library.stat().st_size // 2]
+    damaged = tmp_path / "damaged"
+    damaged.write_bytes(cut)
+    os.replace(damaged, library)
+    (tmp_path / (library.name + ".sha256")).write_text(hashlib.sha256(cut).hexdigest())  # a stamp that matches
+    assert not casadi_tools.whole_elf(library)
+    casadi_tools._LOADED.clear()  # a new process: nothing of this library is mapped yet
+    again = casadi_tools.compiled(fun, tmp_path)
+    assert "built again" in capsys.readouterr().err and float(again([1.0, 2.0])) == 9.0
+    assert casadi_tools.whole_elf(library)
+    text = tmp_path / "text.so"
+    text.write_text("not a library")
+    assert not casadi_tools.whole_elf(text) and not casadi_tools.whole_elf(tmp_path / "none.so")
+
+
+def test_the_compiler_keeps_its_temporaries_in_a_folder_that_is_removed(tmp_path, monkeypatch, c_compiler):
+    """A compiler killed mid-build leaves its cc*.s files in its TMPDIR: that is the build's own folder."""
+    import subprocess
+
+    seen = []
+    real = subprocess.run
+
+    def spy(cmd, **kwargs):
+        if "-o" in cmd:  # a build (not the version query)
+            seen.append((kwargs.get("env") or {}).get("TMPDIR"))
+            assert seen[-1] and os.path.isdir(seen[-1]) and str(cmd[cmd.index("-o") - 1]).startswith(seen[-1])
+        return real(cmd, **kwargs)
+
+    monkeypatch.setattr(casadi_tools.subprocess, "run", spy)
+    x = ca.SX.sym("x", 2)
+    casadi_tools.compiled(ca.Function("four_sum", [x], [4 * ca.sum1(x)]), tmp_path / "lib")
+    assert seen and all(not os.path.exists(d) for d in seen)  # every one removed after the build

@@ -260,19 +260,19 @@ def test_cli_cache_info_and_clear(capsys, tmp_path, monkeypatch):
     assert capsys.readouterr().err.strip() == "error: --kind: only with clear"
 
 
-@pytest.mark.parametrize("extra", [["--mode", "converged"], ["--rti", "sqpmethod"], ["--jit"], ["--no-jit"],
-                                   ["--steady-weight", "10"]])
+@pytest.mark.parametrize("extra", [["--mode", "converged"], ["--rti", "sqpmethod"], ["--steady-weight", "10"],
+                                   ["--offset-free"]])
 def test_cli_refuses_an_nmpc_option_for_the_dpid(extra, capsys):
     assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", *extra]) == 2
-    flag = extra[0].replace("--no-", "--")
-    assert capsys.readouterr().err.strip() == f"error: {flag}: an NMPC option; the DPID does not take it"
+    assert capsys.readouterr().err.strip() == f"error: {extra[0]}: an NMPC option; the DPID does not take it"
 
 
-def test_cli_reports_the_dpid_behind_the_disturbance_ekf_as_offset_free(capsys):
-    assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", "--offset-free",
-                 "--json"]) == 0
+def test_cli_runs_the_dpid_behind_the_disturbance_ekf_when_asked_by_name(capsys):
+    """--offset-free is an NMPC formulation (refused for the DPID); the estimator is chosen by its own option."""
+    assert main(["control", "--controller", "dpid", "--scenario", "steps", "--duration", "5", "--estimator",
+                 "ekf_disturbance", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["offset_free"] is True and out["estimator"] == "ekf_disturbance"
+    assert out["offset_free"] is False and out["estimator"] == "ekf_disturbance"
 
 
 @pytest.mark.parametrize("argv, message", [

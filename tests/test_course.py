@@ -141,27 +141,47 @@ def test_a_missing_empty_or_wrong_kind_of_answer_scores_zero_and_says_which(answ
 def _dictionary_vaf(record_seed: int, answer: dict, scale=scales.PAPER) -> float:
     """The worst-tank hold-out VAF of a dictionary answer on a variant's record, as its notebook computes it."""
     from quadtank import koopman
-    from quadtank.data import dataset
-    from quadtank.sysid import identification
 
-    data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=record_seed))
-    h = identification.estimate(data, "ekf")
+    data, h = course.dictionary_record(record_seed, scale)
     d = koopman.dictionary(h[: data.n_train], answer["families"], answer["rbf"], answer["sigma"])
     return min(s["vaf"] for s in course.holdout_score(data, h, d, answer["alpha"]).values())
 
 
+#: The solution's dictionary, and the one it names for a record where the default comes close.
+DICTIONARIES = ({"families": ["h", "sqrt_abs"], "rbf": 0, "sigma": 20.0, "alpha": 1e-8},
+                {"families": ["h", "sqrt_abs", "square"], "rbf": 0, "sigma": 20.0, "alpha": 1e-8})
+
+
+def test_a_neighbours_dictionary_and_vaf_earn_nothing_and_ones_own_earn_all():
+    """30 students at paper scale: each one's dictionary with the VAF it reaches on their record earns 5/5.
+
+    A neighbour's (their dictionary, with the VAF it reached on their record) earns nothing: the VAF is
+    not this record's. Every record is another (the draw has 2^31 of them).
+    """
+    variants = [course.student_variant("dictionary", f"s{i:03d}", "course-key") for i in range(30)]
+    assert len({v["record_seed"] for v in variants}) == 30
+    answers = []
+    for i, v in enumerate(variants + variants[:1]):  # the first once more: the last student is its neighbour
+        if i < len(variants):
+            for candidate in DICTIONARIES:  # the solution's, then its h^2 variant where the default is close
+                own = {**candidate, "vaf": _dictionary_vaf(v["record_seed"], candidate)}
+                if course.check("dictionary", own, v, scale=scales.PAPER)["score"] == 5.0:
+                    break
+            else:
+                raise AssertionError(f"student {i}: neither dictionary earns every point on record {v['record_seed']}")
+            answers.append(own)
+        if i > 0:  # the neighbour's answer, on this student's record
+            theirs = course.check("dictionary", answers[i - 1], v, scale=scales.PAPER)
+            assert theirs["score"] == 0.0 and "not your dictionary's" in theirs["checks"][0]["message"], i
+    assert min(abs(a["vaf"] - b["vaf"]) for a, b in zip(answers, answers[1:])) > 1e3 * VAF_TOLERANCE
+
+
 def test_the_dictionary_and_nmpc_assignments_grade_plain_data():
-    right = {"families": ["h", "sqrt_abs"], "rbf": 0, "sigma": 20.0, "alpha": 1e-8}
+    right = DICTIONARIES[0]
     default = {"families": ["h", "sqrt_abs", "sin", "cos", "square", "abs"], "rbf": 8, "sigma": 20.0, "alpha": 8.8e-7}
-    book, other = course.variant("dictionary"), {"record_seed": 4321}  # the book's record, and another student's
-    vaf = {v["record_seed"]: _dictionary_vaf(v["record_seed"], right) for v in (book, other)}
-    for v in (book, other):
-        got = course.check("dictionary", {**right, "vaf": vaf[v["record_seed"]]}, v, scale=scales.PAPER)
-        assert got["score"] == 5.0, got
-    # a neighbour's right dictionary with the VAF it reached on the neighbour's record: no point
-    theirs = course.check("dictionary", {**right, "vaf": vaf[100]}, other, scale=scales.PAPER)
-    assert theirs["score"] == 0.0 and "not your dictionary's" in theirs["checks"][0]["message"]
-    assert abs(vaf[100] - vaf[4321]) > 1e3 * VAF_TOLERANCE  # far apart beside the tolerance
+    book = course.variant("dictionary")  # the book's record
+    got = course.check("dictionary", {**right, "vaf": _dictionary_vaf(100, right)}, book, scale=scales.PAPER)
+    assert got["score"] == 5.0, got
     blank = course.check("dictionary", right, book, scale=scales.PAPER)
     assert blank["status"] == "missing_answer" and blank["score"] == 0.0
     own_default = _dictionary_vaf(100, default)

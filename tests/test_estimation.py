@@ -89,6 +89,17 @@ def test_ekf_beats_raw_and_random_walk(record):
     assert np.all(e_ekf < 0.5 * e_rw)
 
 
+def test_the_record_ekf_is_the_filterpy_plant_ekf_step_by_step(record):
+    """The whole-record EKF (one CasADi call per 10 000 samples) equals PlantEKF's steps, across a call's end."""
+    fast = estimation.ekf_filter(record.h, record.v_cmd, record.dt)
+    ekf = estimation.PlantEKF(record.h[0], record.dt)
+    ekf.update(record.h[0].reshape(4, 1), HJacobian=lambda x: np.eye(4), Hx=lambda x: x)
+    n = 10_500  # past the first call's 10 000 steps
+    slow = [ekf.x[:, 0].copy()] + [ekf.step(record.h[k], record.v_cmd[k - 1]) for k in range(1, n)]
+    np.testing.assert_allclose(fast[:n], np.array(slow), atol=1e-10)
+    assert record.h.shape[0] > n
+
+
 def test_ekf_survives_an_empty_tank():
     ekf = estimation.PlantEKF([0.0, 0.0, 0.0, 0.0], dt=0.2)
     for _ in range(20):

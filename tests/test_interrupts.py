@@ -36,6 +36,18 @@ def test_sigterm_during_a_write_leaves_no_temporary_file(tmp_path):
     assert os.listdir(tmp_path) == [], "a killed write left files behind"
 
 
+def test_sigint_ends_with_one_line_and_rc_130_leaving_nothing(tmp_path):
+    target = tmp_path / "record.csv"
+    proc = _start("data", "--out", str(target), cwd=tmp_path)
+    temporary = lambda: [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]  # noqa: E731
+    assert _wait_for(lambda: temporary() or proc.poll() is not None), "the writer never started"
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    err = proc.stderr.read()
+    assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err, err
+    assert os.listdir(tmp_path) == [], "an interrupted write left files behind"
+
+
 def _batch(directory, cwd, seeds=6):
     return ("batch", "--scenario", "sine", "--controllers", "dpid", "--seeds", str(seeds), "--duration", "1500",
             "--jobs", "2", "--dir", str(directory), "--json")

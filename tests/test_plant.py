@@ -72,10 +72,12 @@ def test_derivatives_broadcast_over_leading_axes():
     np.testing.assert_allclose(out[2, 3], hand_rates(h[2, 3], v[3]), rtol=1e-13)
 
 
-def test_negative_levels_count_as_empty():
-    h = np.array([-1.0, -0.5, -2.0, -3.0])
+def test_negative_levels_count_as_empty_down_to_an_estimates_noise():
+    h = np.array([-1.0, -0.5, -0.2, -0.01])  # estimates of empty tanks, within their noise
     v = np.array([1.0, 2.0])
     np.testing.assert_allclose(plant.derivatives(h, v), plant.derivatives(np.zeros(4), v))
+    with pytest.raises(ValueError, match=r"^h: levels lie in \[-1, 1000\] cm, got -5 cm"):
+        plant.derivatives([12.0, -5.0, 1.0, 1.0], v)  # no tank, and no estimate of one
 
 
 @pytest.mark.parametrize("h,v,name", [
@@ -122,9 +124,12 @@ def test_numpy_rk4_rejects_what_its_stages_would_and_an_overflow_on_the_way():
         plant.rk4([np.nan, 1, 1, 1], [1, 1], 0.2)
     with pytest.raises(ValueError, match="^v: pump voltages cannot be negative"):
         plant.rk4([1, 1, 1, 1], [-1, 1], 0.2)
-    # finite voltages whose flows overflow: a stage meets inf, as the checked steps always said
-    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError, match="^h must be finite"):
+    with pytest.raises(ValueError, match="^v: pump voltages are at most 10 V"):
         plant.rk4([1, 1, 1, 1], [1e308, 1e308], 0.2)
+    # a pump whose flow overflows: a stage meets inf, as the checked steps always said
+    huge = dataclasses.replace(plant.MINIMUM_PHASE, k1=1e308)
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError, match="^h must be finite"):
+        plant.rk4([1, 1, 1, 1], [10.0, 10.0], 0.2, huge)
 
 
 def test_casadi_and_torch_backends_share_the_definition():

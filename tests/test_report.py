@@ -286,3 +286,13 @@ def test_certificate_findings_set_what_the_grid_checks_beside_what_is_proven():
     assert f == {"cert-free-worst": 0.99945, "cert-free-corner-rho": 0.99945, "cert-free-certified": "no",
                  "cert-free-min-vaf": "99.41", "cert-action": "constrained", "cert-regressor": "stable_ridge",
                  "cert-rho": 0.99841, "cert-worst": 0.99833, "cert-n-obs": 8, "cert-min-vaf": "99.49"}
+
+
+def test_a_cluster_that_is_slower_is_not_called_a_speed_up():
+    from quadtank.report import statistics
+
+    faster = statistics.cluster_findings({"workers": [1, 2], "wall_time": [8.0, 5.0], "runs": 8, "identical": True})
+    slower = statistics.cluster_findings({"workers": [1, 2], "wall_time": [5.0, 10.0], "runs": 8, "identical": True})
+    assert faster["speed-dask-verdict"] == "a speed-up of 1.60"
+    assert slower["speed-dask-verdict"] == "no speed-up (the larger cluster took 2.00 times as long)"
+    assert slower["speed-dask-gain"] == "0.50"

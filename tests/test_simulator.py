@@ -355,8 +355,8 @@ def test_a_run_records_its_plant_estimator_and_formulation_and_keeps_them_on_dis
     assert np.array_equal(back.t, res.t) and np.array_equal(back.r, res.r) and np.array_equal(back.h, res.h)
     dpid = simulator.run(controllers.make_controller("dpid", fitted), references.step_cascade, loop, progress=False)
     assert dpid.formulation == "" and json.loads(dpid.plant)["params"]["a1"] == P.a1
-    # a file written before these fields existed still loads
+    # a file written before these fields existed (and before the digest, in the first format) still loads
     with np.load(tmp_path / "run.npz") as f:
-        old = {k: f[k] for k in f.files if k not in ("plant", "estimator", "formulation")}
-    np.savez(tmp_path / "old.npz", **old)
+        old = {k: f[k] for k in f.files if k not in ("plant", "estimator", "formulation", "digest")}
+    np.savez(tmp_path / "old.npz", **{**old, "format": np.array("quadtank-closed-loop-1")})
     assert results.load(tmp_path / "old.npz").plant == ""

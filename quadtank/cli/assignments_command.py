@@ -11,7 +11,7 @@ import os
 import sys
 
 from quadtank import course
-from quadtank.core.files import writable_path
+from quadtank.core.files import writable_folder, writable_path
 
 __all__ = ["add_parser", "run", "secret_of"]
 
@@ -141,6 +141,7 @@ def run(args) -> int:
                   + ("" if secret else " (no secret: it grades the book's variant)"))
         return 0
     if args.action == "release":
+        writable_folder(args.out, "--out")
         paths = course.release(args.name, args.out, args.students, secret, args.sources)
         if args.json:
             print(json.dumps({"assignment": args.name, "notebooks": [str(p) for p in paths]}))
@@ -154,6 +155,8 @@ def _grade(args, secret) -> int:
     writable_path(args.out, "--out")
     if args.gradescope is not None:
         writable_path(args.gradescope, "--gradescope")
+    if args.feedback is not None:
+        writable_folder(args.feedback, "--feedback")
     settings = course.GradingSettings(timeout=args.timeout, memory_mb=args.memory, jobs=args.jobs,
                                       feedback=args.feedback, gradescope=args.gradescope, sandbox=not args.no_sandbox,
                                       scheduler=args.scheduler)

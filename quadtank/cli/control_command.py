@@ -80,8 +80,9 @@ def run(args) -> int:
         writable_path(args.save, "--save")
     params = plant_params(args)
     if args.controller == "dpid":  # NMPC options the DPID has no use for are refused, never dropped
-        for flag, value, default in (("--mode", args.mode, "rti"), ("--rti", args.rti, "fused"), ("--jit", args.jit, None),
-                                     ("--steady-weight", args.steady_weight, 0.0)):
+        for flag, value, default in (("--mode", args.mode, "rti"), ("--rti", args.rti, "fused"),
+                                     ("--steady-weight", args.steady_weight, 0.0),
+                                     ("--offset-free", args.offset_free, False)):
             if value != default:
                 raise ValueError(f"{flag}: an NMPC option; the DPID does not take it")
     estimator = estimator_name(args)

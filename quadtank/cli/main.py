@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        Exit status: 0, or 2 for a rejected argument.
+        Exit status: 0, 2 for a rejected argument, 130 after Ctrl-C (SIGINT).
     """
     args = build_parser().parse_args(argv)
     previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
@@ -71,6 +71,9 @@ def main(argv=None) -> int:
             raise SystemExit(143) from None
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: everything has unwound (temporary files removed, workers stopped)
+        print("interrupted", file=sys.stderr)
+        return 130
     except Exception:
         if terminated():  # a library that turned the SIGTERM into an error of its own: still just a SIGTERM
             raise SystemExit(143) from None

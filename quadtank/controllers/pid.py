@@ -50,7 +50,7 @@ import casadi as ca
 import numpy as np
 
 from quadtank import plant
-from quadtank.core.casadi_tools import can_compile
+from quadtank.core.casadi_tools import can_compile, compiler
 from quadtank.core.roles import Decision, Policy
 from quadtank.core.validate import as_finite_array, positive
 from quadtank.data import references, setting
@@ -200,6 +200,10 @@ class DecentralizedPID:
         Sampling period [s].
     u_low, u_high, du_max : float
         Input bounds [V] and slew limit per sample [V], as the NMPC's.
+    jit : bool, optional
+        Compile its fused loop (``True``: a C compiler is required), run it
+        on CasADi's virtual machine (``False``), or compile it when a
+        compiler is found (``None``, the default).
 
     Examples
     --------
@@ -214,8 +218,11 @@ class DecentralizedPID:
     preview = 0  # reference samples ahead it needs [-]
 
     def __init__(self, gains: PIDGains | None = None, dt: float = 0.2, u_low: float = 0.0, u_high: float = 6.0,
-                 du_max: float = 0.5):
+                 du_max: float = 0.5, jit: bool | None = None):
         self.gains = imc_tuning() if gains is None else gains
+        if jit is not None and not isinstance(jit, bool):
+            raise ValueError(f"jit must be True, False or None (compile when a C compiler is found), got {jit!r}")
+        self.jit = jit
         self.dt = positive(dt, "dt")
         if not (np.isfinite(u_low) and np.isfinite(u_high) and u_low < u_high):
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {u_low!r}, {u_high!r}")
@@ -299,7 +306,9 @@ class DecentralizedPID:
         started = self._e_prev is not None
         start = np.concatenate([self._e_prev if started else np.zeros(2), self._y_prev if started else np.zeros(2),
                                 self._d, [float(started)]])
-        return Policy(function, start, self.STATUS, self._finish, can_compile())
+        if self.jit:
+            compiler()  # asked for outright: no compiler is an error, named now
+        return Policy(function, start, self.STATUS, self._finish, can_compile() if self.jit is None else self.jit)
 
     def _finish(self, memory):
         memory = np.asarray(memory, dtype=float).ravel()

@@ -178,7 +178,7 @@ def _build_nmpc(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: flo
 
 
 def _build_dpid(name: str, models: dict | None, config: nmpc.NMPCConfig, dt: float, gains):
-    ctrl = pid.DecentralizedPID(gains or pid.imc_tuning(), dt, config.u_low, config.u_high, config.du_max)
+    ctrl = pid.DecentralizedPID(gains or pid.imc_tuning(), dt, config.u_low, config.u_high, config.du_max, config.jit)
     ctrl.name = name
     return ctrl
 

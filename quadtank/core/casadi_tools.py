@@ -40,7 +40,8 @@ import casadi as ca
 
 from quadtank.core.files import atomic_write
 
-__all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiler", "can_compile",
+__all__ = ["silenced_stdout", "scratch_directory", "jit_options", "compiled", "compiled_or_vm", "whole_elf",
+           "compiler", "can_compile",
            "faster_products", "COMPILE_FLAGS", "VECTOR_FLAGS", "compile_flags", "DENSE_PRODUCT", "FAST_DENSE_PRODUCT"]
 
 #: Flags of :func:`compiled`: optimised and vectorised (``-O3``), with IEEE arithmetic kept: no -ffast-math,
@@ -259,7 +260,7 @@ def compile_flags(cc: str | None = None) -> tuple:
         src = Path(tmp, "probe.c")
         src.write_text("int quadtank_probe(int x) { return x + 1; }\n")
         run = subprocess.run([cc, *VECTOR_FLAGS, *COMPILE_FLAGS, str(src), "-o", str(Path(tmp, "probe.so"))],
-                             capture_output=True, text=True, check=False)
+                             capture_output=True, text=True, check=False, env=_compiler_env(tmp))
     return VECTOR_FLAGS + COMPILE_FLAGS if run.returncode == 0 else COMPILE_FLAGS
 
 
@@ -312,9 +313,9 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
     build = not target.exists()
     if not build:
         recorded = stamp.read_text().strip() if stamp.exists() else ""
-        build = recorded != hashlib.sha256(target.read_bytes()).hexdigest()
+        build = recorded != hashlib.sha256(target.read_bytes()).hexdigest() or not whole_elf(target)
         if build and recorded:  # a damaged library would crash the process that loads it: built again, never loaded
-            print(f"jit: the compiled library {target} does not match its recorded hash; it is built again",
+            print(f"jit: the compiled library {target} is damaged (its hash or its length); it is built again",
                   file=sys.stderr)
     if build:  # written over the old one atomically: a process that loads it meanwhile sees one whole copy
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -323,15 +324,21 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
             src.write_text(source)
             out = Path(tmp, f"{name}.so")
             run = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True,
-                                 check=False)
+                                 check=False, env=_compiler_env(tmp))
             if run.returncode != 0:
                 first = (run.stderr.strip().splitlines() or ["no output"])[0][:200]
                 raise ValueError(f"jit: compiling {name} failed: {first}")
             library = out.read_bytes()
-            with atomic_write(target) as fh:  # another process may compile the same library: either copy is whole
-                fh.write(library)
-            with atomic_write(stamp, "w") as fh:
-                fh.write(hashlib.sha256(library).hexdigest())
+            try:
+                with atomic_write(target) as fh:  # another process may compile the same library: either is whole
+                    fh.write(library)
+                with atomic_write(stamp, "w") as fh:
+                    fh.write(hashlib.sha256(library).hexdigest())
+            except OSError as exc:  # a full disk, a read-only cache
+                raise ValueError(f"jit: cannot store the compiled {name} in {folder} ({exc.strerror})") from None
+    if not whole_elf(target):  # what a matching stamp cannot see: a library cut short after its hash was taken
+        raise ValueError(f"jit: the compiled library {target} is not a whole shared library; `quadtank cache clear "
+                         "--kind compiled` removes it")
     loaded = ca.external(name, str(target))
     if memo is not None:
         if len(_LOADED) >= MAX_LOADED:
@@ -339,6 +346,81 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
         _LOADED[memo] = (target, stamp, loaded)
     return loaded
 
+
+def _compiler_env(tmp: str) -> dict:
+    """The compiler's environment: its own temporaries (``cc*.s``) go to ``tmp``, removed with it on every exit."""
+    return {**os.environ, "TMPDIR": tmp, "TMP": tmp, "TEMP": tmp}
+
+
+def whole_elf(path) -> bool:
+    """Whether ``path`` is an ELF file as long as its own header says (a cut-short library is not).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    bool
+        True for a regular file with the ELF magic whose section header
+        table, as the header places it, lies inside the file.
+    """
+    import struct
+
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            head = fh.read(64)
+    except OSError:
+        return False
+    if len(head) < 52 or head[:4] != b"\x7fELF" or head[4] not in (1, 2) or head[5] not in (1, 2):
+        return False
+    order = "<" if head[5] == 1 else ">"
+    if head[4] == 2:  # 64-bit
+        if len(head) < 64:
+            return False
+        (shoff,), (shentsize, shnum) = struct.unpack_from(order + "Q", head, 0x28), struct.unpack_from(order + "HH",
+                                                                                                       head, 0x3A)
+    else:
+        (shoff,), (shentsize, shnum) = struct.unpack_from(order + "I", head, 0x20), struct.unpack_from(order + "HH",
+                                                                                                       head, 0x2E)
+    return os.path.isfile(path) and 0 < shoff and shoff + shentsize * shnum <= size
+
+
+def compiled_or_vm(fun: ca.Function, folder, required: bool = False) -> ca.Function:
+    """:func:`compiled`, or, when compiling is not asked for outright and fails, ``fun`` on the virtual machine.
+
+    The fallback is said once per process, in one line on stderr (the same
+    arithmetic, slower).
+
+    Parameters
+    ----------
+    fun : casadi.Function
+        The function.
+    folder : str or os.PathLike
+        Where the libraries live.
+    required : bool
+        Compiling was asked for (``jit=True``): a failure is an error.
+
+    Returns
+    -------
+    casadi.Function
+        The compiled function, or ``fun``.
+    """
+    try:
+        return compiled(fun, folder)
+    except ValueError as exc:
+        if required:
+            raise
+        if not _SAID_FALLBACK:
+            _SAID_FALLBACK.append(True)
+            print(f"{str(exc).splitlines()[0]}; CasADi's virtual machine runs it instead (the same arithmetic)",
+                  file=sys.stderr)
+        return fun
+
+
+_SAID_FALLBACK = []
 
 #: Libraries :func:`compiled` keeps loaded in a process, at most (the oldest is let go first).
 MAX_LOADED = 256

@@ -6,8 +6,17 @@ import numpy as np
 
 __all__ = [
     "as_finite_array", "voltages", "positive", "non_negative", "positive_int", "non_negative_int",
-    "nearest_index",
+    "nearest_index", "VOLTAGE_MAX", "LEVEL_MAX", "ESTIMATE_SLACK", "levels",
 ]
+
+#: Highest level any quantity of the package may hold [cm]: ten metres, far above any laboratory tank.
+LEVEL_MAX = 1000.0
+
+#: How far below an empty tank a level estimate may go (a filter's estimate of a noisy empty tank) [cm].
+ESTIMATE_SLACK = 1.0
+
+#: Most voltage a pump takes [V]: the 0-10 V analogue range of a pump drive (the paper's limits are 0-6 V).
+VOLTAGE_MAX = 10.0
 
 
 def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
@@ -30,7 +39,8 @@ def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
     Raises
     ------
     ValueError
-        If ``x`` is not numeric, holds NaN or inf, or has the wrong last axis.
+        If ``x`` is not real numbers (booleans and complex numbers are
+        refused), holds NaN or inf, or has the wrong last axis.
 
     Examples
     --------
@@ -42,9 +52,14 @@ def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
     ValueError: v must be finite (no NaN or inf)
     """
     try:
-        arr = np.asarray(x, dtype=float)
+        raw = np.asarray(x)
+        if raw.dtype.kind in "bc":  # a boolean is not a quantity, and a complex one loses its imaginary part
+            raise ValueError(f"{name} must hold real numbers, got {'booleans' if raw.dtype.kind == 'b' else 'complex'}")
+        arr = np.asarray(raw, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric") from exc
+        if str(exc).startswith(name):
+            raise
+        raise ValueError(f"{name} must be numeric") from None
     if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
         raise ValueError(f"{name} must have shape (..., {last}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -53,7 +68,7 @@ def as_finite_array(x, name: str, last: int | None = None) -> np.ndarray:
 
 
 def voltages(v, name: str = "v") -> np.ndarray:
-    """Return ``v`` as a float array of pump voltages ``(..., 2)``: finite and never negative.
+    """Return ``v`` as a float array of pump voltages ``(..., 2)``: finite, in ``[0, VOLTAGE_MAX]``.
 
     Parameters
     ----------
@@ -70,7 +85,8 @@ def voltages(v, name: str = "v") -> np.ndarray:
     Raises
     ------
     ValueError
-        On NaN/inf, a last axis other than 2, or a negative voltage.
+        On NaN/inf, a last axis other than 2, a negative voltage or one above
+        :data:`VOLTAGE_MAX`.
 
     Examples
     --------
@@ -84,7 +100,45 @@ def voltages(v, name: str = "v") -> np.ndarray:
     v = as_finite_array(v, name, last=2)
     if np.any(v < 0):
         raise ValueError(f"{name}: pump voltages cannot be negative, got {v.min():.4g} V")
+    if np.any(v > VOLTAGE_MAX):
+        raise ValueError(f"{name}: pump voltages are at most {VOLTAGE_MAX:g} V, got {v.max():.4g} V")
     return v
+
+
+def levels(h, name: str = "h", estimate: bool = False) -> np.ndarray:
+    """Return ``h`` as a float array of tank levels ``(..., 4)``: finite, in ``[0, LEVEL_MAX]``.
+
+    Parameters
+    ----------
+    h : array_like
+        Levels [cm], the last axis being the four tanks.
+    name : str
+        Argument name used in the error message.
+    estimate : bool
+        The levels may be estimates, which dip below an empty tank by their
+        noise: down to ``-ESTIMATE_SLACK`` is taken (as an empty tank by the
+        plant's equations).
+
+    Returns
+    -------
+    numpy.ndarray
+        The levels.
+
+    Examples
+    --------
+    >>> levels([12.4, 12.7, 1.8, 1.4]).shape
+    (4,)
+    >>> levels([12.4, -5.0, 1.8, 1.4])
+    Traceback (most recent call last):
+    ...
+    ValueError: h: levels lie in [0, 1000] cm, got -5 cm
+    """
+    h = as_finite_array(h, name, last=4)
+    low = -ESTIMATE_SLACK if estimate else 0.0
+    if np.any(h < low) or np.any(h > LEVEL_MAX):
+        worst = h.min() if np.any(h < low) else h.max()
+        raise ValueError(f"{name}: levels lie in [{low:g}, {LEVEL_MAX:g}] cm, got {worst:.4g} cm")
+    return h
 
 
 def _real(value, name: str) -> float:

@@ -25,6 +25,7 @@ from quadtank.course.catalogue import (
     TIMEOUT,
     Answer,
     Assignment,
+    dictionary_record,
     nmpc_checks,
     plain,
 )
@@ -55,6 +56,7 @@ from quadtank.course.worker import extract_answers
 
 __all__ = [
     "Check",
+    "dictionary_record",
     "check_dictionary",
     "check_nmpc_weights",
     "dictionary_baseline",

@@ -21,7 +21,7 @@ from quadtank.studies import book_models, stats, toys
 from quadtank.sysid import identification
 
 __all__ = ["TIMEOUT", "MEMORY_MB", "STATUSES", "Answer", "Assignment", "nmpc_checks", "ASSIGNMENTS", "plain",
-           "NMPC_FIELDS"]
+           "NMPC_FIELDS", "dictionary_record"]
 
 #: Where the assignment notebooks are: package data (the book's ``book/assignments``, which the package links to).
 SOURCES = Path(__file__).resolve().parent / "assignments"
@@ -147,12 +147,28 @@ def _score_edmd(answers, v, scale):
 
 
 def _draw_dictionary(seed):
-    return {"record_seed": 100 if seed is None else 1000 + seed % 9000}
+    return {"record_seed": 100 if seed is None else 1000 + int(seed) % (2**31 - 1000)}  # no two of a class alike
 
 
 @functools.lru_cache(maxsize=4)
-def _dictionary_record(record_seed: int, scale: scales.Scale) -> tuple:
-    """A variant's record and its EKF level estimates (kept for the few checks of one process)."""
+def dictionary_record(record_seed: int, scale: scales.Scale) -> tuple:
+    """The record of a dictionary variant and its EKF level estimates, as its notebook makes them.
+
+    Kept for the few checks of one process.
+
+    Parameters
+    ----------
+    record_seed : int
+        The variant's ``record_seed``.
+    scale : Scale
+        The scale the record is made at.
+
+    Returns
+    -------
+    tuple
+        ``(data, h_est)``: the :class:`quadtank.data.dataset.IdentificationData`
+        and its EKF estimates [cm], shape ``(n, 4)``.
+    """
     data = dataset.generate(dataset.ExcitationConfig.at(scale, seed=record_seed))
     return data, identification.estimate(data, "ekf")
 
@@ -161,7 +177,7 @@ def _score_dictionary(answers, v, scale):
     blank = _missing(answers, "families", "rbf", "sigma", "alpha")
     if blank:
         return [Check("a dictionary", checks.DICTIONARY_POINTS, False, blank)]
-    data, h_est = _dictionary_record(v["record_seed"], scale)
+    data, h_est = dictionary_record(v["record_seed"], scale)
     try:
         dictionary = koopman.dictionary(h_est[: data.n_train], answers["families"], answers["rbf"], answers["sigma"])
         alpha = positive(answers["alpha"], "alpha")

@@ -22,8 +22,12 @@ from quadtank.loop import results, simulator
 from quadtank.models import evaluation
 from quadtank.sysid import experiment
 
-__all__ = ["Check", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "holdout_score",
+__all__ = ["Check", "DICTIONARY_TARGET", "check_dictionary", "check_nmpc_weights", "dictionary_baseline", "holdout_score",
            "settings_check", "weights_baseline", "DICTIONARY_POINTS", "NMPC_POINTS"]
+
+#: Worst-tank hold-out VAF the dictionary assignment asks for [%]. Every student's record must
+#: allow it: over 30 students' records, h and sqrt|h| alone reach 98.4 % at the worst.
+DICTIONARY_TARGET = 98.0
 
 #: Points of the dictionary assignment's checks, and of the NMPC assignment's.
 DICTIONARY_POINTS, NMPC_POINTS = 5.0, 4.0
@@ -125,7 +129,7 @@ def dictionary_baseline(data: dataset.IdentificationData, h_est) -> dict:
 
 
 def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha: float = koopman.PAPER_ALPHA,
-                     baseline: dict | None = None, target_vaf: float = 99.0, score: dict | None = None) -> list:
+                     baseline: dict | None = None, target_vaf: float | None = None, score: dict | None = None) -> list:
     """Assignment 1: a Koopman dictionary whose hold-out free run beats the default's.
 
     The bilinear model fitted with ``dictionary`` on 0-2500 s runs free over
@@ -145,8 +149,8 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
         Ridge penalty.
     baseline : dict, optional
         :func:`dictionary_baseline` (computed when not given).
-    target_vaf : float
-        Worst-tank VAF to reach [%].
+    target_vaf : float, optional
+        Worst-tank VAF to reach [%]; :data:`DICTIONARY_TARGET` by default.
     score : dict, optional
         :func:`holdout_score` of this very dictionary and ``alpha``, when the
         caller has it already (computed when not given).
@@ -158,6 +162,7 @@ def check_dictionary(dictionary, data: dataset.IdentificationData, h_est, alpha:
     """
     h_est = _record(data, h_est)
     alpha = positive(alpha, "alpha")
+    target_vaf = DICTIONARY_TARGET if target_vaf is None else target_vaf
     if not 0.0 < float(target_vaf) <= 100.0:
         raise ValueError(f"target_vaf must be in (0, 100] %, got {target_vaf!r}")
     baseline = _baseline(baseline, ("vaf",))

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import csv
+import io
 import os
 import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from quadtank.core.files import atomic_write
+from quadtank.core.files import atomic_write, open_regular
 from quadtank.course.catalogue import SOURCES, STUDENT_ID, assignment_named
 from quadtank.course.variants import shown_part, student_variant, variant, variant_digest
 
@@ -155,15 +156,8 @@ def read_secret(path) -> str:
     """
     import stat
 
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
-    except OSError as exc:
-        raise ValueError(f"secret-file: cannot open {path} ({exc.strerror}; a link is not followed)") from None
-    info = os.fstat(fd)
-    if not stat.S_ISREG(info.st_mode):
-        os.close(fd)
-        raise ValueError(f"secret-file: {path} is not a regular file")
-    with os.fdopen(fd, "rb") as fh:
+    with open_regular(path, "secret-file", follow=False) as fh:
+        info = os.fstat(fh.fileno())
         if info.st_mode & 0o077:
             raise ValueError(f"secret-file: {path} may be read by others (mode {stat.S_IMODE(info.st_mode):o}): "
                              "chmod 600 it")
@@ -178,8 +172,15 @@ def read_secret(path) -> str:
     return secret
 
 
+#: Largest roster read [bytes].
+ROSTER_MAX = 10_000_000
+
+
 def read_roster(path) -> list:
-    """Student ids from a roster CSV: its ``student`` column (or its first, without that header).
+    """Student ids from a roster CSV: its ``student`` column, named in its header row.
+
+    A roster without that column is refused: its first row would be
+    released as a student.
 
     Parameters
     ----------
@@ -192,16 +193,19 @@ def read_roster(path) -> list:
         The ids, in the roster's order.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"students: no roster at {path}")
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and any(x.strip() for x in r)]
+    with open_regular(path, "students", limit=ROSTER_MAX) as fh:
+        try:
+            text = fh.read().decode("utf-8-sig")
+        except UnicodeDecodeError:
+            raise ValueError(f"students: {path} is not a UTF-8 text file") from None
+    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if r and any(x.strip() for x in r)]
     if not rows:
         raise ValueError(f"students: {path} is empty")
     head = [c.strip().lower() for c in rows[0]]
-    col = head.index("student") if "student" in head else None
-    ids = ([(r[col] if col < len(r) else "").strip() for r in rows[1:]] if col is not None
-           else [r[0].strip() for r in rows])
+    if "student" not in head:
+        raise ValueError(f"students: {path} has no 'student' column in its header row (it reads {rows[0][:4]})")
+    col = head.index("student")
+    ids = [(r[col] if col < len(r) else "").strip() for r in rows[1:]]
     if not ids or not all(ids):
         raise ValueError(f"students: {path} has an empty student id")
     twice = sorted({i for i in ids if ids.count(i) > 1})

@@ -9,7 +9,12 @@ from quadtank.core import scales
 from quadtank.core.validate import positive, positive_int
 from quadtank.course.catalogue import MEMORY_MB, TIMEOUT
 
-__all__ = ["GradingSettings"]
+__all__ = ["GradingSettings", "MIN_MEMORY_MB"]
+
+
+#: Smallest address-space limit of a submission [MiB]: a kernel that imports the package takes about 1 GiB to
+#: start (measured with prlimit), and a check needs room beyond that.
+MIN_MEMORY_MB = 2048
 
 
 @dataclass(frozen=True)
@@ -37,7 +42,9 @@ class GradingSettings:
 
     def __post_init__(self):
         positive(self.timeout, "timeout")
-        positive_int(self.memory_mb, "memory_mb")
+        if positive_int(self.memory_mb, "memory_mb") < MIN_MEMORY_MB:
+            raise ValueError(f"memory_mb must be at least {MIN_MEMORY_MB} MiB: a kernel with the package needs about "
+                             f"1 GiB of address space to start, so every submission would fail; got {self.memory_mb}")
         positive_int(self.jobs, "jobs")
         for name in ("feedback", "gradescope"):
             value = getattr(self, name)

@@ -14,14 +14,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 from dataclasses import dataclass
 
 import numpy as np
 
 from quadtank import plant
-from quadtank.core.files import atomic_write
+from quadtank.core.files import atomic_write, open_regular
 from quadtank.core.scales import Scale
-from quadtank.core.validate import as_finite_array, nearest_index, non_negative, positive, positive_int
+from quadtank.core.validate import VOLTAGE_MAX, as_finite_array, nearest_index, non_negative, positive, positive_int
 from quadtank.data import signals
 
 __all__ = ["ExcitationConfig", "IdentificationData", "generate", "COLUMNS", "transitions", "block_average",
@@ -51,8 +52,9 @@ class ExcitationConfig:
             positive(getattr(self, name), name)
         for name in ("sigma_u", "sigma_y"):
             non_negative(getattr(self, name), name)
-        if not self.v_high > self.v_low >= 0:
-            raise ValueError(f"v_low/v_high must satisfy 0 <= v_low < v_high, got {self.v_low}, {self.v_high}")
+        if not VOLTAGE_MAX >= self.v_high > self.v_low >= 0:
+            raise ValueError(f"v_low/v_high must satisfy 0 <= v_low < v_high <= {VOLTAGE_MAX:g} V, "
+                             f"got {self.v_low}, {self.v_high}")
         if not 0 < self.split < self.duration:
             raise ValueError(f"split must lie inside (0, duration), got {self.split}")
         h0 = as_finite_array(self.h0, "h0", last=4)
@@ -238,9 +240,9 @@ class IdentificationData:
             The record.
         """
         try:
-            with open(path, newline="") as fh:
+            with open_regular(path, "path") as raw, io.TextIOWrapper(raw, newline="") as fh:
                 rows = list(csv.reader(fh))
-        except (OSError, UnicodeDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
             raise ValueError(f"path: cannot read {path}: {exc}") from None
         if not rows or tuple(rows[0]) != COLUMNS:
             raise ValueError(f"path: {path} is not an identification record: expected the columns "

@@ -31,9 +31,13 @@ import numpy as np
 from quadtank.core.validate import as_finite_array, positive
 
 __all__ = [
-    "Steps", "Sinusoid", "step_cascade", "sinusoid", "plateaus", "long_steps", "SCENARIOS", "scenario",
+    "Steps", "Sinusoid", "step_cascade", "sinusoid", "plateaus", "long_steps", "SCENARIOS", "scenario", "TIME_MAX",
     "evaluate",
 ]
+
+
+#: Latest time a sinusoid is evaluated at [s]: 30 years, where its phase still has 10 digits.
+TIME_MAX = 1e9
 
 
 def _times(t) -> np.ndarray:
@@ -84,6 +88,8 @@ class Sinusoid:
 
     def __call__(self, t) -> np.ndarray:
         t = _times(t)[..., None]
+        if t.size and np.abs(t).max() > TIME_MAX:  # the phase would have no significant digit left
+            raise ValueError(f"t: a sinusoid's times lie within {TIME_MAX:g} s of 0, got {np.abs(t).max():.4g} s")
         return self.offset + self.amplitude * np.sin(2 * np.pi * t / self.period + np.asarray(self.phase, dtype=float))
 
 

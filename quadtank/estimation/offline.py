@@ -10,7 +10,8 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from tqdm.auto import tqdm
 
 from quadtank import plant
-from quadtank.core import scales
+from quadtank.core import cache, scales
+from quadtank.core.casadi_tools import can_compile, compiled_or_vm
 from quadtank.core.validate import as_finite_array, positive, voltages
 
 __all__ = ["PAPER_Q", "PAPER_R", "random_walk_filter", "random_walk_smoother", "PlantEKF", "ekf_filter"]
@@ -213,7 +214,9 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
     """Run :class:`PlantEKF` over a record.
 
     ``v[k]`` is the input held over ``[t_k, t_{k+1})``; the filter starts at
-    the first measurement and returns ``x[k]`` using ``z[:k+1]``.
+    the first measurement and returns ``x[k]`` using ``z[:k+1]``. The steps
+    run as one CasADi function over the record (:func:`ekf_step`, mapped),
+    which a test checks against :class:`PlantEKF`, step by step, to 1e-10.
 
     Parameters
     ----------
@@ -239,14 +242,42 @@ def ekf_filter(z, v, dt: float, params: plant.QuadTankParams = plant.MINIMUM_PHA
     v = voltages(v)
     if z.ndim != 2 or v.shape[0] != z.shape[0]:
         raise ValueError(f"z and v must have shapes (n, 4) and (n, 2), got {z.shape} and {v.shape}")
-    ekf = PlantEKF(z[0], dt, params, q, r)
+    dt, q, r = positive(dt, "dt"), positive(q, "q"), positive(r, "r")
+    # filterpy's first update, with z[0] from x = z[0] and P = r I: the mean
+    # stays, and the Joseph form gives P = (r/2)^2/r + (1/2)^2 r = r/2.
+    state = np.concatenate([z[0], (np.eye(4) * (r / 2.0)).ravel(order="F")])
     out = np.empty_like(z)
-    ekf.update(z[0].reshape(4, 1), HJacobian=_identity_jacobian, Hx=_identity)
-    out[0] = ekf.x[:, 0]
+    out[0] = z[0]
     show = not scales.progress_disabled() if progress is None else progress
-    for k in tqdm(range(1, z.shape[0]), desc="EKF", unit="sample", disable=not show, mininterval=1.0):
-        out[k] = ekf.step(z[k], v[k - 1])
+    with tqdm(total=z.shape[0] - 1, desc="EKF", unit="sample", disable=not show, mininterval=1.0) as bar:
+        for start in range(1, z.shape[0], _EKF_CHUNK):
+            stop = min(start + _EKF_CHUNK, z.shape[0])
+            run = _ekf_run(params, dt, q, r, stop - start)
+            inputs = np.hstack([z[start:stop], v[start - 1: stop - 1]]).T
+            states = np.asarray(run(state, inputs))
+            out[start:stop] = states[:4].T
+            state = states[:, -1]
+            bar.update(stop - start)
     return out
+
+
+#: Samples per call of the whole-record EKF (the progress bar moves once per call).
+_EKF_CHUNK = 10_000
+
+
+@functools.lru_cache(maxsize=16)
+def _ekf_run(params: plant.QuadTankParams, dt: float, q: float, r: float, n: int) -> ca.Function:
+    """``n`` steps of :func:`ekf_step` in one call: ``(x and vec(P), [z; v] per column) -> states``."""
+    step = ekf_step(params, dt, q, r, None)
+    s = ca.SX.sym("s", 20)
+    zu = ca.SX.sym("zu", 6)
+    one = ca.Function("ekf_one", [s, zu], [step(ca.vertcat(s, zu))])
+    return _compiled_step(one).mapaccum("ekf_run", n)
+
+
+def _compiled_step(one: ca.Function) -> ca.Function:
+    """The EKF step compiled once into the cache's libraries when a C compiler is here; else CasADi's VM."""
+    return compiled_or_vm(one, cache.cache_dir() / "compiled") if can_compile(say=False) else one
 
 
 # ----- step-by-step estimators for the closed loop ----------------------------

@@ -189,6 +189,13 @@ def _regressors(alpha, regressor, output_regressor):
     return dyn, out
 
 
+def _enough_transitions(X: np.ndarray) -> None:
+    """Refuse a record with fewer transitions than a row of the model has unknowns: the fit would be the penalty's."""
+    if X.shape[0] < X.shape[1]:
+        raise ValueError(f"h: {X.shape[0]} transitions cannot determine {X.shape[1]} unknowns per observable "
+                         "(the lifted regressors): give a longer record, or fewer observables")
+
+
 def _fit_info(regressor, X, W, z1) -> _Fit:
     return _Fit(np.asarray(getattr(regressor, "singular_values", np.zeros(0))),
                 float(np.sqrt(np.mean((X @ W - z1) ** 2))))
@@ -253,6 +260,7 @@ def fit_bilinear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, dt: f
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n, m = z0.shape[1], uk.shape[1]
     X = np.concatenate([z0] + [z0 * uk[:, j:j + 1] for j in range(m)] + [uk], axis=1)
+    _enough_transitions(X)
     with thread_limit(FIT_THREADS):
         W = dyn.fit(X, z1)
         C = out.fit(Z, h).T
@@ -298,6 +306,7 @@ def fit_linear(h, u, dictionary: Dictionary, alpha: float = PAPER_ALPHA, dt: flo
     z0, uk, z1, Z, h = _lifted_pairs(h, u, dictionary, stride)
     n = z0.shape[1]
     X = np.concatenate([z0, uk], axis=1)
+    _enough_transitions(X)
     with thread_limit(FIT_THREADS):
         W = dyn.fit(X, z1)
         C = out.fit(Z, h).T

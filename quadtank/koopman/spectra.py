@@ -6,6 +6,8 @@ import warnings
 
 import numpy as np
 
+from quadtank.core.validate import VOLTAGE_MAX
+
 __all__ = ["spectral_radius"]
 
 
@@ -26,9 +28,11 @@ def spectral_radius(M) -> float:
 
 
 def check_box(low: float, high: float) -> None:
-    """The input box's bounds: finite, ``low <= high``; a ``ValueError`` naming them otherwise."""
-    if not (np.isfinite(low) and np.isfinite(high) and low <= high):
-        raise ValueError(f"low and high must be finite with low <= high, got {low!r}, {high!r}")
+    """The input box's bounds: pump voltages with ``0 <= low <= high <= VOLTAGE_MAX``; a ``ValueError`` otherwise."""
+    if isinstance(low, bool) or isinstance(high, bool) or not (np.isfinite(low) and np.isfinite(high)
+                                                               and 0.0 <= low <= high <= VOLTAGE_MAX):
+        raise ValueError(f"low and high must be pump voltages with 0 <= low <= high <= {VOLTAGE_MAX:g} V, "
+                         f"got {low!r}, {high!r}")
 
 
 def lyapunov(corners, rho: float):

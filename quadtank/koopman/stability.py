@@ -15,6 +15,10 @@ __all__ = ["worst_spectral_radius", "Certificate", "certify"]
 
 #: Most grid points per input of :func:`worst_spectral_radius` (the grid has ``n ** n_input`` points).
 MAX_GRID = 201
+#: Most points of the whole grid, whatever the number of inputs.
+MAX_GRID_POINTS = MAX_GRID ** 2
+#: Tightest bisection tolerance of :func:`certify`: a rate near one has no finer float steps to bisect.
+MIN_TOL = 1e-12
 
 
 def worst_spectral_radius(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, n: int = 25) -> tuple[float, np.ndarray]:
@@ -39,6 +43,11 @@ def worst_spectral_radius(model: BilinearKoopman, low: float = 0.0, high: float 
     if positive_int(n, "n") > MAX_GRID:
         raise ValueError(f"n must be at most {MAX_GRID} grid points per input, got {n}")
     check_box(low, high)
+    if not isinstance(model, BilinearKoopman):
+        raise ValueError(f"model must be a BilinearKoopman, got {type(model).__name__}")
+    if n ** model.n_input > MAX_GRID_POINTS:
+        raise ValueError(f"n: {n} points per input over {model.n_input} inputs is a grid of {n ** model.n_input:.3g} "
+                         f"points, over {MAX_GRID_POINTS}")
     grid = np.linspace(low, high, n)
     best, arg = -1.0, None
     for u in itertools.product(grid, repeat=model.n_input):
@@ -94,7 +103,7 @@ def certify(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, tol: fl
     low, high : float
         Bounds of every input [V].
     tol : float
-        Bisection tolerance on :math:`\rho`.
+        Bisection tolerance on :math:`\rho`, at least :data:`MIN_TOL`.
 
     Returns
     -------
@@ -104,8 +113,10 @@ def certify(model: BilinearKoopman, low: float = 0.0, high: float = 6.0, tol: fl
     if not isinstance(model, BilinearKoopman):
         raise ValueError(f"model must be a BilinearKoopman, got {type(model).__name__}")
     check_box(low, high)
-    if not 0.0 < positive(tol, "tol") < 0.1:
-        raise ValueError(f"tol must be in (0, 0.1), got {tol!r}")
+    if not MIN_TOL <= positive(tol, "tol") < 0.1:
+        raise ValueError(f"tol must be in [{MIN_TOL:g}, 0.1), got {tol!r}")
+    if 2 ** model.n_input > MAX_GRID_POINTS:
+        raise ValueError(f"model: {model.n_input} inputs give {2 ** model.n_input} corners, over {MAX_GRID_POINTS}")
     corners = corner_matrices(model, low, high)
     corner_radius = max(spectral_radius(M) for M in corners)
     none = Certificate(False, float("inf"), None, corner_radius, float(low), float(high))

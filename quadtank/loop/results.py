@@ -9,21 +9,23 @@ NMPC's own stage cost of a run is :func:`quadtank.nmpc.objective`.
 
 from __future__ import annotations
 
-import os
+import hashlib
 import zipfile
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-from quadtank.core.files import atomic_write
-from quadtank.core.validate import non_negative, positive
+from quadtank.core.files import atomic_write, open_regular
+from quadtank.core.validate import ESTIMATE_SLACK, LEVEL_MAX, VOLTAGE_MAX, non_negative, positive
 from quadtank.data import metrics as _metrics
 
 __all__ = ["ClosedLoopResult", "performance", "steady_offset", "constraint_violation", "input_variation",
            "save", "load", "FORMAT"]
 
-#: Format tag of a saved run.
-FORMAT = "quadtank-closed-loop-1"
+#: Format tag of a saved run: version 2 carries a digest of its fields.
+FORMAT = "quadtank-closed-loop-2"
+#: The first version's tag, read without a digest (its fields are checked all the same).
+_FORMAT_1 = "quadtank-closed-loop-1"
 
 
 @dataclass
@@ -185,7 +187,7 @@ def input_variation(result: ClosedLoopResult) -> float:
 _ARRAYS = ("t", "r", "h", "y", "h_est", "u", "v", "solve_time", "success", "status")
 
 
-def save(result: ClosedLoopResult, path) -> None:
+def save(result: ClosedLoopResult, path, follow: bool = True) -> None:
     """Write a run to ``path`` (``.npz``) atomically: a partial file never replaces a good one.
 
     Parameters
@@ -194,16 +196,37 @@ def save(result: ClosedLoopResult, path) -> None:
         The run.
     path : str or os.PathLike
         File to write.
+    follow : bool
+        Follow a symbolic link at ``path``, or replace the link (a batch's own folder).
     """
     payload = {f.name: getattr(result, f.name) for f in fields(result)}
     payload["status"] = np.asarray(result.status, dtype=str)
     payload["format"] = np.array(FORMAT)
-    with atomic_write(path) as fh:
-        np.savez(fh, **{k: np.asarray(v) for k, v in payload.items()})
+    payload = {k: np.asarray(v) for k, v in payload.items()}
+    payload["digest"] = np.array(_digest(payload))
+    with atomic_write(path, follow=follow) as fh:
+        np.savez(fh, **payload)
+
+
+def _digest(payload: dict) -> str:
+    """SHA-256 of every stored field but the digest: its name, type, shape and bytes."""
+    h = hashlib.sha256()
+    for name in sorted(k for k in payload if k != "digest"):
+        a = np.ascontiguousarray(payload[name])
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def load(path) -> ClosedLoopResult:
-    """Read a run written by :func:`save` (no pickles: ``allow_pickle=False``).
+    """Read a run written by :func:`save` (no pickles: ``allow_pickle=False``), checked for what it means.
+
+    Every field is checked: its type, shape and finiteness, and its physical
+    range (levels and set-points in ``[0, LEVEL_MAX]`` cm, estimates down to
+    ``-ESTIMATE_SLACK``, bounds in ``[0, VOLTAGE_MAX]`` V and the inputs
+    inside them), that ``t`` is spaced ``dt``, that the seed is a
+    non-negative integer and ``success`` booleans, and the format tag. Only a
+    regular file is opened.
 
     Parameters
     ----------
@@ -214,16 +237,28 @@ def load(path) -> ClosedLoopResult:
     -------
     ClosedLoopResult
         The run.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the first field that is wrong.
     """
     try:
-        result = _load(path)
+        with open_regular(path, "path") as fh:
+            result = _load(fh)
+    except _Refused as exc:
+        raise ValueError(f"path: {path} is not a quadtank closed-loop result: {exc}") from None
     except (OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
         raise ValueError(f"path: {path} is not a readable quadtank closed-loop result "
-                         f"({type(exc).__name__}: {exc})") from None
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     problem = _inconsistency(result)
     if problem:
         raise ValueError(f"path: {path} is a damaged quadtank closed-loop result: {problem}")
     return result
+
+
+#: Slack of the recorded inputs on the run's bounds [V].
+_INPUT_SLACK = 1e-6
 
 
 def _inconsistency(result: ClosedLoopResult) -> str:
@@ -241,41 +276,137 @@ def _inconsistency(result: ClosedLoopResult) -> str:
     for name in ("solve_time", "success", "status"):
         if getattr(result, name).shape != (n,):
             return f"{name} has shape {getattr(result, name).shape}, not ({n},)"
-    if not (np.all(np.isfinite(result.t)) and np.all(np.diff(result.t) > 0)):
-        return "t must be finite and strictly increasing"
+    return _time_problem(result) or _scalar_problem(result) or _range_problem(result)
+
+
+def _time_problem(result: ClosedLoopResult) -> str:
+    """What is wrong with the clock of a run (``t``, ``dt``, ``solve_time``, ``wall_time``), or ""."""
+    if not (np.isfinite(result.dt) and result.dt > 0):
+        return f"dt must be positive and finite, got {result.dt}"
+    if not (np.all(np.isfinite(result.t)) and result.t[0] >= 0 and np.all(np.diff(result.t) > 0)):
+        return "t must be finite, non-negative and strictly increasing"
+    if result.t.shape[0] > 1 and not np.allclose(np.diff(result.t), result.dt, rtol=1e-6, atol=0.0):
+        return f"t is not spaced dt = {result.dt:g} s (its steps span {np.diff(result.t).min():g}" \
+               f" to {np.diff(result.t).max():g} s)"
     if not (np.all(np.isfinite(result.solve_time)) and np.all(result.solve_time >= 0)):
         return "solve_time must be finite and non-negative"
-    for name in ("dt", "wall_time"):
-        value = getattr(result, name)
-        if not (np.isfinite(value) and value >= 0) or (name == "dt" and value == 0):
-            return f"{name} must be {'positive' if name == 'dt' else 'non-negative'} and finite, got {value}"
-    if not (np.isfinite(result.u_low) and np.isfinite(result.u_high) and result.u_low < result.u_high):
-        return f"u_low and u_high must be finite with u_low < u_high, got {result.u_low}, {result.u_high}"
+    if not (np.isfinite(result.wall_time) and result.wall_time >= 0):
+        return f"wall_time must be non-negative and finite, got {result.wall_time}"
+    return ""
+
+
+def _scalar_problem(result: ClosedLoopResult) -> str:
+    """What is wrong with the bounds and the seed of a run, or ""."""
+    if not (np.isfinite(result.u_low) and np.isfinite(result.u_high) and 0 <= result.u_low < result.u_high
+            <= VOLTAGE_MAX):
+        return (f"u_low and u_high must satisfy 0 <= u_low < u_high <= {VOLTAGE_MAX:g} V, "
+                f"got {result.u_low}, {result.u_high}")
     if not result.du_max > 0:
         return f"du_max must be positive, got {result.du_max}"
+    if result.seed < 0:
+        return f"seed must be a non-negative integer, got {result.seed}"
+    return ""
+
+
+def _range_problem(result: ClosedLoopResult) -> str:
+    """Which logged series leaves its physical range, or ""."""
+    lows = {"r": 0.0, "h": 0.0, "y": 0.0, "h_est": -ESTIMATE_SLACK}
+    for name, low in lows.items():
+        a = getattr(result, name)
+        if a.min() < low or a.max() > LEVEL_MAX:
+            return f"{name} must be levels in [{low:g}, {LEVEL_MAX:g}] cm, got {a.min():.4g} to {a.max():.4g} cm"
+    for name in ("u", "v"):
+        a = getattr(result, name)
+        if a.min() < result.u_low - _INPUT_SLACK or a.max() > result.u_high + _INPUT_SLACK:
+            return (f"{name} must stay within the run's bounds [{result.u_low:g}, {result.u_high:g}] V, "
+                    f"got {a.min():.4g} to {a.max():.4g} V")
     return ""
 
 
 #: Text fields added to the format later: absent from older files, read back as "".
 _LATER = ("request", "plant", "estimator", "formulation")
+_TEXTS = ("controller", "scenario") + _LATER
+#: The logged series of real numbers (everything in :data:`_ARRAYS` but ``success`` and ``status``).
+_REALS = ("t", "r", "h", "y", "h_est", "u", "v", "solve_time")
 
 
-def _load(path) -> ClosedLoopResult:
-    with np.load(os.fspath(path), allow_pickle=False) as f:
-        if "format" not in f or str(f["format"]) != FORMAT:
-            raise ValueError(f"path: {path} is not a quadtank closed-loop result")
+class _Refused(Exception):
+    """A field of a saved run that has the wrong type or shape (the message names it)."""
+
+
+def _load(fh) -> ClosedLoopResult:
+    try:
+        archive = np.load(fh, allow_pickle=False)
+    except ValueError:  # numpy's words would advise unpickling: never pass them on
+        raise _Refused("it is not a NumPy archive") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise _Refused("it is one array, not an archive of a run")
+    try:
+        return _fields(archive)
+    except ValueError:  # a member that holds Python objects
+        raise _Refused("a field holds Python objects, which are never unpickled") from None
+
+
+def _fields(archive) -> ClosedLoopResult:
+    """The run an opened archive holds, every field checked for its type and shape."""
+    with archive as f:
+        if "format" not in f.files:
+            raise _Refused("it has no format tag")
+        tag = f["format"]
+        if tag.dtype.kind != "U" or tag.shape != () or str(tag) not in (FORMAT, _FORMAT_1):
+            raise _Refused(f"format must be {FORMAT!r}")
+        current = str(tag) == FORMAT
+        known = {fl.name for fl in fields(ClosedLoopResult)} | {"format"} | ({"digest"} if current else set())
+        extra = sorted(set(f.files) - known)
+        if extra:
+            raise _Refused(f"it holds fields no run has: {', '.join(extra)}")
+        if current:
+            _check_digest(f)
         kwargs = {}
         for fl in fields(ClosedLoopResult):
-            if fl.name in _LATER and fl.name not in f:
+            if fl.name in _LATER and fl.name not in f.files:
                 kwargs[fl.name] = ""  # written before these were recorded
                 continue
-            value = f[fl.name]
-            if fl.name in _ARRAYS:
-                kwargs[fl.name] = value
-            elif fl.name in ("controller", "scenario") + _LATER:
-                kwargs[fl.name] = str(value)
-            elif fl.name == "seed":
-                kwargs[fl.name] = int(value)
-            else:
-                kwargs[fl.name] = float(value)
+            kwargs[fl.name] = _field(fl.name, f[fl.name])
     return ClosedLoopResult(**kwargs)
+
+
+def _check_digest(f) -> None:
+    """Refuse an archive whose fields are not those its digest was made of (a field changed, added or lost)."""
+    if "digest" not in f.files:
+        raise _Refused("it has no digest")
+    stored = f["digest"]
+    if stored.dtype.kind != "U" or stored.shape != ():
+        raise _Refused("its digest is not a text")
+    if str(stored) != _digest({name: f[name] for name in f.files}):
+        raise _Refused("its fields do not match its digest (the file was changed after it was written)")
+
+
+def _field(name: str, value: np.ndarray):
+    """One stored field as the run holds it, or :class:`_Refused` naming it (wrong type or shape)."""
+    kind = value.dtype.kind
+    if name in _REALS:
+        if kind not in "fiu":
+            raise _Refused(f"{name} must hold real numbers, got type {value.dtype}")
+        return value.astype(float)
+    if name == "success":
+        if kind != "b" or value.ndim != 1:
+            raise _Refused(f"success must be a series of booleans, got type {value.dtype} shape {value.shape}")
+        return value
+    if name == "status":
+        if kind != "U" or value.ndim != 1:
+            raise _Refused(f"status must be a series of texts, got type {value.dtype} shape {value.shape}")
+        return value
+    if value.shape != ():
+        raise _Refused(f"{name} must be one value, got shape {value.shape}")
+    if name in _TEXTS:
+        if kind != "U":
+            raise _Refused(f"{name} must be a text, got type {value.dtype}")
+        return str(value)
+    if name == "seed":
+        if kind not in "iu":
+            raise _Refused(f"seed must be an integer, got type {value.dtype}")
+        return int(value)
+    if kind not in "fiu":
+        raise _Refused(f"{name} must be a real number, got type {value.dtype}")
+    return float(value)

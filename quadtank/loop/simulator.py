@@ -39,10 +39,10 @@ from tqdm.auto import tqdm
 
 from quadtank import estimation, plant
 from quadtank.core import cache, scales
-from quadtank.core.casadi_tools import compiled, silenced_stdout
+from quadtank.core.casadi_tools import compiled_or_vm, silenced_stdout
 from quadtank.core.roles import Controller, Decision
 from quadtank.core.scales import Scale
-from quadtank.core.validate import as_finite_array, non_negative, positive
+from quadtank.core.validate import LEVEL_MAX, VOLTAGE_MAX, as_finite_array, non_negative, positive
 from quadtank.data import references, setting, signals
 from quadtank.loop.results import ClosedLoopResult
 
@@ -75,20 +75,25 @@ class LoopConfig:
         for name in ("sigma_y", "sigma_u"):
             non_negative(getattr(self, name), name)
         h0 = as_finite_array(self.h0, "h0", last=4)
-        if h0.shape != (4,) or np.any(h0 < 0):
-            raise ValueError(f"h0 must be four non-negative levels, got {self.h0!r}")
-        u0 = as_finite_array(self.u0, "u0", last=2)
-        if u0.shape != (2,):
-            raise ValueError(f"u0 must have two entries, got {self.u0!r}")
+        if h0.shape != (4,) or np.any(h0 < 0) or np.any(h0 > LEVEL_MAX):
+            raise ValueError(f"h0 must be four levels in [0, {LEVEL_MAX:g}] cm, got {self.h0!r}")
         if self.estimator not in estimation.ESTIMATORS:
             raise ValueError(f"estimator must be one of {tuple(estimation.ESTIMATORS)}, got {self.estimator!r}")
         non_negative(self.u_low, "u_low")
         positive(self.u_high, "u_high")
-        if not self.u_low < self.u_high:
-            raise ValueError(f"u_low must be below u_high, got u_low={self.u_low!r}, u_high={self.u_high!r}")
+        if not self.u_low < self.u_high <= VOLTAGE_MAX:
+            raise ValueError(f"u_low must be below u_high, and u_high at most {VOLTAGE_MAX:g} V, "
+                             f"got u_low={self.u_low!r}, u_high={self.u_high!r}")
+        u0 = as_finite_array(self.u0, "u0", last=2)
+        if u0.shape != (2,) or np.any(u0 < self.u_low) or np.any(u0 > self.u_high):
+            raise ValueError(f"u0 must be two voltages in [u_low, u_high] = [{self.u_low:g}, {self.u_high:g}] V "
+                             f"(it is applied before t = 0, never clipped), got {self.u0!r}")
         if self.dt > 10.0:
             raise ValueError(f"dt must be at most 10 s (a sampled controller of this plant), got {self.dt!r}")
         steps = self.duration / self.dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ValueError(f"duration must be a whole number of samples of dt = {self.dt:g} s, got {self.duration!r} "
+                             f"({steps:.4g} samples)")
         if steps < 2 - 1e-9:
             raise ValueError(f"duration must cover at least two samples ({2 * self.dt:g} s at dt = {self.dt:g} s), "
                              f"got {self.duration!r}")
@@ -159,18 +164,23 @@ class SimulatedPlant:
     """The plant a run simulates: its parameters, an unmeasured change during the run, and what the estimator assumes.
 
     The controller and the estimator keep their own models: a plant that is
-    not the nominal one is a model mismatch.
+    not the nominal one is a model mismatch. A run on tanks with a rim
+    (``params.height``) must start below it, and its set-points must lie
+    below it unless ``above_rim`` says the run studies a spill.
     """
 
     params: plant.QuadTankParams = plant.MINIMUM_PHASE  # the plant from t = 0
     change: PlantChange | None = None  # an unmeasured step in its parameters during the run
     estimator_params: plant.QuadTankParams | None = None  # the estimator's model; None: nominal_params(params)
+    above_rim: bool = False  # set-points may lie at or above the rim: a study of what spilling does
 
     def __post_init__(self):
         for name in ("params", "estimator_params"):
             value = getattr(self, name)
             if (value is not None or name == "params") and not isinstance(value, plant.QuadTankParams):
                 raise ValueError(f"{name} must be a quadtank.plant.QuadTankParams, got {type(value).__name__}")
+        if not isinstance(self.above_rim, bool):
+            raise ValueError(f"above_rim must be True or False, got {self.above_rim!r}")
         if self.change is not None and not isinstance(self.change, PlantChange):
             raise ValueError(f"change must be a quadtank.loop.simulator.PlantChange, got {type(self.change).__name__}")
 
@@ -227,6 +237,7 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     noise_y = rng.normal(0.0, config.sigma_y, (n, 4)) if config.sigma_y > 0 else np.zeros((n, 4))
     noise_u = rng.normal(0.0, config.sigma_u, (n, 2)) if config.sigma_u > 0 else np.zeros((n, 2))
     r_grid = references.evaluate(reference, dt * np.arange(n + preview + 1))
+    _check_rims(truth, config.h0, r_grid)
     step = plant.step_function(truth.params, dt)
     step_after = plant.step_function(change.params, dt) if change is not None else None
     k_change = int(np.ceil(change.time / dt - 1e-9)) if change is not None else n  # first sample on the new plant
@@ -268,10 +279,20 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
             bar.update(k + 1 - bar.n)
     wall = time.perf_counter() - start
     bar.close()
+    _check_diverged(H, t)
     return ClosedLoopResult(t, r_grid[:n, :2].copy(), H, Y, X, U, V, solve_time, success, np.array(status),
                             wall, controller.name, scenario, int(seed), dt, config.u_low, config.u_high, du_max,
                             plant=truth.record(), estimator=config.estimator,
                             formulation=str(getattr(controller, "formulation", "")))
+
+
+def _check_diverged(H: np.ndarray, t: np.ndarray) -> None:
+    """Refuse a run whose simulated levels overflowed or left every tank (its parameters are no plant's)."""
+    bad = ~np.all(np.isfinite(H), axis=1) | (np.nan_to_num(H, nan=np.inf).max(axis=1) > LEVEL_MAX)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise ValueError(f"params: the simulated plant diverged at t = {t[k]:g} s (a level beyond {LEVEL_MAX:g} cm "
+                         "or not finite): its parameters describe no tank")
 
 
 def _checked_request(controller, config: LoopConfig, truth) -> int:
@@ -284,13 +305,28 @@ def _checked_request(controller, config: LoopConfig, truth) -> int:
     if not isinstance(truth, SimulatedPlant):
         raise ValueError(f"truth must be a quadtank.loop.simulator.SimulatedPlant, got {type(truth).__name__}")
     n, dt, change = config.n_steps, config.dt, truth.change
-    if change is not None and change.time >= n * dt:
+    if change is not None and int(np.ceil(change.time / dt - 1e-9)) >= n:  # the sample it would first act on
         raise ValueError(f"change: at {change.time} s it comes after the run's last sample ({(n - 1) * dt:g} s): "
                          "it would be recorded but never applied")
     preview = controller.preview
     if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= MAX_PREVIEW:
         raise ValueError(f"controller.preview must be a whole number of samples from 0 to {MAX_PREVIEW}, got {preview!r}")
     return int(preview)
+
+
+def _check_rims(truth: SimulatedPlant, h0, r_grid: np.ndarray) -> None:
+    """Refuse tanks whose rim is below the start, or below a set-point unless the request says it studies that."""
+    for when, params in (("", truth.params), (" after the change", truth.change.params if truth.change else None)):
+        if params is None or params.height is None:
+            continue
+        above = np.asarray(h0, dtype=float) > params.height
+        if np.any(above):
+            raise ValueError(f"h0: the loop starts above the tanks' rim{when} ({params.height:g} cm): "
+                             f"h{int(np.argmax(above)) + 1} = {np.asarray(h0, dtype=float)[np.argmax(above)]:g} cm")
+        top = float(r_grid.max())
+        if top >= params.height and not truth.above_rim:
+            raise ValueError(f"reference: a set-point of {top:g} cm is at or above the tanks' rim{when} "
+                             f"({params.height:g} cm): no level can reach it")
 
 
 #: Status of a fused sample whose controller output broke a limit (codes after the policy's own).
@@ -378,8 +414,8 @@ def _fused_functions(policy, estimator, plants, config: LoopConfig, du_max: floa
     update, state = estimator.casadi_update()
     if policy.compiled:
         folder = cache.cache_dir() / "compiled"
-        update, step = compiled(update, folder), compiled(step, folder)
-        step_after = compiled(step_after, folder) if step_after is not None else None
+        update, step = compiled_or_vm(update, folder), compiled_or_vm(step, folder)
+        step_after = compiled_or_vm(step_after, folder) if step_after is not None else None
     ne, nm = state.size, np.asarray(policy.memory).size
     fun = policy.function
     if not isinstance(fun, ca.Function) or fun.n_in() != 1 or fun.n_out() != 1 \

@@ -64,7 +64,6 @@ Scaling and collocation
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict
 from typing import NamedTuple
@@ -75,7 +74,7 @@ from tqdm.auto import tqdm
 
 from quadtank import plant
 from quadtank.core import scales
-from quadtank.core.files import atomic_write
+from quadtank.core.files import atomic_write, open_regular
 from quadtank.core.threads import keep_freed_memory, thread_limit
 from quadtank.core.validate import as_finite_array, positive
 from quadtank.data import dataset
@@ -140,6 +139,7 @@ class PINN(Model):
                  history: TrainingHistory | None = None, clip: bool = True):
         self.weights = [as_finite_array(w, "weights") for w in weights]
         self.biases = [as_finite_array(b, "biases") for b in biases]
+        _check_layers(self.weights, self.biases)
         if not isinstance(scaling, PINNScaling):
             raise ValueError(f"scaling must be a quadtank.models.pinn_config.PINNScaling, got {type(scaling).__name__}")
         self.scaling = scaling
@@ -526,18 +526,47 @@ def load(path, key: str | None = None) -> PINN:
     PINN
         The network.
     """
-    try:
-        payload = _torch().load(os.fspath(path), weights_only=True)
-    except Exception as exc:  # torch's own message may suggest unsafe loading: never pass it on
-        raise ValueError(f"path: {path} is not a readable quadtank PINN file ({type(exc).__name__})") from None
+    with open_regular(path, "path") as fh:
+        try:
+            payload = _torch().load(fh, weights_only=True)
+        except Exception as exc:  # torch's own message may suggest unsafe loading: never pass it on
+            raise ValueError(f"path: {path} is not a readable quadtank PINN file ({type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("format") != "quadtank-pinn-1":
         raise ValueError(f"path: {path} is not a quadtank PINN file")
-    missing = {"weights", "biases", "x_low", "x_high", "u_low", "u_high", "kappa", "dt", "config", "history"} - set(payload)
-    if missing:
-        raise ValueError(f"path: {path} is a damaged PINN file: it lacks {sorted(missing)}")
+    missing = _PINN_FIELDS - set(payload)
+    extra = set(payload) - _PINN_FIELDS - {"format", "clip", "key"}
+    if missing or extra:
+        said = f"it lacks {sorted(missing)}" if missing else f"it holds fields no PINN file has: {sorted(extra)}"
+        raise ValueError(f"path: {path} is a damaged PINN file: {said}")
     if key is not None and payload.get("key", "") != key:
         raise ValueError(f"path: {path} holds a PINN trained for another request (key {payload.get('key') or 'none'!s}, "
                          f"not {key})")
+    try:
+        return _from_payload(payload)
+    except (TypeError, ValueError, KeyError, AttributeError, RuntimeError) as exc:
+        raise ValueError(f"path: {path} is a damaged PINN file: {str(exc).splitlines()[0] if str(exc) else exc!r}") \
+            from None
+
+
+def _check_layers(weights: list, biases: list) -> None:
+    """Refuse layers that do not chain from 6 inputs (levels and voltages) to 4 outputs, naming the first."""
+    if not weights or len(weights) != len(biases):
+        raise ValueError(f"weights and biases must be as many layers, got {len(weights)} and {len(biases)}")
+    width = 6
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
+            raise ValueError(f"weights: layer {i} has shape {w.shape} with bias {b.shape}, "
+                             f"not (m, {width}) with (m,)")
+        width = w.shape[0]
+    if width != 4:
+        raise ValueError(f"weights: the last layer gives {width} outputs, not the 4 levels")
+
+
+_PINN_FIELDS = frozenset({"weights", "biases", "x_low", "x_high", "u_low", "u_high", "kappa", "dt", "config", "history"})
+
+
+def _from_payload(payload: dict) -> PINN:
+    """The network a checked file's payload holds (its shapes and values are checked by PINN itself)."""
     history = TrainingHistory(**json.loads(payload["history"]))
     n = lambda t: t.numpy()  # noqa: E731
     scaling = PINNScaling(n(payload["x_low"]), n(payload["x_high"]), n(payload["u_low"]), n(payload["u_high"]),

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadtank.core.casadi_tools import can_compile
-from quadtank.core.validate import non_negative, positive, positive_int
+from quadtank.core.validate import LEVEL_MAX, VOLTAGE_MAX, non_negative, positive, positive_int
 
 __all__ = ["MODES", "RTI_SOLVERS", "STATUS", "MAX_HORIZON", "HESSIANS", "NMPCConfig", "Solution"]
 
@@ -25,6 +25,8 @@ BOUND_TOL = 1e-8  # bound violation a returned plan may have before it is reject
 MAX_HORIZON = 600  # longest prediction horizon the NMPC builds (2 min at 0.2 s) [steps]
 
 MAX_STEADY_ITERATIONS = 50  # most Newton iterations of the steady-state term, unrolled in the graph [-]
+MAX_ITER = 1000  # most SQP iterations of one sample in "converged" mode [-]
+MIN_TOL = 1e-12  # tightest tolerance of "converged" mode: a few hundred float spacings at unit scale [-]
 
 HESSIANS = ("gauss-newton", "exact")
 
@@ -79,15 +81,21 @@ class NMPCConfig:
             raise ValueError(f"u_low and u_high must be finite with u_low < u_high, got {self.u_low!r}, {self.u_high!r}")
         if self.u_low < 0:
             raise ValueError(f"u_low: pump voltages cannot be negative, got {self.u_low!r}")
+        if self.u_high > VOLTAGE_MAX:
+            raise ValueError(f"u_high: pump voltages are at most {VOLTAGE_MAX:g} V, got {self.u_high!r}")
         positive(self.du_max, "du_max")
-        positive(self.tol, "tol")
+        if self.max_iter > MAX_ITER:
+            raise ValueError(f"max_iter must be at most {MAX_ITER} (each sample must end), got {self.max_iter}")
+        if not positive(self.tol, "tol") >= MIN_TOL:
+            raise ValueError(f"tol must be at least {MIN_TOL:g} (below that no iteration of floats can reach it), "
+                             f"got {self.tol!r}")
         non_negative(self.steady_weight, "steady_weight")
         positive_int(self.steady_iterations, "steady_iterations")
         if self.steady_iterations > MAX_STEADY_ITERATIONS:
             raise ValueError(f"steady_iterations must be at most {MAX_STEADY_ITERATIONS} (each is unrolled in the "
                              f"problem's graph), got {self.steady_iterations}")
-        if self.level_max is not None:
-            positive(self.level_max, "level_max")
+        if self.level_max is not None and not 0.1 <= positive(self.level_max, "level_max") <= LEVEL_MAX:
+            raise ValueError(f"level_max must be a level in [0.1, {LEVEL_MAX:g}] cm, got {self.level_max!r}")
         positive(self.level_weight, "level_weight")
         for name in ("offset_free", "preview"):
             if not isinstance(getattr(self, name), bool):

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from quadtank.core import cache
-from quadtank.core.casadi_tools import compiled, compiler, scratch_directory, silenced_stdout
+from quadtank.core.casadi_tools import compiled_or_vm, compiler, scratch_directory, silenced_stdout
 from quadtank.core.validate import as_finite_array
 from quadtank.models.base import Model
 from quadtank.nmpc import config as nmpc_config
@@ -181,7 +181,7 @@ class NMPC:
         c = self.config
         self._fused = fused_backend(c, self.model.name, T, residual, self._n_par, self._n_ref)
         if self.compiles:  # compiled once per content, then loaded from the cache
-            self._fused = compiled(self._fused, cache.cache_dir() / "compiled")
+            self._fused = compiled_or_vm(self._fused, cache.cache_dir() / "compiled", required=c.jit is True)
         self._fused_in = np.zeros(self._n_par + 2 * c.control_horizon)
         self._fused_out = np.zeros(2 * c.control_horizon + 1)
         # the buffer and its evaluator must live as long as the arrays they point to: keep all four

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from quadtank.core.validate import as_finite_array, positive, positive_int, voltages
+from quadtank.core.validate import levels, positive, positive_int, voltages
 from quadtank.plant.ode import MINIMUM_PHASE, balances, casadi_pos, derivatives, is_casadi, is_torch
 
 if TYPE_CHECKING:
@@ -189,11 +189,14 @@ def rk4(h, v, dt: float, params: QuadTankParams = MINIMUM_PHASE, substeps: int |
             return fast
         # an overflow on the way: the checked steps below raise where derivatives() meets it
     x = h
+    # a stage below an empty tank is one: the rates see the levels only through max(h, 0)
+    f = (lambda y: derivatives(y, v, params)) if is_casadi(h) or is_casadi(v) or is_torch(h) else \
+        (lambda y: derivatives(np.maximum(y, 0.0), v, params))
     for _ in range(n):
-        k1 = derivatives(x, v, params)
-        k2 = derivatives(x + s / 2 * k1, v, params)
-        k3 = derivatives(x + s / 2 * k2, v, params)
-        k4 = derivatives(x + s * k3, v, params)
+        k1 = f(x)
+        k2 = f(x + s / 2 * k1)
+        k3 = f(x + s / 2 * k2)
+        k4 = f(x + s * k3)
         x = _clip_at_zero(x + s / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
         if params.height is not None:  # the tank spills over its rim
             x = _clip_at(x, params.height)
@@ -207,7 +210,7 @@ def _rk4_numpy(h, v, s: float, n: int, params: QuadTankParams) -> np.ndarray:
     is the same to the last bit; only the checks of every intermediate :func:`derivatives` call and
     the stacking between them are left out.
     """
-    h, v = as_finite_array(h, "h", last=4), voltages(v)
+    h, v = levels(h, estimate=True), voltages(v)
     pos = lambda y: np.maximum(y, 0.0)  # noqa: E731
     us = tuple(np.moveaxis(v, -1, 0))
     x = tuple(np.moveaxis(h, -1, 0))
@@ -258,10 +261,8 @@ def simulate(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM_PHASE, su
     >>> h.shape, bool(np.allclose(h[-1], steady_state(P_MINUS.v), atol=1e-3))
     ((2001, 4), True)
     """
-    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
-    if np.any(h0 < 0):
-        raise ValueError("h0 must be non-negative")
-    v = as_finite_array(v, "v", last=2)
+    h0 = levels(h0, "h0").reshape(4)
+    v = voltages(v)
     if v.ndim != 2:
         raise ValueError(f"v must have shape (N, 2), got {v.shape}")
     positive(dt, "dt")
@@ -307,7 +308,7 @@ def simulate_reference(h0, v, dt: float = 0.05, params: QuadTankParams = MINIMUM
 
     from quadtank.core import scales
 
-    h0 = as_finite_array(h0, "h0", last=4).reshape(4)
+    h0 = levels(h0, "h0").reshape(4)
     v = voltages(v)
     positive(dt, "dt")
     check_integrable(params, MAX_SUBSTEP)  # an explicit method on a plant that stiff would take forever

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from quadtank.core.validate import as_finite_array, positive, voltages
+from quadtank.core.validate import VOLTAGE_MAX, as_finite_array, levels, positive, voltages
 
 __all__ = [
     "QuadTankParams", "MINIMUM_PHASE", "NONMINIMUM_PHASE", "RIG_HEIGHT", "OperatingPoint", "P_MINUS", "P_PLUS",
@@ -184,8 +184,12 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
     - torch: ``h`` is a tensor ``(..., 4)`` and ``v`` ``(..., 2)``; returns a
       differentiable tensor, for the PINN physics loss.
 
-    Levels below 0 count as empty tanks (no outflow). A NaN level or
-    voltage gives NaN rates in every backend: it never turns into a number.
+    On numpy arrays the levels must lie in ``[-ESTIMATE_SLACK, LEVEL_MAX]``
+    cm (a level estimate may dip below an empty tank by its noise) and the
+    voltages in ``[0, VOLTAGE_MAX]`` V (``ValueError`` otherwise; booleans
+    are refused); the torch path checks the voltages too. Levels below 0
+    count as empty tanks (no outflow). A NaN level or voltage gives NaN
+    rates in the symbolic backends: it never turns into a number.
 
     Parameters
     ----------
@@ -227,9 +231,11 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
         v = torch.as_tensor(v, dtype=h.dtype, device=h.device)
         if h.shape[-1] != 4 or v.shape[-1] != 2:
             raise ValueError(f"h must be (..., 4) and v (..., 2), got {tuple(h.shape)} and {tuple(v.shape)}")
+        if bool(torch.any(v < 0)) or bool(torch.any(v > VOLTAGE_MAX)):  # the numpy path's domain (NaN passes on)
+            raise ValueError(f"v: pump voltages lie in [0, {VOLTAGE_MAX:g}] V")
         rates = balances(h.unbind(-1), v.unbind(-1), params, torch.sqrt, lambda x: torch.clamp(x, min=0.0))
         return torch.stack(torch.broadcast_tensors(*rates), dim=-1)
-    h = as_finite_array(h, "h", last=4)
+    h = levels(h, estimate=True)
     v = voltages(v)
     rates = balances(np.moveaxis(h, -1, 0), np.moveaxis(v, -1, 0), params, np.sqrt, lambda x: np.maximum(x, 0.0))
     return np.stack(np.broadcast_arrays(*rates), axis=-1)

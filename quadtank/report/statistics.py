@@ -48,10 +48,14 @@ def cluster_findings(timing: dict) -> dict:
     -------
     dict
         Wall time per worker count [s], the speed-up of the largest cluster
-        over one worker, the batch's size, and whether the clusters agreed.
+        over one worker (as a number, and as words that say a slowdown is
+        one), the batch's size, and whether the clusters agreed.
     """
     out = {f"speed-dask-{n}": f"{t:.1f}" for n, t in zip(timing["workers"], timing["wall_time"])}
-    out["speed-dask-gain"] = f"{timing['wall_time'][0] / timing['wall_time'][-1]:.2f}"
+    gain = timing["wall_time"][0] / timing["wall_time"][-1]
+    out["speed-dask-gain"] = f"{gain:.2f}"
+    out["speed-dask-verdict"] = (f"a speed-up of {gain:.2f}" if gain >= 1.0 else
+                                 f"no speed-up (the larger cluster took {1.0 / gain:.2f} times as long)")
     out["dask-runs"] = timing["runs"]
     out["dask-identical"] = "yes" if timing["identical"] else "no"
     return out

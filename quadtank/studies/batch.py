@@ -132,7 +132,7 @@ def _adopt(store: str | None, key: str, path: str):
         return False
     if stored.request != key:
         return False
-    with open(source, "rb") as src, atomic_write(path) as dst:
+    with open(source, "rb") as src, atomic_write(path, follow=False) as dst:
         shutil.copyfileobj(src, dst)
     return stored
 
@@ -180,7 +180,7 @@ def _one(controller: str, fitted: dict | None, seed: int, spec: RunSpec, path: s
             res = simulator.run(ctrl, references.scenario(spec.scenario), spec.loop, seed=seed, scenario=spec.scenario,
                                 progress=False, truth=simulator.SimulatedPlant(spec.params, change=spec.change))
         res.request = request
-        results.save(res, path)
+        results.save(res, path, follow=False)  # a link under a run's name is replaced, never written through
         _share(path, store, request, replace=stored is False)
     return controller, seed, results.performance(res), True
 
@@ -267,7 +267,8 @@ def run_batch(spec: RunSpec, fitted: dict | None, controllers=BATCH_CONTROLLERS,
         find there.
     n_jobs : int, optional
         Parallel workers (joblib); by default one per core this process may use
-        (``$QUADTANK_THREADS`` when set: see :func:`quadtank.core.threads.compute_threads`).
+        (``$QUADTANK_THREADS`` when set: see :func:`quadtank.core.threads.compute_threads`),
+        at most :data:`quadtank.core.threads.MAX_JOBS` whatever the environment says.
     progress : bool, optional
         Progress bar over the runs, advanced as each run finishes.
     scheduler : str, optional
@@ -286,11 +287,12 @@ def run_batch(spec: RunSpec, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     if not isinstance(spec, RunSpec):
         raise ValueError(f"spec must be a quadtank.studies.runspec.RunSpec, got {type(spec).__name__}")
     names, seeds = _checked_request(fitted, controllers, seeds)
-    workers = compute_threads() if n_jobs is None else check_jobs(n_jobs)
+    workers = min(compute_threads(), MAX_JOBS) if n_jobs is None else check_jobs(n_jobs)  # capped, whatever the env
     directory, store = _folders(spec, fitted, names, directory)
     client = connect(scheduler) if scheduler is not None else None
-    sweep_temporaries(directory)  # what a killed earlier batch left half-written
-    if store is not None:
+    own = {run_name(spec.scenario, name, seed) for name in names for seed in seeds}  # the only files it writes
+    sweep_temporaries(directory, own)  # what a killed earlier batch left half-written of them, nothing else
+    if store is not None:  # the cache's own folder
         sweep_temporaries(store)
     done, todo = _stored_runs(spec, fitted, names, seeds, directory, store)
     show = not scales.progress_disabled() if progress is None else progress
@@ -298,7 +300,7 @@ def run_batch(spec: RunSpec, fitted: dict | None, controllers=BATCH_CONTROLLERS,
     try:
         ran = _run_todo(todo, spec, fitted, store, workers, client, show, done)
     except BaseException:  # SIGTERM or Ctrl-C included: a worker cut off mid-write leaves no temporary file
-        _sweep_after_workers(directory)
+        _sweep_after_workers(directory, own)
         raise
     finally:
         if client is not None:
@@ -393,7 +395,8 @@ def _run_todo(todo: list, spec: RunSpec, fitted: dict | None, store, workers: in
     bar = tqdm(total=len(todo), desc=f"batch {spec.scenario}", unit="run", disable=not show)
     backend = joblib.parallel_config(backend="dask", client=client) if client is not None else contextlib.nullcontext()
     with backend:
-        runner = joblib.Parallel(n_jobs=-1 if client is not None else workers, return_as="generator_unordered")
+        local = min(workers, len(todo))  # never more processes than runs
+        runner = joblib.Parallel(n_jobs=-1 if client is not None else local, return_as="generator_unordered")
         for name, seed, perf, made in runner(jobs):
             done[name, seed] = perf
             ran += made
@@ -402,12 +405,12 @@ def _run_todo(todo: list, spec: RunSpec, fitted: dict | None, store, workers: in
     return ran
 
 
-def _sweep_after_workers(directory: str, wait: float = 10.0) -> None:
-    """Remove the temporaries of workers that were stopped, waiting (up to ``wait`` s) for them to end."""
+def _sweep_after_workers(directory: str, names: set, wait: float = 10.0) -> None:
+    """Remove the temporaries of the runs ``names`` that stopped workers left, waiting (up to ``wait`` s) for them."""
     deadline = time.monotonic() + wait
     while True:
-        sweep_temporaries(directory)
-        if not pending_temporaries(directory) or time.monotonic() > deadline:
+        sweep_temporaries(directory, names)
+        if not pending_temporaries(directory, names) or time.monotonic() > deadline:
             return
         time.sleep(0.1)
 

@@ -50,7 +50,7 @@ def rim_runs(fitted: dict, controller: str, reference, params: plant.QuadTankPar
         raise ValueError("params: the rig needs a height (QuadTankParams(height=...)) for a rim to spill over")
     limited = nmpc.NMPCConfig(level_max=positive(level_max, "level_max"))
     return {label: simulator.run(make_controller(controller, fitted, config, loop.dt), reference, loop, seed=seed,
-                                 truth=simulator.SimulatedPlant(params), progress=False)
+                                 truth=simulator.SimulatedPlant(params, above_rim=True), progress=False)
             for label, config in (("no limit", nmpc.NMPCConfig()), ("soft limit", limited))}
 
 

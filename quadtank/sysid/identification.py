@@ -11,7 +11,7 @@ import numpy as np
 
 from quadtank import estimation, koopman, models, plant
 from quadtank.core import cache
-from quadtank.core.files import atomic_write
+from quadtank.core.files import atomic_write, open_regular
 from quadtank.core.hashing import content_hash
 from quadtank.data import dataset
 from quadtank.models import evaluation, pinn
@@ -210,9 +210,9 @@ def _bilinear(h_fit, u_fit, dt: float, setup: Setup):
 def _cached_ekf(data: dataset.IdentificationData, params: plant.QuadTankParams) -> np.ndarray:
     """The plant EKF's estimates of a record, from the cache when they were computed before with the same code.
 
-    Every chapter that controls the plant filters the same record: this runs the EKF (about 100 000
-    filterpy steps at paper scale) once. A file that does not hold an array of the record's shape is
-    named on stderr and computed again.
+    Every chapter that controls the plant filters the same record: this runs the EKF (100 000 steps
+    at paper scale) once. A file that is not a regular file holding a finite array of the record's
+    shape is named on stderr and computed again.
     """
     if not isinstance(params, plant.QuadTankParams):
         raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
@@ -224,7 +224,7 @@ def _cached_ekf(data: dataset.IdentificationData, params: plant.QuadTankParams) 
             out = _stored_estimates(path, data.h.shape)  # another process computed them if this one waited
             if out is None:
                 out = estimation.ekf_filter(data.h, data.v_cmd, data.dt, params)
-                with atomic_write(path) as fh:
+                with atomic_write(path, follow=False) as fh:
                     np.save(fh, out, allow_pickle=False)
     return out
 
@@ -234,11 +234,13 @@ def _stored_estimates(path, shape: tuple, say: bool = False):
     if not path.exists():
         return None
     try:
-        out = np.load(path, allow_pickle=False)
-        if out.shape == shape and out.dtype == np.float64:
+        with open_regular(path, "cached EKF estimates") as fh:
+            out = np.load(fh, allow_pickle=False)
+        if out.shape == shape and out.dtype == np.float64 and np.all(np.isfinite(out)):
             return out
-        reason = f"it holds an array of shape {out.shape} and type {out.dtype}"
-    except (OSError, ValueError) as exc:  # a truncated or foreign file
+        reason = (f"it holds an array of shape {out.shape} and type {out.dtype}" if out.shape != shape
+                  or out.dtype != np.float64 else "it holds NaN or infinite values")
+    except (OSError, ValueError, EOFError) as exc:  # a truncated or foreign file, or not a file at all
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     if say:
         print(f"identification: the cached EKF estimates are computed again: {reason}", file=sys.stderr)
