@@ -374,12 +374,16 @@ def test_a_plant_change_that_no_sample_meets_is_refused():
                       simulator.LoopConfig(duration=10.0), truth=simulator.SimulatedPlant(change=change))
 
 
-def test_a_fit_with_fewer_transitions_than_unknowns_is_refused():
+def test_a_fit_with_fewer_transitions_than_unknowns_or_overflowing_regressors_is_refused():
     from quadtank import koopman
 
     h = np.tile(plant.P_MINUS.h, (3, 1)) + np.arange(3)[:, None]
     with pytest.raises(ValueError, match="2 transitions cannot determine 14 unknowns"):
         koopman.fit_bilinear(h, np.full((3, 2), 3.0), koopman.Dictionary(koopman.PAPER_FAMILIES[:1]), alpha=1e-8)
+    rng = np.random.default_rng(1)
+    huge = (plant.P_MINUS.h + rng.normal(0, 1, (200, 4))) * 1e300
+    with pytest.raises(ValueError, match="the lifted record reaches .* its squares overflow"):
+        koopman.fit_bilinear(huge, rng.uniform(0, 6, (200, 2)), koopman.Dictionary(koopman.PAPER_FAMILIES[:1]))
 
 
 def test_a_roster_without_its_student_column_is_refused(tmp_path):
@@ -493,3 +497,85 @@ def test_a_memory_limit_no_kernel_can_start_in_is_refused_before_grading(tmp_pat
     rc, out, err = _cli("assignments", "grade", "edmd", str(tmp_path), "--out", str(tmp_path / "s.csv"),
                         "--memory", "300")
     assert rc == 2 and "memory_mb must be at least 2048 MiB" in err and not (tmp_path / "s.csv").exists()
+
+
+def test_a_directory_where_a_cache_entry_belongs_is_set_aside_and_the_entry_made(tmp_path, monkeypatch, capsys):
+    from quadtank.core import cache, casadi_tools, scales
+
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "cache"))
+    data = dataset.generate(dataset.ExcitationConfig.at(scales.FAST, seed=3))
+    first = identification.estimate(data, "ekf")
+    [entry] = (tmp_path / "cache" / "estimates").glob("ekf-*.npy")
+    entry.unlink()
+    entry.mkdir()
+    np.testing.assert_array_equal(identification.estimate(data, "ekf"), first)
+    assert entry.is_file() and "set aside" in capsys.readouterr().err
+    import casadi as ca
+
+    x = ca.SX.sym("x", 2)
+    fun = ca.Function("five_sum", [x], [5 * ca.sum1(x)])
+    folder = tmp_path / "lib"
+    try:
+        casadi_tools.compiler()
+    except ValueError:
+        return
+    casadi_tools.compiled(fun, folder)
+    [library] = folder.glob("five_sum-*.so")
+    library.unlink()
+    library.mkdir()
+    casadi_tools._LOADED.clear()
+    assert float(casadi_tools.compiled(fun, folder)([1.0, 2.0])) == 15.0 and library.is_file()
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path, monkeypatch, capsys):
+    """ENOSPC in the middle of a write: rc 1, one line naming the error, and nothing half-written left."""
+    import errno
+
+    from quadtank.data import dataset as ds
+
+    def full(self, path):
+        with ds.atomic_write(path, "w") as fh:
+            fh.write("t,")
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(ds.IdentificationData, "to_csv", full)
+    assert main(["data", "--out", str(tmp_path / "r.csv")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"error: {tmp_path / 'r.csv'}: No space left on device" and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("where, said", [("{tmp}", "is a directory"), ("/dev/null", "is not a regular file"),
+                                         ("/proc/1/x", "is not writable"), ("{tmp}/bad.log", "not a readable Optuna")])
+def test_a_journal_storage_that_is_no_journal_is_one_line_naming_the_storage(tmp_path, where, said):
+    (tmp_path / "bad.log").write_text("garbage\n")
+    rc, out, err = _cli("tune", "--model", "koopman", "--trials", "1", "--fast", "--storage",
+                        "journal:" + where.format(tmp=tmp_path))
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and err.startswith("error: storage: ") and said in err, err
+
+
+def test_a_scheduler_address_that_cannot_be_one_is_refused_at_once():
+    """No client is made, so none hangs as it is collected (the 'Exception ignored' traceback it printed)."""
+    rc, out, err = _cli("batch", "--scenario", "steps", "--controllers", "dpid", "--seeds", "2", "--scheduler", "garbage")
+    assert rc == 2 and err.strip().splitlines() == [
+        "error: scheduler: 'garbage' is not a scheduler address such as tcp://127.0.0.1:8786 "
+        "(missing port number in address 'garbage')"]
+
+
+def test_a_fit_to_a_constant_record_is_flagged_rank_deficient():
+    from quadtank import koopman
+
+    d = koopman.Dictionary(koopman.PAPER_FAMILIES[:1])
+    flat = koopman.fit_bilinear(np.tile(plant.P_MINUS.h, (200, 1)), np.full((200, 2), 3.0), d, alpha=1e-8)
+    assert flat.fit_info.rank_deficient and flat.fit_info.rank < flat.fit_info.singular_values.size
+    rng = np.random.default_rng(4)
+    varied = koopman.fit_bilinear(plant.P_MINUS.h + rng.normal(0, 1, (200, 4)), rng.uniform(0, 6, (200, 2)), d,
+                                  alpha=1e-8)
+    assert not varied.fit_info.rank_deficient
+
+
+def test_the_plants_equations_name_what_is_wrong_with_their_arguments():
+    with pytest.raises(ValueError, match="params must be a quadtank.plant.QuadTankParams, got dict"):
+        plant.derivatives(plant.P_MINUS.h, plant.P_MINUS.v, {"A1": 28})
+    with pytest.raises(ValueError, match=r"h and v must broadcast: levels of shape \(3, 4\) and voltages of shape "
+                                         r"\(5, 2\)"):
+        plant.derivatives(np.full((3, 4), 10.0), np.full((5, 2), 3.0))

@@ -1,5 +1,6 @@
 """Where trained models, studies and batches live (quadtank.core.cache)."""
 
+import os
 import time
 from pathlib import Path
 
@@ -125,4 +126,25 @@ def test_a_claimed_entry_is_computed_by_one_process_at_a_time_and_its_lock_goes_
     assert not (cache.cache_dir() / "pinn-locks").exists()
     for kind, key in (("batch", "k"), ("pinn", "../k")):
         with pytest.raises(ValueError, match="kind|key"), cache.claim(kind, key, "the test"):
+            pass
+
+
+def test_a_lock_held_too_long_or_a_fifo_in_its_place_ends_the_wait_with_a_message(tmp_path, monkeypatch, capsys):
+    import fcntl
+
+    from quadtank.core import cache as cache_module
+
+    path = tmp_path / "entry.lock"
+    with open(path, "a") as held:  # another open file: its flock conflicts even within this process
+        fcntl.flock(held, fcntl.LOCK_EX)
+        monkeypatch.setattr(cache_module, "LOCK_TIMEOUT", 0.5)
+        with pytest.raises(ValueError, match="has held .* for over 0.5 s"):
+            with cache_module.locked(path, waiting="waiting for the other one"):
+                pass
+    assert "waiting for the other one" in capsys.readouterr().err
+    with cache_module.locked(path):  # released: taken at once
+        pass
+    os.mkfifo(tmp_path / "fifo.lock")
+    with pytest.raises(ValueError, match="not a regular file"):
+        with cache_module.locked(tmp_path / "fifo.lock"):
             pass

@@ -250,3 +250,20 @@ def test_keeping_freed_memory_changes_where_memory_comes_from_not_the_weights(tm
     # each of the 30 + ~10 iterations faulted its activations in again (6000 x 48 float32: 280 pages a tensor);
     # with the heap kept, the second training finds them all in place
     assert int(kept["faults"]) < 0.25 * int(default["faults"]), (int(kept["faults"]), int(default["faults"]))
+
+
+@pytest.mark.parametrize("damage, said", [
+    (lambda p: p["weights"].__setitem__(0, torch.zeros(3, 5)), "layer 0 has shape"),
+    (lambda p: p["biases"].pop(), "as many layers"),
+    (lambda p: p.__setitem__("extra", 1), "fields no PINN file has"),
+    (lambda p: (p["weights"].__setitem__(-1, torch.zeros(3, p["weights"][-1].shape[1])),
+                p["biases"].__setitem__(-1, torch.zeros(3))), "not the 4 levels"),
+])
+def test_a_damaged_pinn_file_is_refused_by_name_never_half_loaded(tmp_path, trained, damage, said):
+    path = tmp_path / "net.pt"
+    pinn.save(trained, path)
+    payload = torch.load(path, weights_only=True)
+    damage(payload)
+    torch.save(payload, path)
+    with pytest.raises(ValueError, match=f"damaged PINN file: .*{said}"):
+        pinn.load(path)

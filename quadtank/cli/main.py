@@ -59,7 +59,8 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        Exit status: 0, 2 for a rejected argument, 130 after Ctrl-C (SIGINT).
+        Exit status: 0, 2 for a rejected argument, 1 when the system refuses a
+        write (a full disk, a read-only place), 130 after Ctrl-C (SIGINT).
     """
     args = build_parser().parse_args(argv)
     previous = terminate_on_sigterm()  # SIGTERM unwinds: temporary files are removed, workers stop
@@ -71,6 +72,12 @@ def main(argv=None) -> int:
             raise SystemExit(143) from None
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the system refused: a full disk, a read-only place, a name too long (nothing half-written)
+        if terminated():
+            raise SystemExit(143) from None
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"error: {where}{exc.strerror or str(exc).splitlines()[0]}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:  # Ctrl-C: everything has unwound (temporary files removed, workers stopped)
         print("interrupted", file=sys.stderr)
         return 130

@@ -204,11 +204,16 @@ def entry(kind: str, key: str, suffix: str = "") -> Path:
     return cache_dir() / kind / f"{key}{suffix}"
 
 
+#: Longest wait for a lock another process holds [s]: six hours, longer than any computation the book makes.
+LOCK_TIMEOUT = 6 * 3600.0
+
+
 @contextlib.contextmanager
 def locked(path, waiting: str | None = None):
     """Hold an exclusive ``flock`` on the file ``path`` (created if missing).
 
-    The lock ends with the block, or with the process that holds it, however it ends.
+    The lock ends with the block, or with the process that holds it, however it ends. A lock
+    another process holds is waited for, up to :data:`LOCK_TIMEOUT` (then a ``ValueError``).
 
     Parameters
     ----------
@@ -222,13 +227,29 @@ def locked(path, waiting: str | None = None):
     None
         While the lock is held.
     """
-    with open(path, "a") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            if waiting:
-                print(waiting, file=sys.stderr)
-            fcntl.flock(lock, fcntl.LOCK_EX)
+    import stat
+    import time
+
+    try:  # without blocking: a FIFO in its place never hangs the process
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK, 0o644)
+    except OSError as exc:
+        raise ValueError(f"cache: the lock {path} is not a regular file ({exc.strerror})") from None
+    with os.fdopen(fd, "a") as lock:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ValueError(f"cache: the lock {path} is not a regular file")
+        deadline, said = time.monotonic() + LOCK_TIMEOUT, False
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if waiting and not said:
+                    print(waiting, file=sys.stderr)
+                    said = True
+                if time.monotonic() > deadline:
+                    raise ValueError(f"cache: another process has held {path} for over {LOCK_TIMEOUT:g} s; "
+                                     "if it hangs, stop it (its lock ends with it)") from None
+                time.sleep(0.2)
         try:
             yield
         finally:

@@ -310,9 +310,9 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
     key = hashlib.sha256("\0".join([source, _compiler_version(cc), *flags]).encode()).hexdigest()[:20]
     target = Path(folder) / f"{name}-{key}.so"
     stamp = target.with_name(target.name + ".sha256")  # the library's own hash, written after it
-    build = not target.exists()
+    build = not target.is_file()
     if not build:
-        recorded = stamp.read_text().strip() if stamp.exists() else ""
+        recorded = stamp.read_text().strip() if stamp.is_file() else ""
         build = recorded != hashlib.sha256(target.read_bytes()).hexdigest() or not whole_elf(target)
         if build and recorded:  # a damaged library would crash the process that loads it: built again, never loaded
             print(f"jit: the compiled library {target} is damaged (its hash or its length); it is built again",
@@ -330,9 +330,9 @@ def compiled(fun: ca.Function, folder) -> ca.Function:
                 raise ValueError(f"jit: compiling {name} failed: {first}")
             library = out.read_bytes()
             try:
-                with atomic_write(target) as fh:  # another process may compile the same library: either is whole
+                with atomic_write(target, follow=False) as fh:  # another process may compile it: either is whole
                     fh.write(library)
-                with atomic_write(stamp, "w") as fh:
+                with atomic_write(stamp, "w", follow=False) as fh:
                     fh.write(hashlib.sha256(library).hexdigest())
             except OSError as exc:  # a full disk, a read-only cache
                 raise ValueError(f"jit: cannot store the compiled {name} in {folder} ({exc.strerror})") from None

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import tempfile
+import time
 
 from quadtank.core.interrupts import uninterrupted
 
@@ -39,7 +41,9 @@ def atomic_write(path, mode: str = "wb", follow: bool = True):
     mode : {"wb", "w"}
         Binary or text mode of the temporary file.
     follow : bool
-        Follow a symbolic link at ``path`` (the default) or replace it.
+        Follow a symbolic link at ``path`` (the default) or replace it; then
+        a directory at ``path`` (in a folder the package owns) is renamed
+        aside, with a line on stderr, instead of blocking the write.
 
     Yields
     ------
@@ -61,8 +65,11 @@ def atomic_write(path, mode: str = "wb", follow: bool = True):
         path = os.path.realpath(writable_path(path, "path"))  # a symbolic link: the file it names is replaced
     else:  # the link itself is replaced: the folder is resolved, the name kept
         path = os.path.join(os.path.realpath(os.path.dirname(os.path.abspath(path))), os.path.basename(path))
-        if os.path.isdir(path) and not os.path.islink(path):
-            raise ValueError(f"path: {path} is a directory, not a file")
+        if os.path.isdir(path) and not os.path.islink(path):  # in the package's own folder: set aside, named
+            aside = f"{path}.damaged-{int(time.time())}-{os.getpid()}"
+            os.rename(path, aside)
+            print(f"{os.path.basename(path)}: a directory stood where this file belongs; it is set aside as {aside}",
+                  file=sys.stderr)
     folder = os.path.dirname(path)
     os.makedirs(folder, exist_ok=True)
     sweep_temporaries(folder, os.path.basename(path))  # what a killed earlier write of this file left behind

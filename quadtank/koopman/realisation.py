@@ -22,8 +22,24 @@ __all__ = ["BilinearKoopman", "LinearKoopman", "FIT_THREADS", "fit_bilinear", "f
 
 @dataclass
 class _Fit:
+    """A fit's diagnostics: the regression's singular values, its one-step residual, and its numerical rank."""
+
     singular_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
     one_step_residual: float = float("nan")
+
+    @property
+    def rank(self) -> int:
+        """Singular values above the float noise of the largest (``numpy.linalg.matrix_rank``'s tolerance)."""
+        s = np.asarray(self.singular_values, dtype=float)
+        if s.size == 0:
+            return 0
+        return int(np.count_nonzero(s > s.max() * s.size * np.finfo(float).eps))
+
+    @property
+    def rank_deficient(self) -> bool:
+        """Whether the regressors are not independent on the record (a constant record, say): the fit rests on
+        the ridge penalty, not on the data, in the directions they leave out."""
+        return bool(self.singular_values.size) and self.rank < self.singular_values.size
 
 
 class _Lifted(Model):
@@ -190,10 +206,18 @@ def _regressors(alpha, regressor, output_regressor):
 
 
 def _enough_transitions(X: np.ndarray) -> None:
-    """Refuse a record with fewer transitions than a row of the model has unknowns: the fit would be the penalty's."""
+    """Refuse regressors a fit cannot rest on: fewer transitions than unknowns, or values whose squares overflow."""
     if X.shape[0] < X.shape[1]:
         raise ValueError(f"h: {X.shape[0]} transitions cannot determine {X.shape[1]} unknowns per observable "
                          "(the lifted regressors): give a longer record, or fewer observables")
+    top = float(np.abs(X).max()) if X.size else 0.0
+    if not np.isfinite(top) or top > REGRESSOR_MAX:
+        raise ValueError(f"h: the lifted record reaches {top:.3g}, beyond {REGRESSOR_MAX:g}: its squares overflow "
+                         "in the regression (scale the record, or choose other observables)")
+
+
+#: Largest lifted regressor a fit takes: the square of any larger one overflows a float's range.
+REGRESSOR_MAX = 1e150
 
 
 def _fit_info(regressor, X, W, z1) -> _Fit:

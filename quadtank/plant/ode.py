@@ -218,6 +218,8 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
     ...
     ValueError: h must have shape (..., 4), got (3,)
     """
+    if not isinstance(params, QuadTankParams):
+        raise ValueError(f"params must be a quadtank.plant.QuadTankParams, got {type(params).__name__}")
     if is_casadi(h) or is_casadi(v):
         h = h if is_casadi(h) else ca.DM(as_finite_array(h, "h", last=4).reshape(-1, 1))
         v = v if is_casadi(v) else ca.DM(as_finite_array(v, "v", last=2).reshape(-1, 1))
@@ -237,6 +239,10 @@ def derivatives(h, v, params: QuadTankParams = MINIMUM_PHASE):
         return torch.stack(torch.broadcast_tensors(*rates), dim=-1)
     h = levels(h, estimate=True)
     v = voltages(v)
+    try:
+        np.broadcast_shapes(h.shape[:-1], v.shape[:-1])
+    except ValueError:
+        raise ValueError(f"h and v must broadcast: levels of shape {h.shape} and voltages of shape {v.shape}") from None
     rates = balances(np.moveaxis(h, -1, 0), np.moveaxis(v, -1, 0), params, np.sqrt, lambda x: np.maximum(x, 0.0))
     return np.stack(np.broadcast_arrays(*rates), axis=-1)
 

@@ -434,6 +434,16 @@ def connect(address: str):
         from distributed import Client
     except ImportError as exc:
         raise ValueError(f"scheduler: dask.distributed is not installed ({exc.name})") from None
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    try:  # an address that cannot be one is refused before a client exists (a failed one hangs as it is collected)
+        scheme, location = parse_address(address.strip())
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise ValueError(f"scheduler: {address!r} is not a scheduler address such as tcp://127.0.0.1:8786 "
+                         f"({str(exc).splitlines()[0]})") from None
     try:
         return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

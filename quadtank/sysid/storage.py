@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import optuna
 
 from quadtank.core import cache, scales
+from quadtank.core.files import open_regular, writable_path
 from quadtank.core.interrupts import sigterm_allowed, sigterm_deferred
 from quadtank.core.threads import check_jobs, compute_threads, thread_limit
 from quadtank.core.validate import non_negative_int, positive_int
@@ -78,6 +79,25 @@ def check_storage(url: str) -> None:
     _storage(url)
 
 
+def _check_journal(path: str) -> None:
+    """Refuse a journal file with a complete line that is not a JSON object (a torn last line is Optuna's to drop)."""
+    import json
+
+    if not os.path.exists(path):
+        return
+    with open_regular(path, "storage") as fh:
+        for number, line in enumerate(fh, start=1):
+            if not line.endswith(b"\n"):
+                break  # a write cut off mid-line: Optuna ignores it
+            try:
+                ok = isinstance(json.loads(line), dict)
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError(f"storage: {path} is not a readable Optuna journal (line {number} is not one of "
+                                 "its records)")
+
+
 def _storage(url: str | None):
     """The study's storage: a URL checked up front; a damaged default cache file is set aside and rebuilt.
 
@@ -90,7 +110,15 @@ def _storage(url: str | None):
         folder = os.path.dirname(os.path.abspath(path))
         if not path or not os.path.isdir(folder):
             raise ValueError(f"storage: {url!r} needs a file in an existing folder (journal:PATH)")
-        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
+        writable_path(path, "storage")  # a folder, a device, a FIFO or a place that takes no files: refused now
+        _check_journal(path)
+        try:
+            journal = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
+            journal.get_all_studies()  # the whole log is read now: a damaged one is named before any work
+            return journal
+        except (ValueError, KeyError, TypeError, OSError) as exc:  # a journal whose lines are not Optuna's
+            raise ValueError(f"storage: {path} is not a readable Optuna journal ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else 'damaged'})") from None
     import sqlalchemy.exc
 
     waited = 0.0
