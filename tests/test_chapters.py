@@ -104,3 +104,42 @@ def test_no_verdict_word_is_glued_inside_a_sentence():
                 continue  # a table row
             for key in re.findall(r"\{glue:text\}`([^`:]+)", line):
                 assert key not in words, f"{path.name}: the verdict {key!r} is glued inside a sentence: {line.strip()}"
+
+
+#: Widest line of code a page shows [characters]: what the text column holds without a scroll bar.
+CODE_WIDTH = 79
+
+
+@pytest.mark.parametrize("path", sorted(BOOK.rglob("*.md")), ids=lambda p: p.name)
+def test_every_line_of_code_a_page_shows_fits_the_column(path):
+    """Visible code cells, and fenced code blocks of every page, at most 79 characters a line."""
+    wide, inside, hidden, fence = [], False, False, None
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        block = re.fullmatch(r"(`{3,})[A-Za-z][\w+-]*", line)  # a fenced block with a language: ```bash
+        if not inside and block:
+            inside, hidden, fence = True, False, block.group(1)
+        elif not inside and line.startswith("```{code-cell}"):
+            inside, hidden, fence = True, False, "```"
+        elif inside and line == fence:
+            inside = False
+        elif inside and line.startswith(":tags:"):
+            hidden = "remove-cell" in line or "remove-input" in line
+        elif inside and not hidden and len(line) > CODE_WIDTH:
+            wide.append(f"{path.name}:{number}: {len(line)}: {line}")
+    assert not wide, "\n".join(wide)
+
+
+@pytest.mark.parametrize("path", [p for p in CHAPTERS if p.parent == BOOK], ids=lambda p: p.name)
+def test_ruff_finds_nothing_in_a_chapters_code(path, tmp_path):
+    """Every code cell of a chapter, as jupytext writes it as a script, passes ruff (no unused import, no lambda
+    bound to a name, no undefined name); a notebook's trailing semicolon and its later imports are allowed."""
+    import subprocess
+    import sys
+
+    script = tmp_path / f"{path.stem}.py"
+    subprocess.run([sys.executable, "-m", "jupytext", "--quiet", "--to", "py:percent", "-o", str(script),
+                    str(path)], check=True)
+    ruff = Path(sys.executable).with_name("ruff")
+    run = subprocess.run([str(ruff), "check", "--isolated", "--select", "E,F,W", "--ignore", "E501,E703,E402",
+                          "--output-format", "concise", str(script)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr

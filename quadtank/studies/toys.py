@@ -20,12 +20,12 @@ import numpy as np
 
 from quadtank import koopman, plant
 from quadtank.core.threads import thread_limit
-from quadtank.core.validate import non_negative, non_negative_int, positive
+from quadtank.core.validate import as_finite_array, non_negative, non_negative_int, positive
 from quadtank.data import signals
 from quadtank.models import pinn
 
-__all__ = ["slow_manifold", "slow_manifold_koopman", "edmd", "control_affine_toy", "STATE_ONLY", "one_tank_pinn",
-           "OneTank", "OneTankResult"]
+__all__ = ["slow_manifold", "slow_manifold_lift", "slow_manifold_koopman", "edmd", "control_affine_toy",
+           "STATE_ONLY", "one_tank_pinn", "OneTank", "OneTankResult"]
 
 #: The lifting :math:`z = x` of a scalar state: one observable, the state itself.
 STATE_ONLY = koopman.Dictionary([koopman.Elementwise("x", lambda x, lib: x)], n_x=1)
@@ -55,6 +55,28 @@ def slow_manifold(x, mu: float = 0.9, lam: float = 0.5, c: float = 1.0) -> np.nd
     """
     x = np.asarray(x, dtype=float)
     return np.stack([mu * x[..., 0], lam * x[..., 1] + c * (mu ** 2 - lam) * x[..., 0] ** 2], axis=-1)
+
+
+def slow_manifold_lift(x) -> np.ndarray:
+    """The observables ``(x1, x2, x1^2)`` of states ``x``, on which :func:`slow_manifold` acts linearly.
+
+    Parameters
+    ----------
+    x : array_like, shape (n, 2)
+        States.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 3)
+        ``[x1, x2, x1^2]`` per row.
+
+    Examples
+    --------
+    >>> slow_manifold_lift([[2.0, 3.0]]).tolist()
+    [[2.0, 3.0, 4.0]]
+    """
+    x = as_finite_array(x, "x", last=2).reshape(-1, 2)
+    return np.column_stack([x[:, 0], x[:, 1], x[:, 0] ** 2])
 
 
 def slow_manifold_koopman(mu: float = 0.9, lam: float = 0.5, c: float = 1.0) -> np.ndarray:
