@@ -348,37 +348,38 @@ def _load(fh) -> ClosedLoopResult:
 
 
 def _fields(archive) -> ClosedLoopResult:
-    """The run an opened archive holds, every field checked for its type and shape."""
+    """The run an opened archive holds, every field checked for its type and shape (each member read once)."""
     with archive as f:
-        if "format" not in f.files:
-            raise _Refused("it has no format tag")
-        tag = f["format"]
-        if tag.dtype.kind != "U" or tag.shape != () or str(tag) not in (FORMAT, _FORMAT_1):
-            raise _Refused(f"format must be {FORMAT!r}")
-        current = str(tag) == FORMAT
-        known = {fl.name for fl in fields(ClosedLoopResult)} | {"format"} | ({"digest"} if current else set())
-        extra = sorted(set(f.files) - known)
-        if extra:
-            raise _Refused(f"it holds fields no run has: {', '.join(extra)}")
-        if current:
-            _check_digest(f)
-        kwargs = {}
-        for fl in fields(ClosedLoopResult):
-            if fl.name in _LATER and fl.name not in f.files:
-                kwargs[fl.name] = ""  # written before these were recorded
-                continue
-            kwargs[fl.name] = _field(fl.name, f[fl.name])
+        stored = {name: f[name] for name in f.files}
+    if "format" not in stored:
+        raise _Refused("it has no format tag")
+    tag = stored["format"]
+    if tag.dtype.kind != "U" or tag.shape != () or str(tag) not in (FORMAT, _FORMAT_1):
+        raise _Refused(f"format must be {FORMAT!r}")
+    current = str(tag) == FORMAT
+    known = {fl.name for fl in fields(ClosedLoopResult)} | {"format"} | ({"digest"} if current else set())
+    extra = sorted(set(stored) - known)
+    if extra:
+        raise _Refused(f"it holds fields no run has: {', '.join(extra)}")
+    if current:
+        _check_digest(stored)
+    kwargs = {}
+    for fl in fields(ClosedLoopResult):
+        if fl.name in _LATER and fl.name not in stored:
+            kwargs[fl.name] = ""  # written before these were recorded
+            continue
+        kwargs[fl.name] = _field(fl.name, stored[fl.name])
     return ClosedLoopResult(**kwargs)
 
 
-def _check_digest(f) -> None:
+def _check_digest(stored: dict) -> None:
     """Refuse an archive whose fields are not those its digest was made of (a field changed, added or lost)."""
-    if "digest" not in f.files:
+    if "digest" not in stored:
         raise _Refused("it has no digest")
-    stored = f["digest"]
-    if stored.dtype.kind != "U" or stored.shape != ():
+    digest = stored["digest"]
+    if digest.dtype.kind != "U" or digest.shape != ():
         raise _Refused("its digest is not a text")
-    if str(stored) != _digest({name: f[name] for name in f.files}):
+    if str(digest) != _digest(stored):
         raise _Refused("its fields do not match its digest (the file was changed after it was written)")
 
 

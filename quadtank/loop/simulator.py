@@ -247,7 +247,7 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
     U = np.empty((n, 2)); V = np.empty((n, 2))  # noqa: E702
     solve_time = np.empty(n); success = np.ones(n, dtype=bool); status = []  # noqa: E702
     h = np.asarray(config.h0, dtype=float).copy()
-    u_prev = np.clip(np.asarray(config.u0, dtype=float), config.u_low, config.u_high)
+    u_prev = np.array(config.u0, dtype=float)  # inside the bounds: LoopConfig refuses it otherwise
     du_max = float(getattr(controller, "du_max", float("inf")))
     controller.reset(h, u_prev)
     show = not scales.progress_disabled() if progress is None else progress
@@ -319,10 +319,11 @@ def _check_rims(truth: SimulatedPlant, h0, r_grid: np.ndarray) -> None:
     for when, params in (("", truth.params), (" after the change", truth.change.params if truth.change else None)):
         if params is None or params.height is None:
             continue
-        above = np.asarray(h0, dtype=float) > params.height
-        if np.any(above):
+        start = np.asarray(h0, dtype=float)
+        if np.any(start > params.height):
+            i = int(np.argmax(start > params.height))
             raise ValueError(f"h0: the loop starts above the tanks' rim{when} ({params.height:g} cm): "
-                             f"h{int(np.argmax(above)) + 1} = {np.asarray(h0, dtype=float)[np.argmax(above)]:g} cm")
+                             f"h{i + 1} = {start[i]:g} cm")
         top = float(r_grid.max())
         if top >= params.height and not truth.above_rim:
             raise ValueError(f"reference: a set-point of {top:g} cm is at or above the tanks' rim{when} "
