@@ -35,6 +35,9 @@ sphinx:
     - sphinx_exercise
     - sphinx-mathjax-offline
     - quadtank_sphinx
+    - sphinx.ext.autodoc
+    - sphinx.ext.napoleon
+    - sphinx_codeautolink
   local_extensions:
     quadtank_sphinx: book/_ext
   config:
@@ -46,6 +49,21 @@ sphinx:
       default_mode: light
     suppress_warnings: ["mystnb.unknown_mime_type"]
     nb_merge_streams: true
+    # the API reference: numpydoc docstrings, signatures without their annotations
+    autodoc_typehints: none
+    autodoc_member_order: bysource
+    maximum_signature_line_length: 72
+    napoleon_google_docstring: false
+    napoleon_numpy_docstring: true
+    napoleon_use_param: false
+    napoleon_use_rtype: false
+    # a chapter's code cells read as one program: a name a cell defines links in the next ones
+    codeautolink_concat_default: true
+    # a type named in a docstring that is not the package's own (numpy.ndarray, "float [cm]") is
+    # text: this offline build has no other project's inventory to link it to
+    nitpick_ignore_regex:
+      - ["py:class", "(?!quadtank\\.).*"]
+      - ["py:(mod|func|meth|data|attr)", "(numpy|scipy|casadi|torch|optuna|pandas|signal|os|dask)(\\..*)?"]
     hide_solutions: true
     # no page's MyST source is copied into _sources or linked: a source holds every solution block
     # (the download menu offers the notebook, its solutions taken out, instead)

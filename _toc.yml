@@ -20,5 +20,15 @@ chapters:
       - file: book/assignments/significance
       - file: book/assignments/offset_free
   - file: book/teaching
+  - file: book/reference/index
+    sections:
+      - file: book/reference/guide
+      - file: book/reference/api_utilities
+      - file: book/reference/api_plant_data
+      - file: book/reference/api_models
+      - file: book/reference/api_control_loop
+      - file: book/reference/api_studies_course
+      - file: book/reference/api_report_cli
+      - file: book/reference/cli
   - file: book/execution
   - file: book/bibliography

@@ -236,6 +236,7 @@ def main(argv=None) -> int:
     times.parent.mkdir(parents=True, exist_ok=True)
     # the cores are split between the chapters that run at once: each batch's pool and each fit get their share
     env = dict(os.environ)
+    env["TQDM_DISABLE"] = "1"  # a page shows results, not the progress bars of their computation
     env.setdefault("QUADTANK_THREADS", str(max(1, cores // jobs)))
     for name in BLAS_THREADS:  # numpy's and torch's own threads too: never more than the chapter's share
         env.setdefault(name, env["QUADTANK_THREADS"])

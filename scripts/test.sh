@@ -6,15 +6,11 @@ source "$(dirname "$0")/setup.sh"
 export TQDM_DISABLE=1
 t0=$(date +%s)
 
-if ! command -v bwrap >/dev/null 2>&1; then
-  # the grader runs every submission's kernel in a bubblewrap sandbox
-  if [ "$(id -u)" = 0 ]; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq bubblewrap >/dev/null
-  else
-    echo "bubblewrap is missing: install Debian's bubblewrap package (sudo apt-get install bubblewrap)" >&2
-    exit 1
-  fi
-fi
+# the grader runs every submission's kernel in a bubblewrap sandbox; the book's PDF is printed by
+# Chromium and read back with poppler's pdftotext
+need_debian bwrap bubblewrap "the grader's sandbox"
+need_debian chromium chromium "the built pages are checked, and the PDF printed, in headless Chromium"
+need_debian pdftotext poppler-utils "the PDF edition is checked with pdftotext"
 
 if ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
   # the shared-study tests start a PostgreSQL server of their own in a temporary folder
@@ -49,14 +45,7 @@ bash "$ROOT/scripts/student.sh"
 
 echo "== 4/4 the book's paper-scale figures against the stored reference, and the built pages in headless Chromium"
 QUADTANK_FINDINGS="$ROOT/_build/findings" python -m pytest -q tests/test_book.py -p no:cacheprovider
-if ! command -v chromium >/dev/null 2>&1; then
-  if [ "$(id -u)" = 0 ]; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
-  else
-    echo "chromium is missing: install Debian's chromium package (sudo apt-get install chromium)" >&2
-    exit 1
-  fi
-fi
 QUADTANK_HTML="$ROOT/_build/html" QUADTANK_STUDENT_HTML="$ROOT/_build/student/_build/html" \
+  QUADTANK_SINGLEHTML="$ROOT/_build/singlehtml" QUADTANK_PDF="$ROOT/_build/pdf/quadtank.pdf" \
   python -m pytest -q tests/browser -p no:cacheprovider
 echo "== test suite finished in $(( $(date +%s) - t0 )) s"

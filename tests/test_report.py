@@ -176,8 +176,15 @@ def test_seed_0_table_v_reads_its_cells_from_the_findings():
     f = report.nmpc.table_v_seed0_findings(perf, viol)
     assert f["steps-dpid-rmse"] == "0.1000" and f["steps-dpid-ratio"] == "1.000" and f["failures"] == 0
     table = report.nmpc.table_v_seed0(f, names=("oracle", "dpid"))
-    assert table["Controller"].tolist() == ["Oracle", "DPID", "Oracle", "DPID"]
-    assert table.iloc[1]["paper RMSE"] == str(book_models.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
+    # one row per metric and scenario, one column per controller: narrow enough for a page
+    assert table.columns.tolist() == ["Scenario", "Metric", "Oracle", "DPID"]
+    rows = table.set_index(["Scenario", "Metric"]).index.tolist()
+    assert [s for s, _ in rows if s] == ["steps", "sine"] and len(rows) == 20
+    steps = table.iloc[:10].set_index("Metric")
+    assert steps.loc["RMSE [cm]", "DPID"] == f["steps-dpid-rmse"]
+    assert steps.loc["median / p99 solve [ms]", "Oracle"] == f"{f['steps-oracle-med']} / {f['steps-oracle-p99']}"
+    assert steps.loc["paper RMSE", "DPID"] == str(book_models.PAPER_TABLE_V["steps"]["dpid"]["rmse"])
+    assert steps.loc["paper RMSE", "Oracle"] == "–"  # the paper has no oracle
     assert math.isclose(results.input_variation(run), 0.0)
 
 

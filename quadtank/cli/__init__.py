@@ -1,7 +1,7 @@
 """Command line: ``python -m quadtank <command>``.
 
-Commands
---------
+Commands of quadtank.cli
+------------------------
 data
     Generate the identification record of Section V-B and write it as CSV.
 identify
@@ -19,8 +19,8 @@ assignments
     variants with a roster), grade a class's submissions into a CSV, or
     write Gradescope's autograder bundle of one.
 
-Modules
--------
+Modules of quadtank.cli
+-----------------------
 - :mod:`quadtank.cli.main`: the parser, built from one module per command, and the entry point.
 - :mod:`quadtank.cli.options`: the options the commands share (parent parsers) and the checks of
   the plant, the loop and the NMPC they share.

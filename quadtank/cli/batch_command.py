@@ -46,7 +46,8 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
                         "600 s each (the non-minimum-phase chapter)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
     p.add_argument("--controllers", nargs="+", default=list(BATCH_CONTROLLERS), choices=CONTROLLER_NAMES,
-                   help=f"controllers to run (default: {' '.join(BATCH_CONTROLLERS)})")
+                   metavar="NAME", help=f"controllers to run, of {', '.join(CONTROLLER_NAMES)} "
+                   f"(default: {' '.join(BATCH_CONTROLLERS)})")
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: one per core)")
     p.add_argument("--scheduler", default=None,
                    help="address of a dask.distributed scheduler (tcp://HOST:8786): run on its workers instead of "

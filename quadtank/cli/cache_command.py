@@ -26,8 +26,9 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
     p = sub.add_parser("cache", parents=[shared["json"]],
                        help="what the cache folder holds (info), or remove it (clear)")
     p.add_argument("action", choices=("info", "clear"))
-    p.add_argument("--kind", nargs="+", default=None, choices=("pinn", "estimates", "batch", "compiled", "studies"),
-                   help="with clear: only these kinds (default: all)")
+    kinds = ("pinn", "estimates", "batch", "compiled", "studies")
+    p.add_argument("--kind", nargs="+", default=None, choices=kinds, metavar="KIND",
+                   help=f"with clear: only these kinds, of {', '.join(kinds)} (default: all)")
     p.set_defaults(func=run)
     return p
 

@@ -39,7 +39,8 @@ def add_parser(sub, shared: dict) -> argparse.ArgumentParser:
     """
     p = sub.add_parser("control", parents=[shared["fast"], shared["json"]],
                        help="run a closed-loop scenario (Table V's metrics)")
-    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, help="the controller")
+    p.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, metavar="NAME",
+                   help=f"the controller: {', '.join(CONTROLLER_NAMES)}")
     p.add_argument("--scenario", required=True, choices=("steps", "sine", "plateaus", "long_steps"),
                    help="steps: the step cascade; sine: the MIMO sinusoid (Section V-G); plateaus: ten set-point "
                         "pairs held 150 s each (the robustness chapter); long_steps: the cascade's set-points held "

@@ -1,8 +1,8 @@
 """The book's controllers by name: the decentralised PI (:mod:`~quadtank.controllers.pid`), the
 NMPC's closed-loop adapter and the registry behind :func:`make_controller`.
 
-Modules
--------
+Modules of quadtank.controllers
+-------------------------------
 - :mod:`quadtank.controllers.pid`: Decentralised PID baseline (DPID): two loops, v1 -> h1 and v2 -> h2 (or crossed).
 - :mod:`quadtank.controllers.registry`: The book's controllers by name: one registry, the closed-loop adapters
   and :func:`make_controller`.

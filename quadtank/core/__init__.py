@@ -1,8 +1,8 @@
 """Utilities every layer uses: validators, atomic files, SIGTERM deferral, content hashes, threads,
 the scale a run is made at, the model and controller names, the cache, CasADi's tools and the roles.
 
-Modules
--------
+Modules of quadtank.core
+------------------------
 - :mod:`quadtank.core.validate`: Validators shared by every layer: each names the field it rejects, in one
   ``ValueError``.
 - :mod:`quadtank.core.files`: Atomic writes, output paths and the sweep of temporary files a killed writer left behind.

@@ -11,7 +11,7 @@ __all__ = ["THREADS_ENV", "MAX_JOBS", "check_jobs", "compute_threads", "thread_l
 
 THREADS_ENV = "QUADTANK_THREADS"  # compute threads of this process (default: the cores it may run on)
 
-MAX_JOBS = 64  # most parallel workers one call may start
+MAX_JOBS = 64  #: most parallel workers one call may start
 
 
 def check_jobs(n_jobs, name: str = "n_jobs") -> int:
@@ -109,9 +109,9 @@ def thread_limit(threads: int):
 #: glibc's ``mallopt`` parameters and the values :func:`keep_freed_memory` sets.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
-KEPT_HEAP = 256 << 20  # freed memory at the top of the heap that is kept, not returned to the system [bytes]
+KEPT_HEAP = 256 << 20  #: freed memory at the top of the heap that is kept, not returned to the system [bytes]
 
-MMAP_ABOVE = 32 << 20  # blocks at least this large are still mapped on their own (glibc's largest automatic value) [bytes]
+MMAP_ABOVE = 32 << 20  #: blocks at least this large are still mapped on their own (glibc's largest automatic value) [bytes]
 
 _KEPT = []  # whether this process's allocator was set (True), or cannot be (False); empty: not tried
 

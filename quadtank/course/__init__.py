@@ -1,8 +1,8 @@
 """The course's graded assignments: the catalogue, per-student variants, release, the checks
 a student runs, and grading a class out of process.
 
-Modules
--------
+Modules of quadtank.course
+--------------------------
 - :mod:`quadtank.course.checks`: The course's one result type, :class:`Check`, and the checks of the
   dictionary and NMPC assignments.
 - :mod:`quadtank.course.catalogue`: The course's graded assignments: their answers, variants and checks.

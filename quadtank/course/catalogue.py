@@ -95,7 +95,7 @@ class Assignment:
     draw: object  # seed (or None: the book's variant) -> dict of plain data
     score: object  # (answers, variant, scale) -> list of Check, whose weights sum to points; a missing answer is None
     points: float  # the most an answer scores
-    shown: tuple  # the variant's keys a student's notebook carries; the others stay with the instructor
+    shown: tuple  #: the variant's keys a student's notebook carries; the others stay with the instructor
 
 
 def _missing(answers: dict, *names) -> str | None:

@@ -1,8 +1,8 @@
 """The experiment's data: excitation signals, closed-loop reference scenarios, metrics, the
 identification record (Section V-B) and the settings of the rig.
 
-Modules
--------
+Modules of quadtank.data
+------------------------
 - :mod:`quadtank.data.signals`: Excitation and noise signals (Section V-B).
 - :mod:`quadtank.data.references`: Reference trajectories for the closed-loop scenarios (Section V-G).
 - :mod:`quadtank.data.metrics`: Prediction and tracking error metrics, defined once for the whole book.

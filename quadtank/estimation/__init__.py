@@ -13,8 +13,8 @@ covariances :math:`Q = 10^{-5} I` and :math:`R = 10^{-2} I`:
   (the actuator noise is unknown to it, and is what ``Q`` stands for). It is
   usable step by step, as the closed loop needs.
 
-Modules
--------
+Modules of quadtank.estimation
+------------------------------
 - :mod:`quadtank.estimation.offline`: Kalman filtering of a recorded experiment (Section V-C).
 - :mod:`quadtank.estimation.online`: The closed loop's estimators, one sample at a time.
 """

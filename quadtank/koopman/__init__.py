@@ -4,8 +4,8 @@ The dictionary of Section IV-A lifts the four levels into
 
 .. math::
 
-    z = \psi(h) = [h,\ \sqrt{|h|},\ \sin h,\ \cos h,\ h^2,\ |h|,\ \phi_1(h), \dots, \phi_M(h)],
-    \qquad \phi_j(h) = e^{-\|h - c_j\|^2/\sigma},
+    z = \psi(h) &= [h,\ \sqrt{|h|},\ \sin h,\ \cos h,\ h^2,\ |h|,\ \phi_1(h), \dots, \phi_M(h)],\\
+    \phi_j(h) &= e^{-\|h - c_j\|^2/\sigma},
 
 32 observables with :math:`M = 8` (Table II). On top of it:
 
@@ -33,8 +33,8 @@ Nothing is fixed to the four levels: a dictionary on ``n_x`` states gives a
 model with ``n_x`` outputs, so the scalar examples of the theory chapter go
 through the same code as the quadruple tank.
 
-Modules
--------
+Modules of quadtank.koopman
+---------------------------
 - :mod:`quadtank.koopman.observables`: Observables: the functions a Koopman model lifts the levels with, and a
   dictionary of them.
 - :mod:`quadtank.koopman.dictionaries`: The book's dictionaries: RBF centres, and the one constructor of a dictionary.
@@ -48,7 +48,8 @@ Examples
 --------
 >>> import numpy as np
 >>> h = np.random.default_rng(0).uniform(5, 15, (50, 4))
->>> d = Elementwise("h", lambda h, lib: h) + Elementwise("sqrt", lambda h, lib: lib.sqrt(h))
+>>> d = Elementwise("h", lambda h, lib: h)
+>>> d = d + Elementwise("sqrt", lambda h, lib: lib.sqrt(h))
 >>> (d + RBF(kmeans_centres(h, 3), 20.0)).size
 11
 """

@@ -10,7 +10,7 @@ from quadtank.koopman.observables import FAMILY_NAMES, FAMILY_SETS, PAPER_FAMILI
 
 __all__ = ["PAPER_M", "kmeans_centres", "dictionary", "lifted_rank"]
 
-PAPER_M = 8  # number of RBF centres (Table II) [-]
+PAPER_M = 8  #: number of RBF centres (Table II) [-]
 
 
 def kmeans_centres(h, m: int = PAPER_M, seed: int = 0) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The closed loop: the simulator of Sections V-F and V-G and the result type it returns.
 
-Modules
--------
+Modules of quadtank.loop
+------------------------
 - :mod:`quadtank.loop.results`: Results of a closed-loop run: the logged series, Table V's metrics, and save/load.
 - :mod:`quadtank.loop.simulator`: The simulator of Sections V-F and V-G: plant, sensors, estimator and a
   controller in closed loop.

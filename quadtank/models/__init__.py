@@ -3,8 +3,8 @@
 :mod:`quadtank.models.pinn` (the physics-informed network) is imported on its own, because it
 loads torch: ``from quadtank.models import pinn``.
 
-Modules
--------
+Modules of quadtank.models
+--------------------------
 - :mod:`quadtank.models.base`: The one interface every prediction model shares.
 - :mod:`quadtank.models.pinn_config`: The PINN's settings, its collocation variant and its training history (no torch).
 - :mod:`quadtank.models.evaluation`: Scoring a model's predictions at three depths (Section V-E, Table III).

@@ -93,8 +93,8 @@ counts the failure. The fused step makes the same choice inside its graph,
 so a closed loop fused around it (:func:`quadtank.loop.simulator.run`) keeps the
 guarantee.
 
-Modules
--------
+Modules of quadtank.nmpc
+------------------------
 - :mod:`quadtank.nmpc.config`: The NMPC's settings (Table IV) and the solution it returns.
 - :mod:`quadtank.nmpc.backends`: The NMPC's CasADi back-ends: CasADi's SQP method and the fused real-time iteration.
 - :mod:`quadtank.nmpc.objective`: The closed-loop objective the NMPC minimises, scored on a run.

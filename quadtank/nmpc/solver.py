@@ -62,21 +62,22 @@ class NMPC:
         # [nlp-start]
         U = T.sym("U", nu, Nc)
         h0 = T.sym("h0", 4)
-        z0 = m.casadi_lift(h0)  # lifted inside the graph: cheaper than a numpy lift per sample
+        z0 = m.casadi_lift(h0)  # lifted in the graph: cheaper than in numpy
         u_prev = T.sym("u_prev", nu)
         R = T.sym("r", nt, Np)
-        # move blocking: moves 0..Nc-2 held move_block samples each, the last one held to the end
-        nb = c.move_block
-        moves = [(U[:, i], nb) for i in range(Nc - 1)] + [(U[:, Nc - 1], Np - (Nc - 1) * nb)]
+        # move blocking: moves 0..Nc-2 held move_block samples, the last to the end
+        nb, last = c.move_block, Np - (Nc - 1) * c.move_block
+        moves = [(U[:, i], nb) for i in range(Nc - 1)] + [(U[:, Nc - 1], last)]
         dist = T.sym("d", 4 if c.offset_free else 0)
         hs, us = T.sym("h", 4), T.sym("u", nu)
-        # one step in level coordinates: lift, step, output (the model's own step when it lifts nothing). The
-        # horizon and the steady-state term inline it: a call node per step would make each derivative its own call
-        level_step = lambda h, u: m.casadi_output(m.casadi_step(m.casadi_lift(h), u))  # noqa: E731
+        # one step in level coordinates (lift, step, output), inlined by the
+        # horizon and the steady-state term: no call node per step
+        def level_step(h, u):
+            return m.casadi_output(m.casadi_step(m.casadi_lift(h), u))
         self._one_step = ca.Function("one_step", [hs, us], [level_step(hs, us)])
         self._observe = self._observer(T, hs, us)
         if c.offset_free:
-            # h_{i+1} = G(h_i, u_i) + d: the estimated disturbance acts on every predicted step
+            # h_{i+1} = G(h_i, u_i) + d: the disturbance acts on every step
             levels, hk = [], h0
             for u_i, count in moves:
                 for _ in range(count):
@@ -88,7 +89,7 @@ class NMPC:
             H = ca.horzcat(*[m.casadi_output(z) for z in Z])  # (4, Np)
         w = np.sqrt(np.asarray(c.q, dtype=float)[self._tracked]).reshape(-1, 1)
         e_track = ca.vec(ca.repmat(w, 1, Np) * (H[self._tracked, :] - R))
-        # effort: the held last move counts once per remaining step; offset-free, it is the departure from u_prev
+        # effort: the last move once per step it is held; offset-free, from u_prev
         counts = np.array([float(count) for _, count in moves])
         effort = U - ca.repmat(u_prev, 1, Nc) if c.offset_free else U
         e_effort = ca.vec(effort * np.tile(np.sqrt(c.r * counts), (nu, 1)))
@@ -96,9 +97,9 @@ class NMPC:
         e_slew = np.sqrt(c.rd) * ca.vec(steps[:, 1:] - steps[:, :-1])
         e = ca.vertcat(e_track, e_effort, e_slew)
         if c.level_max is not None:
-            # soft upper-level limits: the excess over the limit is a residual (a quadratic slack penalty)
+            # soft upper-level limits: the excess is a residual (a slack penalty)
             excess = H - c.level_max
-            e = ca.vertcat(e, np.sqrt(c.level_weight) * ca.vec(excess - ca.fmin(excess, 0)))
+            e = ca.vertcat(e, np.sqrt(c.level_weight) * ca.vec(ca.fmax(excess, 0)))
         x = ca.vec(U)
         p = ca.vertcat(h0, u_prev, ca.vec(R), dist)
         self._n_ref = nt * Np

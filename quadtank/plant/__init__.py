@@ -16,8 +16,8 @@ on numpy arrays, CasADi symbols or torch tensors:
 Everything else in this package (steady states, linearisation, zeros and the
 simulator) is derived from that one definition.
 
-Modules
--------
+Modules of quadtank.plant
+-------------------------
 - :mod:`quadtank.plant.ode`: The plant's parameters and its ODE (Section III-A, Table I), written once for
   numpy, CasADi and torch.
 - :mod:`quadtank.plant.analysis`: Steady states, linearisation, zeros, gains and step responses of the plant.

@@ -1,7 +1,7 @@
 """Figures of the book. Each function returns a matplotlib ``Figure``.
 
-Modules
--------
+Modules of quadtank.plotting
+----------------------------
 - :mod:`quadtank.plotting.plant_figures`: Figures of the plant: the schematic and its step responses.
 - :mod:`quadtank.plotting.identification_figures`: Figures of identification: excitation, filtering,
   predictions, losses, spectra, studies.

@@ -274,9 +274,13 @@ def study_slice(study):
     matplotlib.figure.Figure
         The figure.
     """
+    import warnings
+
     import optuna
 
-    fig = optuna.visualization.matplotlib.plot_slice(study).flatten()[0].figure
+    with warnings.catch_warnings():  # optuna marks its matplotlib slice plot experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        fig = optuna.visualization.matplotlib.plot_slice(study).flatten()[0].figure
     fig.set_size_inches(11, 3.5)
     return fig
 

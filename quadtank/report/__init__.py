@@ -29,7 +29,7 @@ build and checks the chapters' statements and the stored reference figures
 """
 
 from . import generalisation, identification, nmpc, nonminimum, plant, robustness, statistics, theory
-from .glue import FINDINGS_ENV, Findings, cell, mean_ci, tank_list
+from .glue import FINDINGS_ENV, Findings, cell, mean_ci, metrics_as_rows, tank_list
 
-__all__ = ["FINDINGS_ENV", "Findings", "cell", "mean_ci", "tank_list", "generalisation", "identification", "nmpc", "nonminimum",
-           "plant", "robustness", "statistics", "theory"]
+__all__ = ["FINDINGS_ENV", "Findings", "cell", "mean_ci", "metrics_as_rows", "tank_list", "generalisation",
+           "identification", "nmpc", "nonminimum", "plant", "robustness", "statistics", "theory"]

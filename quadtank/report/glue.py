@@ -17,9 +17,10 @@ import numpy as np
 import pandas as pd
 
 from quadtank.core.files import atomic_write
-from quadtank.studies import stats
+from quadtank.core.names import short_label
+from quadtank.studies import book_models, stats
 
-__all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "mean_ci"]
+__all__ = ["FINDINGS_ENV", "Findings", "cell", "tank_list", "mean_ci", "metrics_as_rows"]
 
 #: Folder the chapters' findings are written to (unset: nothing is written).
 FINDINGS_ENV = "QUADTANK_FINDINGS"
@@ -197,3 +198,41 @@ def mean_ci(values, digits: int) -> str:
     if not np.isfinite(s["ci"][0]):
         return f"{s['mean']:.{digits}f}"
     return f"{s['mean']:.{digits}f} ({s['ci'][0]:.{digits}f}, {s['ci'][1]:.{digits}f})"
+
+
+def metrics_as_rows(findings: dict, scenarios, names, metrics, paper=()) -> pd.DataFrame:
+    """A closed-loop table narrow enough for a page: one row per metric, one column per controller.
+
+    Parameters
+    ----------
+    findings : dict
+        Cells by ``"<scenario>-<controller>-<metric key>"``.
+    scenarios : sequence of str
+        Row groups, named on their first row.
+    names : sequence of str
+        Controllers, in column order.
+    metrics : sequence of tuple
+        ``(row label, metric key)``; a pair of keys gives ``"first / second"``.
+    paper : sequence of tuple
+        ``(row label, key of book_models.PAPER_TABLE_V)``: the paper's figures, ``–`` where it has none.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Formatted cells, columns ``Scenario``, ``Metric`` and one per controller.
+    """
+    labels = ["Oracle" if n == "oracle" else short_label(n) for n in names]
+    rows = []
+    for s in scenarios:
+        for i, (label, key) in enumerate((*metrics, *paper)):
+            row = {"Scenario": s if i == 0 else "", "Metric": label}
+            for n, column in zip(names, labels):
+                if i >= len(metrics):
+                    ours = book_models.PAPER_TABLE_V[s].get(n)
+                    row[column] = f"{ours[key]}" if ours else "–"
+                elif isinstance(key, tuple):
+                    row[column] = " / ".join(f"{findings[f'{s}-{n}-{k}']}" for k in key)
+                else:
+                    row[column] = findings[f"{s}-{n}-{key}"]
+            rows.append(row)
+    return pd.DataFrame(rows)

@@ -8,7 +8,8 @@ import pandas as pd
 from quadtank import plant
 from quadtank.core.names import short_label
 from quadtank.loop import results
-from quadtank.studies import book_models
+
+from .glue import metrics_as_rows
 
 __all__ = ["nmpc_settings_findings", "horizon_findings_of", "dpid_findings", "table_v_seed0_findings",
            "table_v_seed0", "converged_findings", "rti_speed_table", "rti_speed_findings", "estimator_findings",
@@ -114,7 +115,7 @@ def table_v_seed0_findings(perf: dict, violations: dict) -> dict:
 
 def table_v_seed0(findings: dict, scenarios=("steps", "sine"),
                   names=("bilinear_koopman", "linear_koopman", "linearization", "pinn", "oracle", "dpid")):
-    """Closed-loop performance on one seed beside the paper's Table V.
+    """Closed-loop performance on one seed beside the paper's Table V: one row per metric, one column per controller.
 
     Parameters
     ----------
@@ -130,17 +131,10 @@ def table_v_seed0(findings: dict, scenarios=("steps", "sine"),
     pandas.DataFrame
         Formatted cells.
     """
-    rows = []
-    for s in scenarios:
-        for n in names:
-            f = lambda m, s=s, n=n: findings[f"{s}-{n}-{m}"]  # noqa: E731
-            paper = book_models.PAPER_TABLE_V[s].get(n)
-            rows.append({"Scenario": s, "Controller": "Oracle" if n == "oracle" else short_label(n),
-                         "RMSE [cm]": f("rmse"), "NRMSE": f("nrmse"), "ISE [cm² s]": f("ise"),
-                         "RMSE / oracle": f("ratio"), "RTF": f("rtf"), "median / p99 solve [ms]": f"{f('med')} / {f('p99')}",
-                         "failures": f("fail"), "paper RMSE": f"{paper['rmse']}" if paper else "–",
-                         "paper ISE": f"{paper['ise']}" if paper else "–", "paper RTF": f"{paper['rtf']}" if paper else "–"})
-    return pd.DataFrame(rows)
+    metrics = (("RMSE [cm]", "rmse"), ("NRMSE", "nrmse"), ("ISE [cm² s]", "ise"), ("RMSE / oracle", "ratio"),
+               ("RTF", "rtf"), ("median / p99 solve [ms]", ("med", "p99")), ("failures", "fail"))
+    paper = (("paper RMSE", "rmse"), ("paper ISE", "ise"), ("paper RTF", "rtf"))
+    return metrics_as_rows(findings, scenarios, names, metrics, paper)
 
 
 def converged_findings(conv: results.ClosedLoopResult, rti: results.ClosedLoopResult) -> dict:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from quadtank.core.names import short_label
 from quadtank.studies import book_models
+
+from .glue import metrics_as_rows
 
 __all__ = ["CLAIMS", "SPEED", "batch_findings", "cluster_findings", "table_v_findings", "table_v", "claims_findings",
            "claims_table", "band_findings"]
@@ -89,7 +90,7 @@ def table_v_findings(tables: dict) -> dict:
 
 
 def table_v(findings: dict, controllers, scenarios=("sine", "steps")) -> pd.DataFrame:
-    """Table V over seeds beside the paper's means.
+    """Table V over seeds beside the paper's means: one row per metric, one column per controller.
 
     Parameters
     ----------
@@ -105,18 +106,11 @@ def table_v(findings: dict, controllers, scenarios=("sine", "steps")) -> pd.Data
     pandas.DataFrame
         Formatted cells.
     """
-    rows = []
-    for s in scenarios:
-        for n in controllers:
-            f = lambda m, s=s, n=n: findings[f"{s}-{n}-{m}"]  # noqa: E731
-            paper = book_models.PAPER_TABLE_V[s].get(n)
-            p = lambda m, paper=paper: f"{paper[m]}" if paper else "–"  # noqa: E731
-            rows.append({"Scenario": s, "Controller": "Oracle" if n == "oracle" else short_label(n),
-                         "RMSE mean": f("rmse-mean"), "RMSE std": f("rmse-std"), "RMSE 99 % CI": f("rmse-ci"),
-                         "NRMSE mean": f("nrmse-mean"), "ISE mean": f("ise-mean"), "ISE 99 % CI": f("ise-ci"),
-                         "RTF mean": f("rtf-mean"), "RTF 99 % CI": f("rtf-ci"), "paper RMSE": p("rmse"),
-                         "paper NRMSE": p("nrmse"), "paper ISE": p("ise"), "paper RTF": p("rtf")})
-    return pd.DataFrame(rows)
+    metrics = (("RMSE mean", "rmse-mean"), ("RMSE std", "rmse-std"), ("RMSE 99 % CI", "rmse-ci"),
+               ("NRMSE mean", "nrmse-mean"), ("ISE mean", "ise-mean"), ("ISE 99 % CI", "ise-ci"),
+               ("RTF mean", "rtf-mean"), ("RTF 99 % CI", "rtf-ci"))
+    paper = (("paper RMSE", "rmse"), ("paper NRMSE", "nrmse"), ("paper ISE", "ise"), ("paper RTF", "rtf"))
+    return metrics_as_rows(findings, scenarios, controllers, metrics, paper)
 
 
 #: The speed comparison of the statistics chapter: the bilinear Koopman NMPC against the PINN's, per scenario.

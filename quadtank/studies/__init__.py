@@ -2,8 +2,8 @@
 batches with their statistics, robustness, the non-minimum-phase plant and the theory
 chapter's small systems.
 
-Modules
--------
+Modules of quadtank.studies
+---------------------------
 - :mod:`quadtank.studies.stats`: Statistics over seeds (Table V and the paper's claims).
 - :mod:`quadtank.studies.book_models`: The book's models: the identification setting behind its controllers,
   and the paper's tables.

@@ -140,7 +140,7 @@ def _adopt(store: str | None, key: str, path: str):
 #: NMPC controllers this process has built for batch runs, by what they are built from: a later run that asks for
 #: the same one takes it again, and every run starts it afresh (``reset``), so it computes what a new one would.
 _BUILT: dict = {}
-#: Controllers :data:`_BUILT` keeps at most (the oldest is let go first).
+#: Controllers ``_BUILT`` keeps at most (the oldest is let go first).
 MAX_BUILT = 32
 
 

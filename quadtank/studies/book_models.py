@@ -80,7 +80,7 @@ def control_setup(data: dataset.IdentificationData, n_trials: int | None = None,
     Hold-out protocol (fit on 0-2500 s) with the plant EKF, the Koopman
     settings of the Optuna study of the identification chapter (40 trials,
     objective inside the training window) and the collocation PINN
-    (:data:`quadtank.models.pinn.COLLOCATION`: scaled to the operating box, not
+    (:data:`quadtank.models.pinn_config.COLLOCATION`: scaled to the operating box, not
     clipped, physics residual over the whole box). The study is stored, so
     a second call only reads it back.
 

@@ -1,8 +1,8 @@
 """System identification, end to end (Sections V-C to V-E): the experiment's setup, the fits,
 and the Optuna studies of Table II with the storages they live in.
 
-Modules
--------
+Modules of quadtank.sysid
+-------------------------
 - :mod:`quadtank.sysid.experiment`: What an identification experiment is set up with: its protocol, filter and
   models' settings.
 - :mod:`quadtank.sysid.storage`: Where Optuna studies live: SQLite, journal or PostgreSQL, one creator at a time.

@@ -24,7 +24,7 @@ FILTERS = ("random_walk", "rts", "ekf", "none")
 #: :data:`DEFAULT_KOOPMAN`, and refuses a record on which neither gives a certified model.
 STABILITY = ("off", "enforce")
 
-HORIZON_STEPS = 25  # NMPC prediction horizon N_p (Table IV) [-]
+HORIZON_STEPS = 25  #: NMPC prediction horizon N_p (Table IV) [-]
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ class Setup:
         ``Setup()`` itself is the paper's setting (random-walk filter, Table II,
         the PINN scaled to its data and clipped); this is what
         ``quadtank identify`` runs with no options. The PINN is
-        :data:`quadtank.models.pinn.COLLOCATION`: scaled to the operating box, not
+        :data:`quadtank.models.pinn_config.COLLOCATION`: scaled to the operating box, not
         clipped, with the physics residual on collocation points over the box.
 
         Parameters

@@ -21,7 +21,6 @@ if not HTML:
     pytest.skip("QUADTANK_HTML is not set: build the book and point it at _build/html", allow_module_level=True)
 
 ROOT = Path(HTML).resolve()
-CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 PAGES = sorted(p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.html") if "_static" not in p.parts)
 CHAPTERS = ["book/intro.html", "book/theory.html", "book/plant.html", "book/identification.html",
             "book/generalisation.html", "book/collocation.html", "book/nmpc.html",
@@ -48,18 +47,6 @@ def server():
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
     def log_message(self, *args):
         pass
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
-        yield b
-        b.close()
 
 
 def test_book_has_its_chapters():
