@@ -47,5 +47,5 @@ echo "== 4/4 the book's paper-scale figures against the stored reference, and th
 QUADTANK_FINDINGS="$ROOT/_build/findings" python -m pytest -q tests/test_book.py -p no:cacheprovider
 QUADTANK_HTML="$ROOT/_build/html" QUADTANK_STUDENT_HTML="$ROOT/_build/student/_build/html" \
   QUADTANK_SINGLEHTML="$ROOT/_build/singlehtml" QUADTANK_PDF="$ROOT/_build/pdf/quadtank.pdf" \
-  python -m pytest -q tests/browser -p no:cacheprovider
+  python -m pytest -q -n 2 tests/browser -p no:cacheprovider
 echo "== test suite finished in $(( $(date +%s) - t0 )) s"

@@ -45,13 +45,15 @@ import math
 import re
 import statistics
 
-__all__ = ["TIMING", "TIMING_COLUMNS", "RTOL", "ATOL", "RADIUS_ATOL", "VAF_ATOL", "SPREAD_FACTOR",
+__all__ = ["TIMING", "TIMING_COLUMNS", "METRIC_COLUMN", "RTOL", "ATOL", "RADIUS_ATOL", "VAF_ATOL", "SPREAD_FACTOR",
            "digest", "flatten", "kind", "number", "numbers", "template", "close", "seed_dependent", "Spread", "compare"]
 
 #: Keys that measure this machine's speed, not the book's results: never compared to the reference.
 TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
-#: Table columns that measure this machine's speed.
+#: Table columns, and metrics of a table's rows, that measure this machine's speed.
 TIMING_COLUMNS = re.compile(r"RTF|solve|training")
+#: The column that names each row's metric in a table of one row per metric.
+METRIC_COLUMN = "Metric"
 #: Keys of spectral radii (not ``worst-u-*``, the input where the worst radius sits).
 RADIUS = re.compile(r"(^rho-|-rho$|^worst-(?!u-)|-worst$)")
 #: Keys and columns of a variance accounted for.
@@ -94,16 +96,20 @@ def flatten(chapter: dict) -> dict:
     -------
     dict
         Figure name to value; a table ``table:KEY`` gives ``table:KEY[ROW][COLUMN]``
-        for each cell and ``table:KEY:columns`` for its header.
+        for each cell and ``table:KEY:columns`` for its header. ROW is the row's index,
+        followed by its metric (``3: RTF mean``) in a table with a ``Metric`` column.
     """
     out = {}
     for key, value in chapter.items():
         if key.startswith("table:") and isinstance(value, dict) and "rows" in value:
             columns = list(value["columns"])
             out[f"{key}:columns"] = " | ".join(columns)
+            metric = columns.index(METRIC_COLUMN) if METRIC_COLUMN in columns else None
             for i, row in enumerate(value["rows"]):
+                # a table of one row per metric names the row's metric: it decides the cells' kind
+                at = f"{i}: {row[metric]}" if metric is not None else f"{i}"
                 for column, cell in zip(columns, row):
-                    out[f"{key}[{i}][{column}]"] = cell
+                    out[f"{key}[{at}][{column}]"] = cell
             out[f"{key}:rows"] = len(value["rows"])
         else:
             out[key] = value
@@ -112,6 +118,11 @@ def flatten(chapter: dict) -> dict:
 
 def _column(name: str) -> str:
     match = re.search(r"\]\[(.*)\]$", name)
+    return match.group(1) if match else ""
+
+
+def _row_metric(name: str) -> str:
+    match = re.search(r"\[\d+: (.*?)\]\[", name)
     return match.group(1) if match else ""
 
 
@@ -132,7 +143,8 @@ def kind(name: str, value) -> str:
     """
     column = _column(name)
     base = name.split("[", 1)[0]
-    if TIMING.search(base) or (column and TIMING_COLUMNS.search(column)):
+    metric = _row_metric(name)
+    if TIMING.search(base) or any(label and TIMING_COLUMNS.search(label) for label in (column, metric)):
         return "timing"
     if value is None or isinstance(value, bool | int) or (isinstance(value, str) and not numbers(value)
                                                           and value.strip() not in _INFINITE):

@@ -143,3 +143,13 @@ def test_ruff_finds_nothing_in_a_chapters_code(path, tmp_path):
     run = subprocess.run([str(ruff), "check", "--isolated", "--select", "E,F,W", "--ignore", "E501,E703,E402",
                           "--output-format", "concise", str(script)], capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
+
+
+def test_the_api_reference_covers_every_folder_of_the_package():
+    """Each folder of the package has its ``quadtank-api`` page section (the directive walks its modules)."""
+    package = BOOK.parent / "quadtank"
+    folders = {p.name for p in package.iterdir() if (p / "__init__.py").exists()}
+    shown = set()
+    for page in (BOOK / "reference").glob("*.md"):
+        shown |= set(re.findall(r"^```\{quadtank-api\} (\w+)$", page.read_text(), re.M))
+    assert shown == folders, f"folders without a reference page: {folders - shown}; unknown: {shown - folders}"

@@ -58,6 +58,18 @@ def test_tables_are_compared_cell_by_cell():
     assert missing == ["table:t[1][Model]", "table:t[1][VAF]"] and ("table:t:rows", 1, 2) in wrong
 
 
+def test_a_table_of_metrics_by_row_names_them_and_times_its_speed_rows():
+    columns = ["Scenario", "Metric", "Oracle"]
+    ref = {"table:v": {"columns": columns, "rows": [["steps", "RMSE [cm]", "0.3533"], ["", "RTF mean", "2323"]]}}
+    slower = {"table:v": {"columns": columns, "rows": [["steps", "RMSE [cm]", "0.3533"], ["", "RTF mean", "900"]]}}
+    worse = {"table:v": {"columns": columns, "rows": [["steps", "RMSE [cm]", "0.3800"], ["", "RTF mean", "2323"]]}}
+    assert "table:v[1: RTF mean][Oracle]" in fc.flatten(ref)
+    assert fc.kind("table:v[1: RTF mean][Oracle]", "2323") == "timing"
+    assert fc.kind("table:v[0: RMSE [cm]][Oracle]", "0.3533") == "figure"
+    assert fc.compare(slower, ref) == ([], [], [])  # another machine's speed
+    assert fc.compare(worse, ref)[2] == [("table:v[0: RMSE [cm]][Oracle]", "0.3800", "0.3533")]
+
+
 def test_a_figure_that_appears_or_disappears_is_reported():
     missing, new, wrong = fc.compare({"a": 1.0, "c": 2.0}, {"a": 1.0, "b": 2.0})
     assert missing == ["b"] and new == ["c"] and wrong == []

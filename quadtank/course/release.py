@@ -37,7 +37,7 @@ _DIRECTIVE = re.compile(r"^(`{3,})\{(exercise|admonition)\}([^\n]*)\n(.*?)^\1[ \
 
 
 def strip_solutions(text: str) -> str:
-    """A page's markdown with every sphinx-exercise ``{solution}`` block taken out.
+    """A page's markdown with every solution block of sphinx-exercise taken out.
 
     Parameters
     ----------

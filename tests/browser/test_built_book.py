@@ -6,7 +6,9 @@ machine, every image must load, every formula must be typeset by the bundled Mat
 internal link and anchor must resolve.
 """
 
+import argparse
 import functools
+import html
 import http.server
 import os
 import re
@@ -159,3 +161,26 @@ def test_internal_links_resolve():
             elif frag and dest.suffix == ".html" and frag not in _ids(dest):
                 bad.append(f"{page}: {href} (no anchor)")
     assert not bad, "\n".join(bad)
+
+
+def test_the_command_line_reference_is_what_help_prints():
+    from quadtank.cli.main import build_parser
+
+    page = html.unescape(re.sub(r"<[^>]+>", "", (ROOT / "book" / "reference" / "cli.html").read_text(encoding="utf-8")))
+    todo = [("quadtank", build_parser())]
+    while todo:
+        name, parser = todo.pop(0)
+        assert f"usage: {name}" in page, f"{name} is not in the command-line reference"
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                todo += [(f"{name} {sub}", p) for sub, p in action.choices.items()]
+    for option in ("--scenario", "--controllers", "--secret-file", "--scheduler"):
+        assert option in page
+
+
+def test_chapter_code_links_to_the_api_reference():
+    # every name in a chapter's code links to its entry: sphinx-codeautolink
+    for page in ("book/plant.html", "book/nmpc.html", "book/identification.html"):
+        text = (ROOT / page).read_text(encoding="utf-8")
+        links = set(re.findall(r'class="sphinx-codeautolink-a" href="([^"]+)"', text))
+        assert len(links) >= 10 and all("reference/api_" in href for href in links), (page, sorted(links)[:5])

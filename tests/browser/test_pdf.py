@@ -40,7 +40,8 @@ def _chapter_titles() -> dict:
     titles = {}
     for page in pages:
         html = (Path(HTML) / f"{page}.html").read_text(encoding="utf-8")
-        title = re.search(r"<h1[^>]*>(.*?)<a class=\"headerlink\"", html, re.S)
+        # the page's own title: the first heading of its article (the theme prints another one)
+        title = re.search(r"<h1[^>]*>(.*?)<a class=\"headerlink\"", html[html.index("<article"):], re.S)
         assert title, f"{page}: no title"
         titles[page] = re.sub(r"\s+", " ", re.sub(r"<[^>]+>", "", title.group(1))).strip()
     return titles
