@@ -183,4 +183,5 @@ def test_chapter_code_links_to_the_api_reference():
     for page in ("book/plant.html", "book/nmpc.html", "book/identification.html"):
         text = (ROOT / page).read_text(encoding="utf-8")
         links = set(re.findall(r'class="sphinx-codeautolink-a" href="([^"]+)"', text))
-        assert len(links) >= 10 and all("reference/api_" in href for href in links), (page, sorted(links)[:5])
+        outside = sorted(href for href in links if not re.match(r"(\.\./)*book/reference/(api_\w+|index)\.html#", href))
+        assert len(links) >= 10 and not outside, (page, len(links), outside[:5])
