@@ -13,10 +13,12 @@ solutions taken out, and an assignment's is the released one (its checks
 stay with the instructor).
 
 Every name in a chapter's code links to its entry in the API reference
-(sphinx-codeautolink, with one repair below). The book's own style sheet (``static/quadtank.css``) makes wide tables fit
-the text column. The ``quadtank-cli`` directive writes the command-line
-reference from the argparse parsers themselves, so it is what ``--help``
-prints, at the width of the column.
+(sphinx-codeautolink, with one repair below). The ``quadtank-api`` directive
+writes that reference, one folder of the package at a time, from the
+docstrings. The ``quadtank-cli`` directive writes the command-line reference
+from the argparse parsers themselves, so it is what ``--help`` prints, at the
+width of the column. The book's own style sheet (``static/quadtank.css``)
+makes wide tables fit the text column.
 """
 
 import argparse
