@@ -265,13 +265,13 @@ def open_study(kind: str, key: str, storage: str | None, seed: int, study_name: 
         except optuna.exceptions.DuplicatedStudyError:
             created = False
         study = optuna.load_study(study_name=name, storage=store)
-        if created:
-            study.set_user_attr("kind", kind)
+        if created:  # "kind" is written last: a study that has it is bound and has its first trial queued
             study.set_user_attr("key", key)
             study.enqueue_trial(first)
+            study.set_user_attr("kind", kind)
     bound = study.user_attrs
     for _ in range(100):  # another process created it a moment ago and is binding it
-        if bound.get("kind"):
+        if bound.get("kind") and bound.get("key"):
             break
         time.sleep(0.05)
         bound = study.user_attrs
