@@ -63,4 +63,4 @@ sphinx:
     # text: this offline build has no other project's inventory to link it to
     nitpick_ignore_regex:
       - ["py:class", "(?!quadtank\\.).*"]
-      - ["py:(mod|func|meth|data|attr)", "(numpy|scipy|casadi|torch|optuna|pandas|signal|os|dask)(\\..*)?"]
+      - ["py:(mod|func|meth|data|attr)", "(numpy|scipy|casadi|torch|optuna|pandas|signal|os|dask|asyncio|asyncua)(\\..*)?"]

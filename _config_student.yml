@@ -63,7 +63,7 @@ sphinx:
     # text: this offline build has no other project's inventory to link it to
     nitpick_ignore_regex:
       - ["py:class", "(?!quadtank\\.).*"]
-      - ["py:(mod|func|meth|data|attr)", "(numpy|scipy|casadi|torch|optuna|pandas|signal|os|dask)(\\..*)?"]
+      - ["py:(mod|func|meth|data|attr)", "(numpy|scipy|casadi|torch|optuna|pandas|signal|os|dask|asyncio|asyncua)(\\..*)?"]
     hide_solutions: true
     # no page's MyST source is copied into _sources or linked: a source holds every solution block
     # (the download menu offers the notebook, its solutions taken out, instead)

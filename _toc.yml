@@ -12,6 +12,7 @@ chapters:
   - file: book/offsetfree
   - file: book/nonminimum
   - file: book/nonminimum_study
+  - file: book/rig
   - file: book/assignments/index
     sections:
       - file: book/assignments/edmd

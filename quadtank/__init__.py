@@ -14,7 +14,7 @@ that the house is at most ten floors tall). The closed loop it builds::
                               |
     studies and course   sysid/  studies/  course/
                               |
-    control and loop     nmpc/  controllers/  loop/
+    control and loop     nmpc/  controllers/  loop/  rig/
                               |
     models               models/  koopman/  estimation/
                               |
@@ -40,7 +40,9 @@ that the house is at most ten floors tall). The closed loop it builds::
   stability certificate), :mod:`quadtank.estimation` (Kalman filters);
 - control and loop: :mod:`quadtank.nmpc` (Table IV), :mod:`quadtank.controllers`
   (the decentralised PI and the registry behind ``make_controller``),
-  :mod:`quadtank.loop` (the simulator of Sections V-F and V-G and its result type);
+  :mod:`quadtank.loop` (the simulator of Sections V-F and V-G and its result type),
+  :mod:`quadtank.rig` (the same loop on a rig over OPC UA, and a simulated
+  rig to practise on);
 - studies and course: :mod:`quadtank.sysid` (Sections V-C to V-E and the
   Optuna studies), :mod:`quadtank.studies` (the book's models, batches,
   statistics, robustness, the non-minimum-phase plant, the theory chapter's

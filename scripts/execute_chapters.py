@@ -63,6 +63,11 @@ LONGEST_FIRST = ("book/identification", "book/nonminimum", "book/robustness", "b
                  "book/plant", "book/assignments/nmpc_tuning")
 
 
+#: Chapters that run in real time (a simulated rig and its controller keep a wall clock's deadlines): each is
+#: executed last, on its own, so that no other chapter's work takes the cores its deadlines need.
+ALONE = ("book/rig",)
+
+
 def _config() -> dict:
     import yaml
 
@@ -90,7 +95,12 @@ def chapters() -> list:
     paths = [ROOT / f"{f}.md" for f in files if (ROOT / f"{f}.md").exists()]
     paths = [p for p in paths if is_myst_markdown_notebook(p.read_text())]
     rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    return sorted(paths, key=lambda p: rank.get(str(p.relative_to(ROOT).with_suffix("")), len(rank)))
+    return sorted(paths, key=lambda p: (_alone(p), rank.get(str(p.relative_to(ROOT).with_suffix("")), len(rank))))
+
+
+def _alone(path: Path) -> bool:
+    """The chapter runs in real time: it is executed on its own (:data:`ALONE`)."""
+    return str(path.relative_to(ROOT).with_suffix("")) in ALONE
 
 
 def read(path: Path):
@@ -255,6 +265,8 @@ def main(argv=None) -> int:
         try:
             while (todo or running) and not failed and not stopping:
                 while todo and len(running) < jobs:
+                    if running and (_alone(todo[0]) or any(_alone(p) for p, _, _ in running.values())):
+                        break  # a real-time chapter runs with nothing beside it
                     path = todo.pop(0)
                     out = Path(tmp) / (str(path.relative_to(ROOT)).replace(os.sep, "__") + ".ipynb")
                     proc = subprocess.Popen([sys.executable, __file__, "--worker", str(path), str(out), str(jobs)],

@@ -16,7 +16,7 @@
 # the chapters whose reference changed (the others keep their stored spread).
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
-all=(theory plant identification generalisation collocation nmpc statistics robustness offsetfree nonminimum nonminimum_study)
+all=(theory plant identification generalisation collocation nmpc statistics robustness offsetfree nonminimum nonminimum_study rig)
 seeds=()
 only=()
 while [ $# -gt 0 ]; do

@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import findings_compare  # noqa: E402 - the comparison rules of tests/test_book.py
 
 CHAPTERS = ("theory", "plant", "identification", "generalisation", "collocation", "nmpc", "statistics", "robustness",
-            "offsetfree", "nonminimum", "nonminimum_study")
+            "offsetfree", "nonminimum", "nonminimum_study", "rig")
 
 
 def main(argv=None) -> int:

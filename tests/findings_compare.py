@@ -9,7 +9,7 @@ seed. A figure is a glued value, or one cell of a glued table
 ===============  =====================================================================
 kind             rule
 ===============  =====================================================================
-timing           never compared: it measures this machine's speed
+timing           never compared: it measures this machine's speed, or depends on it (a run on the rig)
 exact            counts (JSON integers), flags and words without a number: equal
 radius           spectral radii: within 1e-4, and on the same side of 1 as the reference
 vaf              variance accounted for [%]: within 0.1
@@ -48,8 +48,10 @@ import statistics
 __all__ = ["TIMING", "TIMING_COLUMNS", "METRIC_COLUMN", "RTOL", "ATOL", "RADIUS_ATOL", "VAF_ATOL", "SPREAD_FACTOR",
            "digest", "flatten", "kind", "number", "numbers", "template", "close", "seed_dependent", "Spread", "compare"]
 
-#: Keys that measure this machine's speed, not the book's results: never compared to the reference.
-TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran)")
+#: Keys that measure this machine's speed, not the book's results: never compared to the reference. A run on the
+#: real-time rig (``rig-run-``) depends on the wall clock too; what its chapter says of it is asserted on its own.
+TIMING = re.compile(r"(rtf|-med$|-p99$|minutes|-ms$|fit-s-|pinn-s-|train-s$|speedup|speed-|vs-paper|n-cores|batch-ran|rb-ran"
+                    r"|^rig-run-)")
 #: Table columns, and metrics of a table's rows, that measure this machine's speed.
 TIMING_COLUMNS = re.compile(r"RTF|solve|training")
 #: The column that names each row's metric in a table of one row per metric.

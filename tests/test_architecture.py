@@ -31,7 +31,7 @@ LAYERS = (
     ("plant", {"plant"}),
     ("data", {"data"}),
     ("models", {"models", "koopman", "estimation"}),
-    ("control and loop", {"nmpc", "controllers", "loop"}),
+    ("control and loop", {"nmpc", "controllers", "loop", "rig"}),
     ("studies and course", {"sysid", "studies", "course"}),
     ("report and CLI", {"plotting", "report", "cli", "__init__"}),
 )

@@ -37,7 +37,7 @@ REFERENCE = Path(__file__).parent / "reference" / "findings.json"
 #: What builds with other PINN seeds gave for the figures that depend on the seed (scripts/pinn_spread.sh).
 SPREAD = Path(__file__).parent / "reference" / "spread.json"
 CHAPTERS = ("theory", "plant", "identification", "generalisation", "collocation", "nmpc", "statistics", "robustness",
-            "offsetfree", "nonminimum", "nonminimum_study")
+            "offsetfree", "nonminimum", "nonminimum_study", "rig")
 
 
 class _Book(dict):
@@ -255,6 +255,23 @@ def test_statistics_statements(book):
 def test_the_cluster_gives_the_same_batch(book):
     f = book["statistics"]
     assert f["dask-identical"] == "yes" and f["dask-runs"] >= 8
+
+
+# ----- on the rig -----------------------------------------------------------------------------------
+def test_rig_statements(book):
+    """Each controller on the simulated rig tracks as in the simulator, keeps its deadlines, and the watchdog trips."""
+    f = book["rig"]
+    assert f["rig-speed"] == "20"
+    for key in ("dpid", "koopman"):
+        # the same scenario and seed: the RMSE within 15 % of the simulated run's, at most 1 % of samples missed
+        assert abs(num(f[f"rig-run-{key}-ratio"]) - 1.0) <= 0.15, key
+        assert num(f[f"rig-run-{key}-rmse"]) == pytest.approx(num(f[f"rig-run-{key}-ratio"])
+                                                              * num(f[f"rig-sim-{key}-rmse"]), rel=2e-3)
+        assert f[f"rig-run-{key}-misses"] <= 0.01 * f[f"rig-steps-{key}"] and f[f"rig-run-{key}-bad"] == 0, key
+    assert f["rig-steps-dpid"] == f["rig-steps-koopman"] == 1500
+    assert f["rig-late-misses"] == f["rig-late-steps"] == 100  # answers three samples late: every sample missed
+    watchdog = num(f["rig-watchdog"])
+    assert watchdog <= num(f["rig-run-trip-wall"]) <= watchdog + 1.0 and num(f["rig-run-pumps-after"]) == 0.0
 
 
 # ----- every figure against the stored reference ---------------------------------------------------

@@ -303,3 +303,26 @@ def test_a_cluster_that_is_slower_is_not_called_a_speed_up():
     assert faster["speed-dask-verdict"] == "a speed-up of 1.60"
     assert slower["speed-dask-verdict"] == "no speed-up (the larger cluster took 2.00 times as long)"
     assert slower["speed-dask-gain"] == "0.50"
+
+
+def test_the_rig_chapters_tables_and_findings_format_what_was_compared():
+    import pandas as pd
+
+    from quadtank.report import rig
+
+    compared = {"DPID": {"rmse_rig": 0.48701, "rmse_sim": 0.47031, "ratio": 1.0355, "steps": 1500,
+                         "deadline_misses": 3, "bad_readings": 0, "latency_p50_ms": 2.271, "latency_p99_ms": 3.83,
+                         "latency_max_ms": 7.444}}
+    table = rig.comparison_table(compared)
+    assert table.iloc[0].tolist() == ["DPID", "0.4870", "0.4703", "1.036"]
+    deadlines = rig.deadline_table(compared)
+    assert deadlines.iloc[0].tolist() == ["DPID", 1500, 3, 0, "2.27", "3.83", "7.44"]
+    found = rig.rig_findings({"dpid": compared["DPID"]}, 20.0)
+    assert found["rig-speed"] == "20" and found["rig-run-dpid-misses"] == 3 and found["rig-sim-dpid-rmse"] == "0.4703"
+    assert all(k.startswith("rig-run-") for k in found if "misses" in k or "ratio" in k)
+    trace = pd.DataFrame({"wall": [0.0, 0.5, 1.01, 1.5], "v1": [3.0, 3.0, 0.0, 0.0], "v2": [3.0, 3.0, 0.0, 0.0],
+                          "watchdog_tripped": [False, False, True, True]})
+    assert rig.watchdog_findings(trace, 1.0) == {"rig-watchdog": "1", "rig-run-trip-wall": "1.01",
+                                                 "rig-run-pumps-after": "0.0"}
+    quiet = trace.assign(watchdog_tripped=False)
+    assert rig.watchdog_findings(quiet, 1.0)["rig-run-trip-wall"] == "never"

@@ -14,6 +14,9 @@ batch
     Run (or resume) a multi-seed batch and print Table V (Section V-I).
 cache
     Say what the cache folder holds (``info``), or remove it (``clear``).
+rig
+    Serve a simulated quadruple-tank rig over OPC UA (``rig serve``); ``control
+    --rig`` runs a controller on it, or on a real rig.
 assignments
     List the graded assignments, release student notebooks (per-student
     variants with a roster), grade a class's submissions into a CSV, or
@@ -25,7 +28,7 @@ Modules of quadtank.cli
 - :mod:`quadtank.cli.options`: the options the commands share (parent parsers) and the checks of
   the plant, the loop and the NMPC they share.
 - ``quadtank.cli.<command>_command`` (``data``, ``identify``, ``tune``, ``control``, ``batch``,
-  ``cache``, ``assignments``): each adds its parser (``add_parser``) and runs it (``run``).
+  ``cache``, ``rig``, ``assignments``): each adds its parser (``add_parser``) and runs it (``run``).
 """
 
 from quadtank.cli.main import main

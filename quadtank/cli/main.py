@@ -15,6 +15,7 @@ from quadtank.cli import (
     control_command,
     data_command,
     identify_command,
+    rig_command,
     tune_command,
 )
 from quadtank.cli.options import check_environment, shared_options
@@ -25,7 +26,7 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: The commands, in the order ``--help`` lists them: each module adds its parser and runs it.
 COMMANDS = (data_command, identify_command, tune_command, control_command, batch_command, cache_command,
-            assignments_command)
+            rig_command, assignments_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -220,3 +220,31 @@ def shared_options() -> dict:
                                        "minimum-phase plant from P- (default) or Johansson's non-minimum-phase one "
                                        "from P+")
     return groups
+
+
+def password_of(args, user_flag: str = "--user") -> tuple:
+    """``--user`` and the password in ``--password-file`` (its first line), both or neither."""
+    from quadtank.core.files import open_regular
+
+    user, path = getattr(args, "user", None), getattr(args, "password_file", None)
+    if (user is None) != (path is None):
+        raise ValueError(f"{user_flag} and --password-file go together")
+    if user is None:
+        return None, None
+    if not user.strip():
+        raise ValueError(f"{user_flag} must not be empty")
+    try:
+        with open_regular(path, "--password-file", limit=4096) as fh:
+            lines = fh.read().decode("utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"--password-file: cannot read {path} ({getattr(exc, 'strerror', None) or exc})") from None
+    password = lines[0] if lines else ""
+    if not password:
+        raise ValueError(f"--password-file: {path} holds no password on its first line")
+    return user, password
+
+
+def add_login_options(p) -> None:
+    p.add_argument("--user", default=None, metavar="NAME", help="the user who may write the pumps")
+    p.add_argument("--password-file", default=None, metavar="F",
+                   help="a file whose first line is that user's password (never on the command line)")

@@ -46,7 +46,8 @@ from quadtank.core.validate import LEVEL_MAX, VOLTAGE_MAX, as_finite_array, non_
 from quadtank.data import references, setting, signals
 from quadtank.loop.results import ClosedLoopResult
 
-__all__ = ["LoopConfig", "PlantChange", "SimulatedPlant", "run", "nominal_params", "OUTPUT_TOL", "MAX_STEPS", "MAX_PREVIEW"]
+__all__ = ["LoopConfig", "PlantChange", "SimulatedPlant", "run", "checked_decision", "nominal_params", "OUTPUT_TOL",
+           "MAX_STEPS", "MAX_PREVIEW"]
 
 #: Slack on the bounds and the slew limit before a controller output is rejected [V].
 OUTPUT_TOL = 1e-9
@@ -266,7 +267,7 @@ def run(controller: Controller, reference, config: LoopConfig = LoopConfig(), se
         if k:
             y = np.maximum(h + noise_y[k], 0.0)
             x = estimator.step(y, u_prev)
-        d = _decide(controller, x, u_prev, r_grid[k: k + 1 + preview], config, du_max)
+        d = checked_decision(controller, x, u_prev, r_grid[k: k + 1 + preview], config, du_max)
         u = d.u
         v = np.clip(u + noise_u[k], config.u_low, config.u_high)
         H[k], Y[k], X[k], U[k], V[k] = h, y, x, u, v
@@ -480,8 +481,31 @@ def _status_texts(raw, policy) -> list:
     return [texts[int(c)] if ok else "controller returned an unknown status code" for c, ok in zip(raw, known)]
 
 
-def _decide(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:
-    """The controller's decision, or the held last input when it failed or broke a limit."""
+def checked_decision(controller, h_est, u_prev, window, config: LoopConfig, du_max: float) -> Decision:
+    """The controller's decision, or the held last input when it raised, failed or broke a limit.
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller.
+    h_est : numpy.ndarray
+        The estimate it sees [cm].
+    u_prev : numpy.ndarray
+        The last input applied [V].
+    window : numpy.ndarray
+        The reference window, one row per sample from now [cm].
+    config : LoopConfig
+        The loop's input range.
+    du_max : float
+        The slew limit the controller promised [V]; inf for none.
+
+    Returns
+    -------
+    Decision
+        What the pumps may receive: the controller's input (clipped to the
+        range), its own fallback (``success`` False), or ``u_prev`` with the
+        reason in ``status``.
+    """
     start = time.perf_counter()
     try:
         d = controller.control(h_est, u_prev, window)

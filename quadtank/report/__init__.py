@@ -19,7 +19,8 @@ and one per chapter: :mod:`~quadtank.report.theory`,
 :mod:`~quadtank.report.plant`, :mod:`~quadtank.report.identification`,
 :mod:`~quadtank.report.generalisation`,
 :mod:`~quadtank.report.nmpc`, :mod:`~quadtank.report.statistics`,
-:mod:`~quadtank.report.robustness`, :mod:`~quadtank.report.nonminimum`.
+:mod:`~quadtank.report.robustness`, :mod:`~quadtank.report.nonminimum`,
+:mod:`~quadtank.report.rig`.
 
 :class:`Findings` also writes everything a chapter glued to
 ``$QUADTANK_FINDINGS/<chapter>.json`` when that variable is set (the book
@@ -28,8 +29,8 @@ build and checks the chapters' statements and the stored reference figures
 (``tests/reference/findings.json``), with a tolerance per kind of figure.
 """
 
-from . import generalisation, identification, nmpc, nonminimum, plant, robustness, statistics, theory
+from . import generalisation, identification, nmpc, nonminimum, plant, rig, robustness, statistics, theory
 from .glue import FINDINGS_ENV, Findings, cell, mean_ci, metrics_as_rows, tank_list
 
 __all__ = ["FINDINGS_ENV", "Findings", "cell", "mean_ci", "metrics_as_rows", "tank_list", "generalisation",
-           "identification", "nmpc", "nonminimum", "plant", "robustness", "statistics", "theory"]
+           "identification", "nmpc", "nonminimum", "plant", "rig", "robustness", "statistics", "theory"]
