@@ -448,6 +448,9 @@ def run(settings: RigSettings) -> int:
 
     def ready(url):
         print(f"rig ready at {url} (speed {settings.speed:g}, watchdog {settings.watchdog:g} s)", flush=True)
+        if not _loopback(settings.host):
+            print("warning: the rig offers OPC UA's security policy None: its login and its traffic cross the "
+                  "network unencrypted; keep it on a network of its own", file=sys.stderr, flush=True)
 
     async def main():
         await serve(settings, stop.bind(), ready)
