@@ -306,8 +306,9 @@ def _attributes(aspace, p: _Plant, pumps: dict, writer: str | None):
         async def _one(self, item, user):
             if writer is not None and user.name != writer:  # anonymous: read only
                 return ua.StatusCode(ua.StatusCodes.BadUserAccessDenied)
-            i = pumps.get(item.NodeId)
-            if i is not None and item.AttributeId == ua.AttributeIds.Value:
+            i = pumps.get(item.NodeId) if item.AttributeId == ua.AttributeIds.Value else None  # a pump's value
+            volts = None
+            if i is not None:
                 variant = item.Value.Value
                 if variant is None or variant.VariantType != ua.VariantType.Double:
                     return ua.StatusCode(ua.StatusCodes.BadTypeMismatch)
