@@ -3,7 +3,7 @@
 For the DPID, the bilinear Koopman NMPC and the PINN NMPC (paper-scale
 models, built or read from the cache first): the steps scenario for 300
 rig seconds on ``quadtank rig serve`` (a subprocess on 127.0.0.1, seed 0)
-at each speed-up of ``--speeds`` in turn, beside the simulated run of the
+at each speed-up (:class:`quadtank.rig.local.LocalRig`) of ``--speeds`` in turn, beside the simulated run of the
 same seed. It prints the RMSE of both, their ratio, the deadline misses and
 the latency percentiles; per controller, it stops at the first speed-up
 with a missed deadline and names the highest one without.
@@ -13,12 +13,7 @@ on an otherwise idle machine.
 """
 
 import argparse
-import contextlib
 import os
-import signal
-import socket
-import subprocess
-import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -30,27 +25,8 @@ from quadtank.core import scales  # noqa: E402
 from quadtank.data import references  # noqa: E402
 from quadtank.loop import results, simulator  # noqa: E402
 from quadtank.plant import MINIMUM_PHASE  # noqa: E402
-from quadtank.rig import client  # noqa: E402
+from quadtank.rig import client, local, server  # noqa: E402
 from quadtank.studies import book_models  # noqa: E402
-
-
-@contextlib.contextmanager
-def served(speed: float, seed: int = 0):
-    """``quadtank rig serve`` at ``speed`` on a free port: yields its URL; stopped on the way out."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "quadtank", "rig", "serve", "--port", str(port), "--speed",
-                             str(speed), "--seed", str(seed)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                            text=True, start_new_session=True)
-    try:
-        line = proc.stdout.readline()
-        if "ready" not in line:
-            raise RuntimeError("the rig did not start")
-        yield f"opc.tcp://127.0.0.1:{port}"
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.communicate(timeout=30)
 
 
 def main():
@@ -76,9 +52,9 @@ def main():
                                                 scenario="steps", progress=False))
         best = None
         for speed in args.speeds:
-            with served(speed) as url:
+            with local.LocalRig(server.RigSettings(speed=speed, seed=0)) as rig:
                 start = time.perf_counter()
-                done = client.run(make(), references.scenario("steps"), loop, client.RigConfig(url, speed=speed),
+                done = client.run(make(), references.scenario("steps"), loop, client.RigConfig(rig.url, speed=speed),
                                   seed=0, scenario="steps", progress=False)
                 wall = time.perf_counter() - start
             perf, timing = results.performance(done.result), done.summary()

@@ -45,7 +45,7 @@ from quadtank.core.roles import Controller
 from quadtank.core.validate import positive
 from quadtank.data import references
 from quadtank.loop.results import ClosedLoopResult
-from quadtank.loop.simulator import LoopConfig
+from quadtank.loop.simulator import MAX_PREVIEW, LoopConfig, checked_decision
 from quadtank.rig import aio
 from quadtank.rig.nodes import LEVELS, PUMPS, SIMULATED, NodeMap
 
@@ -183,6 +183,7 @@ class _Nodes:
     levels: tuple  # four asyncua Nodes
     pumps: tuple  # two asyncua Nodes
     pump_types: tuple  # two OPC UA data type ids (NUMERIC_TYPES)
+    pump_variants: tuple  # the asyncua VariantType each pump is written as
     time: object  # the clock's Node, or None
 
 
@@ -258,8 +259,9 @@ async def resolve(client, rig: RigConfig) -> _Nodes:
         stated = float(await nodes["speed"].read_value())
         if not math.isclose(stated, rig.speed, rel_tol=1e-9):
             raise ValueError(f"--speed: the rig runs at {stated:g} rig seconds per wall second, not {rig.speed:g}")
-    return _Nodes(tuple(nodes[n] for n in LEVELS), tuple(nodes[n] for n in PUMPS),
-                  tuple(types[n] for n in PUMPS), nodes.get("time"))
+    pumps = tuple(types[n] for n in PUMPS)
+    return _Nodes(tuple(nodes[n] for n in LEVELS), tuple(nodes[n] for n in PUMPS), pumps,
+                  tuple(getattr(ua.VariantType, _VARIANTS[t]) for t in pumps), nodes.get("time"))
 
 
 class _Log:
@@ -274,11 +276,15 @@ class _Log:
         self.done = 0
         self.misses = self.skipped = self.bad = 0
 
-    def held(self, k: int, y, x, u, status: str) -> None:
-        """Sample ``k`` held the last input: the reason is its status."""
+    def record(self, k: int, y, x, u, ok: bool, status: str) -> None:
+        """Sample ``k``: its reading, estimate and the input the pumps kept (``u``), and how it went."""
         self.y[k], self.x[k], self.u[k], self.v[k] = y, x, u, u
-        self.ok[k], self.status[k] = False, status
+        self.ok[k], self.status[k] = ok, status
         self.done = k + 1
+
+    def held(self, k: int, y, x, u, status: str) -> None:
+        """Sample ``k`` held the last input ``u``: the reason is its status."""
+        self.record(k, y, x, u, False, status)
 
     def run(self, grid, dt: float, wall: float, meta: dict) -> RigRun | None:
         """The samples so far as a :class:`RigRun` (None before the first)."""
@@ -346,10 +352,9 @@ async def _write(client, nodes: _Nodes, req: _Request, u, first: bool = False) -
     from asyncua import ua
 
     values = []
-    for i, (volts, dtype) in enumerate(zip(u, nodes.pump_types)):
+    for i, (volts, dtype, variant) in enumerate(zip(u, nodes.pump_types, nodes.pump_variants)):
         raw = req.rig.node_map.raw_pump(i, float(volts))
-        raw = float(raw) if NUMERIC_TYPES[dtype] is None else int(round(raw))
-        values.append(ua.Variant(raw, getattr(ua.VariantType, _VARIANTS[dtype])))
+        values.append(ua.Variant(float(raw) if NUMERIC_TYPES[dtype] is None else int(round(raw)), variant))
     results = await _io(client.write_values(list(nodes.pumps), values, raise_on_partial_error=False), req.rig,
                         "write of the pumps")
     for name, status in zip(PUMPS, results):
@@ -407,8 +412,6 @@ async def _start(client, nodes: _Nodes, req: _Request, stop: asyncio.Event):
 
 async def _loop(client, nodes: _Nodes, req: _Request, log: _Log, stop: asyncio.Event, bar) -> None:
     """Every sample of the run on the rig's clock (see the module's docstring)."""
-    from quadtank.loop import simulator
-
     config = req.config
     u_prev = np.array(config.u0, dtype=float)
     y, clock = await _start(client, nodes, req, stop)
@@ -439,7 +442,7 @@ async def _loop(client, nodes: _Nodes, req: _Request, log: _Log, stop: asyncio.E
             continue
         y = reading
         x = estimator.step(y, u_prev) if k else x
-        d = simulator.checked_decision(req.controller, x, u_prev, req.grid[k: k + 1 + req.preview], config, req.du_max)
+        d = checked_decision(req.controller, x, u_prev, req.grid[k: k + 1 + req.preview], config, req.du_max)
         u = np.asarray(d.u, dtype=float)
         log.solve[k] = d.solve_time
         if time.monotonic() >= end:  # decided too late: the last input holds
@@ -450,8 +453,7 @@ async def _loop(client, nodes: _Nodes, req: _Request, log: _Log, stop: asyncio.E
         await _write(client, nodes, req, u)
         log.latency.append(time.monotonic() - began)
         log.misses += time.monotonic() >= end  # written, but after the next sample's start
-        log.y[k], log.x[k], log.u[k], log.v[k] = y, x, u, u
-        log.ok[k], log.status[k], log.done = d.success, d.status, k + 1
+        log.record(k, y, x, u, d.success, d.status)
         u_prev = u
     bar.update(log.done - bar.n)
 
@@ -503,8 +505,9 @@ def _checked(controller, reference, config: LoopConfig, rig: RigConfig) -> tuple
     if not np.isclose(controller.dt, config.dt):
         raise ValueError(f"controller.dt ({controller.dt}) must equal config.dt ({config.dt})")
     preview = controller.preview
-    if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= 10_000:
-        raise ValueError(f"controller.preview must be a whole number of samples from 0 to 10000, got {preview!r}")
+    if isinstance(preview, bool) or not isinstance(preview, int | np.integer) or not 0 <= preview <= MAX_PREVIEW:
+        raise ValueError(f"controller.preview must be a whole number of samples from 0 to {MAX_PREVIEW}, "
+                         f"got {preview!r}")
     grid = references.evaluate(reference, config.dt * np.arange(config.n_steps + int(preview) + 1))
     return grid, int(preview)
 
